@@ -1,0 +1,55 @@
+"""Two-inclinometer factor, §4.3: ``α_j = asin(z_-1 · R_k·u_j)``.
+
+``u1 = x_E``, ``u2 = cos γ·x_E + sin γ·y_E``; ``γ`` (the angle between the two
+sensor axes) is a parameter of the geometry vector when the layout has it.
+"""
+import numpy as np
+
+from factors._custom import custom_factor, geometry_columns, pose_arrays
+from gcal.lie import skew
+
+
+def predict_inclinations(world_R_ee, gamma, H=None):
+    """``(n, 2)`` angles ``[α1, α2]`` in radians.
+
+    ``H`` receives ``[dα/dξ (n, 2, 6), dα/dγ (n, 2)]``. The platform position
+    has no effect (§4.3), so the ``v`` columns are zero.
+    """
+    u = np.array([[1.0, 0.0, 0.0], [np.cos(gamma), np.sin(gamma), 0.0]])
+    zR = world_R_ee[:, 2, :]                      # z_-1ᵀ R, (n, 3)
+    s = zR @ u.T                                  # (n, 2)
+    alpha = np.arcsin(np.clip(s, -1.0, 1.0))
+    if H is not None:
+        inv_cos = 1.0 / np.sqrt(np.maximum(1.0 - s**2, 1e-300))
+        d_xi = np.zeros(world_R_ee.shape[:1] + (2, 6))
+        d_xi[:, :, :3] = -np.einsum("ni,jik->njk", zR, skew(u)) * inv_cos[..., None]   # −zᵀR[u]×
+        d_gamma = np.zeros_like(s)
+        d_gamma[:, 1] = (zR @ np.array([-np.sin(gamma), np.cos(gamma), 0.0])) * inv_cos[:, 1]
+        H[:] = [d_xi, d_gamma]
+    return alpha
+
+
+def residual_inclinations(world_R_ee, g, layout, gamma_nominal, alpha_measured):
+    """Error ``(n, 2)``, ``H_pose (n, 2, 6)``, ``H_geom (n, 2, P)``.
+
+    ``γ`` is read from ``g`` if the layout holds it, else ``gamma_nominal`` is used.
+    """
+    gamma = g[layout.gamma_index] if layout.gamma else gamma_nominal
+    H = []
+    e = predict_inclinations(world_R_ee, gamma, H) - alpha_measured
+    H_geom = geometry_columns(2, e.shape[0], layout.size)
+    if layout.gamma:
+        H_geom[:, :, layout.gamma_index] = H[1]
+    return e, H[0], H_geom
+
+
+def make_inclinometer_factor(pose_key, geometry_key, alpha_measured, layout, gamma_nominal, noise_model):
+    """Factor on (``Pose3``, geometry) for the two angles ``alpha_measured`` ``(2,)``."""
+    a = np.asarray(alpha_measured, dtype=float)[None]
+
+    def evaluate(values):
+        R, _ = pose_arrays(values, pose_key)
+        e, H_pose, H_geom = residual_inclinations(R, values.atVector(geometry_key), layout, gamma_nominal, a)
+        return e, (H_pose, H_geom)
+
+    return custom_factor(noise_model, (pose_key, geometry_key), evaluate)

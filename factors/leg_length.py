@@ -1,0 +1,57 @@
+"""Leg-length factor, eq. 1: ``‖A_i − T_k·B_i‖ − qoff_i − q_i = 0`` for the six legs.
+
+It ties each unknown platform pose ``T_k`` to the geometry; with six exact
+readings it plays the part of the paper's numerical direct kinematic model.
+The geometry rows are the paper's eq. 8.
+"""
+import numpy as np
+
+from factors._custom import custom_factor, geometry_columns, pose_arrays
+from gcal.lie import skew
+from gcal.parameters import N_LEGS, base_slice, offset_index, platform_slice
+
+
+def predict_leg_readings(world_R_ee, world_t_ee, base_p_a, ee_p_b, offset, H=None):
+    """Predicted readings ``q_i = ‖A_i − R·B_i − t‖ − qoff_i``, shape ``(n, 6)``.
+
+    ``world_R_ee`` ``(n, 3, 3)``, ``world_t_ee`` ``(n, 3)``, ``base_p_a`` and
+    ``ee_p_b`` ``(6, 3)``, ``offset`` ``(6,)``. If ``H`` is a list it receives
+    ``[dq/dξ (n, 6, 6), dq_i/dA_i (n, 6, 3), dq_i/dB_i (n, 6, 3)]``;
+    ``dq_i/dqoff_i = −1``.
+    """
+    p = np.einsum("nij,lj->nli", world_R_ee, ee_p_b) + world_t_ee[:, None, :]
+    v = base_p_a - p
+    length = np.linalg.norm(v, axis=-1)
+    if H is not None:
+        u = v / length[..., None]
+        uR = np.einsum("nli,nij->nlj", u, world_R_ee)
+        d_xi = np.concatenate([np.einsum("nlj,ljk->nlk", uR, skew(ee_p_b)), -uR], axis=-1)
+        H[:] = [d_xi, u, -uR]
+    return length - offset
+
+
+def residual_leg_readings(world_R_ee, world_t_ee, g, layout, q):
+    """Error ``(n, 6)`` = predicted − measured readings, with ``H_pose`` and ``H_geom`` (eq. 8)."""
+    base = g[:18].reshape(6, 3)
+    platform = g[18:36].reshape(6, 3)
+    H = []
+    e = predict_leg_readings(world_R_ee, world_t_ee, base, platform, g[36:42], H) - q
+    d_xi, d_a, d_b = H
+    H_geom = geometry_columns(N_LEGS, e.shape[0], layout.size)
+    for i in range(N_LEGS):
+        H_geom[:, i, base_slice(i)] = d_a[:, i]
+        H_geom[:, i, platform_slice(i)] = d_b[:, i]
+        H_geom[:, i, offset_index(i)] = -1.0
+    return e, d_xi, H_geom
+
+
+def make_leg_length_factor(pose_key, geometry_key, q, layout, noise_model):
+    """Factor on (``Pose3``, geometry ``Vector``) for one configuration's six readings ``q``."""
+    q = np.asarray(q, dtype=float)[None]
+
+    def evaluate(values):
+        R, t = pose_arrays(values, pose_key)
+        e, H_pose, H_geom = residual_leg_readings(R, t, values.atVector(geometry_key), layout, q)
+        return e, (H_pose, H_geom)
+
+    return custom_factor(noise_model, (pose_key, geometry_key), evaluate)

@@ -1,0 +1,95 @@
+"""Locked passive joint factors, §4.4 (eqs. 18–22).
+
+Within one lock set the locked joint keeps its orientation. Instead of the
+paper's pairwise differences ``y^a − y^b`` (eqs. 21–22), every configuration
+of the set is tied to one shared unknown per set, which is eliminated like a
+pose: the same constraint with a sparse graph.
+
+- U-joint ``i`` locked: the U-joint angles ``[θ1, θ2]`` of leg ``i`` (its
+  direction in ``F_0``) equal a shared ``Vector2`` (2 equations).
+- S-joint ``i`` locked: the leg-``i`` body orientation relative to ``F_E``,
+  ``R_legᵀ·R_k`` with ``R_leg = R_0·Rx(θ1)·Ry(θ2)``, equals a shared ``Rot3``
+  (3 equations, ``Log(R_setᵀ·R_legᵀ·R_k)``).
+"""
+import numpy as np
+
+from factors._custom import custom_factor, pose_arrays, wrap_angle
+from factors.encoders import predict_ujoint_angles, ujoint_geometry_jacobian
+from gcal.kinematics import base_frame
+from gcal.lie import logmap, right_jacobian_inverse, rot_x, rot_y
+from gcal.parameters import platform_slice
+
+
+def residual_locked_ujoint(world_R_ee, world_t_ee, g, layout, leg, set_theta):
+    """Error ``(n, 2)`` = angles of U-joint ``leg`` (1-based) − ``set_theta`` ``(n, 2)``.
+
+    Returns ``(e, H_pose (n, 2, 6), H_geom (n, 2, P), H_set (n, 2, 2))``.
+    """
+    base = g[:18].reshape(6, 3)
+    R0, D = base_frame(base)
+    H = []
+    theta = predict_ujoint_angles(world_R_ee, world_t_ee, base[leg - 1], g[platform_slice(leg - 1)], R0, H)
+    H_set = np.broadcast_to(-np.eye(2), (theta.shape[0], 2, 2)).copy()
+    return wrap_angle(theta - set_theta), H[0], ujoint_geometry_jacobian(H, leg - 1, D, layout.size), H_set
+
+
+def predict_sjoint_rotation(world_R_ee, world_t_ee, base_p_a, ee_p_b, base_R0, H=None):
+    """Relative rotation ``R_legᵀ·R_k`` of one S-joint, ``(n, 3, 3)``.
+
+    ``H`` receives the Jacobians of ``δ_leg`` (``R_leg·Exp(δ_leg)``):
+    ``[d/dξ, d/dA, d/dB, d/dδ0]``, each ``(n, 3, ·)``.
+    """
+    H_theta = []
+    theta = predict_ujoint_angles(world_R_ee, world_t_ee, base_p_a, ee_p_b, base_R0, H_theta)
+    Rx, Ry = rot_x(theta[:, 0]), rot_y(theta[:, 1])
+    R_leg = base_R0 @ Rx @ Ry
+    if H is not None:
+        M1 = np.stack([np.swapaxes(Ry, -1, -2)[:, :, 0], np.broadcast_to([0.0, 1.0, 0.0], theta.shape[:1] + (3,))],
+                      axis=-1)                                   # [Ryᵀe_x, e_y], (n, 3, 2)
+        M0 = np.swapaxes(Rx @ Ry, -1, -2)                          # (RxRy)ᵀ
+        d_xi, d_a, d_b, d_delta0 = H_theta
+        H[:] = [M1 @ d_xi, M1 @ d_a, M1 @ d_b, M0 + M1 @ d_delta0]
+    return np.swapaxes(R_leg, -1, -2) @ world_R_ee
+
+
+def residual_locked_sjoint(world_R_ee, world_t_ee, g, layout, leg, set_R):
+    """Error ``(n, 3)`` = ``Log(R_setᵀ·R_legᵀ·R_k)`` for S-joint ``leg`` (1-based).
+
+    ``set_R`` ``(n, 3, 3)``. Returns ``(e, H_pose (n, 3, 6), H_geom (n, 3, P), H_set (n, 3, 3))``.
+    """
+    base = g[:18].reshape(6, 3)
+    R0, D = base_frame(base)
+    H = []
+    R_rel = predict_sjoint_rotation(world_R_ee, world_t_ee, base[leg - 1], g[platform_slice(leg - 1)], R0, H)
+    E = np.swapaxes(set_R, -1, -2) @ R_rel
+    e = logmap(E)
+    Jinv = right_jacobian_inverse(e)
+    R_relT = np.swapaxes(R_rel, -1, -2)
+    # Body perturbation of E: φ = ω_k − R_relᵀ·δ_leg − Eᵀ·ω_set.
+    H_pose = -R_relT @ H[0]
+    H_pose[:, :, :3] += np.eye(3)
+    H_leg = [None, -R_relT @ H[1], -R_relT @ H[2], -R_relT @ H[3]]
+    H_geom = ujoint_geometry_jacobian(H_leg, leg - 1, D, layout.size)
+    return e, Jinv @ H_pose, Jinv @ H_geom, -Jinv @ np.swapaxes(E, -1, -2)
+
+
+def make_locked_ujoint_factor(pose_key, geometry_key, set_key, leg, layout, noise_model):
+    """Factor on (``Pose3``, geometry, shared ``Vector2`` of the lock set)."""
+    def evaluate(values):
+        R, t = pose_arrays(values, pose_key)
+        set_theta = np.asarray(values.atVector(set_key))[None]
+        e, *H = residual_locked_ujoint(R, t, values.atVector(geometry_key), layout, leg, set_theta)
+        return e, H
+
+    return custom_factor(noise_model, (pose_key, geometry_key, set_key), evaluate)
+
+
+def make_locked_sjoint_factor(pose_key, geometry_key, set_key, leg, layout, noise_model):
+    """Factor on (``Pose3``, geometry, shared ``Rot3`` of the lock set)."""
+    def evaluate(values):
+        R, t = pose_arrays(values, pose_key)
+        set_R = values.atRot3(set_key).matrix()[None]
+        e, *H = residual_locked_sjoint(R, t, values.atVector(geometry_key), layout, leg, set_R)
+        return e, H
+
+    return custom_factor(noise_model, (pose_key, geometry_key, set_key), evaluate)

@@ -1,0 +1,286 @@
+"""A measurement campaign: one row per configuration (spec §4), and its CSV file.
+
+Every configuration has its six leg readings; the other columns say what
+else was measured there, so one campaign may mix measurement types.
+Missing measurements are NaN in the arrays (an empty cell in the CSV).
+"""
+import csv
+import io
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from gcal.errors import GcalInputError
+from gcal.io_util import atomic_write_text
+from gcal.parameters import N_LEGS
+
+Q_COLUMNS = tuple(f"q{i}" for i in range(1, 7))
+POSITION_COLUMNS = ("px", "py", "pz")
+ORIENTATION_COLUMNS = ("qw", "qx", "qy", "qz")
+ALPHA_COLUMNS = ("alpha1", "alpha2")
+LOCK_COLUMNS = ("lock", "lock_set")
+ENCODER_COLUMNS = tuple(f"theta{j}_{i}" for i in range(1, 7) for j in (1, 2))
+
+
+def encoder_column(leg: int, angle: int) -> str:
+    return f"theta{angle}_{leg}"
+
+
+def parse_lock_label(label: str) -> tuple[str, int]:
+    """``"U3"`` → ``("U", 3)``. Raises :class:`GcalInputError` for a label naming no joint."""
+    text = label.strip()
+    if len(text) >= 2 and text[0].upper() in "US" and text[1:].isdigit() and 1 <= int(text[1:]) <= N_LEGS:
+        return text[0].upper(), int(text[1:])
+    raise GcalInputError(f"lock label {label!r} names no joint; expected U1…U6 or S1…S6")
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """Measurements of ``n`` configurations. Metres and radians; NaN = not measured."""
+
+    q: np.ndarray                 # (n, 6) prismatic readings q_i
+    position: np.ndarray          # (n, 3) measured F_E origin in F_-1
+    orientation: np.ndarray       # (n, 4) measured F_E orientation, quaternion (w, x, y, z)
+    alpha: np.ndarray             # (n, 2) inclinometer angles
+    encoders: np.ndarray          # (n, 6, 2) U-joint angles θ1, θ2 of each leg
+    lock: tuple[str, ...]         # (n,) "U3"/"S5" for rows of a lock set, "" otherwise
+    lock_set: np.ndarray          # (n,) lock set id, -1 outside lock sets
+    extra: dict = field(default_factory=dict)   # other CSV columns, carried along: name -> list of str
+
+    def __post_init__(self):
+        n = np.asarray(self.q).shape[0]
+        for attr, shape in (("q", (n, 6)), ("position", (n, 3)), ("orientation", (n, 4)),
+                            ("alpha", (n, 2)), ("encoders", (n, 6, 2))):
+            value = np.array(getattr(self, attr), dtype=float)
+            if value.shape != shape:
+                raise GcalInputError(f"campaign {attr!r} must have shape {shape}, got {value.shape}")
+            object.__setattr__(self, attr, value)
+        object.__setattr__(self, "lock_set", np.array(self.lock_set, dtype=int).reshape(n))
+        object.__setattr__(self, "lock", tuple(self.lock))
+        if len(self.lock) != n:
+            raise GcalInputError(f"campaign 'lock' must have {n} entries, got {len(self.lock)}")
+
+    @classmethod
+    def empty(cls, q: np.ndarray) -> "Campaign":
+        """Leg readings only; add measurements with :func:`dataclasses.replace`."""
+        n = len(q)
+        return cls(q=q, position=np.full((n, 3), np.nan), orientation=np.full((n, 4), np.nan),
+                   alpha=np.full((n, 2), np.nan), encoders=np.full((n, 6, 2), np.nan),
+                   lock=("",) * n, lock_set=np.full(n, -1))
+
+    @property
+    def n(self) -> int:
+        return self.q.shape[0]
+
+    @property
+    def has_position(self) -> np.ndarray:
+        """(n,) rows with a measured position (with or without orientation)."""
+        return np.all(np.isfinite(self.position), axis=1)
+
+    @property
+    def has_pose(self) -> np.ndarray:
+        """(n,) rows with a full measured pose (position and orientation)."""
+        return self.has_position & np.all(np.isfinite(self.orientation), axis=1)
+
+    @property
+    def has_alpha(self) -> np.ndarray:
+        return np.all(np.isfinite(self.alpha), axis=1)
+
+    @property
+    def encoder_mask(self) -> np.ndarray:
+        """(n, 6, 2) which encoder angles were measured."""
+        return np.isfinite(self.encoders)
+
+    def lock_sets(self) -> dict[int, tuple[str, int, np.ndarray]]:
+        """``{set id: (joint kind "U"/"S", leg 1-based, row indices)}``."""
+        sets = {}
+        for s in np.unique(self.lock_set[self.lock_set >= 0]):
+            rows = np.flatnonzero(self.lock_set == s)
+            kind, leg = parse_lock_label(self.lock[rows[0]])
+            sets[int(s)] = (kind, leg, rows)
+        return sets
+
+    def subset(self, rows) -> "Campaign":
+        rows = np.asarray(rows)
+        return Campaign(q=self.q[rows], position=self.position[rows], orientation=self.orientation[rows],
+                        alpha=self.alpha[rows], encoders=self.encoders[rows],
+                        lock=tuple(self.lock[i] for i in rows), lock_set=self.lock_set[rows],
+                        extra={k: [v[i] for i in rows] for k, v in self.extra.items()})
+
+    def measurement_counts(self) -> dict[str, int]:
+        """Number of scalar equations per measurement type (besides the leg readings)."""
+        pose = self.has_pose
+        counts = {"q": 6 * self.n, "position": 3 * int(self.has_position.sum()),
+                  "orientation": 3 * int(pose.sum()), "angle": 2 * int(self.has_alpha.sum()),
+                  "encoder": int(self.encoder_mask.sum())}
+        for kind, _, rows in self.lock_sets().values():
+            counts["lock"] = counts.get("lock", 0) + (2 if kind == "U" else 3) * (len(rows) - 1)
+        return counts
+
+
+def _validate_locks(campaign: Campaign, where: str) -> None:
+    for i, (label, s) in enumerate(zip(campaign.lock, campaign.lock_set)):
+        if (label == "") != (s < 0):
+            raise GcalInputError(f"{where} row {i + 1}: 'lock' and 'lock_set' must be given together")
+        if label:
+            parse_lock_label(label)
+    for s in np.unique(campaign.lock_set[campaign.lock_set >= 0]):
+        rows = np.flatnonzero(campaign.lock_set == s)
+        labels = {campaign.lock[r].upper() for r in rows}
+        if len(labels) > 1:
+            raise GcalInputError(f"{where}: lock set {s} mixes joints {', '.join(sorted(labels))}")
+        if len(rows) < 2:
+            raise GcalInputError(f"{where}: lock set {s} ({campaign.lock[rows[0]]}) has one row; "
+                                 "a lock set needs at least two configurations")
+
+
+def read_campaign(path: str | Path) -> Campaign:
+    """Read a campaign CSV (spec §4). Bad files raise one :class:`GcalInputError`."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")   # tolerate a spreadsheet's byte-order mark
+    except FileNotFoundError:
+        raise GcalInputError(f"campaign file {path}: no such file") from None
+    except UnicodeDecodeError:
+        raise GcalInputError(f"campaign file {path}: not a text file") from None
+    reader = csv.reader(io.StringIO(text))
+    try:
+        header = [h.strip() for h in next(reader)]
+    except StopIteration:
+        raise GcalInputError(f"campaign file {path}: empty file") from None
+    rows = [r for r in reader if any(cell.strip() for cell in r)]
+    where = f"campaign file {path}"
+    missing = [c for c in Q_COLUMNS if c not in header]
+    if missing:
+        raise GcalInputError(f"{where}: missing column {', '.join(repr(c) for c in missing)} "
+                             "(leg readings q1…q6 are required)")
+    dupes = sorted({h for h in header if header.count(h) > 1})
+    if dupes:
+        raise GcalInputError(f"{where}: duplicate column {', '.join(repr(c) for c in dupes)}")
+    if not rows:
+        raise GcalInputError(f"{where}: no configurations")
+    col = {h: j for j, h in enumerate(header)}
+    n = len(rows)
+    for i, r in enumerate(rows):
+        if len(r) != len(header):
+            raise GcalInputError(f"{where} row {i + 1}: {len(r)} cells, header has {len(header)}")
+
+    def numbers(names, required=False):
+        out = np.full((n, len(names)), np.nan)
+        for j, name in enumerate(names):
+            if name not in col:
+                continue
+            for i, r in enumerate(rows):
+                cell = r[col[name]].strip()
+                if cell == "":
+                    if required:
+                        raise GcalInputError(f"{where} row {i + 1}: empty {name!r}; leg readings are required on every row")
+                    continue
+                try:
+                    value = float(cell)
+                except ValueError:
+                    raise GcalInputError(f"{where} row {i + 1}: {name!r} is not a number: {cell!r}") from None
+                if not math.isfinite(value):
+                    raise GcalInputError(f"{where} row {i + 1}: {name!r} is {cell!r}; measurements must be finite "
+                                         "(leave the cell empty for 'not measured')")
+                out[i, j] = value
+        return out
+
+    def all_or_none(values, names):
+        part = np.isfinite(values).any(axis=1) & ~np.isfinite(values).all(axis=1)
+        if part.any():
+            i = int(np.flatnonzero(part)[0])
+            raise GcalInputError(f"{where} row {i + 1}: {', '.join(names)} must be given together")
+
+    q = numbers(Q_COLUMNS, required=True)
+    position = numbers(POSITION_COLUMNS)
+    orientation = numbers(ORIENTATION_COLUMNS)
+    alpha = numbers(ALPHA_COLUMNS)
+    for values, names in ((position, POSITION_COLUMNS), (orientation, ORIENTATION_COLUMNS), (alpha, ALPHA_COLUMNS)):
+        all_or_none(values, names)
+    lonely = np.isfinite(orientation).all(axis=1) & ~np.isfinite(position).all(axis=1)
+    if lonely.any():
+        raise GcalInputError(f"{where} row {int(np.flatnonzero(lonely)[0]) + 1}: an orientation needs px, py, pz too")
+    norms = np.linalg.norm(orientation, axis=1)
+    bad = np.isfinite(norms) & (np.abs(norms - 1.0) > 1e-6)
+    if bad.any():
+        raise GcalInputError(f"{where} row {int(np.flatnonzero(bad)[0]) + 1}: quaternion qw, qx, qy, qz is not unit "
+                             f"(norm {norms[bad][0]:.6g})")
+    encoders = numbers(ENCODER_COLUMNS).reshape(n, 6, 2)
+    lock = tuple(r[col["lock"]].strip() if "lock" in col else "" for r in rows)
+    lock_set = np.full(n, -1)
+    if ("lock" in col) != ("lock_set" in col):
+        raise GcalInputError(f"{where}: columns 'lock' and 'lock_set' must be given together")
+    if "lock_set" in col:
+        for i, r in enumerate(rows):
+            cell = r[col["lock_set"]].strip()
+            if cell == "":
+                continue
+            try:
+                lock_set[i] = int(cell)
+            except ValueError:
+                raise GcalInputError(f"{where} row {i + 1}: 'lock_set' is not an integer: {cell!r}") from None
+            if lock_set[i] < 0:
+                raise GcalInputError(f"{where} row {i + 1}: 'lock_set' must be a non-negative integer, got {cell!r}")
+        for i, label in enumerate(lock):
+            if label:
+                try:
+                    parse_lock_label(label)
+                except GcalInputError as exc:
+                    raise GcalInputError(f"{where} row {i + 1}: {exc}") from None
+    known = set(Q_COLUMNS + POSITION_COLUMNS + ORIENTATION_COLUMNS + ALPHA_COLUMNS + LOCK_COLUMNS + ENCODER_COLUMNS)
+    extra = {h: [r[col[h]] for r in rows] for h in header if h not in known}
+    campaign = Campaign(q=q, position=position, orientation=orientation, alpha=alpha, encoders=encoders,
+                        lock=lock, lock_set=lock_set, extra=extra)
+    _validate_locks(campaign, where)
+    return campaign
+
+
+def campaign_csv(campaign: Campaign) -> str:
+    """The campaign as CSV text; only the columns it uses are written."""
+    columns = list(campaign.extra) + list(Q_COLUMNS)
+    if campaign.has_position.any():
+        columns += POSITION_COLUMNS
+    if campaign.has_pose.any():
+        columns += ORIENTATION_COLUMNS
+    if campaign.has_alpha.any():
+        columns += ALPHA_COLUMNS
+    if (campaign.lock_set >= 0).any():
+        columns += LOCK_COLUMNS
+    enc_used = campaign.encoder_mask.any(axis=0)
+    columns += [encoder_column(i + 1, j + 1) for i in range(6) for j in range(2) if enc_used[i, j]]
+
+    def fmt(x):
+        return "" if not np.isfinite(x) else repr(float(x))
+
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(columns)
+    for k in range(campaign.n):
+        row = []
+        for c in columns:
+            if c in campaign.extra:
+                row.append(campaign.extra[c][k])
+            elif c in Q_COLUMNS:
+                row.append(fmt(campaign.q[k, Q_COLUMNS.index(c)]))
+            elif c in POSITION_COLUMNS:
+                row.append(fmt(campaign.position[k, POSITION_COLUMNS.index(c)]))
+            elif c in ORIENTATION_COLUMNS:
+                row.append(fmt(campaign.orientation[k, ORIENTATION_COLUMNS.index(c)]))
+            elif c in ALPHA_COLUMNS:
+                row.append(fmt(campaign.alpha[k, ALPHA_COLUMNS.index(c)]))
+            elif c == "lock":
+                row.append(campaign.lock[k])
+            elif c == "lock_set":
+                row.append("" if campaign.lock_set[k] < 0 else str(campaign.lock_set[k]))
+            else:
+                j, i = int(c[5]), int(c[7])
+                row.append(fmt(campaign.encoders[k, i - 1, j - 1]))
+        writer.writerow(row)
+    return out.getvalue()
+
+
+def write_campaign(campaign: Campaign, path: str | Path) -> None:
+    atomic_write_text(path, campaign_csv(campaign))

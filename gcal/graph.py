@@ -1,0 +1,342 @@
+"""The calibration factor graph of a campaign, and its fast batched linearization.
+
+:func:`build_graph` makes the reference ``gtsam.NonlinearFactorGraph``: per
+configuration ``k`` one leg-length factor on ``(X(k), G)`` and one factor per
+measured quantity; per lock set a shared variable ``L(s)``::
+
+      L(s) ──locked──┐
+                     X(k) ──legs── G(0)        (one X(k) per configuration)
+      position/pose/inclinometers/encoders ──┘
+
+:func:`linearize` evaluates the same residual functions for all
+configurations at once (numpy, no Python callback per factor) and returns
+one whitened Jacobian block per configuration. :func:`gaussian_graph` turns
+those blocks into a ``gtsam.GaussianFactorGraph``: the linearization of
+:func:`build_graph` (the tests check they are equal), at a fraction of the cost.
+"""
+from dataclasses import dataclass, field
+
+import gtsam
+import numpy as np
+
+from factors.encoders import make_encoder_factor, residual_encoders
+from factors.inclinometers import make_inclinometer_factor, residual_inclinations
+from factors.leg_length import make_leg_length_factor, residual_leg_readings
+from factors.locked_joint import (make_locked_sjoint_factor, make_locked_ujoint_factor,
+                                  residual_locked_sjoint, residual_locked_ujoint)
+from factors.pose import make_pose_factor, residual_pose
+from factors.position import make_position_factor, residual_position
+from gcal import keys
+from gcal.campaign import Campaign
+from gcal.errors import GcalInputError
+from gcal.kinematics import direct_kinematics, retract
+from gcal.lie import expmap
+from gcal.noise import Noise
+from gcal.parameters import Layout
+from gcal.robot import Robot
+
+MEASUREMENT_TYPES = ("q", "pose", "position", "angle", "encoder", "lock")
+REACH_MARGIN = 0.01   # m
+
+
+def quaternion_to_matrix(wxyz: np.ndarray) -> np.ndarray:
+    """``(n, 4)`` unit quaternions (w, x, y, z) → ``(n, 3, 3)``."""
+    w, x, y, z = np.moveaxis(np.asarray(wxyz, dtype=float), -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A campaign ready to be estimated: nominal robot, parameter layout and noise."""
+
+    robot: Robot            # nominal geometry: the start, and the value of held parameters
+    campaign: Campaign
+    layout: Layout
+    noise: Noise = field(default_factory=Noise)
+
+    def __post_init__(self):
+        if self.campaign.has_alpha.any() and not self.layout.gamma:
+            object.__setattr__(self, "layout", Layout(gamma=True, encoder_offsets=self.layout.encoder_offsets))
+
+    @property
+    def lock_sets(self):
+        return self.campaign.lock_sets()
+
+    def encoder_groups(self):
+        """``[(angles ((leg, j), …), rows)]``: configurations grouped by which angles they measured."""
+        mask = self.campaign.encoder_mask.reshape(self.campaign.n, 12)
+        groups = {}
+        for k in np.flatnonzero(mask.any(axis=1)):
+            angles = tuple((i // 2 + 1, i % 2 + 1) for i in np.flatnonzero(mask[k]))
+            groups.setdefault(angles, []).append(k)
+        return [(angles, np.array(rows)) for angles, rows in groups.items()]
+
+
+@dataclass
+class State:
+    """Values of all variables: poses, geometry vector, lock set orientations."""
+
+    world_R_ee: np.ndarray      # (n, 3, 3)
+    world_t_ee: np.ndarray      # (n, 3)
+    g: np.ndarray               # (P,) in layout order
+    lock_theta: dict            # set id -> (2,) U-joint angles of a locked U-joint
+    lock_R: dict                # set id -> (3, 3) relative rotation of a locked S-joint
+
+    def copy(self) -> "State":
+        return State(self.world_R_ee.copy(), self.world_t_ee.copy(), self.g.copy(),
+                     {s: v.copy() for s, v in self.lock_theta.items()},
+                     {s: v.copy() for s, v in self.lock_R.items()})
+
+    def values(self) -> gtsam.Values:
+        """The state as ``gtsam.Values`` for :func:`build_graph`."""
+        v = gtsam.Values()
+        for k in range(len(self.world_t_ee)):
+            v.insert(keys.pose(k), gtsam.Pose3(gtsam.Rot3(self.world_R_ee[k]), self.world_t_ee[k]))
+        v.insert(keys.GEOMETRY, self.g)
+        for s, theta in self.lock_theta.items():
+            v.insert(keys.lock_set(s), theta)
+        for s, R in self.lock_R.items():
+            v.insert(keys.lock_set(s), gtsam.Rot3(R))
+        return v
+
+
+def initial_state(problem: Problem, robot: Robot | None = None) -> State:
+    """Poses from the measured pose where there is one, else the DKM of ``robot`` (default nominal).
+
+    Raises :class:`GcalInputError` naming the rows whose readings the robot cannot reach.
+    """
+    robot = robot or problem.robot
+    c = problem.campaign
+    lo, hi = robot.leg_length
+    legs = c.q + robot.offsets
+    # A real robot's offsets are off by millimetres, so allow that much beyond the nominal stroke.
+    out = np.flatnonzero(((legs < lo - REACH_MARGIN) | (legs > hi + REACH_MARGIN)).any(axis=1))
+    if out.size:
+        k = int(out[0])
+        raise GcalInputError(f"configuration {k + 1}: leg readings {np.round(c.q[k], 6).tolist()} give leg lengths "
+                             f"outside the robot's reach [{lo}, {hi}] m by more than {REACH_MARGIN * 1e3:g} mm "
+                             f"({out.size} such rows)")
+    R, t, ok = direct_kinematics(c.q, robot)
+    if not ok.all():
+        bad = np.flatnonzero(~ok)
+        raise GcalInputError(f"configuration {int(bad[0]) + 1}: the direct kinematic model found no pose for these "
+                             f"leg readings ({bad.size} such rows)")
+    pose = c.has_pose
+    if pose.any():
+        R[pose] = quaternion_to_matrix(c.orientation[pose])
+        t[pose] = c.position[pose]
+    state = State(R, t, robot.vector(problem.layout), {}, {})
+    from factors.encoders import predict_ujoint_angles
+    from factors.locked_joint import predict_sjoint_rotation
+    from gcal.kinematics import base_frame
+    R0, _ = base_frame(robot.base)
+    for s, (kind, leg, rows) in problem.lock_sets.items():
+        args = (R[rows], t[rows], robot.base[leg - 1], robot.platform[leg - 1], R0)
+        if kind == "U":
+            state.lock_theta[s] = predict_ujoint_angles(*args).mean(axis=0)
+        else:
+            state.lock_R[s] = predict_sjoint_rotation(*args)[0]
+    return state
+
+
+# --- the reference graph -----------------------------------------------------------------------
+
+def build_graph(problem: Problem) -> gtsam.NonlinearFactorGraph:
+    """The calibration graph of CustomFactors, one per configuration and measured quantity."""
+    c, lay, nz = problem.campaign, problem.layout, problem.noise
+    diag = gtsam.noiseModel.Diagonal.Sigmas
+    graph = gtsam.NonlinearFactorGraph()
+    G = keys.GEOMETRY
+    for k in range(c.n):
+        graph.add(make_leg_length_factor(keys.pose(k), G, c.q[k], lay, diag(np.full(6, nz.q))))
+    for k in np.flatnonzero(c.has_pose):
+        T = gtsam.Pose3(gtsam.Rot3(quaternion_to_matrix(c.orientation[k])), c.position[k])
+        graph.add(make_pose_factor(keys.pose(k), T, diag(np.r_[np.full(3, nz.orientation), np.full(3, nz.position)])))
+    for k in np.flatnonzero(c.has_position & ~c.has_pose):
+        graph.add(make_position_factor(keys.pose(k), c.position[k], diag(np.full(3, nz.position))))
+    for k in np.flatnonzero(c.has_alpha):
+        graph.add(make_inclinometer_factor(keys.pose(k), G, c.alpha[k], lay, problem.robot.gamma,
+                                           diag(np.full(2, nz.angle))))
+    for angles, rows in problem.encoder_groups():
+        for k in rows:
+            measured = [c.encoders[k, leg - 1, j - 1] for leg, j in angles]
+            graph.add(make_encoder_factor(keys.pose(k), G, angles, measured, lay, diag(np.full(len(angles), nz.angle))))
+    for s, (kind, leg, rows) in problem.lock_sets.items():
+        make = make_locked_ujoint_factor if kind == "U" else make_locked_sjoint_factor
+        dim = 2 if kind == "U" else 3
+        for k in rows:
+            graph.add(make(keys.pose(k), G, keys.lock_set(s), leg, lay, diag(np.full(dim, nz.lock))))
+    return graph
+
+
+# --- batched linearization ---------------------------------------------------------------------
+
+@dataclass
+class Block:
+    """Residuals of one measurement type at the configurations ``rows``."""
+
+    kind: str                  # one of MEASUREMENT_TYPES
+    rows: np.ndarray           # (n_b,) configuration indices
+    error: np.ndarray          # (n_b, m) unwhitened error
+    H_pose: np.ndarray         # (n_b, m, 6)
+    H_geom: np.ndarray         # (n_b, m, P)
+    sigma: float               # noise standard deviation of every row
+    lock: int = -1             # lock set id (kind "lock"), else -1
+    H_lock: np.ndarray | None = None   # (n_b, m, d) for kind "lock"
+
+
+def residual_blocks(problem: Problem, state: State) -> list[Block]:
+    """All residuals and Jacobians at ``state``, one :class:`Block` per measurement type."""
+    c, lay, nz = problem.campaign, problem.layout, problem.noise
+    R, t, g = state.world_R_ee, state.world_t_ee, state.g
+    blocks = [Block("q", np.arange(c.n), *residual_leg_readings(R, t, g, lay, c.q), nz.q)]
+    rows = np.flatnonzero(c.has_pose)
+    if rows.size:
+        e, Hp = residual_pose(R[rows], t[rows], quaternion_to_matrix(c.orientation[rows]), c.position[rows])
+        blocks.append(Block("pose", rows, e, Hp, np.zeros(e.shape + (lay.size,)), np.nan))
+    rows = np.flatnonzero(c.has_position & ~c.has_pose)
+    if rows.size:
+        e, Hp = residual_position(R[rows], t[rows], c.position[rows])
+        blocks.append(Block("position", rows, e, Hp, np.zeros(e.shape + (lay.size,)), nz.position))
+    rows = np.flatnonzero(c.has_alpha)
+    if rows.size:
+        blocks.append(Block("angle", rows, *residual_inclinations(R[rows], g, lay, problem.robot.gamma, c.alpha[rows]),
+                            nz.angle))
+    for angles, rows in problem.encoder_groups():
+        measured = np.stack([c.encoders[rows, leg - 1, j - 1] for leg, j in angles], axis=-1)
+        blocks.append(Block("encoder", rows, *residual_encoders(R[rows], t[rows], g, lay, angles, measured), nz.angle))
+    for s, (kind, leg, rows) in problem.lock_sets.items():
+        if kind == "U":
+            e, Hp, Hg, Hl = residual_locked_ujoint(R[rows], t[rows], g, lay, leg, state.lock_theta[s][None])
+        else:
+            e, Hp, Hg, Hl = residual_locked_sjoint(R[rows], t[rows], g, lay, leg, state.lock_R[s][None])
+        blocks.append(Block("lock", rows, e, Hp, Hg, nz.lock, s, Hl))
+    return blocks
+
+
+def block_key(block: Block) -> tuple:
+    """Identifies a block across evaluations: its kind, lock set and first configuration."""
+    return block.kind, block.lock, int(block.rows[0])
+
+
+def row_sigmas(block: Block, noise: Noise) -> np.ndarray:
+    """``(m,)`` standard deviation of each row of a block."""
+    if block.kind == "pose":
+        return np.r_[np.full(3, noise.orientation), np.full(3, noise.position)]
+    return np.full(block.error.shape[1], block.sigma)
+
+
+def whitened_cost(problem: Problem, blocks: list[Block]) -> float:
+    """``½ Σ ‖e/σ‖²`` over all blocks."""
+    return 0.5 * sum(float(np.sum((b.error / row_sigmas(b, problem.noise)) ** 2)) for b in blocks)
+
+
+def gaussian_graph(problem: Problem, blocks: list[Block], free: np.ndarray, weights=None,
+                   damping: float = 0.0) -> gtsam.GaussianFactorGraph:
+    """One whitened ``JacobianFactor`` per configuration on ``(X(k), G[, L(s)])``.
+
+    ``free``: indices of the geometry parameters that are variables (the
+    others are held); the geometry key has ``len(free)`` columns.
+    ``weights``: optional ``{block_key(b): (n_b,) factor}`` robust weights per
+    measurement (IRLS), applied to whitened rows as ``√w``.
+    ``damping``: Levenberg-Marquardt ``λ``; adds rows ``√λ·I`` on every
+    variable, as GTSAM's optimizer does by default. (Marquardt's scaling by
+    ``diag(AᵀA)`` stalled on a locked S-joint: the raw diagonal of the
+    geometry is mostly information that the poses absorb.)
+    """
+    n = problem.campaign.n
+    per_config = [[] for _ in range(n)]
+    for b in blocks:
+        scale = np.broadcast_to(1.0 / row_sigmas(b, problem.noise), b.error.shape).copy()
+        if weights is not None and block_key(b) in weights:
+            scale *= np.sqrt(weights[block_key(b)])[:, None]
+        A_pose = b.H_pose * scale[..., None]
+        A_geom = b.H_geom[..., free] * scale[..., None]
+        A_lock = None if b.H_lock is None else b.H_lock * scale[..., None]
+        rhs = -b.error * scale
+        for i, k in enumerate(b.rows):
+            per_config[k].append((A_pose[i], A_geom[i], b.lock, None if A_lock is None else A_lock[i], rhs[i]))
+    lock_dims = {s: (2 if kind == "U" else 3) for s, (kind, _, _) in problem.lock_sets.items()}
+    gfg = gtsam.GaussianFactorGraph()
+    unit_models = {}
+    for k, parts in enumerate(per_config):
+        A_pose = np.vstack([p[0] for p in parts])
+        A_geom = np.vstack([p[1] for p in parts])
+        rhs = np.concatenate([p[4] for p in parts])
+        if damping > 0:
+            A_pose = np.vstack([A_pose, np.sqrt(damping) * np.eye(6)])
+            A_geom = np.vstack([A_geom, np.zeros((6, A_geom.shape[1]))])
+            rhs = np.concatenate([rhs, np.zeros(6)])
+            parts = parts + [(None, None, -1, None, np.zeros(6))]
+        model = unit_models.setdefault(len(rhs), gtsam.noiseModel.Unit.Create(len(rhs)))
+        locks = sorted({p[2] for p in parts if p[2] >= 0})
+        if not locks:
+            gfg.add(gtsam.JacobianFactor(keys.pose(k), A_pose, keys.GEOMETRY, A_geom, rhs, model))
+            continue
+        if len(locks) > 1:
+            raise GcalInputError(f"configuration {k + 1} belongs to more than one lock set")
+        s = locks[0]
+        A_lock = np.vstack([p[3] if p[2] == s else np.zeros((len(p[4]), lock_dims[s])) for p in parts])
+        gfg.add(gtsam.JacobianFactor(keys.pose(k), A_pose, keys.GEOMETRY, A_geom, keys.lock_set(s), A_lock,
+                                     rhs, model))
+    if damping > 0:
+        _add_damping(gfg, keys.GEOMETRY, len(free), damping)
+        for s, dim in lock_dims.items():
+            _add_damping(gfg, keys.lock_set(s), dim, damping)
+    return gfg
+
+
+def _add_damping(gfg, key, dim, damping):
+    gfg.add(gtsam.JacobianFactor(key, np.sqrt(damping) * np.eye(dim), np.zeros(dim), gtsam.noiseModel.Unit.Create(dim)))
+
+
+def elimination_ordering(problem: Problem) -> gtsam.Ordering:
+    """Poses, then lock set variables, then the geometry (eliminated last)."""
+    order = gtsam.Ordering()
+    for k in range(problem.campaign.n):
+        order.push_back(keys.pose(k))
+    for s in problem.lock_sets:
+        order.push_back(keys.lock_set(s))
+    order.push_back(keys.GEOMETRY)
+    return order
+
+
+def nuisance_ordering(problem: Problem) -> gtsam.Ordering:
+    """Every key but the geometry: what is eliminated to get the geometry's information."""
+    order = elimination_ordering(problem)
+    keep = gtsam.Ordering()
+    for i in range(order.size() - 1):
+        keep.push_back(order.at(i))
+    return keep
+
+
+@dataclass(frozen=True)
+class Step:
+    """A solution of the linearized system, as arrays: one tangent vector per variable."""
+
+    pose: np.ndarray     # (n, 6) ξ = [ω, v] per configuration
+    geometry: np.ndarray # (len(free),)
+    lock: dict           # set id -> (2,) or (3,)
+
+    @classmethod
+    def from_values(cls, problem: Problem, delta: gtsam.VectorValues) -> "Step":
+        return cls(np.stack([delta.at(keys.pose(k)) for k in range(problem.campaign.n)]),
+                   np.asarray(delta.at(keys.GEOMETRY)),
+                   {s: np.asarray(delta.at(keys.lock_set(s))) for s in problem.lock_sets})
+
+
+def retract_state(state: State, step: Step, free: np.ndarray) -> State:
+    """``state ⊕ step`` on every variable (poses ``T·Exp(ξ)``, the free geometry, the lock sets)."""
+    R, t = retract(state.world_R_ee, state.world_t_ee, step.pose)
+    g = state.g.copy()
+    g[free] += step.geometry
+    new = State(R, t, g, dict(state.lock_theta), dict(state.lock_R))
+    for s in state.lock_theta:
+        new.lock_theta[s] = state.lock_theta[s] + step.lock[s]
+    for s in state.lock_R:
+        new.lock_R[s] = state.lock_R[s] @ expmap(step.lock[s])
+    return new

@@ -1,0 +1,94 @@
+"""The measurement methods of spec §3 and what each one adds to a configuration."""
+import math
+from dataclasses import dataclass
+
+from gcal.campaign import parse_lock_label
+from gcal.errors import GcalInputError
+from gcal.parameters import N_LEGS, Layout
+
+METHODS = ("pose", "position", "inclinometers", "locked", "encoders")
+PAPER_SECTION = {"pose": "4.1", "position": "4.2", "inclinometers": "4.3", "locked": "4.4", "encoders": "4.5"}
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """A measurement method with its options.
+
+    ``locked``: the locked joints, one lock set each, e.g. ``("U1", "S4")``.
+    ``encoders``: measured U-joint angles ``((leg, j), …)``, 1-based, ``j`` in 1, 2.
+    ``encoder_offsets``: also estimate the encoders' zero offsets (off by default).
+    """
+
+    method: str
+    locked: tuple[str, ...] = ()
+    encoders: tuple[tuple[int, int], ...] = ()
+    encoder_offsets: bool = False
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise GcalInputError(f"unknown method {self.method!r}; expected one of {', '.join(METHODS)}")
+        if self.method == "locked":
+            if not self.locked:
+                raise GcalInputError("method 'locked' needs at least one locked joint (--locked U1,S4)")
+            for label in self.locked:
+                parse_lock_label(label)
+            object.__setattr__(self, "locked", tuple(label.strip().upper() for label in self.locked))
+        if self.method == "encoders":
+            if not self.encoders:
+                raise GcalInputError("method 'encoders' needs at least one angle (--encoders 1.1)")
+            for leg, j in self.encoders:
+                if not (1 <= leg <= N_LEGS and j in (1, 2)):
+                    raise GcalInputError(f"encoder {leg}.{j} names no U-joint angle; expected i.j with i in 1…6, j in 1, 2")
+            if len(set(self.encoders)) != len(self.encoders):
+                raise GcalInputError("an encoder angle is listed twice")
+
+    @classmethod
+    def from_options(cls, method: str, locked: str | None = None, encoders: str | None = None) -> "MethodSpec":
+        """Parse the CLI's ``--locked U1,S4`` and ``--encoders 1.1,3.2``, with per-method defaults."""
+        if locked and method != "locked":
+            raise GcalInputError(f"--locked is only for method 'locked', not {method!r}")
+        if encoders and method != "encoders":
+            raise GcalInputError(f"--encoders is only for method 'encoders', not {method!r}")
+        if method == "locked":
+            labels = tuple(s for s in (locked or "U1,S4").split(",") if s.strip())
+            return cls(method, locked=labels)
+        if method == "encoders":
+            pairs = []
+            for item in (encoders or "1.1").split(","):
+                leg, sep, j = item.strip().partition(".")
+                if not sep or not leg.isdigit() or not j.isdigit():
+                    raise GcalInputError(f"--encoders: {item.strip()!r} is not i.j (angle j of U-joint i)")
+                pairs.append((int(leg), int(j)))
+            return cls(method, encoders=tuple(pairs))
+        return cls(method)
+
+    def layout(self) -> Layout:
+        offsets = tuple(f"t{j}off{leg}" for leg, j in self.encoders) if self.encoder_offsets else ()
+        return Layout(gamma=self.method == "inclinometers", encoder_offsets=offsets)
+
+    @property
+    def equations_per_configuration(self) -> float:
+        """Independent equations one configuration adds (legs exact, paper convention)."""
+        if self.method == "pose":
+            return 6
+        if self.method == "position":
+            return 3
+        if self.method == "inclinometers":
+            return 2
+        if self.method == "encoders":
+            return len(self.encoders)
+        return sum(2 if label[0] == "U" else 3 for label in self.locked) / len(self.locked)
+
+    def default_configurations(self) -> int:
+        """About four times as many equations as parameters, as the paper does."""
+        n = math.ceil(4 * self.layout().size / self.equations_per_configuration)
+        if self.method == "locked":
+            n += len(self.locked)   # each lock set spends one configuration on its shared unknown
+        return n
+
+    def describe(self) -> str:
+        if self.method == "locked":
+            return f"locked {','.join(self.locked)}"
+        if self.method == "encoders":
+            return "encoders " + ",".join(f"{leg}.{j}" for leg, j in self.encoders)
+        return self.method

@@ -1,0 +1,98 @@
+"""Names, storage layout and QR priority order of the geometry parameters.
+
+Spec §1: 42 geometry parameters, ``xA1 yA1 zA1 … zA6`` (U-joint centres in
+``F_-1``), ``xB1 … zB6`` (S-joint centres in ``F_E``), ``qoff1 … qoff6``.
+Methods may add ``gamma`` (inclinometers) and encoder zero offsets
+``t1off<i>``/``t2off<i>``. The geometry is one GTSAM ``Vector`` variable whose
+entries are stored in :attr:`Layout.names` order.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcal.errors import GcalInputError
+
+N_LEGS = 6
+BASE_NAMES = tuple(f"{c}A{i}" for i in range(1, 7) for c in "xyz")
+PLATFORM_NAMES = tuple(f"{c}B{i}" for i in range(1, 7) for c in "xyz")
+OFFSET_NAMES = tuple(f"qoff{i}" for i in range(1, 7))
+GEOMETRY_NAMES = BASE_NAMES + PLATFORM_NAMES + OFFSET_NAMES
+
+# Spec §2, priority 1: the 12 coordinates that define F_0 and F_m.
+FRAME_NAMES = ("xA1", "yA1", "yA2", "zA1", "zA2", "zA6",
+               "xB1", "yB1", "yB2", "zB1", "zB2", "zB6")
+# Spec §2, priority 2 (zA3…zA5 and zB3…zB5: zA6 and zB6 are priority 1).
+_PRIORITY_2 = (tuple(f"xA{i}" for i in range(2, 7)) + tuple(f"yA{i}" for i in range(3, 7))
+               + tuple(f"zA{i}" for i in range(3, 6))
+               + tuple(f"xB{i}" for i in range(2, 7)) + tuple(f"yB{i}" for i in range(3, 7))
+               + tuple(f"zB{i}" for i in range(3, 6)))
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Which parameters the geometry variable holds, and where.
+
+    ``names`` is the storage order: the 42 geometry names, then ``gamma`` if
+    the inclinometer angle is estimated, then the encoder offsets.
+    """
+
+    gamma: bool = False                      # True: `gamma` is a parameter (inclinometers)
+    encoder_offsets: tuple[str, ...] = ()    # e.g. ("t1off1", "t2off3"), estimated zero offsets
+
+    def __post_init__(self):
+        for name in self.encoder_offsets:
+            leg, angle = _parse_offset(name)
+            if not (1 <= leg <= N_LEGS and angle in (1, 2)):
+                raise GcalInputError(f"encoder offset {name!r} names no U-joint angle")
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return GEOMETRY_NAMES + (("gamma",) if self.gamma else ()) + tuple(self.encoder_offsets)
+
+    @property
+    def size(self) -> int:
+        return len(self.names)
+
+    def index(self, name: str) -> int:
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise GcalInputError(f"unknown parameter {name!r}; expected one of {', '.join(self.names)}") from None
+
+    def indices(self, names) -> np.ndarray:
+        return np.array([self.index(n) for n in names], dtype=int)
+
+    @property
+    def gamma_index(self) -> int | None:
+        return 42 if self.gamma else None
+
+    def encoder_offset_index(self, leg: int, angle: int) -> int | None:
+        """Storage index of ``t<angle>off<leg>`` (legs and angles 1-based), or None."""
+        name = f"t{angle}off{leg}"
+        return self.names.index(name) if name in self.encoder_offsets else None
+
+    def priority_order(self) -> tuple[str, ...]:
+        """Spec §2: offsets, method parameters, priority 2, then the frame coordinates."""
+        extras = (("gamma",) if self.gamma else ()) + tuple(self.encoder_offsets)
+        return OFFSET_NAMES + extras + _PRIORITY_2 + FRAME_NAMES
+
+
+def _parse_offset(name: str) -> tuple[int, int]:
+    if len(name) == 6 and name[0] == "t" and name[2:5] == "off" and name[1].isdigit() and name[5].isdigit():
+        return int(name[5]), int(name[1])
+    raise GcalInputError(f"encoder offset {name!r} is not of the form t<1|2>off<leg>")
+
+
+def base_slice(leg: int) -> slice:
+    """Storage slice of ``A_leg`` (leg 0-based)."""
+    return slice(3 * leg, 3 * leg + 3)
+
+
+def platform_slice(leg: int) -> slice:
+    """Storage slice of ``B_leg`` (leg 0-based)."""
+    return slice(18 + 3 * leg, 18 + 3 * leg + 3)
+
+
+def offset_index(leg: int) -> int:
+    """Storage index of ``qoff_leg`` (leg 0-based)."""
+    return 36 + leg

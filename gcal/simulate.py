@@ -1,0 +1,356 @@
+"""Synthetic campaigns: sampled workspace poses, perturbed robots, simulated measurements.
+
+Spec §4 ("Simulation finds its workspace from the robot file alone"): poses
+are drawn around :func:`gcal.kinematics.home_pose` and kept only when every
+leg is inside ``robot.leg_length`` and the leg Jacobian is well conditioned.
+Poses are batches ``world_R_ee`` ``(n, 3, 3)``, ``world_t_ee`` ``(n, 3)``;
+metres and radians. Every function takes its ``np.random.Generator``.
+"""
+import math
+from dataclasses import dataclass, replace
+
+import gtsam
+import numpy as np
+
+from factors._custom import wrap_angle
+from factors.encoders import predict_ujoint_angles
+from factors.inclinometers import predict_inclinations
+from gcal import kinematics
+from gcal.campaign import Campaign, parse_lock_label
+from gcal.errors import GcalInputError
+from gcal.lie import expmap, normalize, rot_x, rot_y
+from gcal.methods import MethodSpec
+from gcal.noise import Noise
+from gcal.parameters import N_LEGS, Layout
+from gcal.robot import Robot
+
+_MAX_DRAWS_PER_POSE = 200   # give up when fewer than 1 in 200 candidates is accepted
+_MIN_BATCH = 256
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """Sampled workspace around the home pose (:func:`gcal.kinematics.home_pose`)."""
+
+    translation: tuple[float, float, float] = (0.10, 0.10, 0.08)  # half-ranges of x, y, z about home, m
+    rotation: float = math.radians(15)   # half-range of each of roll, pitch, yaw about home, rad
+    max_condition: float = 60.0          # reject poses whose dl/dξ has a larger 2-norm condition number
+
+    def __post_init__(self):
+        half = tuple(float(x) for x in np.ravel(self.translation))
+        if len(half) != 3 or not all(math.isfinite(x) and x >= 0 for x in half):
+            raise GcalInputError(f"workspace 'translation' must be 3 non-negative half-ranges in metres, "
+                                 f"got {self.translation!r}")
+        object.__setattr__(self, "translation", half)
+        if not (math.isfinite(self.rotation) and 0 <= self.rotation < math.pi / 2):
+            raise GcalInputError(f"workspace 'rotation' must be a half-range in [0, π/2) rad, got {self.rotation!r}")
+        if not (self.max_condition > 1):   # also rejects NaN
+            raise GcalInputError(f"workspace 'max_condition' must be a number > 1, got {self.max_condition!r}")
+
+    def describe(self) -> str:
+        """One line for reports."""
+        x, y, z = (f"±{1e3 * h:g} mm" for h in self.translation)
+        return (f"{x} x, {y} y, {z} z, ±{math.degrees(self.rotation):g}° roll/pitch/yaw about home, "
+                f"leg Jacobian condition < {self.max_condition:g}")
+
+
+# --- sampling ---------------------------------------------------------------
+
+def sample_poses(robot: Robot, n: int, rng: np.random.Generator, workspace: Workspace = Workspace()):
+    """``n`` accepted poses drawn uniformly in the workspace box and angle ranges.
+
+    Returns ``(world_R_ee (n, 3, 3), world_t_ee (n, 3))``. Orientations are
+    ``R_home·Rz(yaw)·Ry(pitch)·Rx(roll)`` (GTSAM's ``Rot3.Ypr`` order).
+    """
+    n = _check_count(n, "n")
+    R_home, t_home = kinematics.home_pose(robot)
+    half = np.array(workspace.translation)
+
+    def draw(m):
+        return _orientations(R_home, m, rng, workspace.rotation), t_home + rng.uniform(-half, half, (m, 3))
+
+    return _rejection_sample(robot, n, draw, workspace, "sample_poses")
+
+
+def sample_locked_ujoint(robot: Robot, leg: int, n: int, rng: np.random.Generator,
+                         workspace: Workspace = Workspace()):
+    """``n`` poses in which U-joint ``leg`` (1-based) keeps one direction (§4.4).
+
+    The direction ``d`` of leg ``leg`` is taken from one pose of
+    :func:`sample_poses`; the platform orientation (same angle ranges about
+    home) and the leg length (uniform in ``robot.leg_length``) vary, with
+    ``B_world = A + l·d``. Returns ``(world_R_ee (n, 3, 3), world_t_ee (n, 3))``.
+    """
+    i, n = _check_leg(leg) - 1, _check_count(n, "n")
+    R_ref, t_ref = sample_poses(robot, 1, rng, workspace)
+    a, b = robot.base[i], robot.platform[i]
+    d, _ = normalize(R_ref[0] @ b + t_ref[0] - a)
+    R_home, _ = kinematics.home_pose(robot)
+
+    def draw(m):
+        R = _orientations(R_home, m, rng, workspace.rotation)
+        length = rng.uniform(*robot.leg_length, m)
+        return R, a + length[:, None] * d - R @ b
+
+    return _rejection_sample(robot, n, draw, workspace, f"sample_locked_ujoint(leg={leg})")
+
+
+def sample_locked_sjoint(robot: Robot, leg: int, n: int, rng: np.random.Generator,
+                         workspace: Workspace = Workspace()):
+    """``n`` poses in which S-joint ``leg`` (1-based) is locked (§4.4).
+
+    The platform turns rigidly with leg ``leg`` about ``A_leg``: ``R_legᵀ·R_k``
+    is the same for all poses, ``R_leg = R_0·Rx(θ1)·Ry(θ2)`` (spec §3). The
+    angles are drawn about those of one pose of :func:`sample_poses`, the leg
+    length uniformly in ``robot.leg_length``. Returns
+    ``(world_R_ee (n, 3, 3), world_t_ee (n, 3))``.
+    """
+    i, n = _check_leg(leg) - 1, _check_count(n, "n")
+    R_ref, t_ref = sample_poses(robot, 1, rng, workspace)
+    a, b = robot.base[i], robot.platform[i]
+    R0, _ = kinematics.base_frame(robot.base)
+    theta_ref = predict_ujoint_angles(R_ref, t_ref, a, b, R0)[0]
+    leg_R_ee = (R0 @ rot_x(theta_ref[0]) @ rot_y(theta_ref[1])).T @ R_ref[0]   # R_legᵀ·R_k, fixed by the lock
+    # The whole platform swings on a lever of length ~l about A: a leg turn of
+    # Δθ moves its S-joint by about l·Δθ, so match that to the translation box.
+    spread = min(workspace.rotation, max(workspace.translation) / robot.leg_length[1])
+
+    def draw(m):
+        theta = theta_ref + rng.uniform(-spread, spread, (m, 2))
+        R_leg = R0 @ rot_x(theta[:, 0]) @ rot_y(theta[:, 1])
+        length = rng.uniform(*robot.leg_length, m)
+        R = R_leg @ leg_R_ee
+        return R, a + length[:, None] * R_leg[:, :, 2] - R @ b
+
+    return _rejection_sample(robot, n, draw, workspace, f"sample_locked_sjoint(leg={leg})")
+
+
+def _orientations(R_home, m, rng, half_angle):
+    """``(m, 3, 3)``: ``R_home·Rz(yaw)·Ry(pitch)·Rx(roll)``, each angle uniform in ±``half_angle``."""
+    roll, pitch, yaw = rng.uniform(-half_angle, half_angle, (3, m))
+    return R_home @ expmap(yaw[:, None] * np.array([0.0, 0.0, 1.0])) @ rot_y(pitch) @ rot_x(roll)
+
+
+def _accepted(robot: Robot, world_R_ee, world_t_ee, workspace: Workspace) -> np.ndarray:
+    """``(n,)`` bool: every leg inside ``robot.leg_length`` and ``cond(dl/dξ) < max_condition``."""
+    lengths = kinematics.leg_lengths(world_R_ee, world_t_ee, robot)
+    lo, hi = robot.leg_length
+    ok = np.all((lengths >= lo) & (lengths <= hi), axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):   # a singular pose gives inf/NaN: rejected below
+        cond = np.linalg.cond(kinematics.leg_jacobian(world_R_ee, world_t_ee, robot))
+    return ok & (cond < workspace.max_condition)
+
+
+def _rejection_sample(robot, n, draw, workspace, what):
+    """Call ``draw(m) -> (R, t)`` in batches until ``n`` candidates pass :func:`_accepted`."""
+    max_draws = _MAX_DRAWS_PER_POSE * n
+    R_parts, t_parts, kept, drawn = [], [], 0, 0
+    while kept < n:
+        if drawn >= max_draws:
+            raise GcalInputError(
+                f"{what}: only {kept} of {n} configurations of robot {robot.name!r} accepted in {drawn} draws; "
+                f"the workspace ({workspace.describe()}) barely fits leg lengths "
+                f"[{robot.leg_length[0]:g}, {robot.leg_length[1]:g}] m; narrow the workspace or raise max_condition")
+        rate = (kept + 1) / (drawn + 2)   # Laplace estimate: sizes the next batch, never zero
+        m = min(max_draws - drawn, max(_MIN_BATCH, math.ceil(1.2 * (n - kept) / rate)))
+        R, t = draw(m)
+        ok = _accepted(robot, R, t, workspace)
+        R_parts.append(R[ok])
+        t_parts.append(t[ok])
+        kept += int(ok.sum())
+        drawn += m
+    return np.concatenate(R_parts)[:n], np.concatenate(t_parts)[:n]
+
+
+# --- true robot and measurements --------------------------------------------
+
+def perturb_robot(robot: Robot, layout: Layout, names, rng: np.random.Generator,
+                  length_sigma: float = 1e-3, angle_sigma: float = 1e-3, name: str | None = None) -> Robot:
+    """A "true" robot: ``robot`` plus ``N(0, σ)`` on the parameters ``names`` only.
+
+    ``gamma`` and the encoder offsets ``t<j>off<i>`` get ``angle_sigma`` (rad),
+    all other names ``length_sigma`` (m). ``name`` defaults to
+    ``"<robot.name>-truth"``.
+    """
+    names = tuple(names)
+    if len(set(names)) != len(names):
+        raise GcalInputError("perturb_robot: a parameter name is listed twice")
+    for label, sigma in (("length_sigma", length_sigma), ("angle_sigma", angle_sigma)):
+        if not (math.isfinite(sigma) and sigma >= 0):
+            raise GcalInputError(f"perturb_robot: {label!r} must be a non-negative number, got {sigma!r}")
+    idx = layout.indices(names)   # unknown names raise here
+    is_angle = np.array([p == "gamma" or p in layout.encoder_offsets for p in names], dtype=bool)
+    g = robot.vector(layout)
+    g[idx] += rng.normal(0.0, 1.0, len(idx)) * np.where(is_angle, angle_sigma, length_sigma)
+    return robot.with_vector(layout, g, name=f"{robot.name}-truth" if name is None else name)
+
+
+def measure(robot: Robot, spec: MethodSpec, world_R_ee, world_t_ee, rng: np.random.Generator | None = None,
+            noise: Noise | None = None, lock=None, lock_set=None) -> Campaign:
+    """The campaign that method ``spec`` measures at the given poses of ``robot`` (the truth).
+
+    Leg readings ``q`` always; then ``pose``: position and orientation;
+    ``position``: position; ``inclinometers``: ``α`` with ``robot.gamma``;
+    ``encoders``: the angles ``spec.encoders`` plus ``robot.encoder_offsets``;
+    ``locked``: only the ``lock`` labels ``(n,)`` (e.g. ``"U3"``) and ``lock_set``
+    ids ``(n,)``, which may also be given for the other methods. With ``noise``
+    (needs ``rng``): ``N(0, noise.q)`` on ``q``, ``N(0, noise.position)`` on
+    positions, ``R·Exp(ν)`` with ``ν ~ N(0, noise.orientation²·I)`` on
+    orientations, ``N(0, noise.angle)`` on inclinometer and encoder angles.
+    Quaternions are ``(w, x, y, z)`` with ``w ≥ 0``.
+    """
+    R, t = _check_poses(world_R_ee, world_t_ee)
+    n = R.shape[0]
+    if noise is not None and rng is None:
+        raise GcalInputError("measure: noise needs a random generator 'rng'")
+
+    def add_noise(x, kind):
+        """``x`` plus ``N(0, σ)`` with ``σ`` the ``kind`` field of ``noise``."""
+        return x if noise is None else x + rng.normal(0.0, getattr(noise, kind), np.shape(x))
+
+    campaign = Campaign.empty(add_noise(kinematics.readings(R, t, robot), "q"))
+    fields = {}
+    if spec.method in ("pose", "position"):
+        fields["position"] = add_noise(t, "position")
+    if spec.method == "pose":
+        fields["orientation"] = _quaternions(R @ expmap(add_noise(np.zeros((n, 3)), "orientation")))
+    if spec.method == "inclinometers":
+        fields["alpha"] = add_noise(predict_inclinations(R, robot.gamma), "angle")
+    if spec.method == "encoders":
+        R0, _ = kinematics.base_frame(robot.base)
+        encoders = np.full((n, N_LEGS, 2), np.nan)
+        for leg, j in spec.encoders:
+            theta = predict_ujoint_angles(R, t, robot.base[leg - 1], robot.platform[leg - 1], R0)[:, j - 1]
+            encoders[:, leg - 1, j - 1] = wrap_angle(add_noise(theta + robot.encoder_offsets[leg - 1, j - 1], "angle"))
+        fields["encoders"] = encoders
+    if spec.method == "locked" and lock is None:
+        raise GcalInputError("measure: method 'locked' needs the 'lock' labels and 'lock_set' ids of the rows")
+    if lock is not None or lock_set is not None:
+        fields["lock"], fields["lock_set"] = _check_locks(lock, lock_set, n)
+    return replace(campaign, **fields)
+
+
+def simulate_campaign(robot: Robot, spec: MethodSpec, n_configs: int, rng: np.random.Generator,
+                      noise: Noise | None = None, workspace: Workspace = Workspace()):
+    """Sample ``n_configs`` configurations of ``robot`` (the truth) and measure them.
+
+    ``locked``: the configurations are split as evenly as possible over one
+    lock set per label of ``spec.locked`` (set ids 0, 1, …), each sampled with
+    :func:`sample_locked_ujoint` or :func:`sample_locked_sjoint`. Other
+    methods: :func:`sample_poses`. Returns ``(campaign, world_R_ee (n, 3, 3),
+    world_t_ee (n, 3))``, the true poses.
+    """
+    n_configs = _check_count(n_configs, "n_configs")
+    if spec.method != "locked":
+        R, t = sample_poses(robot, n_configs, rng, workspace)
+        return measure(robot, spec, R, t, rng, noise), R, t
+    n_sets = len(spec.locked)
+    if n_configs < 2 * n_sets:
+        raise GcalInputError(f"n_configs must be at least {2 * n_sets} for {n_sets} lock set(s) "
+                             f"(two configurations each), got {n_configs}")
+    sizes = [n_configs // n_sets + (s < n_configs % n_sets) for s in range(n_sets)]
+    R_parts, t_parts, lock, lock_set = [], [], [], []
+    for s, (label, size) in enumerate(zip(spec.locked, sizes)):
+        kind, leg = parse_lock_label(label)
+        sampler = sample_locked_ujoint if kind == "U" else sample_locked_sjoint
+        R, t = sampler(robot, leg, size, rng, workspace)
+        R_parts.append(R)
+        t_parts.append(t)
+        lock += [f"{kind}{leg}"] * size
+        lock_set += [s] * size
+    R, t = np.concatenate(R_parts), np.concatenate(t_parts)
+    return measure(robot, spec, R, t, rng, noise, lock=lock, lock_set=lock_set), R, t
+
+
+def _quaternions(world_R_ee):
+    """``(n, 4)`` unit quaternions ``(w, x, y, z)`` with ``w ≥ 0`` (``q`` and ``−q`` are one rotation)."""
+    out = np.empty((world_R_ee.shape[0], 4))
+    for k, R in enumerate(world_R_ee):   # GTSAM converts one rotation at a time
+        q = gtsam.Rot3(R).toQuaternion()
+        out[k] = q.w(), q.x(), q.y(), q.z()
+    return out * np.where(out[:, :1] < 0, -1.0, 1.0)
+
+
+# --- argument checks ----------------------------------------------------------
+
+def _check_count(n, what):
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise GcalInputError(f"{what!r} must be an integer >= 1, got {n!r}")
+    return int(n)
+
+
+def _check_leg(leg):
+    if isinstance(leg, bool) or not isinstance(leg, (int, np.integer)) or not 1 <= leg <= N_LEGS:
+        raise GcalInputError(f"'leg' must be an integer in 1…{N_LEGS}, got {leg!r}")
+    return int(leg)
+
+
+def _check_poses(world_R_ee, world_t_ee):
+    R = np.asarray(world_R_ee, dtype=float)
+    t = np.asarray(world_t_ee, dtype=float)
+    if R.ndim != 3 or R.shape[1:] != (3, 3) or R.shape[0] < 1 or t.shape != (R.shape[0], 3):
+        raise GcalInputError(f"poses must be world_R_ee (n, 3, 3) and world_t_ee (n, 3) with n >= 1, "
+                             f"got {R.shape} and {t.shape}")
+    if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
+        raise GcalInputError("poses contain a non-finite value")
+    return R, t
+
+
+def _check_locks(lock, lock_set, n):
+    """Lock labels and set ids of ``n`` rows: both given, labels valid, one joint and >= 2 rows per set."""
+    if lock is None or lock_set is None:
+        raise GcalInputError("measure: 'lock' and 'lock_set' must be given together")
+    labels = [lock] * n if isinstance(lock, str) else list(lock)
+    ids = np.broadcast_to(np.asarray(lock_set), (n,)) if np.ndim(lock_set) == 0 else np.asarray(lock_set)
+    if len(labels) != n or ids.shape != (n,):
+        raise GcalInputError(f"measure: 'lock' and 'lock_set' must have {n} entries, got {len(labels)} and {ids.shape}")
+    if not np.issubdtype(ids.dtype, np.integer) or np.any(ids < 0):
+        raise GcalInputError("measure: 'lock_set' must be non-negative integers")
+    labels = ["{}{}".format(*parse_lock_label(label)) for label in labels]
+    for s in np.unique(ids):
+        rows = np.flatnonzero(ids == s)
+        if len({labels[r] for r in rows}) > 1 or len(rows) < 2:
+            raise GcalInputError(f"measure: lock set {s} must have one joint and at least two rows")
+    return tuple(labels), ids.astype(int)
+
+
+def simulate_design(robot: Robot, template: Campaign, rng: np.random.Generator, repeat: int = 1,
+                    workspace: Workspace = Workspace()) -> Campaign:
+    """A noise-free campaign on ``robot`` that measures what ``template`` measures.
+
+    Each row of ``template`` outside a lock set becomes ``repeat`` random
+    poses with the same measured columns; each lock set becomes a set of the
+    same joint with ``repeat`` times its rows. This is the paper's way to find
+    what a measurement design can identify: random configurations of the
+    nominal robot that satisfy the design's constraints.
+    """
+    repeat = _check_count(repeat, "repeat")
+    free = np.flatnonzero(template.lock_set < 0)
+    source = list(np.repeat(free, repeat))
+    R_parts, t_parts, lock, lock_set = [], [], [""] * len(source), [-1] * len(source)
+    if free.size:
+        R, t = sample_poses(robot, len(source), rng, workspace)
+        R_parts.append(R)
+        t_parts.append(t)
+    for s, (kind, leg, rows) in template.lock_sets().items():
+        sampler = sample_locked_ujoint if kind == "U" else sample_locked_sjoint
+        R, t = sampler(robot, leg, repeat * len(rows), rng, workspace)
+        R_parts.append(R)
+        t_parts.append(t)
+        source += list(np.repeat(rows, repeat))
+        lock += [f"{kind}{leg}"] * (repeat * len(rows))
+        lock_set += [s] * (repeat * len(rows))
+    R, t = np.concatenate(R_parts), np.concatenate(t_parts)
+    source = np.array(source)
+    all_angles = tuple((leg, j) for leg in range(1, N_LEGS + 1) for j in (1, 2))
+    full = measure(robot, MethodSpec("encoders", encoders=all_angles), R, t)
+    mask = template.encoder_mask[source]
+    has_position, has_pose = template.has_position[source], template.has_pose[source]
+    return replace(
+        full,
+        position=np.where(has_position[:, None], t, np.nan),
+        orientation=np.where(has_pose[:, None], _quaternions(R), np.nan),
+        alpha=np.where(template.has_alpha[source][:, None], predict_inclinations(R, robot.gamma), np.nan),
+        encoders=np.where(mask, full.encoders, np.nan),
+        lock=tuple(lock), lock_set=np.array(lock_set),
+    )

@@ -1,0 +1,93 @@
+"""Shared set-up and checks for the factor tests.
+
+Configurations are drawn near the home pose of the paper's Table 1 robot; the
+analytic Jacobians of a factor are compared with
+``gtsam.utils.numerical_derivative`` (central differences on each variable's
+retraction, so a ``Pose3`` block is in the tangent ``[ω, v]``).
+"""
+import gtsam
+import numpy as np
+from gtsam.utils.numerical_derivative import numericalDerivative11
+
+from gcal.kinematics import home_pose
+from gcal.robot import TABLE_1
+
+DELTA = 1e-6   # numerical derivative step
+ATOL = 1e-7    # absolute tolerance on every Jacobian entry
+
+
+def unit_noise(dim: int):
+    return gtsam.noiseModel.Unit.Create(dim)
+
+
+def near_home_pose(rng, angle=0.2, offset=0.05) -> gtsam.Pose3:
+    """The home pose of Table 1, rotated by ~``angle`` rad and shifted by ~``offset`` m."""
+    R, t = home_pose(TABLE_1)
+    return gtsam.Pose3(gtsam.Rot3(R).retract(rng.normal(scale=angle, size=3)),
+                       t + rng.normal(scale=offset, size=3))
+
+
+def perturbed_geometry(rng, layout, scale=0.01) -> np.ndarray:
+    """Table 1's parameter vector in ``layout`` order plus ~``scale`` noise."""
+    return TABLE_1.vector(layout) + rng.normal(scale=scale, size=layout.size)
+
+
+def spec_base_frame(base_p_a) -> np.ndarray:
+    """``R_0`` written from spec §1: x along A1→A2, z along x × (A6 − A1), y = z × x."""
+    x = base_p_a[1] - base_p_a[0]
+    x = x / np.linalg.norm(x)
+    z = np.cross(x, base_p_a[5] - base_p_a[0])
+    z = z / np.linalg.norm(z)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+def pose_with_ujoint_angles(rng, g, leg, theta1, theta2, length=1.0) -> gtsam.Pose3:
+    """A pose whose leg ``leg`` (1-based) has U-joint angles ``θ1, θ2`` (spec §3).
+
+    The platform orientation is random near level; the translation puts
+    ``T·B_leg`` at ``A_leg + length·R_0·Rx(θ1)·Ry(θ2)·e_z``.
+    """
+    base = g[:18].reshape(6, 3)
+    ee_p_b = g[18 + 3 * (leg - 1):18 + 3 * leg]
+    d0 = (gtsam.Rot3.Rx(theta1) * gtsam.Rot3.Ry(theta2)).matrix()[:, 2]
+    R = gtsam.Rot3.Expmap(rng.normal(scale=0.2, size=3))
+    p = base[leg - 1] + length * spec_base_frame(base) @ d0
+    return gtsam.Pose3(R, p - R.matrix() @ ee_p_b)
+
+
+def values_from(assignment: dict) -> gtsam.Values:
+    values = gtsam.Values()
+    for key, value in assignment.items():
+        values.insert(key, value)
+    return values
+
+
+def assert_linearization_consistent(factor, assignment):
+    """The error without Jacobians is 1-D and equals −b of the linearized factor (unit noise)."""
+    values = values_from(assignment)
+    error = factor.unwhitenedError(values)
+    A, b = factor.linearize(values).jacobian()
+    assert error.shape == (factor.dim(),)
+    assert A.shape == (factor.dim(), sum(_dim(assignment[k]) for k in factor.keys()))
+    np.testing.assert_allclose(b, -error, rtol=0, atol=1e-15)
+
+
+def assert_jacobians_match_numerical(factor, assignment, delta=DELTA, atol=ATOL):
+    """Every block of ``factor.linearize`` equals the numerical derivative of ``unwhitenedError``."""
+    linear = factor.linearize(values_from(assignment))
+    A, _ = linear.jacobian()
+    column = 0
+    for key in linear.keys():
+        def error_at(x, key=key):
+            return factor.unwhitenedError(values_from({**assignment, key: x}))
+
+        numerical = numericalDerivative11(error_at, assignment[key], delta)
+        block = A[:, column:column + numerical.shape[1]]
+        np.testing.assert_allclose(block, numerical, rtol=0, atol=atol,
+                                   err_msg=f"Jacobian block of {gtsam.DefaultKeyFormatter(key)}")
+        column += numerical.shape[1]
+    assert column == A.shape[1]
+
+
+def _dim(value) -> int:
+    return value.size if isinstance(value, np.ndarray) else value.dim()

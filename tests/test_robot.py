@@ -1,0 +1,152 @@
+"""The robot description, its TOML file and its parameter vector."""
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from gcal.errors import GcalInputError
+from gcal.parameters import Layout
+from gcal.robot import TABLE_1, load_robot, save_robot
+
+
+def assert_same_robot(a, b):
+    assert (a.name, a.leg_length, a.gamma) == (b.name, b.leg_length, b.gamma)
+    for attr in ("base", "platform", "offsets", "encoder_offsets"):
+        np.testing.assert_array_equal(getattr(a, attr), getattr(b, attr), err_msg=attr)
+
+
+def perturbed_robot(seed, name="calibrated \"cell 2\" C:\\robots\ttab"):
+    rng = np.random.default_rng(seed)
+    return replace(TABLE_1, name=name,
+                   base=TABLE_1.base + rng.normal(scale=1e-3, size=(6, 3)),
+                   platform=TABLE_1.platform + rng.normal(scale=1e-3, size=(6, 3)),
+                   offsets=TABLE_1.offsets + rng.normal(scale=1e-3, size=6),
+                   gamma=np.pi / 2 + 1e-3, encoder_offsets=rng.normal(scale=1e-3, size=(6, 2)))
+
+
+@pytest.mark.parametrize("robot", [TABLE_1, perturbed_robot(0)], ids=["table-1", "perturbed"])
+def test_toml_round_trip(tmp_path, robot):
+    path = tmp_path / "robot.toml"
+    save_robot(robot, path)
+    assert_same_robot(load_robot(path), robot)
+    assert list(tmp_path.iterdir()) == [path]          # no temporary file left behind
+
+
+def test_toml_round_trip_keeps_a_name_with_a_newline(tmp_path):
+    robot = perturbed_robot(1, name="cell 2\nrecalibrated")
+    save_robot(robot, tmp_path / "robot.toml")
+    assert_same_robot(load_robot(tmp_path / "robot.toml"), robot)
+
+
+def test_no_file_means_table_1():
+    assert load_robot(None) is TABLE_1
+
+
+def test_name_defaults_to_file_stem(tmp_path):
+    path = tmp_path / "cell7.toml"
+    path.write_text(robot_text(name=None))
+    assert load_robot(path).name == "cell7"
+
+
+def robot_text(**changes):
+    """Table 1's TOML with keys replaced by ``changes`` (value text), or removed (``None``)."""
+    entries = dict(line.split(" = ", 1) for line in TABLE_1.to_toml().splitlines())
+    entries.update(changes)
+    return "".join(f"{key} = {value}\n" for key, value in entries.items() if value is not None)
+
+
+def load_error(tmp_path, text):
+    path = tmp_path / "robot.toml"
+    path.write_text(text)
+    with pytest.raises(GcalInputError) as caught:
+        load_robot(path)
+    message = str(caught.value)
+    assert message.startswith(f"robot file {path}: ") and "\n" not in message
+    return message
+
+
+@pytest.mark.parametrize("key", ["base", "platform", "offsets", "leg_length"])
+def test_missing_key_is_named(tmp_path, key):
+    assert f"missing key {key!r}" in load_error(tmp_path, robot_text(**{key: None}))
+
+
+def test_unknown_key_is_named(tmp_path):
+    assert "unknown key 'colour'" in load_error(tmp_path, robot_text(colour='"red"'))
+
+
+@pytest.mark.parametrize("key, value", [
+    ("base", "[[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0.5, 1.5, 0]]"),    # 5 points
+    ("platform", "[[0, 0], [1, 0], [1, 1], [0, 1], [0.5, 1.5], [0, 0.5]]"),      # 2 coordinates
+    ("offsets", "[0.85, 0.85]"),
+    ("encoder_offsets", "[[0, 0, 0]]"),
+    ("leg_length", "[0.86, 1.0, 1.2]"),
+    ("leg_length", "1.0"),
+])
+def test_wrong_shape_names_the_key(tmp_path, key, value):
+    assert repr(key) in load_error(tmp_path, robot_text(**{key: value}))
+
+
+@pytest.mark.parametrize("key, value", [
+    ("base", '[[0, 0, "a"], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0.5, 1.5, 0], [0, 0.5, 0]]'),
+    ("offsets", '[0.85, 0.85, "n/a", 0.85, 0.85, 0.85]'),
+    ("leg_length", '["short", "long"]'),
+    ("gamma", '"right angle"'),
+])
+def test_non_numeric_value_names_the_key(tmp_path, key, value):
+    assert repr(key) in load_error(tmp_path, robot_text(**{key: value}))
+
+
+def test_non_finite_value_names_the_key(tmp_path):
+    assert "'offsets' contains a non-finite value" in load_error(tmp_path, robot_text(offsets="[nan, 0.85, 0.85, 0.85, 0.85, 0.85]"))
+
+
+def test_leg_range_must_be_increasing(tmp_path):
+    assert "'leg_length' must be [min, max]" in load_error(tmp_path, robot_text(leg_length="[1.2, 0.86]"))
+
+
+def test_bad_toml(tmp_path):
+    assert "not valid TOML" in load_error(tmp_path, "base = [[0, 0, 0]\n")
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(GcalInputError, match="no such file"):
+        load_robot(tmp_path / "absent.toml")
+
+
+LAYOUT = Layout(gamma=True, encoder_offsets=("t1off2",))
+
+
+def test_vector_and_with_vector_round_trip():
+    robot = perturbed_robot(2)
+    g = np.random.default_rng(3).normal(size=LAYOUT.size)
+    new = robot.with_vector(LAYOUT, g, name="estimate")
+    np.testing.assert_array_equal(new.vector(LAYOUT), g)
+    assert_same_robot(robot.with_vector(LAYOUT, robot.vector(LAYOUT)), robot)
+    assert new.name == "estimate" and new.leg_length == robot.leg_length
+
+
+def test_vector_entries_follow_the_parameter_names():
+    robot = perturbed_robot(4)
+    g = robot.vector(LAYOUT)
+
+    def by_name(name):
+        if name == "gamma":
+            return robot.gamma
+        if name.startswith("qoff"):
+            return robot.offsets[int(name[4]) - 1]
+        if name.startswith("t"):                          # t<angle>off<leg>
+            return robot.encoder_offsets[int(name[5]) - 1, int(name[1]) - 1]
+        points = robot.base if name[1] == "A" else robot.platform
+        return points[int(name[2]) - 1, "xyz".index(name[0])]
+
+    assert LAYOUT.names[-2:] == ("gamma", "t1off2")
+    np.testing.assert_array_equal(g, [by_name(name) for name in LAYOUT.names])
+
+
+def test_with_vector_keeps_encoder_offsets_outside_the_layout():
+    robot = perturbed_robot(5)
+    new = robot.with_vector(LAYOUT, np.zeros(LAYOUT.size))
+    kept = np.ones((6, 2), dtype=bool)
+    kept[1, 0] = False                                    # t1off2 is in the layout
+    np.testing.assert_array_equal(new.encoder_offsets[kept], robot.encoder_offsets[kept])
+    assert new.encoder_offsets[1, 0] == 0.0
