@@ -32,8 +32,8 @@ _MIN_BATCH = 256
 class Workspace:
     """Sampled workspace around the home pose (:func:`gcal.kinematics.home_pose`)."""
 
-    translation: tuple[float, float, float] = (0.10, 0.10, 0.08)  # half-ranges of x, y, z about home, m
-    rotation: float = math.radians(15)   # half-range of each of roll, pitch, yaw about home, rad
+    translation: tuple[float, float, float] = (0.15, 0.15, 0.12)  # half-ranges of x, y, z about home, m
+    rotation: float = math.radians(20)   # half-range of each of roll, pitch, yaw about home, rad
     max_condition: float = 60.0          # reject poses whose dl/dξ has a larger 2-norm condition number
 
     def __post_init__(self):
@@ -111,9 +111,9 @@ def sample_locked_sjoint(robot: Robot, leg: int, n: int, rng: np.random.Generato
     R0, _ = kinematics.base_frame(robot.base)
     theta_ref = predict_ujoint_angles(R_ref, t_ref, a, b, R0)[0]
     leg_R_ee = (R0 @ rot_x(theta_ref[0]) @ rot_y(theta_ref[1])).T @ R_ref[0]   # R_legᵀ·R_k, fixed by the lock
-    # The whole platform swings on a lever of length ~l about A: a leg turn of
-    # Δθ moves its S-joint by about l·Δθ, so match that to the translation box.
-    spread = min(workspace.rotation, max(workspace.translation) / robot.leg_length[1])
+    # The leg's angles get the workspace's angle range. (Tied to the translation box
+    # instead, ±4.8°, the S-joint set was so weakly excited that its rank gap fell below 8 decades.)
+    spread = workspace.rotation
 
     def draw(m):
         theta = theta_ref + rng.uniform(-spread, spread, (m, 2))

@@ -70,8 +70,8 @@ def test_workspace_rejects_bad_ranges(kwargs):
 
 
 def test_workspace_describe():
-    assert Workspace().describe() == ("±100 mm x, ±100 mm y, ±80 mm z, ±15° roll/pitch/yaw about home, "
-                                      "leg Jacobian condition < 60")
+    ws = Workspace(translation=(0.1, 0.1, 0.08), rotation=math.radians(15))
+    assert ws.describe() == "±100 mm x, ±100 mm y, ±80 mm z, ±15° roll/pitch/yaw about home, leg Jacobian condition < 60"
 
 
 @pytest.mark.parametrize("leg", [1, 4])
