@@ -1,0 +1,68 @@
+"""Positioning accuracy of a robot model on held-out configurations (what calibration is for).
+
+For each held-out configuration the model predicts the pose from the six leg
+readings (direct kinematic model) and is compared with the measured position
+and, where measured, orientation.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcal.campaign import Campaign
+from gcal.errors import GcalInputError
+from gcal.graph import quaternion_to_matrix
+from gcal.kinematics import direct_kinematics
+from gcal.lie import logmap
+from gcal.robot import Robot
+
+
+@dataclass(frozen=True)
+class ErrorStats:
+    """Statistics of an error norm over configurations (m or rad)."""
+
+    mean: float
+    rms: float
+    max: float
+
+    @classmethod
+    def of(cls, e: np.ndarray) -> "ErrorStats":
+        return cls(float(np.mean(e)), float(np.sqrt(np.mean(e**2))), float(np.max(e)))
+
+
+@dataclass(frozen=True)
+class Accuracy:
+    """Errors of one model on the held-out configurations."""
+
+    robot: str
+    n: int                                  # held-out configurations with a measured position
+    position: ErrorStats                    # ‖p_predicted − p_measured‖, m
+    orientation: ErrorStats | None          # ‖Log(R_measuredᵀ R_predicted)‖, rad (full-pose rows only)
+    position_errors: np.ndarray             # (n,) per configuration, m
+    predicted_positions: np.ndarray         # (n, 3)
+
+
+def holdout_split(n: int, fraction: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Random ``(train, test)`` row indices with ``round(fraction·n)`` test rows."""
+    if not (0.0 <= fraction < 1.0):
+        raise GcalInputError(f"--holdout must be a fraction in [0, 1), got {fraction!r}")
+    n_test = int(round(fraction * n))
+    perm = rng.permutation(n)
+    return np.sort(perm[n_test:]), np.sort(perm[:n_test])
+
+
+def accuracy(robot: Robot, campaign: Campaign) -> Accuracy:
+    """Pose errors of ``robot`` on the rows of ``campaign`` that have a measured position."""
+    rows = np.flatnonzero(campaign.has_position & (campaign.lock_set < 0))
+    if rows.size == 0:
+        raise GcalInputError("accuracy needs held-out configurations with a measured position (px, py, pz)")
+    R, t, ok = direct_kinematics(campaign.q[rows], robot)
+    if not ok.all():
+        raise GcalInputError(f"the direct kinematic model of {robot.name!r} found no pose for "
+                             f"{int((~ok).sum())} held-out configurations")
+    e_pos = np.linalg.norm(t - campaign.position[rows], axis=1)
+    pose = campaign.has_pose[rows]
+    e_rot = None
+    if pose.any():
+        Rm = quaternion_to_matrix(campaign.orientation[rows][pose])
+        e_rot = ErrorStats.of(np.linalg.norm(logmap(np.swapaxes(Rm, -1, -2) @ R[pose]), axis=1))
+    return Accuracy(robot.name, int(rows.size), ErrorStats.of(e_pos), e_rot, e_pos, t)

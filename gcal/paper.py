@@ -1,0 +1,76 @@
+"""The paper's identifiability table (§4, spec §3), row by row.
+
+Each :class:`PaperRow` names a method with its options and what the paper
+reports for it; :func:`identify_method` simulates a noise-free campaign of
+random configurations on a robot and analyses it.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcal.graph import Problem, initial_state
+from gcal.identify import Identifiability, identify_problem
+from gcal.methods import MethodSpec
+from gcal.parameters import FRAME_NAMES
+from gcal.robot import Robot
+from gcal.simulate import Workspace, simulate_campaign
+
+INCLINOMETER_GAUGE = ("xA1", "yA1", "zA1", "yA2", "xB1", "yB1", "zB1")   # eqs. 16-17
+
+
+@dataclass(frozen=True)
+class PaperRow:
+    """One row of the table of spec §3, with the paper's numbers."""
+
+    section: str                      # paper section, e.g. "4.4.1"
+    title: str
+    spec: MethodSpec
+    rank: int                         # paper's rank
+    paper_condition: float            # paper's condition number (4 equations per parameter)
+    non_identifiable: str             # the paper's answer, in words
+
+    @property
+    def slug(self) -> str:
+        return self.section.replace(".", "_") + "_" + self.spec.describe().replace(" ", "_").replace(",", "_")
+
+
+PAPER_ROWS = (
+    PaperRow("4.1", "full pose (IKM)", MethodSpec("pose"), 42, 350, "none"),
+    PaperRow("4.2", "platform position", MethodSpec("position"), 39, 2000, "yB2 zB2 zB6 (eq. 13)"),
+    PaperRow("4.3", "two inclinometers", MethodSpec("inclinometers"), 36, 2000,
+             "4 of the base, 3 of the platform; eqs. 16-17 an admissible gauge"),
+    PaperRow("4.4.1", "one U-joint locked", MethodSpec("locked", locked=("U1",)), 29, 2500,
+             "eqs. 23-24 and one more base parameter"),
+    PaperRow("4.4.2", "one S-joint locked", MethodSpec("locked", locked=("S4",)), 29, 7500,
+             "eqs. 23-24 and one more platform parameter"),
+    PaperRow("4.4.3", "a U- and an S-joint locked", MethodSpec("locked", locked=("U1", "S4")), 30, 700,
+             "exactly eqs. 23-24"),
+    PaperRow("4.5", "one U-joint encoder angle", MethodSpec("encoders", encoders=((1, 1),)), 30, 1500,
+             "exactly eqs. 23-24"),
+    PaperRow("4.5", "both angles of 3 U-joints",
+             MethodSpec("encoders", encoders=((1, 1), (1, 2), (3, 1), (3, 2), (5, 1), (5, 2))), 30, 350,
+             "exactly eqs. 23-24"),
+)
+
+
+def identify_method(robot: Robot, spec: MethodSpec, n_configs: int | None = None, seed: int = 0,
+                    workspace: Workspace = Workspace(), order=None) -> Identifiability:
+    """Identifiability of ``spec`` on ``robot`` from a noise-free simulated campaign.
+
+    ``n_configs`` defaults to about four equations per parameter (the paper's choice).
+    """
+    n = spec.default_configurations() if n_configs is None else n_configs
+    campaign, _, _ = simulate_campaign(robot, spec, n, np.random.default_rng(seed), workspace=workspace)
+    problem = Problem(robot, campaign, spec.layout())
+    return identify_problem(problem, initial_state(problem), method=spec.describe(), order=order)
+
+
+def expected_non_identifiable(row: PaperRow) -> set[str] | None:
+    """The set spec §3 states exactly, or None where it gives only a count (one extra parameter)."""
+    if row.spec.method == "pose":
+        return set()
+    if row.spec.method == "position":
+        return {"yB2", "zB2", "zB6"}
+    if row.rank == 30:
+        return set(FRAME_NAMES)
+    return None
