@@ -180,17 +180,23 @@ def check_enough_data(problem: Problem, ident: Identifiability, *, method: str, 
 
 
 def calibrate(problem: Problem, *, method: str, robust: Robust | None = None, settings: Settings = Settings(),
-              order=None) -> CalibrationResult:
+              order=None, design: Identifiability | None = None, progress=None) -> CalibrationResult:
     """Estimate the geometry of ``problem``: the nominal robot is the start and the gauge.
 
+    ``design``: the identifiability of this campaign's design, if already
+    known (a Monte-Carlo run repeats one design); by default it is computed
+    with :func:`design_identifiability` and the data are checked to be enough.
+    ``progress``: optional callable ``(iteration, cost)`` after each step.
     Raises :class:`GcalInputError` for readings out of reach, too few
     configurations, or a campaign whose configurations cannot estimate the
     parameters its design should.
     """
     start = time.perf_counter()
     state = initial_state(problem)
-    ident = design_identifiability(problem, method=method, order=order)
-    check_enough_data(problem, ident, method=method, order=order)
+    ident = design
+    if ident is None:
+        ident = design_identifiability(problem, method=method, order=order)
+        check_enough_data(problem, ident, method=method, order=order)
     names = problem.layout.names
     free = np.array(sorted(names.index(n) for n in ident.identifiable), dtype=int)
     ordering = elimination_ordering(problem)
@@ -218,6 +224,8 @@ def calibrate(problem: Problem, *, method: str, robust: Robust | None = None, se
         decrease = cost - trial_cost
         state, blocks, cost, weights = trial, trial_blocks, trial_cost, trial_weights
         lam = max(lam / 10.0, settings.min_lambda)
+        if progress is not None:
+            progress(it, cost)
         if decrease <= settings.relative_tolerance * max(cost + decrease, 1e-300) or moved < settings.step_tolerance:
             converged = True
             message = (f"converged: relative cost decrease {decrease / max(cost + decrease, 1e-300):.1e}, "

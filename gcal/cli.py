@@ -1,0 +1,385 @@
+"""The ``gcal`` command line (spec §5).
+
+Every command validates its input before it writes anything; bad input is
+one line on stderr and exit status 2.
+"""
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from gcal.errors import GcalInputError
+from gcal.io_util import atomic_write_text
+from gcal.methods import METHODS, MethodSpec
+from gcal.noise import Noise
+from gcal.robot import load_robot, save_robot
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line and exit status 2."""
+
+    def error(self, message):
+        raise GcalInputError(message)
+
+
+def _progress(total=None, desc="", unit="it", delay=0.0):
+    """A tqdm bar on a terminal; nothing at all when stderr is not one."""
+    from tqdm import tqdm
+    return tqdm(total=total, desc=desc, unit=unit, delay=delay, disable=not sys.stderr.isatty(), leave=False)
+
+
+def _spec(args) -> MethodSpec:
+    return MethodSpec.from_options(args.method, getattr(args, "locked", None), getattr(args, "encoders", None))
+
+
+def _read_order(path):
+    if path is None:
+        return None
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise GcalInputError(f"--order {path}: {exc.strerror}") from None
+    return [name for name in text.replace(",", " ").split() if not name.startswith("#")]
+
+
+def _write_json(path, data):
+    atomic_write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
+
+
+def _fmt_list(names, width=100):
+    text = " ".join(names) if names else "none"
+    lines, line = [], ""
+    for word in text.split():
+        if len(line) + len(word) + 1 > width:
+            lines.append(line)
+            line = word
+        else:
+            line = f"{line} {word}".strip()
+    lines.append(line)
+    return ("\n" + " " * 20).join(lines)
+
+
+def print_identifiability(ident, robot_name, seconds=None, out=None):
+    out = out or sys.stdout
+    print(f"method            {ident.method}", file=out)
+    print(f"robot             {robot_name}", file=out)
+    print(f"configurations    {ident.n_configurations}   equations {ident.n_equations}   "
+          f"parameters {len(ident.priority_order)}", file=out)
+    print(f"rank              {ident.rank}", file=out)
+    print(f"identifiable      {_fmt_list(ident.identifiable)}", file=out)
+    print(f"non-identifiable  {_fmt_list(ident.non_identifiable)}", file=out)
+    if ident.grouping:
+        print("grouping          (identified value = parameter + Σ β·non-identifiable)", file=out)
+        for name, row in ident.grouping.items():
+            terms = " ".join(f"{b:+.4f}·{n}" for n, b in row.items())
+            print(f"  {name:<6} ← {name} {terms}", file=out)
+    print(f"condition number  {ident.condition_number:.4g} (identifiable columns of W, legs exact, unit weights)",
+          file=out)
+    gap = "∞ (nothing dropped)" if math.isinf(ident.rank_gap_decades) else f"{ident.rank_gap_decades:.1f} decades"
+    print(f"rank gap          {gap}", file=out)
+    if seconds is not None:
+        print(f"time              {seconds:.3f} s", file=out)
+
+
+def cmd_identify(args):
+    from gcal.paper import identify_method
+    spec = _spec(args)
+    robot = load_robot(args.robot)
+    order = _read_order(args.order)
+    start = time.perf_counter()
+    ident = identify_method(robot, spec, args.configs, seed=args.seed, order=order)
+    seconds = time.perf_counter() - start
+    print_identifiability(ident, robot.name, seconds)
+    if args.json:
+        _write_json(args.json, ident.to_json())
+    return 0
+
+
+def cmd_simulate(args):
+    from gcal.campaign import campaign_csv
+    from gcal.paper import identify_method
+    from gcal.simulate import perturb_robot, simulate_campaign
+    spec = _spec(args)
+    robot = load_robot(args.robot)
+    noise = Noise.parse(args.noise)
+    rng = np.random.default_rng(args.seed)
+    n = spec.default_configurations() if args.configs is None else args.configs
+    if n < 1:
+        raise GcalInputError(f"--configs must be at least 1, got {n}")
+    ident = identify_method(robot, spec, seed=args.seed)
+    true = perturb_robot(robot, spec.layout(), ident.identifiable, rng, length_sigma=args.length_error,
+                         angle_sigma=args.angle_error)
+    with _progress(desc="simulate", delay=2.0):
+        campaign, _, _ = simulate_campaign(true, spec, n, rng, noise=None if args.noise_free else noise)
+    campaign = replace(campaign, extra={"config": [str(k + 1) for k in range(campaign.n)]})
+    out = Path(args.out)
+    truth = Path(args.truth) if args.truth else out.with_suffix(".truth.toml")
+    text = campaign_csv(campaign)
+    save_robot(true, truth)
+    atomic_write_text(out, text)
+    print(f"wrote {out} ({campaign.n} configurations, method {spec.describe()}, "
+          f"{'noise-free' if args.noise_free else 'noise ' + _noise_text(noise)})")
+    print(f"wrote {truth} (true robot: {len(ident.identifiable)} identifiable parameters perturbed by "
+          f"σ = {args.length_error * 1e3:g} mm / {args.angle_error * 1e3:g} mrad)")
+    return 0
+
+
+def _noise_text(noise):
+    return (f"q={noise.q:g},position={noise.position:g},orientation={noise.orientation:g},"
+            f"angle={noise.angle:g},lock={noise.lock:g}")
+
+
+def infer_method(campaign) -> str:
+    """The measurement methods a campaign's columns hold, e.g. ``position`` or ``pose+position``."""
+    parts = []
+    if campaign.has_pose.any():
+        parts.append("pose")
+    if (campaign.has_position & ~campaign.has_pose).any():
+        parts.append("position")
+    if campaign.has_alpha.any():
+        parts.append("inclinometers")
+    if (campaign.lock_set >= 0).any():
+        labels = sorted({campaign.lock[k] for k in np.flatnonzero(campaign.lock_set >= 0)})
+        parts.append("locked " + ",".join(labels))
+    if campaign.encoder_mask.any():
+        used = np.argwhere(campaign.encoder_mask.any(axis=0))
+        parts.append("encoders " + ",".join(f"{i + 1}.{j + 1}" for i, j in used))
+    if not parts:
+        raise GcalInputError("the campaign has leg readings only: add positions, poses, inclinometer angles, "
+                             "lock sets or encoder angles")
+    return "+".join(parts)
+
+
+_METHOD_NEEDS = {"pose": "has_pose", "position": "has_position", "inclinometers": "has_alpha"}
+
+
+def _check_method(method, campaign):
+    if method is None:
+        return
+    if method not in METHODS:
+        raise GcalInputError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}")
+    present = {"locked": (campaign.lock_set >= 0).any(), "encoders": campaign.encoder_mask.any()}
+    present.update({m: getattr(campaign, attr).any() for m, attr in _METHOD_NEEDS.items()})
+    if not present[method]:
+        raise GcalInputError(f"--method {method}: the campaign has no columns for it")
+
+
+def cmd_calibrate(args):
+    from gcal.accuracy import accuracy, holdout_split
+    from gcal.calibrate import Robust, calibrate
+    from gcal.campaign import read_campaign
+    from gcal.graph import Problem
+    from gcal.parameters import Layout
+    robot = load_robot(args.robot)
+    campaign = read_campaign(args.data)
+    noise = Noise.parse(args.noise)
+    robust = Robust(args.robust) if args.robust else None
+    _check_method(args.method, campaign)
+    method = infer_method(campaign)
+    layout = Layout(gamma=campaign.has_alpha.any())
+    test_rows = np.array([], dtype=int)
+    if args.holdout:
+        eligible = np.flatnonzero(campaign.has_position & (campaign.lock_set < 0))
+        if eligible.size == 0:
+            raise GcalInputError("--holdout needs configurations with a measured position (px, py, pz)")
+        _, pick = holdout_split(eligible.size, args.holdout, np.random.default_rng(args.seed))
+        test_rows = eligible[pick]
+    train = campaign.subset(np.setdiff1d(np.arange(campaign.n), test_rows))
+    problem = Problem(robot, train, layout, noise)
+    with _progress(desc="calibrate", unit="iteration", delay=2.0) as bar:
+        result = calibrate(problem, method=method, robust=robust, progress=lambda it, cost: bar.update(1))
+    before = after = None
+    if test_rows.size:
+        held = campaign.subset(test_rows)
+        before, after = accuracy(robot, held), accuracy(result.robot, held)
+    print_calibration(result, before, after)
+    out = result.to_json()
+    if before is not None:
+        out["accuracy"] = {"held_out": int(test_rows.size), "before": _acc_json(before), "after": _acc_json(after)}
+    if args.plots:
+        from gcal.report import calibration_report
+        written = calibration_report(Path(args.plots), result, problem, before, after,
+                                     held_out_campaign=campaign.subset(test_rows) if test_rows.size else None,
+                                     write_html=args.report)
+        print(f"wrote {len(written)} files to {args.plots}")
+    elif args.report:
+        raise GcalInputError("--report needs --plots DIR to write the report into")
+    if args.out:
+        _write_json(args.out, out)
+        print(f"wrote {args.out}")
+    if args.robot_out:
+        save_robot(result.robot, args.robot_out)
+        print(f"wrote {args.robot_out}")
+    return 0
+
+
+def _acc_json(acc):
+    d = {"position": {"mean": acc.position.mean, "rms": acc.position.rms, "max": acc.position.max}}
+    if acc.orientation is not None:
+        d["orientation"] = {"mean": acc.orientation.mean, "rms": acc.orientation.rms, "max": acc.orientation.max}
+    return d
+
+
+_UNITS = {"q": ("µm", 1e6), "position": ("µm", 1e6), "orientation": ("µrad", 1e6), "angle": ("µrad", 1e6),
+          "encoder": ("µrad", 1e6), "lock": ("µrad", 1e6)}
+
+
+def _is_angle(name):
+    return name == "gamma" or name.startswith("t")
+
+
+def print_calibration(result, before=None, after=None, out=None):
+    out = out or sys.stdout
+    print(f"method       {result.method}", file=out)
+    print(f"robot        {result.nominal.name}", file=out)
+    print(f"status       {result.message} after {result.iterations} iterations ({result.seconds:.2f} s)", file=out)
+    print(f"rank         {result.rank} of {len(result.names)}; held at nominal: "
+          f"{' '.join(n for n, i in zip(result.names, result.identifiable) if not i) or 'none'}", file=out)
+    print("", file=out)
+    print(f"{'parameter':<10}{'nominal':>12}{'estimate':>14}{'change':>12}{'σ':>11}", file=out)
+    for j, name in enumerate(result.names):
+        if not result.identifiable[j]:
+            continue
+        angle = _is_angle(name)
+        print(f"{name:<10}{result.nominal_vector[j]:>12.6f}{result.estimate[j]:>14.8f}"
+              f"{(result.estimate[j] - result.nominal_vector[j]) * 1e3:>10.4f} {'mrad' if angle else 'mm  '}"
+              f"{result.std[j] * 1e6:>9.2f} {'µrad' if angle else 'µm'}", file=out)
+    print("", file=out)
+    print("residual RMS " + "   ".join(f"{k} {v * _UNITS[k][1]:.3g} {_UNITS[k][0]}"
+                                      for k, v in result.residual_rms.items()), file=out)
+    if result.downweighted:
+        print(f"down-weighted {len(result.downweighted)} measurements (robust weight < 0.5):", file=out)
+        for k, kind, w in result.downweighted:
+            print(f"  configuration {k + 1:>5}  {kind:<10} weight {w:.3g}", file=out)
+    if before is not None:
+        print("", file=out)
+        print(f"held-out accuracy ({before.n} configurations)   mean       RMS       max", file=out)
+        for label, acc in (("nominal", before), ("calibrated", after)):
+            p = acc.position
+            print(f"  position    {label:<11}{p.mean * 1e6:>10.1f}{p.rms * 1e6:>10.1f}{p.max * 1e6:>10.1f} µm", file=out)
+        if before.orientation is not None:
+            for label, acc in (("nominal", before), ("calibrated", after)):
+                o = acc.orientation
+                print(f"  orientation {label:<11}{o.mean * 1e6:>10.1f}{o.rms * 1e6:>10.1f}{o.max * 1e6:>10.1f} µrad",
+                      file=out)
+        print(f"  position RMS improved {before.position.rms / after.position.rms:.1f}×", file=out)
+
+
+def cmd_montecarlo(args):
+    from gcal.montecarlo import montecarlo
+    spec = _spec(args)
+    robot = load_robot(args.robot)
+    noise = Noise.parse(args.noise)
+    if args.trials < 2:
+        raise GcalInputError(f"--trials must be at least 2, got {args.trials}")
+    with _progress(total=args.trials, desc="montecarlo", unit="trial") as bar:
+        mc = montecarlo(robot, spec, args.trials, n_configs=args.configs, seed=args.seed, noise=noise,
+                        progress=lambda: bar.update(1))
+    print(f"method {mc.method}, robot {robot.name}, {mc.trials} trials of {mc.n_configurations} configurations, "
+          f"noise {_noise_text(noise)}")
+    print(f"{'parameter':<10}{'RMS error':>12}{'predicted σ':>14}{'ratio':>8}")
+    for name, e, s in zip(mc.names, mc.rms_error, mc.predicted_std):
+        unit = "µrad" if _is_angle(name) else "µm"
+        print(f"{name:<10}{e * 1e6:>9.3f} {unit:<4}{s * 1e6:>9.3f} {unit:<4}{e / s:>7.3f}")
+    lo, hi = mc.nees_bounds
+    print(f"ratio RMS error / σ: min {mc.ratio.min():.3f}, max {mc.ratio.max():.3f}")
+    print(f"mean NEES {mc.mean_nees:.2f} for {len(mc.names)} parameters; 95 % interval of the mean "
+          f"[{lo:.2f}, {hi:.2f}]: {'inside' if lo <= mc.mean_nees <= hi else 'OUTSIDE'}")
+    print(f"trials with NEES inside their own 95 % χ² interval: {100 * mc.inside_fraction:.1f} %")
+    if args.json:
+        _write_json(args.json, mc.to_json())
+    return 0
+
+
+def cmd_paper(args):
+    from gcal.report import paper_report
+    robot = load_robot(args.robot)
+    with _progress(desc="paper", unit="step") as bar:
+        summary = paper_report(Path(args.out), robot, seed=args.seed, progress=lambda step: bar.update(1))
+    from gcal.paper import PAPER_ROWS
+    print(f"{'section':<8}{'method':<26}{'rank':>5}{'paper':>7}{'cond':>9}{'paper':>7}{'gap':>7}  non-identifiable")
+    for row, ident in zip(PAPER_ROWS, summary["rows"]):
+        print(f"{row.section:<8}{ident.method:<26}{ident.rank:>5}{row.rank:>7}{ident.condition_number:>9.0f}"
+              f"{row.paper_condition:>7.0f}{ident.rank_gap_decades:>7.1f}  {' '.join(ident.non_identifiable) or 'none'}")
+    print(f"wrote {args.out}")
+    return 0
+
+
+def build_parser():
+    p = _Parser(prog="gcal", description="Geometric calibration of Stewart-Gough robots on GTSAM factor graphs.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    def method_options(q, required=True):
+        q.add_argument("--method", required=required, help=f"one of {', '.join(METHODS)}")
+        q.add_argument("--locked", help="locked joints, one lock set each, e.g. U1,S4 (method locked; default U1,S4)")
+        q.add_argument("--encoders", help="measured U-joint angles i.j, e.g. 1.1,1.2,3.1 (method encoders; default 1.1)")
+
+    q = sub.add_parser("identify", help="identifiable parameters of a method (QR in priority order)")
+    method_options(q)
+    q.add_argument("--robot", help="robot TOML file (default: the paper's Table 1 robot)")
+    q.add_argument("--configs", type=int, help="configurations (default: about 4 equations per parameter)")
+    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--order", help="file with a priority order: every parameter name once")
+    q.add_argument("--json", help="write the result as JSON")
+    q.set_defaults(run=cmd_identify)
+
+    q = sub.add_parser("simulate", help="a synthetic campaign measured on a perturbed robot")
+    method_options(q)
+    q.add_argument("--robot")
+    q.add_argument("--truth", help="where to write the true robot (default: beside --out, .truth.toml)")
+    q.add_argument("--configs", type=int)
+    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--noise", help="q=2e-6,position=1e-5,orientation=2e-5,angle=2e-5,lock=1e-6")
+    q.add_argument("--noise-free", action="store_true", help="no measurement noise")
+    q.add_argument("--length-error", type=float, default=1e-3, help="σ of the true robot's length errors, m")
+    q.add_argument("--angle-error", type=float, default=1e-3, help="σ of the true robot's angle errors, rad")
+    q.add_argument("--out", required=True, help="campaign CSV to write")
+    q.set_defaults(run=cmd_simulate)
+
+    q = sub.add_parser("calibrate", help="estimate the geometry from a campaign CSV")
+    q.add_argument("--data", required=True, help="campaign CSV (spec §4)")
+    q.add_argument("--robot", help="nominal robot TOML (default: Table 1)")
+    q.add_argument("--method", help="check that the campaign holds this method's columns")
+    q.add_argument("--noise", help="noise standard deviations, as for simulate")
+    q.add_argument("--robust", help="robust kernel: huber or cauchy")
+    q.add_argument("--holdout", type=float, default=0.0, help="fraction of position rows held out for accuracy")
+    q.add_argument("--seed", type=int, default=0, help="seed of the hold-out draw")
+    q.add_argument("--out", help="RESULT.json")
+    q.add_argument("--robot-out", help="write the calibrated robot TOML")
+    q.add_argument("--plots", help="directory for the figures")
+    q.add_argument("--report", action="store_true", help="also write DIR/report.html (needs --plots)")
+    q.set_defaults(run=cmd_calibrate)
+
+    q = sub.add_parser("montecarlo", help="repeat simulate and calibrate: is the reported σ honest?")
+    method_options(q)
+    q.add_argument("--trials", type=int, default=200)
+    q.add_argument("--robot")
+    q.add_argument("--configs", type=int)
+    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--noise")
+    q.add_argument("--json")
+    q.set_defaults(run=cmd_montecarlo)
+
+    q = sub.add_parser("paper", help="reproduce the paper's table as one HTML report with plots")
+    q.add_argument("--robot")
+    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--out", default="gcal-paper.html", help="HTML file to write (default gcal-paper.html)")
+    q.set_defaults(run=cmd_paper)
+    return p
+
+
+def main(argv=None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        return args.run(args)
+    except GcalInputError as exc:
+        print(f"gcal: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("gcal: interrupted", file=sys.stderr)
+        return 130

@@ -1,0 +1,186 @@
+"""End-to-end tests of the ``gcal`` command line, run in-process through ``gcal.cli.main``."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from gcal.campaign import read_campaign
+from gcal.cli import main
+from gcal.parameters import Layout
+from gcal.robot import TABLE_1, load_robot
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def assert_one_line_error(code, err, *words):
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("gcal: error: ")
+    assert "Traceback" not in err
+    for w in words:
+        assert w in lines[0], lines[0]
+
+
+def test_identify_json_follows_the_spec(tmp_path, capsys):
+    out = tmp_path / "id.json"
+    code, text, _ = run(capsys, "identify", "--method", "position", "--configs", "60", "--json", out)
+    assert code == 0 and "rank              39" in text
+    data = json.loads(out.read_text())
+    for key in ("method", "n_params", "n_configurations", "n_equations", "rank", "priority_order", "identifiable",
+                "non_identifiable", "grouping", "condition_number", "rank_gap_decades"):
+        assert key in data
+    assert data["n_params"] == 42 and data["n_configurations"] == 60 and data["n_equations"] == 180
+    assert data["non_identifiable"] == ["yB2", "zB2", "zB6"]
+    assert set(data["identifiable"]) | set(data["non_identifiable"]) == set(data["priority_order"])
+    # grouping: identifiable name -> {non-identifiable name: coefficient}
+    for name, row in data["grouping"].items():
+        assert name in data["identifiable"] and set(row) <= set(data["non_identifiable"])
+    assert data["rank_gap_decades"] > 8
+
+
+def test_identify_with_locks_encoders_and_a_user_order(tmp_path, capsys):
+    code, text, _ = run(capsys, "identify", "--method", "locked", "--locked", "U1,S4")
+    assert code == 0 and "rank              30" in text
+    code, text, _ = run(capsys, "identify", "--method", "encoders", "--encoders", "1.1,1.2,3.1")
+    assert code == 0 and "rank              30" in text
+    order = tmp_path / "order.txt"
+    names = list(json.loads(_identify_json(tmp_path, capsys))["priority_order"])
+    order.write_text("\n".join(reversed(names)))
+    out = tmp_path / "rev.json"
+    code, _, _ = run(capsys, "identify", "--method", "position", "--order", order, "--json", out)
+    data = json.loads(out.read_text())
+    assert code == 0 and data["rank"] == 39 and data["priority_order"] == list(reversed(names))
+
+
+def _identify_json(tmp_path, capsys):
+    out = tmp_path / "default.json"
+    run(capsys, "identify", "--method", "position", "--json", out)
+    return out.read_text()
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["identify", "--method", "teleport"], ["unknown method", "teleport"]),
+    (["identify", "--method", "locked", "--locked", "U7"], ["U7", "names no joint"]),
+    (["identify", "--method", "locked", "--locked", "Q1"], ["Q1"]),
+    (["identify", "--method", "encoders", "--encoders", "1.3"], ["1.3"]),
+    (["identify", "--method", "position", "--locked", "U1"], ["--locked"]),
+    (["identify"], ["--method"]),
+    (["identify", "--method", "position", "--configs", "many"], ["--configs"]),
+    (["calibrate", "--data", "/nonexistent.csv"], ["no such file"]),
+])
+def test_bad_cli_input_is_one_line_and_status_2(capsys, argv, words):
+    code, _, err = run(capsys, *argv)
+    assert_one_line_error(code, err, *words)
+
+
+def test_robot_file_missing_a_key(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(TABLE_1.to_toml().replace("offsets", "offset"))
+    code, _, err = run(capsys, "identify", "--method", "pose", "--robot", bad)
+    assert_one_line_error(code, err, str(bad), "offsets")
+
+
+@pytest.fixture(scope="module")
+def position_campaign(tmp_path_factory):
+    d = tmp_path_factory.mktemp("campaign")
+    assert main(["simulate", "--method", "position", "--configs", "200", "--seed", "3",
+                 "--out", str(d / "camp.csv")]) == 0
+    return d / "camp.csv"
+
+
+def test_simulate_then_calibrate_end_to_end(position_campaign, tmp_path, capsys):
+    truth = load_robot(position_campaign.with_suffix(".truth.toml"))
+    result, robot_out = tmp_path / "result.json", tmp_path / "cal.toml"
+    code, text, _ = run(capsys, "calibrate", "--data", position_campaign, "--holdout", "0.2", "--out", result,
+                        "--robot-out", robot_out)
+    assert code == 0, text
+    data = json.loads(result.read_text())
+    assert data["method"] == "position" and data["rank"] == 39 and data["converged"]
+    assert set(data["residuals"]) == {"q", "position"}
+    params = data["parameters"]
+    assert len(params) == 42 and not params["yB2"]["identifiable"] and params["yB2"]["std"] == 0
+    calibrated = load_robot(robot_out)
+    true_vec = dict(zip(Layout().names, truth.vector(Layout())))
+    z = [(p["estimate"] - true_vec[n]) / p["std"] for n, p in params.items() if p["identifiable"]]
+    assert max(abs(v) for v in z) < 4.5
+    assert np.allclose(calibrated.vector(Layout()), [params[n]["estimate"] for n in Layout().names])
+    acc = data["accuracy"]
+    assert acc["held_out"] == 40 and acc["after"]["position"]["rms"] < acc["before"]["position"]["rms"] / 20
+
+
+def _edit_csv(src, dst, edit):
+    lines = src.read_text().splitlines()
+    dst.write_text("\n".join(edit(lines)) + "\n")
+    return dst
+
+
+@pytest.mark.parametrize("case, words", [
+    ("missing_q", ["q3"]),
+    ("nan", ["nan"]),
+    ("lock_label", ["U9"]),
+    ("lock_one_row", ["one row"]),
+    ("out_of_reach", ["reach"]),
+    ("too_few", ["too few configurations", "at least"]),
+])
+def test_bad_campaign_files(position_campaign, tmp_path, capsys, case, words):
+    header = position_campaign.read_text().splitlines()[0].split(",")
+    q3 = header.index("q3")
+
+    def edit(lines):
+        if case == "missing_q":
+            return [",".join(c for j, c in enumerate(l.split(",")) if j != q3) for l in lines]
+        if case == "nan":
+            row = lines[5].split(",")
+            row[q3] = "nan"
+            return lines[:5] + [",".join(row)] + lines[6:]
+        if case in ("lock_label", "lock_one_row"):
+            label = "U9" if case == "lock_label" else "U1"
+            out = [lines[0] + ",lock,lock_set"]
+            out += [l + ("," + label + ",0" if k == 3 else ",,") for k, l in enumerate(lines[1:])]
+            return out
+        if case == "out_of_reach":
+            row = lines[7].split(",")
+            row[q3] = "2.5"
+            return lines[:7] + [",".join(row)] + lines[8:]
+        return lines[:9]   # 8 configurations: not enough for 39 parameters
+    bad = _edit_csv(position_campaign, tmp_path / f"{case}.csv", edit)
+    result, robot_out = tmp_path / "result.json", tmp_path / "robot.toml"
+    code, _, err = run(capsys, "calibrate", "--data", bad, "--out", result, "--robot-out", robot_out)
+    assert_one_line_error(code, err, *words)
+    assert not result.exists() and not robot_out.exists()
+
+
+def test_robust_calibration_lists_the_outliers(tmp_path, capsys):
+    camp = tmp_path / "camp.csv"
+    assert main(["simulate", "--method", "position", "--configs", "150", "--seed", "5", "--out", str(camp)]) == 0
+    capsys.readouterr()
+    c = read_campaign(camp)
+    rng = np.random.default_rng(0)
+    bad_rows = np.sort(rng.choice(c.n, 3, replace=False))
+    lines = camp.read_text().splitlines()
+    px = lines[0].split(",").index("px")
+    for k in bad_rows:
+        row = lines[k + 1].split(",")
+        row[px] = repr(float(row[px]) + 5e-3)
+        lines[k + 1] = ",".join(row)
+    camp.write_text("\n".join(lines) + "\n")
+    result = tmp_path / "r.json"
+    code, text, _ = run(capsys, "calibrate", "--data", camp, "--robust", "huber", "--out", result)
+    assert code == 0
+    listed = sorted({d["configuration"] - 1 for d in json.loads(result.read_text())["downweighted"]})
+    assert listed == list(bad_rows)
+    assert "down-weighted" in text
+
+
+def test_montecarlo_prints_ratios_and_nees(capsys, tmp_path):
+    out = tmp_path / "mc.json"
+    code, text, _ = run(capsys, "montecarlo", "--method", "position", "--trials", "20", "--json", out)
+    assert code == 0 and "mean NEES" in text
+    data = json.loads(out.read_text())
+    assert data["trials"] == 20 and data["dof"] == 39 and math.isfinite(data["mean_nees"])
