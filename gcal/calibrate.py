@@ -84,7 +84,7 @@ class CalibrationResult:
     identifiability: Identifiability
     residual_rms: dict                # measurement type -> RMS of the unwhitened residual (m or rad)
     cost: float                       # final ½Σρ(r) in whitened units
-    downweighted: list                # [(configuration (0-based), measurement type, weight)] with weight < 0.5
+    downweighted: list                # [(configuration (0-based), measurement type, weight)] with whitened norm > 2k
     state: State = field(repr=False)
     blocks: list = field(repr=False)  # residual blocks at the solution
     seconds: float = 0.0
@@ -249,7 +249,7 @@ def calibrate(problem: Problem, *, method: str, robust: Robust | None = None, se
     if robust is not None:
         for b in blocks:
             w = robust.weight(_block_norms(problem, b))
-            for i in np.flatnonzero(w < 0.5):
+            for i in np.flatnonzero(w < robust.weight(2.0 * robust.threshold)):   # norm > 2k, either kernel
                 down.append((int(b.rows[i]), _type_name(b), float(w[i])))
         down.sort()
     nominal_vector = problem.robot.vector(problem.layout)

@@ -58,3 +58,354 @@ def plot_r_diagonal(ax: Axes, ident: Identifiability, title: str) -> Axes:
     ax.legend(loc="upper right", ncol=4, fontsize=8, framealpha=0.9)
     ax.grid(axis="y", which="major", alpha=0.3)
     return ax
+
+
+# --- identifiability across methods ---------------------------------------------------------------
+
+_MARKERS = "osD^v<>pPX*h"
+
+
+def plot_condition_vs_configurations(ax: Axes, data: dict, robot_name: str, paper: dict | None = None) -> Axes:
+    """Condition number of the identifiable columns of W against the number of configurations.
+
+    ``data``: ``{method: (n_list, cond_list)}``, one line per method on
+    log-log axes. ``paper``: optional ``{method: (n, condition)}``, the
+    paper's value drawn as an open marker of the method's colour.
+    """
+    if not data:
+        raise ValueError("data must hold at least one method, got an empty dict")
+    for i, (method, (n, cond)) in enumerate(data.items()):
+        line, = ax.plot(n, cond, marker=_MARKERS[i % len(_MARKERS)], markersize=5, linewidth=1.3, label=method)
+        if paper and method in paper:
+            pn, pc = paper[method]
+            ax.plot([pn], [pc], marker=_MARKERS[i % len(_MARKERS)], markersize=9, linestyle="none",
+                    markerfacecolor="none", markeredgecolor=line.get_color(), markeredgewidth=1.5)
+    if paper:
+        ax.plot([], [], marker="o", markersize=9, linestyle="none", markerfacecolor="none", markeredgecolor="grey",
+                label="paper's value (open marker)")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("number of configurations")
+    ax.set_ylabel("condition number of W₁ (dimensionless)")
+    ax.set_title(f"Condition number against campaign size, every method — {robot_name}")
+    ax.grid(which="both", alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    return ax
+
+
+def plot_predicted_std(ax: Axes, names, std_by_method: dict, robot_name: str) -> Axes:
+    """Predicted 1-σ of each parameter, one marker series per method, log y.
+
+    ``names``: the parameters on the x axis; ``std_by_method``:
+    ``{method: (len(names),) array}`` in metres (radians for ``gamma``),
+    NaN where the method does not estimate the parameter (non-identifiable,
+    or not one of its parameters).
+    """
+    names = list(names)
+    if not std_by_method:
+        raise ValueError("std_by_method must hold at least one method, got an empty dict")
+    x = np.arange(len(names))
+    width = 0.8 / len(std_by_method)
+    for i, (method, std) in enumerate(std_by_method.items()):
+        std = np.asarray(std, dtype=float)
+        if std.shape != (len(names),):
+            raise ValueError(f"std_by_method[{method!r}] must have shape ({len(names)},), got {std.shape}")
+        ok = np.isfinite(std) & (std > 0)
+        ax.plot(x[ok] - 0.4 + width * (i + 0.5), std[ok], marker=_MARKERS[i % len(_MARKERS)], markersize=4,
+                linestyle="none", label=method)
+    ax.set_yscale("log")
+    ax.set_xticks(x)
+    ax.set_xticklabels([n + " (rad)" if n == "gamma" else n for n in names], rotation=90,
+                       fontsize=_tick_font(len(names)))
+    ax.set_xlim(-0.7, len(names) - 0.3)
+    for edge in x[:-1] + 0.5:   # separate the parameters so each column of markers reads as one
+        ax.axvline(edge, color="0.9", linewidth=0.6, zorder=0)
+    ax.set_xlabel("parameter (no marker: not identifiable by that method)")
+    ax.set_ylabel("predicted σ (m; rad for gamma)")
+    ax.set_title(f"Predicted standard deviation per parameter, every method — {robot_name}")
+    ax.grid(axis="y", which="major", alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    return ax
+
+
+# --- one calibration ----------------------------------------------------------------------------
+
+def _is_angle(name: str) -> bool:
+    return name == "gamma" or (name.startswith("t") and "off" in name)
+
+
+def _what(result) -> str:
+    return f"{result.method}, {result.nominal.name}"
+
+
+def plot_estimates(ax: Axes, result, truth=None) -> Axes:
+    """Estimate − nominal per parameter with ±1σ error bars, in mm (mrad for angles).
+
+    Held (non-identifiable) parameters are marked at 0. ``truth``: optional
+    :class:`gcal.robot.Robot` whose deviation from nominal is drawn too
+    (simulated campaigns).
+    """
+    names = list(result.names)
+    scale = np.array([1e3] * len(names))   # m -> mm, rad -> mrad
+    dev = (result.estimate - result.nominal_vector) * scale
+    std = result.std * scale
+    free = np.asarray(result.identifiable, dtype=bool)
+    x = np.arange(len(names))
+    ax.axhline(0.0, color="0.6", linewidth=0.8)
+    ax.errorbar(x[free], dev[free], yerr=std[free], fmt="o", markersize=3.5, capsize=2.5, color=IDENTIFIABLE_COLOUR,
+                label="estimate − nominal ± 1σ")
+    if (~free).any():
+        ax.plot(x[~free], np.zeros((~free).sum()), marker="x", markersize=7, linestyle="none",
+                color=NON_IDENTIFIABLE_COLOUR, label="held at nominal (non-identifiable)")
+    if truth is not None:
+        from gcal.parameters import Layout   # the result's layout: gamma and encoder offsets as in its names
+        layout = Layout(gamma="gamma" in names, encoder_offsets=tuple(n for n in names if n.startswith("t")))
+        true_dev = (truth.vector(layout) - result.nominal_vector) * scale
+        ax.plot(x, true_dev, marker="_", markersize=10, markeredgewidth=1.5, linestyle="none", color="black",
+                label="truth − nominal")
+    ax.set_xticks(x)
+    ax.set_xticklabels(names, rotation=90, fontsize=_tick_font(len(names)))
+    for label, k in zip(ax.get_xticklabels(), free):
+        label.set_color(IDENTIFIABLE_COLOUR if k else NON_IDENTIFIABLE_COLOUR)
+    ax.set_xlim(-0.7, len(names) - 0.3)
+    angles = [n for n in names if _is_angle(n)]
+    ax.set_ylabel("estimate − nominal (mm" + ("; mrad for " + ", ".join(angles) if angles else "") + ")")
+    ax.set_xlabel("parameter (storage order)")
+    ax.set_title(f"Calibrated parameters against nominal — {_what(result)}")
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    return ax
+
+
+def plot_correlation(ax: Axes, result) -> Axes:
+    """Heatmap of the correlation matrix of the estimated (identifiable) parameters, with a colour bar."""
+    names = [n for n, k in zip(result.names, result.identifiable) if k]
+    C = np.asarray(result.correlation)
+    im = ax.imshow(C, cmap="RdBu_r", vmin=-1.0, vmax=1.0, interpolation="nearest")
+    ticks = np.arange(len(names))
+    size = _tick_font(len(names))
+    ax.set_xticks(ticks)
+    ax.set_xticklabels(names, rotation=90, fontsize=size)
+    ax.set_yticks(ticks)
+    ax.set_yticklabels(names, fontsize=size)
+    ax.set_xlabel("parameter")
+    ax.set_ylabel("parameter")
+    ax.set_title(f"Correlation of the estimated parameters — {_what(result)}")
+    ax.figure.colorbar(im, ax=ax, shrink=0.8, label="correlation coefficient (dimensionless)")
+    return ax
+
+
+# Residual types: what residual_rms reports, the unit shown and the factor from SI to it.
+RESIDUAL_UNITS = {"q": ("µm", 1e6), "position": ("µm", 1e6), "orientation": ("µrad", 1e6),
+                  "angle": ("µrad", 1e6), "encoder": ("µrad", 1e6), "lock": ("µrad", 1e6)}
+RESIDUAL_LABELS = {"q": "leg readings q", "position": "position", "orientation": "orientation",
+                   "angle": "inclinometer angles", "encoder": "encoder angles", "lock": "locked joints"}
+
+
+def residual_samples(result) -> dict:
+    """``{type: (values (m,), configuration (m,), down-weighted (m,) bool)}`` of the residuals at the solution.
+
+    Values are in metres or radians; a full-pose block splits into
+    ``orientation`` and ``position`` as in :func:`gcal.calibrate.residual_rms`.
+    """
+    down = {(k, t) for k, t, _ in result.downweighted}
+    out = {}
+
+    def add(kind, type_name, rows, e):
+        cfg = np.repeat(rows, e.shape[1])
+        flag = np.array([(int(k), type_name) in down for k in cfg], dtype=bool)
+        v, c, f = out.get(kind, (np.empty(0), np.empty(0, int), np.empty(0, bool)))
+        out[kind] = (np.r_[v, e.ravel()], np.r_[c, cfg], np.r_[f, flag])
+
+    for b in result.blocks:
+        type_name = f"lock set {b.lock}" if b.kind == "lock" else b.kind
+        if b.kind == "pose":
+            add("orientation", type_name, b.rows, b.error[:, :3])
+            add("position", type_name, b.rows, b.error[:, 3:])
+        else:
+            add(b.kind, type_name, b.rows, b.error)
+    return out
+
+
+def plot_residual_histogram(ax: Axes, result, kind: str, sigma: float | None = None) -> Axes:
+    """Histogram of the residuals of one measurement type (µm or µrad), down-weighted ones marked.
+
+    ``sigma``: optional noise standard deviation of that type (m or rad),
+    drawn as the expected normal density.
+    """
+    samples = residual_samples(result)
+    if kind not in samples:
+        raise ValueError(f"kind must be one of {', '.join(samples)}, got {kind!r}")
+    values, _, flagged = samples[kind]
+    unit, factor = RESIDUAL_UNITS[kind]
+    v = values * factor
+    bins = np.histogram_bin_edges(v, bins=min(60, max(10, int(np.sqrt(v.size)))))
+    ax.hist(v[~flagged], bins=bins, color=IDENTIFIABLE_COLOUR, alpha=0.8, label=f"residuals ({(~flagged).sum()})")
+    if flagged.any():
+        ax.hist(v[flagged], bins=bins, color=NON_IDENTIFIABLE_COLOUR, alpha=0.9,
+                label=f"down-weighted ({flagged.sum()})")
+        # Each one also as a tick under the axis: a single count is hard to see in a histogram.
+        ax.plot(v[flagged], np.zeros(flagged.sum()), marker="|", markersize=12, linestyle="none",
+                color=NON_IDENTIFIABLE_COLOUR, clip_on=False)
+    if sigma is not None and sigma > 0:
+        s = sigma * factor
+        grid = np.linspace(bins[0], bins[-1], 300)
+        width = bins[1] - bins[0]
+        ax.plot(grid, v.size * width * np.exp(-0.5 * (grid / s) ** 2) / (s * np.sqrt(2 * np.pi)), color="black",
+                linewidth=1.2, label=f"expected, σ = {s:.3g} {unit}")
+    rms = float(np.sqrt(np.mean(values**2))) * factor
+    ax.set_xlabel(f"residual ({unit})")
+    ax.set_ylabel("count")
+    ax.set_title(f"{RESIDUAL_LABELS.get(kind, kind)}: RMS {rms:.3g} {unit}\n{_what(result)}", fontsize=10)
+    ax.legend(fontsize=7, loc="upper right")
+    return ax
+
+
+def plot_accuracy(ax: Axes, before, after, method: str, robot_name: str) -> Axes:
+    """Mean, RMS and max held-out position error in µm, before and after calibration.
+
+    ``before``/``after``: :class:`gcal.accuracy.Accuracy` or None (at least
+    one). A log scale is used when the values span more than 30×.
+    """
+    models = [(label, a) for label, a in (("nominal (before)", before), ("calibrated (after)", after))
+              if a is not None]
+    if not models:
+        raise ValueError("plot_accuracy needs 'before' or 'after', got neither")
+    stats = ("mean", "RMS", "max")
+    x = np.arange(len(stats))
+    width = 0.8 / len(models)
+    colours = {"nominal (before)": "tab:orange", "calibrated (after)": "tab:green"}
+    all_values = []
+    for i, (label, a) in enumerate(models):
+        values = 1e6 * np.array([a.position.mean, a.position.rms, a.position.max])
+        all_values.extend(values)
+        bars = ax.bar(x - 0.4 + width * (i + 0.5), values, width * 0.9, label=f"{label}: {a.robot}",
+                      color=colours[label])
+        ax.bar_label(bars, labels=[f"{v:.3g}" for v in values], fontsize=8, padding=2)
+    all_values = np.array(all_values)
+    if all_values.min() > 0 and all_values.max() / all_values.min() > 30:
+        ax.set_yscale("log")
+        ax.set_ylim(all_values.min() / 3, all_values.max() * 5)
+    else:
+        ax.set_ylim(0, all_values.max() * 1.2)
+    ax.set_xticks(x)
+    ax.set_xticklabels([f"{s} error" for s in stats])
+    ax.set_ylabel("held-out position error (µm)")
+    n = models[0][1].n
+    ax.set_title(f"Held-out accuracy, {n} configurations — {method}, {robot_name}")
+    ax.legend(fontsize=8, loc="upper left")
+    ax.grid(axis="y", which="both", alpha=0.3)
+    return ax
+
+
+def plot_error_maps(axes, positions: np.ndarray, before, after, method: str, robot_name: str):
+    """Held-out configurations in x–y coloured by position error (µm), one panel per model.
+
+    ``axes``: two Axes (before, after) of one figure; ``positions``:
+    ``(n, 3)`` world positions of the held-out configurations (m), in the
+    order of the accuracies' ``position_errors``. The panels share one
+    logarithmic colour scale and one colour bar. Returns the colour bar.
+    """
+    from matplotlib.colors import LogNorm
+
+    axes = list(axes)
+    models = [("before: nominal", before), ("after: calibrated", after)]
+    if len(axes) != 2:
+        raise ValueError(f"axes must be two Axes (before, after), got {len(axes)}")
+    if before is None or after is None:
+        raise ValueError("plot_error_maps needs both 'before' and 'after'")
+    p = np.asarray(positions, dtype=float)
+    if p.shape != (before.n, 3) or after.n != before.n:
+        raise ValueError(f"positions must have shape ({before.n}, 3) like the accuracies, got {p.shape}")
+    errors = [1e6 * np.asarray(a.position_errors) for _, a in models]
+    lo = max(min(e.min() for e in errors), 1e-3)
+    hi = max(e.max() for e in errors)
+    norm = LogNorm(vmin=lo, vmax=max(hi, lo * 10))
+    sc = None
+    for ax, (label, a), e in zip(axes, models, errors):
+        sc = ax.scatter(1e3 * p[:, 0], 1e3 * p[:, 1], c=e, norm=norm, cmap="viridis", s=28, edgecolors="k",
+                        linewidths=0.3)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("x (mm, world frame)")
+        ax.set_ylabel("y (mm, world frame)")
+        ax.set_title(f"{label}: RMS {1e6 * a.position.rms:.3g} µm\n{method}, {robot_name}", fontsize=10)
+        ax.grid(alpha=0.3)
+    return axes[0].figure.colorbar(sc, ax=axes, label="position error (µm, log scale)", shrink=0.9)
+
+
+def _magnification(displacement: float, size: float) -> float:
+    """A round factor (1, 2 or 5 × 10^k) that makes ``displacement`` about 5 % of ``size``."""
+    if displacement <= 0:
+        return 1.0
+    raw = 0.05 * size / displacement
+    k = np.floor(np.log10(raw))
+    for m in (5, 2, 1):
+        if m * 10**k <= raw:
+            return float(m * 10**k)
+    return float(10**k)
+
+
+def robot_drawing(nominal, calibrated, q, magnify: float | None = None) -> dict:
+    """The points of :func:`plot_robot_3d`: both robots at leg readings ``q`` (6,), displacements magnified.
+
+    Returns ``{"nominal": (A (6, 3), P (6, 3)), "calibrated": (A, P), "magnify": factor}``
+    with ``P`` the world S-joint centres from each robot's direct kinematics.
+    """
+    from gcal.errors import GcalInputError
+    from gcal.kinematics import direct_kinematics, platform_points
+
+    q = np.asarray(q, dtype=float).reshape(1, 6)
+    points = {}
+    for label, robot in (("nominal", nominal), ("calibrated", calibrated)):
+        R, t, ok = direct_kinematics(q, robot)
+        if not ok.all():
+            raise GcalInputError(f"the direct kinematic model of {robot.name!r} found no pose for the drawn readings")
+        points[label] = (np.array(robot.base), platform_points(R, t, robot.platform)[0])
+    (A0, P0), (A1, P1) = points["nominal"], points["calibrated"]
+    if magnify is None:
+        size = float(np.ptp(np.vstack([A0, P0]), axis=0).max())
+        magnify = _magnification(float(max(np.abs(A1 - A0).max(), np.abs(P1 - P0).max())), size)
+    points["calibrated"] = (A0 + magnify * (A1 - A0), P0 + magnify * (P1 - P0))
+    points["magnify"] = float(magnify)
+    return points
+
+
+def plot_robot_3d(ax, nominal, calibrated, q, method: str, magnify: float | None = None):
+    """3-D drawing of the nominal and calibrated robot at the leg readings ``q`` (a 3-D Axes).
+
+    Base points ``A_i``, platform points and legs; the calibrated robot's
+    displacements from the nominal are magnified (the factor is in the title).
+    """
+    d = robot_drawing(nominal, calibrated, q, magnify)
+    styles = {"nominal": dict(color="0.45", linestyle="-", marker="o"),
+              "calibrated": dict(color="tab:red", linestyle="--", marker="^")}
+    for label in ("nominal", "calibrated"):
+        A, P = d[label]
+        st = styles[label]
+        name = nominal.name if label == "nominal" else f"calibrated (displacements ×{d['magnify']:g})"
+        for i in range(6):   # legs
+            ax.plot(*np.c_[A[i], P[i]], color=st["color"], linestyle=st["linestyle"], linewidth=1.2,
+                    label=f"{name}: legs" if i == 0 else None)
+        ring = np.r_[A, A[:1]]
+        ax.plot(*ring.T, color=st["color"], linestyle=":", linewidth=0.8)
+        ring = np.r_[P, P[:1]]
+        ax.plot(*ring.T, color=st["color"], linestyle=st["linestyle"], linewidth=1.6)
+        ax.scatter(*A.T, color=st["color"], marker="s", s=22, label=f"{name}: base points A_i")
+        ax.scatter(*P.T, color=st["color"], marker=st["marker"], s=22, label=f"{name}: platform points B_i")
+    A, P = d["nominal"]
+    for i in range(6):
+        ax.text(*A[i], f" A{i + 1}", fontsize=7, color="0.3")
+        ax.text(*P[i], f" B{i + 1}", fontsize=7, color="0.3")
+    pts = np.vstack([d["nominal"][0], d["nominal"][1], d["calibrated"][0], d["calibrated"][1]])
+    centre, half = pts.mean(axis=0), 0.55 * np.ptp(pts, axis=0).max()
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(centre[2] - half, centre[2] + half)
+    ax.set_box_aspect((1, 1, 1))
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("z (m)")
+    ax.set_title(f"Nominal and calibrated robot, displacements ×{d['magnify']:g} — {method}, {nominal.name}",
+                 fontsize=10)
+    ax.legend(fontsize=7, loc="upper left")
+    return ax
