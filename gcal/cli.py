@@ -34,7 +34,7 @@ def _progress(total=None, desc="", unit="it", delay=0.0):
 
 
 def _spec(args) -> MethodSpec:
-    return MethodSpec.from_options(args.method, getattr(args, "locked", None), getattr(args, "encoders", None))
+    return MethodSpec.from_options(args.method, args.locked, args.encoders, args.encoder_offsets)
 
 
 def _read_order(path):
@@ -181,7 +181,11 @@ def cmd_calibrate(args):
     robust = Robust(args.robust) if args.robust else None
     _check_method(args.method, campaign)
     method = infer_method(campaign)
-    layout = Layout(gamma=campaign.has_alpha.any())
+    if args.encoder_offsets and not campaign.encoder_mask.any():
+        raise GcalInputError("--encoder-offsets: the campaign has no encoder angles")
+    used = np.argwhere(campaign.encoder_mask.any(axis=0)) if args.encoder_offsets else []
+    layout = Layout(gamma=bool(campaign.has_alpha.any()),
+                    encoder_offsets=tuple(f"t{j + 1}off{i + 1}" for i, j in used))
     test_rows = np.array([], dtype=int)
     if args.holdout:
         eligible = np.flatnonzero(campaign.has_position & (campaign.lock_set < 0))
@@ -318,6 +322,8 @@ def build_parser():
         q.add_argument("--method", required=required, help=f"one of {', '.join(METHODS)}")
         q.add_argument("--locked", help="locked joints, one lock set each, e.g. U1,S4 (method locked; default U1,S4)")
         q.add_argument("--encoders", help="measured U-joint angles i.j, e.g. 1.1,1.2,3.1 (method encoders; default 1.1)")
+        q.add_argument("--encoder-offsets", action="store_true",
+                       help="also estimate the encoders' zero offsets t<j>off<i> (not in the paper)")
 
     q = sub.add_parser("identify", help="identifiable parameters of a method (QR in priority order)")
     method_options(q)
@@ -347,6 +353,7 @@ def build_parser():
     q.add_argument("--method", help="check that the campaign holds this method's columns")
     q.add_argument("--noise", help="noise standard deviations, as for simulate")
     q.add_argument("--robust", help="robust kernel: huber or cauchy")
+    q.add_argument("--encoder-offsets", action="store_true", help="also estimate the encoders' zero offsets")
     q.add_argument("--holdout", type=float, default=0.0, help="fraction of position rows held out for accuracy")
     q.add_argument("--seed", type=int, default=0, help="seed of the hold-out draw")
     q.add_argument("--out", help="RESULT.json")

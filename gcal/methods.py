@@ -43,8 +43,11 @@ class MethodSpec:
                 raise GcalInputError("an encoder angle is listed twice")
 
     @classmethod
-    def from_options(cls, method: str, locked: str | None = None, encoders: str | None = None) -> "MethodSpec":
+    def from_options(cls, method: str, locked: str | None = None, encoders: str | None = None,
+                     encoder_offsets: bool = False) -> "MethodSpec":
         """Parse the CLI's ``--locked U1,S4`` and ``--encoders 1.1,3.2``, with per-method defaults."""
+        if encoder_offsets and method != "encoders":
+            raise GcalInputError(f"--encoder-offsets is only for method 'encoders', not {method!r}")
         if locked and method != "locked":
             raise GcalInputError(f"--locked is only for method 'locked', not {method!r}")
         if encoders and method != "encoders":
@@ -59,7 +62,7 @@ class MethodSpec:
                 if not sep or not leg.isdigit() or not j.isdigit():
                     raise GcalInputError(f"--encoders: {item.strip()!r} is not i.j (angle j of U-joint i)")
                 pairs.append((int(leg), int(j)))
-            return cls(method, encoders=tuple(pairs))
+            return cls(method, encoders=tuple(pairs), encoder_offsets=encoder_offsets)
         return cls(method)
 
     def layout(self) -> Layout:

@@ -1,0 +1,446 @@
+"""Reports a user opens in a browser: the paper's table reproduced, and one calibration.
+
+Each report is one self-contained HTML file: the figures are embedded as
+base64 PNG ``data:`` URIs and the page links only to its own anchors, so it
+can be mailed or archived on its own. The numbers are computed first
+(:func:`paper_analysis`), then drawn with :mod:`gcal.plots` on
+``matplotlib.figure.Figure`` objects (no pyplot, no screen needed).
+"""
+import base64
+import html
+import io
+import math
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from gcal import plots
+from gcal.graph import Problem, initial_state
+from gcal.identify import geometry_jacobian
+from gcal.io_util import atomic_write_text
+from gcal.methods import MethodSpec
+from gcal.noise import Noise
+from gcal.paper import PAPER_ROWS, PaperRow, expected_non_identifiable, identify_method
+from gcal.parameters import GEOMETRY_NAMES
+from gcal.robot import Robot
+from gcal.simulate import Workspace, simulate_campaign
+
+DPI = 110
+
+
+# --- figures and HTML pieces ---------------------------------------------------------------------
+
+def _figure(width: float, height: float, **kw) -> Figure:
+    return Figure(figsize=(width, height), layout="constrained", **kw)
+
+
+def _png(fig: Figure) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=DPI)
+    return buf.getvalue()
+
+
+def _img(png: bytes, alt: str) -> str:
+    data = base64.b64encode(png).decode("ascii")
+    return f'<img src="data:image/png;base64,{data}" alt="{html.escape(alt)}">'
+
+
+def _esc(x) -> str:
+    return html.escape(str(x))
+
+
+def _fmt(x: float, digits: int = 3) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "—"
+    if isinstance(x, float) and math.isinf(x):
+        return "∞"
+    return f"{x:.{digits}g}"
+
+
+_STYLE = """
+body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1200px; color: #222; }
+table { border-collapse: collapse; margin: 1em 0; font-size: 0.9em; }
+th, td { border: 1px solid #ccc; padding: 0.25em 0.5em; vertical-align: top; }
+th { background: #f2f2f2; }
+td.num { text-align: right; font-variant-numeric: tabular-nums; }
+td.ok { color: #1a7f37; } td.bad { color: #c62828; font-weight: bold; }
+img { max-width: 100%; display: block; margin: 0.5em 0 1.5em; }
+details summary { cursor: pointer; }
+.note { color: #555; font-size: 0.9em; }
+"""
+
+
+def _page(title: str, body: str) -> str:
+    return (f'<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n<title>{_esc(title)}</title>\n'
+            f"<style>{_STYLE}</style>\n</head>\n<body>\n{body}\n</body>\n</html>\n")
+
+
+def r_diagonal_figure(ident, title: str) -> Figure:
+    fig = _figure(10.5, 4.4)
+    plots.plot_r_diagonal(fig.add_subplot(), ident, title)
+    return fig
+
+
+def condition_figure(data: dict, robot_name: str, paper: dict | None = None) -> Figure:
+    fig = _figure(10.5, 5.2)
+    plots.plot_condition_vs_configurations(fig.add_subplot(), data, robot_name, paper=paper)
+    return fig
+
+
+def std_figure(names, std_by_method: dict, robot_name: str) -> Figure:
+    fig = _figure(12.5, 5.2)
+    plots.plot_predicted_std(fig.add_subplot(), names, std_by_method, robot_name)
+    return fig
+
+
+# --- the paper's table -----------------------------------------------------------------------------
+
+def _minimum_configurations(spec: MethodSpec, rank: int) -> int:
+    """Fewest configurations with as many equations as identifiable parameters (legs exact)."""
+    n = math.ceil(rank / spec.equations_per_configuration)
+    if spec.method == "locked":
+        n += len(spec.locked)           # each lock set spends one configuration on its shared unknown
+        n = max(n, 2 * len(spec.locked))
+    return n
+
+
+def condition_curve(robot: Robot, spec: MethodSpec, full_rank: int, *, seed: int = 0,
+                    workspace: Workspace = Workspace(), n_points: int = 6, max_multiple: float = 8.0,
+                    progress=None) -> dict:
+    """Condition number of the identifiable columns of W against the number of configurations.
+
+    The sizes run geometrically from the smallest campaign that reaches
+    ``full_rank`` to ``max_multiple`` × the default (four equations per
+    parameter). Returns ``{"n": [...], "condition_number": [...], "rank": [...]}``.
+    """
+    n_lo = _minimum_configurations(spec, full_rank)
+    n_hi = max(int(round(max_multiple * spec.default_configurations())), n_lo + 1)
+    first = None
+    for n in range(n_lo, n_lo + 10):    # a random minimal campaign may miss the rank by chance
+        ident = identify_method(robot, spec, n, seed, workspace)
+        if ident.rank >= full_rank:
+            n_lo, first = n, ident
+            break
+    sizes = sorted(set(int(round(x)) for x in np.geomspace(n_lo, n_hi, max(n_points, 2))))
+    out = {"n": [], "condition_number": [], "rank": []}
+    for n in sizes:
+        if progress:
+            progress(f"condition number: {spec.describe()}, {n} configurations")
+        ident = first if (first is not None and n == n_lo) else identify_method(robot, spec, n, seed, workspace)
+        out["n"].append(n)
+        out["condition_number"].append(ident.condition_number)
+        out["rank"].append(ident.rank)
+    return out
+
+
+def predicted_std(robot: Robot, spec: MethodSpec, ident, *, seed: int = 0, workspace: Workspace = Workspace(),
+                  noise: Noise = Noise()) -> dict:
+    """Predicted 1-σ of each identifiable parameter, ``{name: σ}`` (m, rad for angles).
+
+    The campaign of :func:`gcal.paper.identify_method` (same size and seed) is
+    linearized at the nominal robot with every measurement weighted by
+    ``noise``; the poses and lock set variables are eliminated
+    (:func:`gcal.identify.geometry_jacobian`) and ``σ = sqrt(diag((W₁ᵀW₁)⁻¹))``
+    over the identifiable columns ``W₁`` (the others held at nominal).
+    """
+    campaign, _, _ = simulate_campaign(robot, spec, ident.n_configurations, np.random.default_rng(seed),
+                                       workspace=workspace)
+    problem = Problem(robot, campaign, spec.layout(), noise)
+    W = geometry_jacobian(problem, initial_state(problem))
+    free = problem.layout.indices(ident.identifiable)
+    R = np.linalg.qr(W[:, free], mode="r")
+    Rinv = np.linalg.solve(R, np.eye(len(free)))
+    std = np.sqrt(np.sum(Rinv**2, axis=1))       # diag(R⁻¹R⁻ᵀ)
+    return {name: float(s) for name, s in zip(ident.identifiable, std)}
+
+
+def paper_analysis(robot: Robot, seed: int = 0, workspace: Workspace = Workspace(), progress=None, *,
+                   n_points: int = 6, max_multiple: float = 8.0, rows=PAPER_ROWS) -> dict:
+    """The numbers of :func:`paper_report`, without drawing. JSON-friendly except for ``"ident"``.
+
+    Returns ``{"robot", "workspace", "seed", "noise", "rows": [...], "condition_vs_configurations":
+    {method: {"n", "condition_number", "rank"}}, "predicted_std": {method: {name: σ}}}``; each row holds
+    the paper's numbers, ours (``Identifiability.to_json()``), and whether they agree.
+    """
+    noise = Noise()
+    result = {"robot": robot.name, "workspace": workspace.describe(), "seed": seed,
+              "noise": {"q": noise.q, "position": noise.position, "orientation": noise.orientation,
+                        "angle": noise.angle, "lock": noise.lock},
+              "rows": [], "condition_vs_configurations": {}, "predicted_std": {}, "ident": {}}
+    for row in rows:
+        method = row.spec.describe()
+        if progress:
+            progress(f"identifiability: {method}")
+        ident = identify_method(robot, row.spec, None, seed, workspace)
+        expected = expected_non_identifiable(row)
+        agrees_set = None if expected is None else set(ident.non_identifiable) == expected
+        result["rows"].append({
+            "section": row.section, "title": row.title, "slug": row.slug, "method": method,
+            "paper_rank": row.rank, "paper_condition": row.paper_condition,
+            "paper_non_identifiable": row.non_identifiable,
+            "expected_non_identifiable": None if expected is None else sorted(expected),
+            "rank_agrees": ident.rank == row.rank, "set_agrees": agrees_set,
+            **ident.to_json(),
+        })
+        result["ident"][method] = ident
+        result["condition_vs_configurations"][method] = condition_curve(
+            robot, row.spec, ident.rank, seed=seed, workspace=workspace, n_points=n_points,
+            max_multiple=max_multiple, progress=progress)
+        if progress:
+            progress(f"predicted σ: {method}")
+        result["predicted_std"][method] = predicted_std(robot, row.spec, ident, seed=seed, workspace=workspace,
+                                                        noise=noise)
+    return result
+
+
+def _grouping_html(grouping: dict) -> str:
+    if not grouping:
+        return "—"
+    lines = []
+    for name, terms in grouping.items():
+        expr = _esc(name) + "".join(f" {'−' if b < 0 else '+'} {abs(b):.3g}·{_esc(n)}" for n, b in terms.items())
+        lines.append(expr)
+    return (f"<details><summary>{len(lines)} relation{'s' if len(lines) != 1 else ''}</summary>"
+            + "<br>".join(lines) + "</details>")
+
+
+def _verdict(ok) -> str:
+    if ok is None:
+        return '<td class="note">count only</td>'
+    return '<td class="ok">yes</td>' if ok else '<td class="bad">no</td>'
+
+
+def paper_report(path, robot: Robot, seed: int = 0, workspace: Workspace = Workspace(), progress=None, *,
+                 n_points: int = 6, max_multiple: float = 8.0) -> dict:
+    """Write the paper's identifiability table, reproduced on ``robot``, as one self-contained HTML file.
+
+    Every row of :data:`gcal.paper.PAPER_ROWS` is analysed with
+    :func:`gcal.paper.identify_method` (four equations per parameter); the
+    condition number is followed over ``n_points`` campaign sizes up to
+    ``max_multiple`` × the default; the predicted σ uses the default
+    :class:`gcal.noise.Noise`. ``progress``: optional ``callable(step: str)``.
+    Returns :func:`paper_analysis`'s dict without the ``"ident"`` objects.
+    """
+    path = Path(path)
+    data = paper_analysis(robot, seed, workspace, progress, n_points=n_points, max_multiple=max_multiple)
+    idents = data.pop("ident")
+    name = robot.name
+    if progress:
+        progress("drawing figures")
+
+    head = ("<tr><th rowspan=2>§</th><th rowspan=2>method</th><th colspan=3>paper</th>"
+            "<th colspan=7>gcal</th><th rowspan=2>rank agrees</th><th rowspan=2>set agrees (spec §3)</th></tr>"
+            "<tr><th>rank</th><th>non-identifiable</th><th>cond.</th>"
+            "<th>configs</th><th>equations</th><th>rank</th><th>non-identifiable (QR order)</th>"
+            "<th>grouping relations</th><th>cond.</th><th>rank gap (decades)</th></tr>")
+    rows_html, sections = [], []
+    for r in data["rows"]:
+        anchor = "row-" + r["slug"].replace(".", "_")
+        rows_html.append(
+            f'<tr><td>{_esc(r["section"])}</td><td><a href="#{anchor}">{_esc(r["title"])}</a><br>'
+            f'<code>{_esc(r["method"])}</code></td>'
+            f'<td class="num">{r["paper_rank"]}</td><td>{_esc(r["paper_non_identifiable"])}</td>'
+            f'<td class="num">{_fmt(float(r["paper_condition"]))}</td>'
+            f'<td class="num">{r["n_configurations"]}</td><td class="num">{r["n_equations"]}</td>'
+            f'<td class="num">{r["rank"]}</td><td>{_esc(" ".join(r["non_identifiable"]) or "none")}</td>'
+            f'<td>{_grouping_html(r["grouping"])}</td>'
+            f'<td class="num">{_fmt(r["condition_number"])}</td><td class="num">{_fmt(r["rank_gap_decades"])}</td>'
+            f'{_verdict(r["rank_agrees"])}{_verdict(r["set_agrees"])}</tr>')
+        ident = idents[r["method"]]
+        png = _png(r_diagonal_figure(ident, f"|R_jj| in priority order, §{r['section']} {r['title']} "
+                                            f"({r['method']}) — {name}"))
+        sections.append(f'<h3 id="{anchor}">§{_esc(r["section"])} {_esc(r["title"])} (<code>{_esc(r["method"])}</code>)'
+                        f"</h3>\n<p>rank {r['rank']} of {r['n_params']} from {r['n_configurations']} configurations "
+                        f"({r['n_equations']} equations); non-identifiable: "
+                        f"{_esc(' '.join(r['non_identifiable']) or 'none')}.</p>\n"
+                        + _img(png, f"|R_jj| per parameter, {r['method']}"))
+
+    curves = {m: (c["n"], c["condition_number"]) for m, c in data["condition_vs_configurations"].items()}
+    paper_points = {r["method"]: (r["n_configurations"], float(r["paper_condition"])) for r in data["rows"]}
+    cond_png = _png(condition_figure(curves, name, paper=paper_points))
+
+    std_names = list(GEOMETRY_NAMES) + (["gamma"] if any("gamma" in s for s in data["predicted_std"].values()) else [])
+    std_by_method = {m: np.array([s.get(n, np.nan) for n in std_names]) for m, s in data["predicted_std"].items()}
+    std_png = _png(std_figure(std_names, std_by_method, name))
+
+    nz = data["noise"]
+    body = f"""<h1>Identifiable parameters of a Stewart-Gough robot: the paper's table reproduced</h1>
+<p>Robot: <b>{_esc(name)}</b>. Workspace sampled: {_esc(data["workspace"])}. Seed {seed}.
+Each row is a noise-free campaign of random configurations with about four equations per parameter,
+analysed by QR of the observation matrix W in the priority order of spec §2 (leg readings exact, unit
+weights, as in the paper). The condition number is that of the identifiable columns of W.</p>
+<p class="note">Contents: <a href="#table">table</a> · <a href="#condition">condition number against campaign
+size</a> · <a href="#std">predicted standard deviations</a> · <a href="#rdiag">|R_jj| per method</a></p>
+<h2 id="table">The paper's table beside ours</h2>
+<table>{head}{"".join(rows_html)}</table>
+<p class="note">Rank gap: log10 of the smallest kept |R_jj| over the largest dropped one (unit-norm columns);
+∞ when nothing is dropped. "count only": spec §3 gives the number of non-identifiable parameters, not the set.
+Grouping relations: each identifiable parameter absorbs β × the listed non-identifiable ones (R₁⁻¹R₂).</p>
+<h2 id="condition">Condition number against the number of configurations</h2>
+<p>Open markers: the paper's condition number, placed at the campaign size of the table row.</p>
+{_img(cond_png, "condition number against number of configurations")}
+<h2 id="std">Predicted standard deviation per parameter</h2>
+<p>From the same campaigns, every measurement weighted by the default noise (leg readings {nz["q"]:g} m,
+positions {nz["position"]:g} m, orientations {nz["orientation"]:g} rad, angles {nz["angle"]:g} rad, locked joints
+{nz["lock"]:g} rad); non-identifiable parameters held at nominal have no marker.</p>
+{_img(std_png, "predicted standard deviation per parameter and method")}
+<h2 id="rdiag">|R_jj| per method</h2>
+{"".join(sections)}
+"""
+    atomic_write_text(path, _page(f"gcal paper report — {name}", body))
+    return data
+
+
+# --- one calibration -----------------------------------------------------------------------------
+
+def _noise_of(kind: str, noise: Noise) -> float | None:
+    return {"q": noise.q, "position": noise.position, "orientation": noise.orientation, "angle": noise.angle,
+            "encoder": noise.angle, "lock": noise.lock}.get(kind)
+
+
+def _held_out_positions(before, held_out_campaign):
+    """World positions of the configurations of ``before`` (measured if the campaign is given, else predicted)."""
+    if held_out_campaign is not None:
+        rows = np.flatnonzero(held_out_campaign.has_position & (held_out_campaign.lock_set < 0))
+        if rows.size == before.n:
+            return held_out_campaign.position[rows]
+    return before.predicted_positions
+
+
+def calibration_figures(result, problem: Problem, before=None, after=None, held_out_campaign=None,
+                        truth: Robot | None = None) -> dict:
+    """``{file stem: Figure}`` of one calibration (what :func:`calibration_report` writes)."""
+    method, name = result.method, result.nominal.name
+    figs = {}
+    fig = _figure(12.5, 4.8)
+    plots.plot_estimates(fig.add_subplot(), result, truth=truth)
+    figs["estimates"] = fig
+
+    n = int(result.rank)
+    side = min(max(6.0, 0.2 * n + 2.5), 14.0)
+    fig = _figure(side + 1.2, side)
+    plots.plot_correlation(fig.add_subplot(), result)
+    figs["correlation"] = fig
+
+    kinds = list(plots.residual_samples(result))
+    cols = min(3, len(kinds))
+    rows = math.ceil(len(kinds) / cols)
+    fig = _figure(4.6 * cols, 3.8 * rows)
+    for i, kind in enumerate(kinds):
+        plots.plot_residual_histogram(fig.add_subplot(rows, cols, i + 1), result, kind,
+                                      sigma=_noise_of(kind, problem.noise))
+    figs["residuals"] = fig
+
+    if before is not None or after is not None:
+        fig = _figure(7.5, 4.6)
+        plots.plot_accuracy(fig.add_subplot(), before, after, method, name)
+        figs["accuracy"] = fig
+    if before is not None and after is not None:
+        fig = _figure(11.0, 5.0)
+        axes = fig.subplots(1, 2, sharex=True, sharey=True)
+        plots.plot_error_maps(axes, _held_out_positions(before, held_out_campaign), before, after, method, name)
+        figs["error_map"] = fig
+
+    q = (held_out_campaign if held_out_campaign is not None else problem.campaign).q[0]
+    fig = _figure(7.5, 7.0)
+    plots.plot_robot_3d(fig.add_subplot(projection="3d"), result.nominal, result.robot, q, method)
+    figs["robot_3d"] = fig
+    return figs
+
+
+_RESIDUAL_UNITS = {k: u for k, (u, _) in plots.RESIDUAL_UNITS.items()}
+
+
+def _accuracy_rows(before, after) -> str:
+    rows = []
+    for label, a in (("nominal (before)", before), ("calibrated (after)", after)):
+        if a is None:
+            continue
+        orient = ("—" if a.orientation is None else
+                  f"{1e6 * a.orientation.mean:.3g} / {1e6 * a.orientation.rms:.3g} / {1e6 * a.orientation.max:.3g}")
+        rows.append(f"<tr><td>{label}</td><td>{_esc(a.robot)}</td><td class='num'>{a.n}</td>"
+                    f"<td class='num'>{1e6 * a.position.mean:.3g}</td><td class='num'>{1e6 * a.position.rms:.3g}</td>"
+                    f"<td class='num'>{1e6 * a.position.max:.3g}</td><td class='num'>{orient}</td></tr>")
+    return ("<table><tr><th>model</th><th>robot</th><th>held-out configurations</th><th>mean (µm)</th>"
+            "<th>RMS (µm)</th><th>max (µm)</th><th>orientation mean / RMS / max (µrad)</th></tr>"
+            + "".join(rows) + "</table>")
+
+
+def calibration_report(out_dir, result, problem: Problem, before=None, after=None, held_out_campaign=None,
+                       write_html: bool = True, truth: Robot | None = None) -> list[Path]:
+    """Write the figures of one calibration as PNG into ``out_dir`` and, if ``write_html``, ``report.html``.
+
+    ``before``/``after``: :class:`gcal.accuracy.Accuracy` of the nominal and
+    calibrated robot on held-out configurations (either may be None);
+    ``held_out_campaign``: those configurations, for the error map and the
+    3-D drawing (else the first calibration configuration is drawn);
+    ``truth``: the true robot of a simulated campaign, drawn on the estimates.
+    Returns the paths written, the HTML last.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    figs = calibration_figures(result, problem, before, after, held_out_campaign, truth)
+    written, pngs = [], {}
+    for stem, fig in figs.items():
+        png = _png(fig)
+        p = out_dir / f"{stem}.png"
+        p.write_bytes(png)
+        written.append(p)
+        pngs[stem] = png
+    if not write_html:
+        return written
+
+    method, name = result.method, result.nominal.name
+    params = []
+    for j, pname in enumerate(result.names):
+        angle = plots._is_angle(pname)
+        unit, small, f = ("rad", "µrad", 1e6) if angle else ("m", "µm", 1e6)
+        held = not result.identifiable[j]
+        params.append(f"<tr><td>{_esc(pname)}</td><td class='num'>{result.nominal_vector[j]:.6f}</td>"
+                      f"<td class='num'>{result.estimate[j]:.6f}</td>"
+                      f"<td class='num'>{f * (result.estimate[j] - result.nominal_vector[j]):+.2f}</td>"
+                      f"<td class='num'>{'—' if held else f'{f * result.std[j]:.3g}'}</td><td>{small}</td>"
+                      f"<td>{'held at nominal' if held else 'yes'}</td></tr>")
+    resid = "".join(f"<tr><td>{_esc(plots.RESIDUAL_LABELS.get(k, k))}</td>"
+                    f"<td class='num'>{1e6 * v:.3g}</td><td>{_RESIDUAL_UNITS.get(k, '')}</td></tr>"
+                    for k, v in result.residual_rms.items())
+    if result.downweighted:
+        down = ("<table><tr><th>configuration</th><th>measurement</th><th>robust weight</th></tr>"
+                + "".join(f"<tr><td class='num'>{k + 1}</td><td>{_esc(t)}</td><td class='num'>{w:.3g}</td></tr>"
+                          for k, t, w in result.downweighted) + "</table>")
+    else:
+        down = "<p>None (no robust kernel, or every measurement kept a weight of at least 0.5).</p>"
+    captions = {"estimates": "Estimate ± σ against nominal", "correlation": "Correlation of the estimates",
+                "residuals": "Residuals per measurement type", "accuracy": "Held-out accuracy before and after",
+                "error_map": "Position error over the sampled workspace",
+                "robot_3d": "Nominal and calibrated robot"}
+    figures = "".join(f'<h3 id="fig-{stem}">{captions[stem]}</h3>\n{_img(png, captions[stem])}\n'
+                      for stem, png in pngs.items())
+    contents = " · ".join(f'<a href="#fig-{stem}">{captions[stem].lower()}</a>' for stem in pngs)
+    status = "converged" if result.converged else "did not converge"
+    accuracy_html = (_accuracy_rows(before, after) if (before or after) else
+                     "<p>No held-out configurations were given.</p>")
+    body = f"""<h1>Calibration of {_esc(name)} — method {_esc(method)}</h1>
+<p>{status.capitalize()} after {result.iterations} iterations in {result.seconds:.2f} s: {_esc(result.message)}.
+Rank {result.rank} of {len(result.names)}; {problem.campaign.n} configurations; final cost
+{result.cost:.4g} (½Σ of squared whitened residuals).</p>
+<p class="note">Contents: <a href="#parameters">parameters</a> · <a href="#residuals">residuals</a> ·
+<a href="#accuracy">accuracy</a> · {contents}</p>
+<h2 id="parameters">Parameters</h2>
+<p class="note">Nominal and estimate in m (rad for angles); deviation and σ in the unit of the row.</p>
+<table><tr><th>parameter</th><th>nominal</th><th>estimate</th><th>estimate − nominal</th><th>σ</th><th>unit</th>
+<th>identifiable</th></tr>{"".join(params)}</table>
+<h2 id="residuals">Residual RMS per measurement type</h2>
+<table><tr><th>measurement</th><th>RMS</th><th>unit</th></tr>{resid}</table>
+<h3>Down-weighted measurements</h3>
+{down}
+<h2 id="accuracy">Held-out accuracy</h2>
+{accuracy_html}
+<h2>Figures</h2>
+{figures}
+"""
+    p = out_dir / "report.html"
+    atomic_write_text(p, _page(f"gcal calibration report — {name}, {method}", body))
+    written.append(p)
+    return written
