@@ -1,0 +1,58 @@
+"""The batched linearization is the linearization of the reference CustomFactor graph."""
+import numpy as np
+import pytest
+
+from gcal.campaign import Campaign
+from gcal.graph import Problem, build_graph, gaussian_graph, initial_state, residual_blocks
+from gcal.methods import MethodSpec
+from gcal.noise import Noise
+from gcal.parameters import Layout
+from gcal.robot import TABLE_1
+from gcal.simulate import measure, perturb_robot, sample_locked_sjoint, sample_locked_ujoint, sample_poses
+
+
+def concatenate(parts):
+    def stack(attr):
+        return np.concatenate([getattr(p, attr) for p in parts])
+    return Campaign(q=stack("q"), position=stack("position"), orientation=stack("orientation"), alpha=stack("alpha"),
+                    encoders=stack("encoders"), lock=sum((p.lock for p in parts), ()), lock_set=stack("lock_set"))
+
+
+@pytest.fixture(scope="module")
+def every_kind_of_row():
+    """A campaign with rows of every measurement type, measured on a robot that differs from nominal."""
+    rng = np.random.default_rng(4)
+    layout = Layout(gamma=True, encoder_offsets=("t1off2", "t2off5"))
+    true = perturb_robot(TABLE_1, layout, layout.names, rng)
+    R, t = sample_poses(true, 12, rng)
+    parts = [measure(true, MethodSpec("pose"), R[:3], t[:3], rng, Noise()),
+             measure(true, MethodSpec("position"), R[3:6], t[3:6], rng, Noise()),
+             measure(true, MethodSpec("inclinometers"), R[6:9], t[6:9], rng, Noise()),
+             measure(true, MethodSpec("encoders", encoders=((2, 1), (5, 2), (1, 1))), R[9:], t[9:], rng, Noise())]
+    Ru, tu = sample_locked_ujoint(true, 3, 4, rng)
+    Rs, ts = sample_locked_sjoint(true, 6, 4, rng)
+    parts.append(measure(true, MethodSpec("locked", locked=("U3",)), Ru, tu, rng, Noise(), lock="U3", lock_set=0))
+    parts.append(measure(true, MethodSpec("locked", locked=("S6",)), Rs, ts, rng, Noise(), lock="S6", lock_set=1))
+    return Problem(TABLE_1, concatenate(parts), layout, Noise())
+
+
+def test_batched_linearization_equals_the_custom_factor_graph(every_kind_of_row):
+    problem = every_kind_of_row
+    state = initial_state(problem)        # nominal robot: every residual is non-zero
+    values = state.values()
+    reference = build_graph(problem).linearize(values)
+    batched = gaussian_graph(problem, residual_blocks(problem, state), np.arange(problem.layout.size))
+    L_ref, eta_ref = reference.hessian()
+    L_bat, eta_bat = batched.hessian()
+    assert L_ref.shape == L_bat.shape
+    scale = np.abs(L_ref).max()
+    assert np.abs(L_ref - L_bat).max() < 1e-9 * scale
+    assert np.abs(eta_ref - eta_bat).max() < 1e-9 * np.abs(eta_ref).max()
+
+
+def test_batched_cost_equals_the_graph_error(every_kind_of_row):
+    from gcal.calibrate import _cost_and_weights
+    problem = every_kind_of_row
+    state = initial_state(problem)
+    cost, _ = _cost_and_weights(problem, residual_blocks(problem, state), None)
+    assert cost == pytest.approx(build_graph(problem).error(state.values()), rel=1e-10)
