@@ -9,12 +9,11 @@ first and the geometry last.
 """
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import gtsam
 import numpy as np
 
-from gcal import keys
 from gcal.errors import GcalInputError
 from gcal.graph import (Block, Problem, State, Step, block_key, elimination_ordering, gaussian_graph, initial_state,
                         residual_blocks, retract_state, row_sigmas)
@@ -163,19 +162,30 @@ def design_identifiability(problem: Problem, *, method: str, order=None, seed: i
 def check_enough_data(problem: Problem, ident: Identifiability, *, method: str, order=None) -> None:
     """One clear error when the campaign identifies fewer parameters than its method can.
 
-    The reference is the same design with enough configurations for about four
-    equations per parameter (at least four times the campaign's size).
+    The reference is the same design with about four equations per parameter
+    (at least four times the campaign's size). The number of configurations
+    needed is found by growing a design of the campaign's rows, taken in turn,
+    until it reaches the reference rank: counting equations is not enough (the
+    position method gains only two ranks per configuration after the seventh).
     """
     repeat = max(4, math.ceil(4 * problem.layout.size / max(ident.n_equations, 1)))
     full = design_identifiability(problem, method=method, order=order, seed=1, repeat=repeat)
     if ident.rank >= full.rank:
         return
-    per_config = full.n_equations / full.n_configurations
-    lock_unknowns = sum(2 if kind == "U" else 3 for kind, _, _ in problem.lock_sets.values())
-    needed = math.ceil((full.rank + lock_unknowns) / per_config)
-    raise GcalInputError(f"too few configurations for method {method}: {problem.campaign.n} configurations "
+    template = problem.campaign
+
+    def rank_with(n):
+        rows = np.arange(n) % template.n
+        sub = replace(problem, campaign=template.subset(rows))
+        return design_identifiability(sub, method=method, order=order, seed=2).rank
+
+    lo, hi = template.n, template.n * repeat           # rank_with(lo) < full.rank <= rank_with(hi)
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if rank_with(mid) >= full.rank else (mid, hi)
+    raise GcalInputError(f"too few configurations for method {method}: {template.n} configurations "
                          f"identify {ident.rank} parameters, the method identifies {full.rank}; "
-                         f"it needs at least {needed} configurations (about {math.ceil(4 * full.rank / per_config)} "
+                         f"it needs at least {hi} configurations (about {template.n * repeat} "
                          "for four equations per parameter)")
 
 
@@ -233,7 +243,7 @@ def calibrate(problem: Problem, *, method: str, robust: Robust | None = None, se
             break
 
     W = geometry_jacobian(problem, state, weights=weights)[:, free]
-    d = r_diagonal(W)
+    d = r_diagonal(W, ident.threshold)
     if np.any(d <= ident.threshold):
         weak = [names[j] for j, dj in zip(free, d) if dj <= ident.threshold]
         raise GcalInputError(f"the campaign's configurations cannot estimate {', '.join(weak)}, although its design "

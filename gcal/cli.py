@@ -257,7 +257,7 @@ def print_calibration(result, before=None, after=None, out=None):
     print("residual RMS " + "   ".join(f"{k} {v * _UNITS[k][1]:.3g} {_UNITS[k][0]}"
                                       for k, v in result.residual_rms.items()), file=out)
     if result.downweighted:
-        print(f"down-weighted {len(result.downweighted)} measurements (robust weight < 0.5):", file=out)
+        print(f"down-weighted {len(result.downweighted)} measurements (whitened residual above 2× the kernel threshold):", file=out)
         for k, kind, w in result.downweighted:
             print(f"  configuration {k + 1:>5}  {kind:<10} weight {w:.3g}", file=out)
     if before is not None:
@@ -306,10 +306,11 @@ def cmd_paper(args):
     with _progress(desc="paper", unit="step") as bar:
         summary = paper_report(Path(args.out), robot, seed=args.seed, progress=lambda step: bar.update(1))
     from gcal.paper import PAPER_ROWS
-    print(f"{'section':<8}{'method':<26}{'rank':>5}{'paper':>7}{'cond':>9}{'paper':>7}{'gap':>7}  non-identifiable")
+    print(f"{'section':<8}{'method':<36}{'rank':>5}{'paper':>7}{'cond':>9}{'paper':>7}{'gap':>7}  non-identifiable")
     for row, ident in zip(PAPER_ROWS, summary["rows"]):
-        print(f"{row.section:<8}{ident.method:<26}{ident.rank:>5}{row.rank:>7}{ident.condition_number:>9.0f}"
-              f"{row.paper_condition:>7.0f}{ident.rank_gap_decades:>7.1f}  {' '.join(ident.non_identifiable) or 'none'}")
+        print(f"{row.section:<8}{ident['method']:<36}{ident['rank']:>5}{row.rank:>7}{ident['condition_number']:>9.0f}"
+              f"{row.paper_condition:>7.0f}{ident['rank_gap_decades']:>7.1f}  "
+              f"{' '.join(ident['non_identifiable']) or 'none'}")
     print(f"wrote {args.out}")
     return 0
 

@@ -79,12 +79,28 @@ def _unit_columns(W):
     return W / np.where(norms > 0, norms, 1.0), norms > 0
 
 
-def r_diagonal(W: np.ndarray) -> np.ndarray:
-    """``|R_jj|`` of the QR of ``W`` with unit-norm columns (0 for an all-zero column)."""
+def r_diagonal(W: np.ndarray, threshold: float = DEFAULT_THRESHOLD) -> np.ndarray:
+    """``|R_jj|`` of QR without pivoting of ``W`` with unit-norm columns, in column order.
+
+    A column whose ``|R_jj|`` falls to ``threshold`` or below is dropped, and
+    the later columns are orthogonalised against the kept ones only. (Plain
+    Householder QR goes on using the dropped column's round-off as a
+    direction; with few spare rows that under-counted the rank: 33 instead
+    of 36 for 20 inclinometer configurations.) An all-zero column gives 0.
+    """
     Wn, nonzero = _unit_columns(W)
-    if W.shape[0] < W.shape[1]:
-        Wn = np.vstack([Wn, np.zeros((W.shape[1] - W.shape[0], W.shape[1]))])
-    return np.where(nonzero, np.abs(np.diag(np.linalg.qr(Wn, mode="r"))), 0.0)
+    if Wn.shape[0] > Wn.shape[1]:
+        Wn = np.linalg.qr(Wn, mode="r")     # the same inner products in a square matrix
+    basis = np.zeros((Wn.shape[0], 0))
+    d = np.zeros(Wn.shape[1])
+    for j in range(Wn.shape[1]):
+        v = Wn[:, j]
+        for _ in range(2):                   # Gram-Schmidt twice is as accurate as Householder
+            v = v - basis @ (basis.T @ v)
+        d[j] = np.linalg.norm(v) if nonzero[j] else 0.0
+        if d[j] > threshold:
+            basis = np.column_stack([basis, v / d[j]])
+    return d
 
 
 @dataclass(frozen=True)
@@ -113,7 +129,7 @@ class Identifiability:
         rest = [j for j, n in enumerate(self.priority_order) if n not in set(names)]
         if len(rest) != self.rank:
             return False
-        return int(np.sum(r_diagonal(self.W[:, rest]) > self.threshold)) == self.rank
+        return int(np.sum(r_diagonal(self.W[:, rest], self.threshold) > self.threshold)) == self.rank
 
     def to_json(self) -> dict:
         return {
@@ -143,7 +159,7 @@ def analyse(W_storage: np.ndarray, names, order, *, method: str, n_configuration
                              + (f"; unknown {', '.join(extra)}" if extra else "")
                              + ("; duplicates" if not missing and not extra else ""))
     W = W_storage[:, [list(names).index(n) for n in order]]
-    d = r_diagonal(W)
+    d = r_diagonal(W, threshold)
     keep = d > threshold
     ident = tuple(n for n, k in zip(order, keep) if k)
     non = tuple(n for n, k in zip(order, keep) if not k)

@@ -1,13 +1,22 @@
 """Figures of identifiability and calibration, drawn on a given ``matplotlib`` Axes.
 
-Every function takes the Axes to draw on (GTSAM's ``plot_pose3_on_axes``),
-returns it, and never calls ``plt.show()``; the numbers come from the
-library's results. Titles name the method and the robot; axes carry units.
+Every ``plot_*`` function takes the Axes to draw on (GTSAM's
+``plot_pose3_on_axes``), returns it (:func:`plot_error_maps`: its colour
+bar) and never calls ``plt.show()``. What they draw is computed apart:
+:func:`residual_samples` and :func:`robot_drawing` return arrays, the rest
+comes from the library's results. Titles name the method and the robot;
+axes carry units. Figure sizes that keep the labels apart are in
+:mod:`gcal.report`.
 """
+import matplotlib
 import numpy as np
 from matplotlib.axes import Axes
+from matplotlib.colors import LogNorm
 
+from gcal.errors import GcalInputError
 from gcal.identify import Identifiability
+from gcal.kinematics import direct_kinematics, platform_points
+from gcal.parameters import Layout
 
 IDENTIFIABLE_COLOUR = "tab:blue"
 NON_IDENTIFIABLE_COLOUR = "tab:red"
@@ -43,7 +52,7 @@ def plot_r_diagonal(ax: Axes, ident: Identifiability, title: str) -> Axes:
     ax.axhline(ident.threshold, color="black", linestyle="--", linewidth=1,
                label=f"threshold {ident.threshold:.0e}")
     ax.set_yscale("log")
-    top = max(float(shown.max()), ident.threshold) * 1e3   # headroom for the legend
+    top = max(float(shown.max()), ident.threshold) * 100   # headroom for the legend
     bottom = min(float(shown.min()), ident.threshold) / 5
     ax.set_ylim(max(bottom, R_FLOOR / 5), top)
     ax.set_xlim(-0.7, len(names) - 0.3)
@@ -65,6 +74,11 @@ def plot_r_diagonal(ax: Axes, ident: Identifiability, title: str) -> Axes:
 _MARKERS = "osD^v<>pPX*h"
 
 
+def _colour(i: int):
+    """The i-th of ten distinct colours (tab10), so that each method keeps one colour."""
+    return matplotlib.colormaps["tab10"](i % 10)
+
+
 def plot_condition_vs_configurations(ax: Axes, data: dict, robot_name: str, paper: dict | None = None) -> Axes:
     """Condition number of the identifiable columns of W against the number of configurations.
 
@@ -75,11 +89,12 @@ def plot_condition_vs_configurations(ax: Axes, data: dict, robot_name: str, pape
     if not data:
         raise ValueError("data must hold at least one method, got an empty dict")
     for i, (method, (n, cond)) in enumerate(data.items()):
-        line, = ax.plot(n, cond, marker=_MARKERS[i % len(_MARKERS)], markersize=5, linewidth=1.3, label=method)
+        colour = _colour(i)
+        ax.plot(n, cond, marker=_MARKERS[i % len(_MARKERS)], markersize=5, linewidth=1.3, color=colour, label=method)
         if paper and method in paper:
             pn, pc = paper[method]
-            ax.plot([pn], [pc], marker=_MARKERS[i % len(_MARKERS)], markersize=9, linestyle="none",
-                    markerfacecolor="none", markeredgecolor=line.get_color(), markeredgewidth=1.5)
+            ax.plot([pn], [pc], marker=_MARKERS[i % len(_MARKERS)], markersize=10, linestyle="none",
+                    markerfacecolor="none", markeredgecolor=colour, markeredgewidth=1.5)
     if paper:
         ax.plot([], [], marker="o", markersize=9, linestyle="none", markerfacecolor="none", markeredgecolor="grey",
                 label="paper's value (open marker)")
@@ -88,7 +103,8 @@ def plot_condition_vs_configurations(ax: Axes, data: dict, robot_name: str, pape
     ax.set_xlabel("number of configurations")
     ax.set_ylabel("condition number of W₁ (dimensionless)")
     ax.set_title(f"Condition number against campaign size, every method — {robot_name}")
-    ax.grid(which="both", alpha=0.3)
+    ax.grid(which="major", alpha=0.4)
+    ax.grid(which="minor", alpha=0.12)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     return ax
 
@@ -112,7 +128,7 @@ def plot_predicted_std(ax: Axes, names, std_by_method: dict, robot_name: str) ->
             raise ValueError(f"std_by_method[{method!r}] must have shape ({len(names)},), got {std.shape}")
         ok = np.isfinite(std) & (std > 0)
         ax.plot(x[ok] - 0.4 + width * (i + 0.5), std[ok], marker=_MARKERS[i % len(_MARKERS)], markersize=4,
-                linestyle="none", label=method)
+                linestyle="none", color=_colour(i), label=method)
     ax.set_yscale("log")
     ax.set_xticks(x)
     ax.set_xticklabels([n + " (rad)" if n == "gamma" else n for n in names], rotation=90,
@@ -130,8 +146,23 @@ def plot_predicted_std(ax: Axes, names, std_by_method: dict, robot_name: str) ->
 
 # --- one calibration ----------------------------------------------------------------------------
 
+def _num(x: float) -> str:
+    """Three significant digits, without an exponent between 0.01 and a million."""
+    if x != 0 and (abs(x) < 1e-2 or abs(x) >= 1e6):
+        return f"{x:.3g}"
+    return f"{x:.{max(0, 2 - int(np.floor(np.log10(abs(x)))))}f}" if x != 0 else "0"
+
+
 def _is_angle(name: str) -> bool:
     return name == "gamma" or (name.startswith("t") and "off" in name)
+
+
+def layout_of(names) -> Layout:
+    """The :class:`gcal.parameters.Layout` whose storage order is ``names`` (a result's parameters)."""
+    layout = Layout(gamma="gamma" in names, encoder_offsets=tuple(n for n in names if n.startswith("t")))
+    if layout.names != tuple(names):
+        raise ValueError(f"names must be a layout's storage order, got {', '.join(names)}")
+    return layout
 
 
 def _what(result) -> str:
@@ -158,9 +189,7 @@ def plot_estimates(ax: Axes, result, truth=None) -> Axes:
         ax.plot(x[~free], np.zeros((~free).sum()), marker="x", markersize=7, linestyle="none",
                 color=NON_IDENTIFIABLE_COLOUR, label="held at nominal (non-identifiable)")
     if truth is not None:
-        from gcal.parameters import Layout   # the result's layout: gamma and encoder offsets as in its names
-        layout = Layout(gamma="gamma" in names, encoder_offsets=tuple(n for n in names if n.startswith("t")))
-        true_dev = (truth.vector(layout) - result.nominal_vector) * scale
+        true_dev = (truth.vector(layout_of(result.names)) - result.nominal_vector) * scale
         ax.plot(x, true_dev, marker="_", markersize=10, markeredgewidth=1.5, linestyle="none", color="black",
                 label="truth − nominal")
     ax.set_xticks(x)
@@ -230,8 +259,11 @@ def residual_samples(result) -> dict:
 def plot_residual_histogram(ax: Axes, result, kind: str, sigma: float | None = None) -> Axes:
     """Histogram of the residuals of one measurement type (µm or µrad), down-weighted ones marked.
 
-    ``sigma``: optional noise standard deviation of that type (m or rad),
-    drawn as the expected normal density.
+    The bin width follows the kept residuals and the bins extend to the
+    down-weighted ones, which are drawn in red and also as ticks under the
+    axis; the count axis is logarithmic when there are any. ``sigma``:
+    optional noise standard deviation of that type (m or rad), drawn as ±σ
+    lines (the residuals are smaller than the noise where the fit absorbs it).
     """
     samples = residual_samples(result)
     if kind not in samples:
@@ -239,24 +271,37 @@ def plot_residual_histogram(ax: Axes, result, kind: str, sigma: float | None = N
     values, _, flagged = samples[kind]
     unit, factor = RESIDUAL_UNITS[kind]
     v = values * factor
-    bins = np.histogram_bin_edges(v, bins=min(60, max(10, int(np.sqrt(v.size)))))
-    ax.hist(v[~flagged], bins=bins, color=IDENTIFIABLE_COLOUR, alpha=0.8, label=f"residuals ({(~flagged).sum()})")
+    kept = v[~flagged] if (~flagged).any() else v
+    core = np.histogram_bin_edges(kept, bins=min(40, max(10, int(np.sqrt(kept.size)))))
+    width = core[1] - core[0] if core[1] > core[0] else 1.0
+    lo = min(core[0], v.min())
+    hi = max(core[-1], v.max())
+    bins = core[0] + width * np.arange(np.floor((lo - core[0]) / width), np.ceil((hi - core[0]) / width) + 1)
+    if bins.size > 400:   # far outliers: coarser bins rather than thousands of empty ones
+        bins = np.linspace(lo, hi, 401)
+    counts, _, _ = ax.hist(v[~flagged], bins=bins, color=IDENTIFIABLE_COLOUR, alpha=0.85,
+                           label=f"kept ({(~flagged).sum()})")
+    peak = max(float(np.max(counts)), 1.0)
     if flagged.any():
         ax.hist(v[flagged], bins=bins, color=NON_IDENTIFIABLE_COLOUR, alpha=0.9,
-                label=f"down-weighted ({flagged.sum()})")
+                label=f"down-weighted configurations ({flagged.sum()} values)")
         # Each one also as a tick under the axis: a single count is hard to see in a histogram.
-        ax.plot(v[flagged], np.zeros(flagged.sum()), marker="|", markersize=12, linestyle="none",
-                color=NON_IDENTIFIABLE_COLOUR, clip_on=False)
+        ax.plot(v[flagged], np.full(flagged.sum(), 0.0), marker="|", markersize=14, markeredgewidth=1.5,
+                linestyle="none", color=NON_IDENTIFIABLE_COLOUR, clip_on=False, transform=ax.get_xaxis_transform())
+        ax.set_yscale("log")
+    # Headroom above the bars for the legend, which would otherwise hide them.
+    ax.set_ylim(*((0.5, peak * 40) if flagged.any() else (0, peak * 1.45)))
     if sigma is not None and sigma > 0:
         s = sigma * factor
-        grid = np.linspace(bins[0], bins[-1], 300)
-        width = bins[1] - bins[0]
-        ax.plot(grid, v.size * width * np.exp(-0.5 * (grid / s) ** 2) / (s * np.sqrt(2 * np.pi)), color="black",
-                linewidth=1.2, label=f"expected, σ = {s:.3g} {unit}")
+        for sign in (-1, 1):
+            ax.axvline(sign * s, color="black", linestyle="--", linewidth=1,
+                       label=f"±σ of the noise, {_num(s)} {unit}" if sign > 0 else None)
     rms = float(np.sqrt(np.mean(values**2))) * factor
+    rms_kept = float(np.sqrt(np.mean(values[~flagged] ** 2))) * factor if flagged.any() and (~flagged).any() else None
+    extra = f" ({_num(rms_kept)} {unit} without down-weighted)" if rms_kept is not None else ""
     ax.set_xlabel(f"residual ({unit})")
-    ax.set_ylabel("count")
-    ax.set_title(f"{RESIDUAL_LABELS.get(kind, kind)}: RMS {rms:.3g} {unit}\n{_what(result)}", fontsize=10)
+    ax.set_ylabel("count" + (" (log scale)" if flagged.any() else ""))
+    ax.set_title(f"{RESIDUAL_LABELS.get(kind, kind)}: RMS {_num(rms)} {unit}{extra}\n{_what(result)}", fontsize=10)
     ax.legend(fontsize=7, loc="upper right")
     return ax
 
@@ -281,7 +326,7 @@ def plot_accuracy(ax: Axes, before, after, method: str, robot_name: str) -> Axes
         all_values.extend(values)
         bars = ax.bar(x - 0.4 + width * (i + 0.5), values, width * 0.9, label=f"{label}: {a.robot}",
                       color=colours[label])
-        ax.bar_label(bars, labels=[f"{v:.3g}" for v in values], fontsize=8, padding=2)
+        ax.bar_label(bars, labels=[_num(v) for v in values], fontsize=8, padding=2)
     all_values = np.array(all_values)
     if all_values.min() > 0 and all_values.max() / all_values.min() > 30:
         ax.set_yscale("log")
@@ -290,6 +335,7 @@ def plot_accuracy(ax: Axes, before, after, method: str, robot_name: str) -> Axes
         ax.set_ylim(0, all_values.max() * 1.2)
     ax.set_xticks(x)
     ax.set_xticklabels([f"{s} error" for s in stats])
+    ax.set_xlabel("statistic of ‖p_predicted − p_measured‖ over the held-out configurations")
     ax.set_ylabel("held-out position error (µm)")
     n = models[0][1].n
     ax.set_title(f"Held-out accuracy, {n} configurations — {method}, {robot_name}")
@@ -306,10 +352,8 @@ def plot_error_maps(axes, positions: np.ndarray, before, after, method: str, rob
     order of the accuracies' ``position_errors``. The panels share one
     logarithmic colour scale and one colour bar. Returns the colour bar.
     """
-    from matplotlib.colors import LogNorm
-
     axes = list(axes)
-    models = [("before: nominal", before), ("after: calibrated", after)]
+    models = [("before (nominal)", before), ("after (calibrated)", after)]
     if len(axes) != 2:
         raise ValueError(f"axes must be two Axes (before, after), got {len(axes)}")
     if before is None or after is None:
@@ -325,19 +369,19 @@ def plot_error_maps(axes, positions: np.ndarray, before, after, method: str, rob
     for ax, (label, a), e in zip(axes, models, errors):
         sc = ax.scatter(1e3 * p[:, 0], 1e3 * p[:, 1], c=e, norm=norm, cmap="viridis", s=28, edgecolors="k",
                         linewidths=0.3)
-        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_aspect("equal", adjustable="box")
         ax.set_xlabel("x (mm, world frame)")
         ax.set_ylabel("y (mm, world frame)")
-        ax.set_title(f"{label}: RMS {1e6 * a.position.rms:.3g} µm\n{method}, {robot_name}", fontsize=10)
+        ax.set_title(f"{label}: RMS {_num(1e6 * a.position.rms)} µm\n{method}, {robot_name}", fontsize=10)
         ax.grid(alpha=0.3)
     return axes[0].figure.colorbar(sc, ax=axes, label="position error (µm, log scale)", shrink=0.9)
 
 
 def _magnification(displacement: float, size: float) -> float:
-    """A round factor (1, 2 or 5 × 10^k) that makes ``displacement`` about 5 % of ``size``."""
+    """A round factor (1, 2 or 5 × 10^k) that makes ``displacement`` at most 8 % of ``size``."""
     if displacement <= 0:
         return 1.0
-    raw = 0.05 * size / displacement
+    raw = 0.08 * size / displacement
     k = np.floor(np.log10(raw))
     for m in (5, 2, 1):
         if m * 10**k <= raw:
@@ -351,9 +395,6 @@ def robot_drawing(nominal, calibrated, q, magnify: float | None = None) -> dict:
     Returns ``{"nominal": (A (6, 3), P (6, 3)), "calibrated": (A, P), "magnify": factor}``
     with ``P`` the world S-joint centres from each robot's direct kinematics.
     """
-    from gcal.errors import GcalInputError
-    from gcal.kinematics import direct_kinematics, platform_points
-
     q = np.asarray(q, dtype=float).reshape(1, 6)
     points = {}
     for label, robot in (("nominal", nominal), ("calibrated", calibrated)):
@@ -382,7 +423,7 @@ def plot_robot_3d(ax, nominal, calibrated, q, method: str, magnify: float | None
     for label in ("nominal", "calibrated"):
         A, P = d[label]
         st = styles[label]
-        name = nominal.name if label == "nominal" else f"calibrated (displacements ×{d['magnify']:g})"
+        name = "nominal" if label == "nominal" else f"calibrated, displacements ×{d['magnify']:g}"
         for i in range(6):   # legs
             ax.plot(*np.c_[A[i], P[i]], color=st["color"], linestyle=st["linestyle"], linewidth=1.2,
                     label=f"{name}: legs" if i == 0 else None)
@@ -390,8 +431,8 @@ def plot_robot_3d(ax, nominal, calibrated, q, method: str, magnify: float | None
         ax.plot(*ring.T, color=st["color"], linestyle=":", linewidth=0.8)
         ring = np.r_[P, P[:1]]
         ax.plot(*ring.T, color=st["color"], linestyle=st["linestyle"], linewidth=1.6)
-        ax.scatter(*A.T, color=st["color"], marker="s", s=22, label=f"{name}: base points A_i")
-        ax.scatter(*P.T, color=st["color"], marker=st["marker"], s=22, label=f"{name}: platform points B_i")
+        ax.scatter(*A.T, color=st["color"], marker="s", s=22, label=f"{name}: U-joints A_i")
+        ax.scatter(*P.T, color=st["color"], marker=st["marker"], s=22, label=f"{name}: S-joints B_i")
     A, P = d["nominal"]
     for i in range(6):
         ax.text(*A[i], f" A{i + 1}", fontsize=7, color="0.3")

@@ -21,8 +21,8 @@ from gcal.identify import geometry_jacobian
 from gcal.io_util import atomic_write_text
 from gcal.methods import MethodSpec
 from gcal.noise import Noise
-from gcal.paper import PAPER_ROWS, PaperRow, expected_non_identifiable, identify_method
-from gcal.parameters import GEOMETRY_NAMES
+from gcal.paper import INCLINOMETER_GAUGE, PAPER_ROWS, PaperRow, expected_non_identifiable, identify_method
+from gcal.parameters import FRAME_NAMES, GEOMETRY_NAMES
 from gcal.robot import Robot
 from gcal.simulate import Workspace, simulate_campaign
 
@@ -155,6 +155,20 @@ def predicted_std(robot: Robot, spec: MethodSpec, ident, *, seed: int = 0, works
     return {name: float(s) for name, s in zip(ident.identifiable, std)}
 
 
+def _set_check(row: PaperRow, ident, expected) -> tuple[bool, str]:
+    """Whether our non-identifiable set is the one spec §3 states, and what was checked."""
+    non = set(ident.non_identifiable)
+    if expected is not None:
+        return non == expected, "the set of spec §3" if expected else "none, as spec §3"
+    if row.spec.method == "inclinometers":
+        return ident.admissible_gauge(INCLINOMETER_GAUGE), "the paper's gauge (eqs. 16-17) is admissible"
+    # A single locked joint: eqs. 23-24 and one more parameter, of the base (U) or the platform (S).
+    point_set, where = ("A", "base") if row.spec.locked[0].startswith("U") else ("B", "platform")
+    extra = non - set(FRAME_NAMES)
+    ok = set(FRAME_NAMES) <= non and len(extra) == 1 and next(iter(extra))[1] == point_set
+    return ok, f"eqs. 23-24 and one more {where} parameter"
+
+
 def paper_analysis(robot: Robot, seed: int = 0, workspace: Workspace = Workspace(), progress=None, *,
                    n_points: int = 6, max_multiple: float = 8.0, rows=PAPER_ROWS) -> dict:
     """The numbers of :func:`paper_report`, without drawing. JSON-friendly except for ``"ident"``.
@@ -174,13 +188,13 @@ def paper_analysis(robot: Robot, seed: int = 0, workspace: Workspace = Workspace
             progress(f"identifiability: {method}")
         ident = identify_method(robot, row.spec, None, seed, workspace)
         expected = expected_non_identifiable(row)
-        agrees_set = None if expected is None else set(ident.non_identifiable) == expected
+        agrees_set, set_check = _set_check(row, ident, expected)
         result["rows"].append({
             "section": row.section, "title": row.title, "slug": row.slug, "method": method,
             "paper_rank": row.rank, "paper_condition": row.paper_condition,
             "paper_non_identifiable": row.non_identifiable,
             "expected_non_identifiable": None if expected is None else sorted(expected),
-            "rank_agrees": ident.rank == row.rank, "set_agrees": agrees_set,
+            "rank_agrees": ident.rank == row.rank, "set_agrees": agrees_set, "set_check": set_check,
             **ident.to_json(),
         })
         result["ident"][method] = ident
@@ -205,10 +219,14 @@ def _grouping_html(grouping: dict) -> str:
             + "<br>".join(lines) + "</details>")
 
 
-def _verdict(ok) -> str:
-    if ok is None:
-        return '<td class="note">count only</td>'
-    return '<td class="ok">yes</td>' if ok else '<td class="bad">no</td>'
+def _verdict(ok, what: str = "") -> str:
+    note = f'<br><span class="note">{_esc(what)}</span>' if what else ""
+    return (f'<td class="ok">yes{note}</td>' if ok else f'<td class="bad">no{note}</td>')
+
+
+def _cond(x: float) -> str:
+    """A condition number to three significant digits, without an exponent."""
+    return f"{float(f'{x:.3g}'):.0f}" if 1 <= x < 1e9 else _fmt(x)
 
 
 def paper_report(path, robot: Robot, seed: int = 0, workspace: Workspace = Workspace(), progress=None, *,
@@ -241,12 +259,12 @@ def paper_report(path, robot: Robot, seed: int = 0, workspace: Workspace = Works
             f'<tr><td>{_esc(r["section"])}</td><td><a href="#{anchor}">{_esc(r["title"])}</a><br>'
             f'<code>{_esc(r["method"])}</code></td>'
             f'<td class="num">{r["paper_rank"]}</td><td>{_esc(r["paper_non_identifiable"])}</td>'
-            f'<td class="num">{_fmt(float(r["paper_condition"]))}</td>'
+            f'<td class="num">{_cond(float(r["paper_condition"]))}</td>'
             f'<td class="num">{r["n_configurations"]}</td><td class="num">{r["n_equations"]}</td>'
             f'<td class="num">{r["rank"]}</td><td>{_esc(" ".join(r["non_identifiable"]) or "none")}</td>'
             f'<td>{_grouping_html(r["grouping"])}</td>'
-            f'<td class="num">{_fmt(r["condition_number"])}</td><td class="num">{_fmt(r["rank_gap_decades"])}</td>'
-            f'{_verdict(r["rank_agrees"])}{_verdict(r["set_agrees"])}</tr>')
+            f'<td class="num">{_cond(r["condition_number"])}</td><td class="num">{_fmt(r["rank_gap_decades"])}</td>'
+            f'{_verdict(r["rank_agrees"])}{_verdict(r["set_agrees"], r["set_check"])}</tr>')
         ident = idents[r["method"]]
         png = _png(r_diagonal_figure(ident, f"|R_jj| in priority order, §{r['section']} {r['title']} "
                                             f"({r['method']}) — {name}"))
@@ -275,7 +293,8 @@ size</a> · <a href="#std">predicted standard deviations</a> · <a href="#rdiag"
 <h2 id="table">The paper's table beside ours</h2>
 <table>{head}{"".join(rows_html)}</table>
 <p class="note">Rank gap: log10 of the smallest kept |R_jj| over the largest dropped one (unit-norm columns);
-∞ when nothing is dropped. "count only": spec §3 gives the number of non-identifiable parameters, not the set.
+∞ when nothing is dropped. Set agrees: the check made is written under each verdict; where spec §3 gives only a
+count or a gauge, QR in the priority order may name other, equivalent parameters.
 Grouping relations: each identifiable parameter absorbs β × the listed non-identifiable ones (R₁⁻¹R₂).</p>
 <h2 id="condition">Condition number against the number of configurations</h2>
 <p>Open markers: the paper's condition number, placed at the campaign size of the table row.</p>
@@ -392,16 +411,23 @@ def calibration_report(out_dir, result, problem: Problem, before=None, after=Non
         return written
 
     method, name = result.method, result.nominal.name
+    true_vector = None
+    if truth is not None:
+        true_vector = truth.vector(plots.layout_of(result.names))
     params = []
     for j, pname in enumerate(result.names):
-        angle = plots._is_angle(pname)
-        unit, small, f = ("rad", "µrad", 1e6) if angle else ("m", "µm", 1e6)
+        small = "µrad" if plots._is_angle(pname) else "µm"
         held = not result.identifiable[j]
+        true_cell = ("" if true_vector is None else
+                     f"<td class='num'>{1e6 * (true_vector[j] - result.nominal_vector[j]):+.2f}</td>")
         params.append(f"<tr><td>{_esc(pname)}</td><td class='num'>{result.nominal_vector[j]:.6f}</td>"
                       f"<td class='num'>{result.estimate[j]:.6f}</td>"
-                      f"<td class='num'>{f * (result.estimate[j] - result.nominal_vector[j]):+.2f}</td>"
-                      f"<td class='num'>{'—' if held else f'{f * result.std[j]:.3g}'}</td><td>{small}</td>"
-                      f"<td>{'held at nominal' if held else 'yes'}</td></tr>")
+                      f"<td class='num'>{1e6 * (result.estimate[j] - result.nominal_vector[j]):+.2f}</td>"
+                      f"<td class='num'>{'—' if held else f'{1e6 * result.std[j]:.3g}'}</td>{true_cell}"
+                      f"<td>{small}</td><td>{'held at nominal' if held else 'yes'}</td></tr>")
+    param_head = ("<tr><th>parameter</th><th>nominal (m; rad)</th><th>estimate (m; rad)</th>"
+                  "<th>estimate − nominal</th><th>σ</th>" + ("" if true_vector is None else "<th>truth − nominal</th>")
+                  + "<th>unit of deviation and σ</th><th>identifiable</th></tr>")
     resid = "".join(f"<tr><td>{_esc(plots.RESIDUAL_LABELS.get(k, k))}</td>"
                     f"<td class='num'>{1e6 * v:.3g}</td><td>{_RESIDUAL_UNITS.get(k, '')}</td></tr>"
                     for k, v in result.residual_rms.items())
@@ -410,7 +436,7 @@ def calibration_report(out_dir, result, problem: Problem, before=None, after=Non
                 + "".join(f"<tr><td class='num'>{k + 1}</td><td>{_esc(t)}</td><td class='num'>{w:.3g}</td></tr>"
                           for k, t, w in result.downweighted) + "</table>")
     else:
-        down = "<p>None (no robust kernel, or every measurement kept a weight of at least 0.5).</p>"
+        down = "<p>None (no robust kernel, or no measurement had a whitened residual above twice the kernel threshold).</p>"
     captions = {"estimates": "Estimate ± σ against nominal", "correlation": "Correlation of the estimates",
                 "residuals": "Residuals per measurement type", "accuracy": "Held-out accuracy before and after",
                 "error_map": "Position error over the sampled workspace",
@@ -418,19 +444,19 @@ def calibration_report(out_dir, result, problem: Problem, before=None, after=Non
     figures = "".join(f'<h3 id="fig-{stem}">{captions[stem]}</h3>\n{_img(png, captions[stem])}\n'
                       for stem, png in pngs.items())
     contents = " · ".join(f'<a href="#fig-{stem}">{captions[stem].lower()}</a>' for stem in pngs)
-    status = "converged" if result.converged else "did not converge"
+    status = "Converged" if result.converged else "Did not converge"
     accuracy_html = (_accuracy_rows(before, after) if (before or after) else
                      "<p>No held-out configurations were given.</p>")
     body = f"""<h1>Calibration of {_esc(name)} — method {_esc(method)}</h1>
-<p>{status.capitalize()} after {result.iterations} iterations in {result.seconds:.2f} s: {_esc(result.message)}.
+<p><b>{status}</b> after {result.iterations} iterations in {result.seconds:.2f} s ({_esc(result.message)}).
 Rank {result.rank} of {len(result.names)}; {problem.campaign.n} configurations; final cost
 {result.cost:.4g} (½Σ of squared whitened residuals).</p>
 <p class="note">Contents: <a href="#parameters">parameters</a> · <a href="#residuals">residuals</a> ·
 <a href="#accuracy">accuracy</a> · {contents}</p>
 <h2 id="parameters">Parameters</h2>
-<p class="note">Nominal and estimate in m (rad for angles); deviation and σ in the unit of the row.</p>
-<table><tr><th>parameter</th><th>nominal</th><th>estimate</th><th>estimate − nominal</th><th>σ</th><th>unit</th>
-<th>identifiable</th></tr>{"".join(params)}</table>
+<p class="note">Nominal and estimate in m (rad for gamma and encoder offsets); deviation and σ in µm (µrad).
+Non-identifiable parameters are held at their nominal values (the paper's convention).</p>
+<table>{param_head}{"".join(params)}</table>
 <h2 id="residuals">Residual RMS per measurement type</h2>
 <table><tr><th>measurement</th><th>RMS</th><th>unit</th></tr>{resid}</table>
 <h3>Down-weighted measurements</h3>

@@ -1,0 +1,177 @@
+"""Identifiability (§3, §4): the paper's table on Table 1 and on a second hexapod, eq. 8, and the rank gap.
+
+Every campaign is simulated noise-free from a fixed seed with about four
+equations per parameter (:func:`gcal.paper.identify_method`).
+"""
+import functools
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcal.graph import Problem, initial_state
+from gcal.identify import analyse, identify_problem, paper_observation_matrix
+from gcal.kinematics import direct_kinematics, leg_lengths
+from gcal.methods import MethodSpec
+from gcal.paper import INCLINOMETER_GAUGE, PAPER_ROWS, expected_non_identifiable, identify_method
+from gcal.parameters import FRAME_NAMES, N_LEGS, base_slice, offset_index, platform_slice
+from gcal.robot import TABLE_1, load_robot
+from gcal.simulate import sample_poses, simulate_campaign
+
+SECOND_HEXAPOD = Path(__file__).parent.parent / "robots" / "second_hexapod.toml"
+ROBOTS = {"table-1": TABLE_1, "second-hexapod": load_robot(SECOND_HEXAPOD)}
+ROWS = {row.slug: row for row in PAPER_ROWS}
+SEED = 0
+SEEDS = (0, 1, 2)   # the table must not hang on one lucky campaign
+
+# The paper's finite differences (§3): step on each parameter, m.
+FD_EPSILON = 1e-6
+
+
+@functools.cache
+def analysed(robot_id: str, slug: str, seed: int = SEED):
+    return identify_method(ROBOTS[robot_id], ROWS[slug].spec, seed=seed)
+
+
+def every_row(rows=PAPER_ROWS):
+    return pytest.mark.parametrize("slug", [row.slug for row in rows])
+
+
+every_robot = pytest.mark.parametrize("robot_id", ROBOTS)
+every_seed = pytest.mark.parametrize("seed", SEEDS)
+SINGLE_LOCK_ROWS = [row for row in PAPER_ROWS if row.spec.method == "locked" and len(row.spec.locked) == 1]
+EXACT_ROWS = [row for row in PAPER_ROWS if expected_non_identifiable(row) is not None]
+INCLINOMETERS = next(row.slug for row in PAPER_ROWS if row.spec.method == "inclinometers")
+POSITION = next(row.slug for row in PAPER_ROWS if row.spec.method == "position")
+
+
+def test_the_second_hexapod_is_in_the_paper_frame_convention_and_not_planar():
+    robot = ROBOTS["second-hexapod"]
+    for points in (robot.base, robot.platform):
+        assert np.all(points[0] == 0) and points[1, 1] == 0 and points[1, 2] == 0 and points[5, 2] == 0
+        assert np.count_nonzero(points[:, 2]) >= 3
+    assert not np.allclose(robot.base, TABLE_1.base) and not np.allclose(robot.platform, TABLE_1.platform)
+    # The default workspace fits it: every sampled pose keeps its legs in reach, away from singularities.
+    world_R_ee, world_t_ee = sample_poses(robot, 1000, np.random.default_rng(SEED))
+    lengths = leg_lengths(world_R_ee, world_t_ee, robot)
+    assert lengths.min() >= robot.leg_length[0] and lengths.max() <= robot.leg_length[1]
+
+
+@every_robot
+@every_row()
+@every_seed
+def test_rank_is_the_papers(robot_id, slug, seed):
+    assert analysed(robot_id, slug, seed).rank == ROWS[slug].rank
+
+
+@every_robot
+@every_row(EXACT_ROWS)
+@every_seed
+def test_non_identifiable_set_is_the_one_spec_3_states(robot_id, slug, seed):
+    assert set(analysed(robot_id, slug, seed).non_identifiable) == expected_non_identifiable(ROWS[slug])
+
+
+@every_robot
+@every_row(SINGLE_LOCK_ROWS)
+@every_seed
+def test_one_locked_joint_loses_one_more_parameter_on_its_own_side(robot_id, slug, seed):
+    # §4.4.4: sliding the locked joint's centre along its leg keeps the lock.
+    non = set(analysed(robot_id, slug, seed).non_identifiable)
+    assert non >= set(FRAME_NAMES)
+    (extra,) = non - set(FRAME_NAMES)
+    side = "A" if ROWS[slug].spec.locked[0].startswith("U") else "B"
+    assert side in extra
+
+
+@every_robot
+def test_inclinometers_lose_four_base_and_three_platform_parameters_and_eqs_16_17_are_a_gauge(robot_id):
+    ident = analysed(robot_id, INCLINOMETERS)
+    assert "gamma" in ident.identifiable
+    assert sorted(name[1] for name in ident.non_identifiable) == ["A"] * 4 + ["B"] * 3
+    assert ident.admissible_gauge(INCLINOMETER_GAUGE)
+    assert ident.admissible_gauge(ident.non_identifiable)
+    # The position method's gauge fixes E's orientation, which inclinometers see, and leaves B1 free.
+    assert not ident.admissible_gauge(("yB2", "zB2", "zB6"))
+    assert not ident.admissible_gauge(INCLINOMETER_GAUGE[:4] + ("yB2", "zB2", "zB6"))
+
+
+@every_robot
+@every_row()
+@every_seed
+def test_rank_gap_is_at_least_8_decades(robot_id, slug, seed):
+    assert analysed(robot_id, slug, seed).rank_gap_decades >= 8
+
+
+@every_row()
+def test_condition_number_is_within_a_factor_10_of_the_papers_on_table_1(slug):
+    ratio = analysed("table-1", slug).condition_number / ROWS[slug].paper_condition
+    assert 0.1 <= ratio <= 10
+
+
+def eq_8(robot, world_R_ee, world_t_ee):
+    """The paper's eq. 8, one row per configuration and leg, in storage column order."""
+    W = np.zeros((len(world_t_ee), N_LEGS, 42))
+    for k, (R, P) in enumerate(zip(world_R_ee, world_t_ee)):
+        for i in range(N_LEGS):
+            v = robot.base[i] - R @ robot.platform[i] - P     # A − R·B − P
+            L = np.linalg.norm(v)
+            row = np.concatenate([v, -v @ R, [-L]]) / L        # (1/L)[vᵀ, −vᵀR, −L]
+            W[k, i, base_slice(i)], W[k, i, platform_slice(i)], W[k, i, offset_index(i)] = row[:3], row[3:6], row[6]
+    return W.reshape(-1, 42)
+
+
+@every_robot
+def test_pose_observation_matrix_is_eq_8_row_by_row(robot_id):
+    robot, spec = ROBOTS[robot_id], MethodSpec("pose")
+    campaign, world_R_ee, world_t_ee = simulate_campaign(robot, spec, 12, np.random.default_rng(SEED))
+    problem = Problem(robot, campaign, spec.layout())
+    W = paper_observation_matrix(problem, initial_state(problem))
+    np.testing.assert_allclose(W, eq_8(robot, world_R_ee, world_t_ee), rtol=0, atol=1e-12)
+
+
+def finite_difference_observation_matrix(robot, campaign, layout):
+    """The paper's route (§3): perturb each parameter by ε, re-solve the DKM, ``W_j = Δp/ε``."""
+    g = robot.vector(layout)
+    world_R_ee, world_t_ee, ok = direct_kinematics(campaign.q, robot)
+    assert ok.all()
+    columns = []
+    for j in range(layout.size):
+        step = np.zeros(layout.size)
+        step[j] = FD_EPSILON
+        _, t, ok = direct_kinematics(campaign.q, robot.with_vector(layout, g + step), world_R_ee, world_t_ee)
+        assert ok.all()
+        columns.append(((t - world_t_ee) / FD_EPSILON).ravel())
+    return np.column_stack(columns)
+
+
+@every_robot
+def test_analytic_rank_gap_beats_the_papers_finite_differences_on_the_position_method(robot_id):
+    robot, row = ROBOTS[robot_id], ROWS[POSITION]
+    layout = row.spec.layout()
+    campaign, _, _ = simulate_campaign(robot, row.spec, row.spec.default_configurations(),
+                                       np.random.default_rng(SEED))
+    problem = Problem(robot, campaign, layout)
+    ours = identify_problem(problem, initial_state(problem), method="position")
+    W_fd = finite_difference_observation_matrix(robot, campaign, layout)
+    fd = analyse(W_fd, layout.names, layout.priority_order(), method="position",
+                 n_configurations=campaign.n, n_equations=3 * campaign.n)
+    # The finite-difference gap over the same split as ours: its "dropped" columns are only ~ε small.
+    keep = np.isin(fd.priority_order, ours.identifiable)
+    fd_gap = float(np.log10(fd.r_diag[keep].min() / fd.r_diag[~keep].max()))
+    print(f"{robot_id}: rank gap analytic {ours.rank_gap_decades:.1f} decades, finite differences {fd_gap:.1f} "
+          f"(at the default threshold finite differences give rank {fd.rank}, not {ours.rank})")
+    assert ours.rank == row.rank
+    assert ours.rank_gap_decades >= 8
+    assert ours.rank_gap_decades >= fd_gap + 2
+
+
+def test_a_user_order_names_other_parameters_but_keeps_the_rank():
+    ident = analysed("table-1", POSITION)
+    names = ident.priority_order          # ident.W has its columns in this order
+    for order in (names[::-1], tuple(str(n) for n in np.random.default_rng(SEED).permutation(names))):
+        other = analyse(ident.W, names, order, method=ident.method, n_configurations=ident.n_configurations,
+                        n_equations=ident.n_equations)
+        assert other.priority_order == order
+        assert other.rank == ident.rank
+        assert set(other.non_identifiable) != set(ident.non_identifiable)
+        assert other.rank_gap_decades >= 8
