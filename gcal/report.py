@@ -358,6 +358,7 @@ def calibration_figures(result, problem: Problem, before=None, after=None, held_
     if before is not None and after is not None:
         fig = _figure(11.0, 5.0)
         axes = fig.subplots(1, 2, sharex=True, sharey=True)
+        fig.get_layout_engine().set(h_pad=0.15, hspace=0.0)
         plots.plot_error_maps(axes, _held_out_positions(before, held_out_campaign), before, after, method, name)
         figs["error_map"] = fig
 
