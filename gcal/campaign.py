@@ -70,6 +70,18 @@ class Campaign:
                    alpha=np.full((n, 2), np.nan), encoders=np.full((n, 6, 2), np.nan),
                    lock=("",) * n, lock_set=np.full(n, -1))
 
+    @classmethod
+    def concatenate(cls, parts) -> "Campaign":
+        """The rows of several campaigns, in order (lock set ids are kept as they are)."""
+        parts = list(parts)
+
+        def stack(attr):
+            return np.concatenate([getattr(p, attr) for p in parts])
+        names = [k for k in parts[0].extra if all(k in p.extra for p in parts)]
+        return cls(q=stack("q"), position=stack("position"), orientation=stack("orientation"), alpha=stack("alpha"),
+                   encoders=stack("encoders"), lock=sum((p.lock for p in parts), ()), lock_set=stack("lock_set"),
+                   extra={k: sum((list(p.extra[k]) for p in parts), []) for k in names})
+
     @property
     def n(self) -> int:
         return self.q.shape[0]

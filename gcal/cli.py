@@ -20,6 +20,9 @@ from gcal.noise import Noise
 from gcal.robot import load_robot, save_robot
 
 
+SIMULATE_CHUNK = 5000   # configurations per progress step of `gcal simulate`
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse, but a usage error is one line and exit status 2."""
 
@@ -101,7 +104,7 @@ def cmd_identify(args):
 
 
 def cmd_simulate(args):
-    from gcal.campaign import campaign_csv
+    from gcal.campaign import Campaign, campaign_csv
     from gcal.paper import identify_method
     from gcal.simulate import perturb_robot, simulate_campaign
     spec = _spec(args)
@@ -114,9 +117,14 @@ def cmd_simulate(args):
     ident = identify_method(robot, spec, seed=args.seed)
     true = perturb_robot(robot, spec.layout(), ident.identifiable, rng, length_sigma=args.length_error,
                          angle_sigma=args.angle_error)
-    with _progress(desc="simulate", delay=2.0):
-        campaign, _, _ = simulate_campaign(true, spec, n, rng, noise=None if args.noise_free else noise)
-    campaign = replace(campaign, extra={"config": [str(k + 1) for k in range(campaign.n)]})
+    # Lock sets are simulated whole; other campaigns in chunks, so a long run shows its progress.
+    chunks = [n] if spec.method == "locked" else [min(SIMULATE_CHUNK, n - k) for k in range(0, n, SIMULATE_CHUNK)]
+    parts = []
+    with _progress(total=n, desc="simulate", unit="configuration", delay=2.0) as bar:
+        for size in chunks:
+            parts.append(simulate_campaign(true, spec, size, rng, noise=None if args.noise_free else noise)[0])
+            bar.update(size)
+    campaign = replace(Campaign.concatenate(parts), extra={"config": [str(k + 1) for k in range(n)]})
     out = Path(args.out)
     truth = Path(args.truth) if args.truth else out.with_suffix(".truth.toml")
     text = campaign_csv(campaign)

@@ -180,7 +180,8 @@ def test_robust_calibration_lists_the_outliers(tmp_path, capsys):
 
 def test_montecarlo_prints_ratios_and_nees(capsys, tmp_path):
     out = tmp_path / "mc.json"
-    code, text, _ = run(capsys, "montecarlo", "--method", "position", "--trials", "20", "--json", out)
+    code, text, err = run(capsys, "montecarlo", "--method", "position", "--trials", "20", "--json", out)
     assert code == 0 and "mean NEES" in text
+    assert err == ""          # stderr is not a terminal here: no progress bar, nothing extra
     data = json.loads(out.read_text())
     assert data["trials"] == 20 and data["dof"] == 39 and math.isfinite(data["mean_nees"])

@@ -11,13 +11,6 @@ from gcal.robot import TABLE_1
 from gcal.simulate import measure, perturb_robot, sample_locked_sjoint, sample_locked_ujoint, sample_poses
 
 
-def concatenate(parts):
-    def stack(attr):
-        return np.concatenate([getattr(p, attr) for p in parts])
-    return Campaign(q=stack("q"), position=stack("position"), orientation=stack("orientation"), alpha=stack("alpha"),
-                    encoders=stack("encoders"), lock=sum((p.lock for p in parts), ()), lock_set=stack("lock_set"))
-
-
 @pytest.fixture(scope="module")
 def every_kind_of_row():
     """A campaign with rows of every measurement type, measured on a robot that differs from nominal."""
@@ -33,7 +26,7 @@ def every_kind_of_row():
     Rs, ts = sample_locked_sjoint(true, 6, 4, rng)
     parts.append(measure(true, MethodSpec("locked", locked=("U3",)), Ru, tu, rng, Noise(), lock="U3", lock_set=0))
     parts.append(measure(true, MethodSpec("locked", locked=("S6",)), Rs, ts, rng, Noise(), lock="S6", lock_set=1))
-    return Problem(TABLE_1, concatenate(parts), layout, Noise())
+    return Problem(TABLE_1, Campaign.concatenate(parts), layout, Noise())
 
 
 def test_batched_linearization_equals_the_custom_factor_graph(every_kind_of_row):

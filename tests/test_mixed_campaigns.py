@@ -11,18 +11,11 @@ from gcal.robot import TABLE_1
 from gcal.simulate import measure, perturb_robot, sample_locked_ujoint, sample_poses
 
 
-def concatenate(parts):
-    def stack(attr):
-        return np.concatenate([getattr(p, attr) for p in parts])
-    return Campaign(q=stack("q"), position=stack("position"), orientation=stack("orientation"), alpha=stack("alpha"),
-                    encoders=stack("encoders"), lock=sum((p.lock for p in parts), ()), lock_set=stack("lock_set"))
-
-
 def test_a_few_full_poses_with_many_positions_identify_everything(tmp_path):
     rng = np.random.default_rng(11)
     true = perturb_robot(TABLE_1, Layout(), GEOMETRY_NAMES, rng)
     R, t = sample_poses(true, 105, rng)
-    campaign = concatenate([measure(true, MethodSpec("pose"), R[:5], t[:5], rng, Noise()),
+    campaign = Campaign.concatenate([measure(true, MethodSpec("pose"), R[:5], t[:5], rng, Noise()),
                             measure(true, MethodSpec("position"), R[5:], t[5:], rng, Noise())])
     path = tmp_path / "mixed.csv"
     path.write_text(campaign_csv(campaign))
@@ -39,7 +32,7 @@ def test_encoders_with_a_locked_set_recover_the_geometry_without_noise():
     true = perturb_robot(TABLE_1, Layout(), identifiable, rng)
     R, t = sample_poses(true, 60, rng)
     R2, t2 = sample_locked_ujoint(true, 2, 40, rng)
-    campaign = concatenate([measure(true, MethodSpec("encoders", encoders=((1, 1),)), R, t),
+    campaign = Campaign.concatenate([measure(true, MethodSpec("encoders", encoders=((1, 1),)), R, t),
                             measure(true, MethodSpec("locked", locked=("U2",)), R2, t2, lock="U2", lock_set=0)])
     result = calibrate(Problem(TABLE_1, campaign, Layout()), method="encoders+locked")
     assert result.converged and result.rank == 30
