@@ -55,7 +55,7 @@ class Settings:
     """Stopping rule of the Levenberg-Marquardt loop."""
 
     max_iterations: int = 100
-    relative_tolerance: float = 1e-10   # stop when the cost decreases by less than this fraction
+    relative_tolerance: float = 1e-10   # stop when a step changes the cost by less than this fraction
     step_tolerance: float = 1e-13       # or when no geometry parameter moves more than this (m, rad)
     # Damping λ·I in whitened units (see gaussian_graph), as GTSAM's LM: raised ×10 after a
     # failed step, lowered ÷10 after a good one.
@@ -216,6 +216,7 @@ def calibrate(problem: Problem, *, method: str, robust: Robust | None = None, se
     lam = settings.initial_lambda
     converged, message, it = False, "maximum number of iterations reached", 0
     for it in range(1, settings.max_iterations + 1):
+        stalled = False
         while True:
             gfg = gaussian_graph(problem, blocks, free, weights=weights, damping=lam)
             step = Step.from_values(problem, gfg.optimize(ordering, gtsam.EliminateQR))
@@ -224,10 +225,16 @@ def calibrate(problem: Problem, *, method: str, robust: Robust | None = None, se
             trial_cost, trial_weights = _cost_and_weights(problem, trial_blocks, robust)
             if np.isfinite(trial_cost) and trial_cost <= cost:
                 break
+            # As GTSAM's LM (tryLambda): a cost that moved by less than the tolerance has
+            # reached rounding; raising λ would only repeat the solve (12 times at 20000
+            # configurations) until rounding lets a step through.
+            stalled = abs(trial_cost - cost) < settings.relative_tolerance * cost
+            if stalled:
+                break
             lam *= 10.0
             if lam > settings.max_lambda:
                 break
-        if lam > settings.max_lambda:
+        if stalled or lam > settings.max_lambda:
             converged, message = True, "converged: no step decreases the cost any further"
             break
         moved = float(np.abs(step.geometry).max()) if free.size else 0.0

@@ -69,11 +69,14 @@ class Problem:
     def encoder_groups(self):
         """``[(angles ((leg, j), …), rows)]``: configurations grouped by which angles they measured."""
         mask = self.campaign.encoder_mask.reshape(self.campaign.n, 12)
-        groups = {}
-        for k in np.flatnonzero(mask.any(axis=1)):
-            angles = tuple((i // 2 + 1, i % 2 + 1) for i in np.flatnonzero(mask[k]))
-            groups.setdefault(angles, []).append(k)
-        return [(angles, np.array(rows)) for angles, rows in groups.items()]
+        measured = np.flatnonzero(mask.any(axis=1))
+        if not measured.size:
+            return []
+        # One pass over the distinct patterns, not over the rows (residual_blocks asks at every step).
+        patterns, first, which = np.unique(mask[measured], axis=0, return_index=True, return_inverse=True)
+        which = which.ravel()
+        return [(tuple((i // 2 + 1, i % 2 + 1) for i in np.flatnonzero(patterns[p])), measured[which == p])
+                for p in np.argsort(first)]            # in order of each group's first configuration
 
 
 @dataclass
@@ -249,40 +252,67 @@ def gaussian_graph(problem: Problem, blocks: list[Block], free: np.ndarray, weig
     geometry is mostly information that the poses absorb.)
     """
     n = problem.campaign.n
-    per_config = [[] for _ in range(n)]
+    lock_dims = {s: (2 if kind == "U" else 3) for s, (kind, _, _) in problem.lock_sets.items()}
+    scales = []                                     # per block, (n_b, m): 1/σ, times √w
     for b in blocks:
         scale = np.broadcast_to(1.0 / row_sigmas(b, problem.noise), b.error.shape).copy()
         if weights is not None and block_key(b) in weights:
             scale *= np.sqrt(weights[block_key(b)])[:, None]
-        A_pose = b.H_pose * scale[..., None]
-        A_geom = b.H_geom[..., free] * scale[..., None]
-        A_lock = None if b.H_lock is None else b.H_lock * scale[..., None]
-        rhs = -b.error * scale
-        for i, k in enumerate(b.rows):
-            per_config[k].append((A_pose[i], A_geom[i], b.lock, None if A_lock is None else A_lock[i], rhs[i]))
-    lock_dims = {s: (2 if kind == "U" else 3) for s, (kind, _, _) in problem.lock_sets.items()}
+        scales.append(scale)
+    # A configuration's factor stacks the rows of its blocks in block order. Configurations
+    # that are in the same blocks are whitened and stacked together in numpy (a group);
+    # only the factors are made one by one.
+    where = np.full((len(blocks), n), -1)          # row of configuration k in block i, -1 if absent
+    for i, b in enumerate(blocks):
+        where[i, b.rows] = np.arange(len(b.rows))
+    is_lock = np.array([b.lock >= 0 for b in blocks], dtype=bool)
+    n_locks = (where[is_lock] >= 0).sum(axis=0)
+    if np.any(n_locks > 1):
+        k = int(np.flatnonzero(n_locks > 1)[0])
+        raise GcalInputError(f"configuration {k + 1} belongs to more than one lock set")
+    members, group = np.unique(where.T >= 0, axis=0, return_inverse=True)
+    group = group.ravel()
+    extra = 6 if damping > 0 else 0                # damping rows √λ·I on the pose
+    stacks = []
+    slot = np.empty(n, dtype=int)                  # index of configuration k in its group
+    for g, member in enumerate(members):
+        ks = np.flatnonzero(group == g)
+        slot[ks] = np.arange(len(ks))
+        parts = np.flatnonzero(member)
+        m = sum(blocks[i].error.shape[1] for i in parts) + extra
+        A_pose, A_geom, rhs = np.empty((len(ks), m, 6)), np.empty((len(ks), m, len(free))), np.empty((len(ks), m))
+        lock = next((i for i in parts if is_lock[i]), None)
+        lock_key = A_lock = None
+        if lock is not None:
+            s = blocks[lock].lock
+            lock_key, A_lock = keys.lock_set(s), np.zeros((len(ks), m, lock_dims[s]))
+        top = 0
+        for i in parts:
+            b, scale, rows = blocks[i], scales[i], where[i, ks]
+            H_pose, H_geom, error, H_lock = b.H_pose, b.H_geom, b.error, b.H_lock
+            if not np.array_equal(rows, np.arange(len(b.rows))):
+                H_pose, H_geom, error, scale = H_pose[rows], H_geom[rows], error[rows], scale[rows]
+                H_lock = None if H_lock is None else H_lock[rows]
+            rr = slice(top, top + error.shape[1])
+            np.multiply(H_pose, scale[..., None], out=A_pose[:, rr])
+            np.multiply(H_geom[..., free], scale[..., None], out=A_geom[:, rr])
+            np.multiply(-error, scale, out=rhs[:, rr])
+            if i == lock:
+                np.multiply(H_lock, scale[..., None], out=A_lock[:, rr])
+            top = rr.stop
+        if extra:
+            A_pose[:, top:] = np.sqrt(damping) * np.eye(6)
+            A_geom[:, top:] = 0.0
+            rhs[:, top:] = 0.0
+        stacks.append((A_pose, A_geom, rhs, lock_key, A_lock, gtsam.noiseModel.Unit.Create(m)))
     gfg = gtsam.GaussianFactorGraph()
-    unit_models = {}
-    for k, parts in enumerate(per_config):
-        A_pose = np.vstack([p[0] for p in parts])
-        A_geom = np.vstack([p[1] for p in parts])
-        rhs = np.concatenate([p[4] for p in parts])
-        if damping > 0:
-            A_pose = np.vstack([A_pose, np.sqrt(damping) * np.eye(6)])
-            A_geom = np.vstack([A_geom, np.zeros((6, A_geom.shape[1]))])
-            rhs = np.concatenate([rhs, np.zeros(6)])
-            parts = parts + [(None, None, -1, None, np.zeros(6))]
-        model = unit_models.setdefault(len(rhs), gtsam.noiseModel.Unit.Create(len(rhs)))
-        locks = sorted({p[2] for p in parts if p[2] >= 0})
-        if not locks:
-            gfg.add(gtsam.JacobianFactor(keys.pose(k), A_pose, keys.GEOMETRY, A_geom, rhs, model))
-            continue
-        if len(locks) > 1:
-            raise GcalInputError(f"configuration {k + 1} belongs to more than one lock set")
-        s = locks[0]
-        A_lock = np.vstack([p[3] if p[2] == s else np.zeros((len(p[4]), lock_dims[s])) for p in parts])
-        gfg.add(gtsam.JacobianFactor(keys.pose(k), A_pose, keys.GEOMETRY, A_geom, keys.lock_set(s), A_lock,
-                                     rhs, model))
+    G = keys.GEOMETRY
+    for k, (g, j) in enumerate(zip(group.tolist(), slot.tolist())):
+        A_pose, A_geom, rhs, lock_key, A_lock, model = stacks[g]
+        if lock_key is None:
+            gfg.add(gtsam.JacobianFactor(keys.pose(k), A_pose[j], G, A_geom[j], rhs[j], model))
+        else:
+            gfg.add(gtsam.JacobianFactor(keys.pose(k), A_pose[j], G, A_geom[j], lock_key, A_lock[j], rhs[j], model))
     if damping > 0:
         _add_damping(gfg, keys.GEOMETRY, len(free), damping)
         for s, dim in lock_dims.items():
@@ -324,7 +354,10 @@ class Step:
 
     @classmethod
     def from_values(cls, problem: Problem, delta: gtsam.VectorValues) -> "Step":
-        return cls(np.stack([delta.at(keys.pose(k)) for k in range(problem.campaign.n)]),
+        n = problem.campaign.n
+        # One call for all poses: the tangent vectors concatenated in the order of the keys given.
+        pose = np.asarray(delta.vector([keys.pose(k) for k in range(n)])).reshape(n, 6)
+        return cls(pose,
                    np.asarray(delta.at(keys.GEOMETRY)),
                    {s: np.asarray(delta.at(keys.lock_set(s))) for s in problem.lock_sets})
 

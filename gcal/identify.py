@@ -36,18 +36,24 @@ def paper_observation_matrix(problem: Problem, state: State) -> np.ndarray:
     """
     blocks = residual_blocks(problem, state)
     has_pose = problem.campaign.has_pose
-    legs = blocks[0]
+    n, legs = problem.campaign.n, blocks[0]
     solve_rows = np.flatnonzero(~has_pose)
-    K = np.zeros((problem.campaign.n, 6, problem.layout.size))      # (H_T^exact)⁻¹·H_G^exact
-    K[solve_rows] = np.linalg.solve(legs.H_pose[solve_rows], legs.H_geom[solve_rows])
+    if solve_rows.size == n:                                       # no exact pose: no copies
+        K = np.linalg.solve(legs.H_pose, legs.H_geom)              # (H_T^exact)⁻¹·H_G^exact
+    else:
+        K = np.zeros((n, 6, problem.layout.size))
+        K[solve_rows] = np.linalg.solve(legs.H_pose[solve_rows], legs.H_geom[solve_rows])
     plain, locked = [], {}
     for b in blocks:
         if b.kind == "pose":
             continue                                               # exact, H_G = 0: K stays 0 there
-        rows = np.arange(len(b.rows)) if b.kind != "q" else np.flatnonzero(has_pose[b.rows])
-        W = b.H_geom[rows] - b.H_pose[rows] @ K[b.rows[rows]]
+        if b.kind == "q":                                          # measurements where the pose is exact
+            rows = np.flatnonzero(has_pose[b.rows])
+            W = b.H_geom[rows] - b.H_pose[rows] @ K[b.rows[rows]]
+        else:
+            W = b.H_geom - b.H_pose @ (K if np.array_equal(b.rows, np.arange(n)) else K[b.rows])
         if b.kind == "lock":
-            locked[b.lock] = (b.H_lock[rows].reshape(-1, b.H_lock.shape[2]), W.reshape(-1, W.shape[2]))
+            locked[b.lock] = (b.H_lock.reshape(-1, b.H_lock.shape[2]), W.reshape(-1, W.shape[2]))
         else:
             plain.append(W.reshape(-1, W.shape[2]))
     for H_L, W in locked.values():
