@@ -19,17 +19,17 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from factors.encoders import make_encoder_factor, residual_encoders
+from factors.encoders import make_encoder_factor, predict_ujoint_angles, residual_encoders
 from factors.inclinometers import make_inclinometer_factor, residual_inclinations
 from factors.leg_length import make_leg_length_factor, residual_leg_readings
-from factors.locked_joint import (make_locked_sjoint_factor, make_locked_ujoint_factor,
+from factors.locked_joint import (make_locked_sjoint_factor, make_locked_ujoint_factor, predict_sjoint_rotation,
                                   residual_locked_sjoint, residual_locked_ujoint)
 from factors.pose import make_pose_factor, residual_pose
 from factors.position import make_position_factor, residual_position
 from gcal import keys
 from gcal.campaign import Campaign
 from gcal.errors import GcalInputError
-from gcal.kinematics import direct_kinematics, retract
+from gcal.kinematics import base_frame, direct_kinematics, retract
 from gcal.lie import expmap
 from gcal.noise import Noise
 from gcal.parameters import Layout
@@ -133,9 +133,6 @@ def initial_state(problem: Problem, robot: Robot | None = None) -> State:
         R[pose] = quaternion_to_matrix(c.orientation[pose])
         t[pose] = c.position[pose]
     state = State(R, t, robot.vector(problem.layout), {}, {})
-    from factors.encoders import predict_ujoint_angles
-    from factors.locked_joint import predict_sjoint_rotation
-    from gcal.kinematics import base_frame
     R0, _ = base_frame(robot.base)
     for s, (kind, leg, rows) in problem.lock_sets.items():
         args = (R[rows], t[rows], robot.base[leg - 1], robot.platform[leg - 1], R0)
@@ -231,11 +228,6 @@ def row_sigmas(block: Block, noise: Noise) -> np.ndarray:
     if block.kind == "pose":
         return np.r_[np.full(3, noise.orientation), np.full(3, noise.position)]
     return np.full(block.error.shape[1], block.sigma)
-
-
-def whitened_cost(problem: Problem, blocks: list[Block]) -> float:
-    """``½ Σ ‖e/σ‖²`` over all blocks."""
-    return 0.5 * sum(float(np.sum((b.error / row_sigmas(b, problem.noise)) ** 2)) for b in blocks)
 
 
 def gaussian_graph(problem: Problem, blocks: list[Block], free: np.ndarray, weights=None,
