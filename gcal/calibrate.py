@@ -162,31 +162,32 @@ def design_identifiability(problem: Problem, *, method: str, order=None, seed: i
 def check_enough_data(problem: Problem, ident: Identifiability, *, method: str, order=None) -> None:
     """One clear error when the campaign identifies fewer parameters than its method can.
 
-    The reference is the same design with about four equations per parameter
-    (at least four times the campaign's size). The number of configurations
-    needed is found by growing a design of the campaign's rows, taken in turn,
-    until it reaches the reference rank: counting equations is not enough (the
-    position method gains only two ranks per configuration after the seventh).
+    The reference is a design of the campaign's rows, taken in turn, with at
+    least as many configurations as the campaign and about eight equations
+    per parameter. The number of configurations needed is found by growing
+    such a design until it reaches the reference rank: counting equations is
+    not enough (the position method gains only two ranks per configuration
+    after the seventh).
     """
-    repeat = max(4, math.ceil(4 * problem.layout.size / max(ident.n_equations, 1)))
-    full = design_identifiability(problem, method=method, order=order, seed=1, repeat=repeat)
+    template = problem.campaign
+    per_row = max(ident.n_equations / template.n, 1e-9)
+
+    def design_of(n, seed):
+        sub = replace(problem, campaign=template.subset(np.arange(n) % template.n))
+        return design_identifiability(sub, method=method, order=order, seed=seed)
+
+    n_full = max(template.n, math.ceil(8 * problem.layout.size / per_row))
+    full = design_of(n_full, seed=1)
     if ident.rank >= full.rank:
         return
-    template = problem.campaign
-
-    def rank_with(n):
-        rows = np.arange(n) % template.n
-        sub = replace(problem, campaign=template.subset(rows))
-        return design_identifiability(sub, method=method, order=order, seed=2).rank
-
-    lo, hi = template.n, template.n * repeat           # rank_with(lo) < full.rank <= rank_with(hi)
+    lo, hi = template.n, n_full                         # rank at lo < full.rank <= rank at hi
     while hi - lo > 1:
         mid = (lo + hi) // 2
-        lo, hi = (lo, mid) if rank_with(mid) >= full.rank else (mid, hi)
+        lo, hi = (lo, mid) if design_of(mid, seed=2).rank >= full.rank else (mid, hi)
     raise GcalInputError(f"too few configurations for method {method}: {template.n} configurations "
                          f"identify {ident.rank} parameters, the method identifies {full.rank}; "
-                         f"it needs at least {hi} configurations (about {template.n * repeat} "
-                         "for four equations per parameter)")
+                         f"it needs at least {hi} configurations (about "
+                         f"{math.ceil(4 * problem.layout.size / per_row)} for four equations per parameter)")
 
 
 def calibrate(problem: Problem, *, method: str, robust: Robust | None = None, settings: Settings = Settings(),
