@@ -154,9 +154,9 @@ def design_identifiability(problem: Problem, *, method: str, order=None, seed: i
     linearized at the nominal robot its lock sets are not quite locked, which
     hides the extra non-identifiable parameter of a single locked joint (§4.4.4).
     """
-    design = simulate_design(problem.robot, problem.campaign, np.random.default_rng(seed), repeat=repeat)
+    design, R, t = simulate_design(problem.robot, problem.campaign, np.random.default_rng(seed), repeat=repeat)
     dp = Problem(problem.robot, design, problem.layout, problem.noise)
-    return identify_problem(dp, initial_state(dp), method=method, order=order)
+    return identify_problem(dp, initial_state(dp, guess=(R, t)), method=method, order=order)
 
 
 def check_enough_data(problem: Problem, ident: Identifiability, *, method: str, order=None) -> None:

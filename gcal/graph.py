@@ -107,9 +107,11 @@ class State:
         return v
 
 
-def initial_state(problem: Problem, robot: Robot | None = None) -> State:
+def initial_state(problem: Problem, robot: Robot | None = None, guess=None) -> State:
     """Poses from the measured pose where there is one, else the DKM of ``robot`` (default nominal).
 
+    ``guess``: optional ``(world_R_ee, world_t_ee)`` to start the DKM from
+    (a simulation's true poses), instead of the home pose.
     Raises :class:`GcalInputError` naming the rows whose readings the robot cannot reach.
     """
     robot = robot or problem.robot
@@ -123,7 +125,7 @@ def initial_state(problem: Problem, robot: Robot | None = None) -> State:
         raise GcalInputError(f"configuration {k + 1}: leg readings {np.round(c.q[k], 6).tolist()} give leg lengths "
                              f"outside the robot's reach [{lo}, {hi}] m by more than {REACH_MARGIN * 1e3:g} mm "
                              f"({out.size} such rows)")
-    R, t, ok = direct_kinematics(c.q, robot)
+    R, t, ok = direct_kinematics(c.q, robot, *(guess or (None, None)))
     if not ok.all():
         bad = np.flatnonzero(~ok)
         raise GcalInputError(f"configuration {int(bad[0]) + 1}: the direct kinematic model found no pose for these "

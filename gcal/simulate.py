@@ -315,8 +315,10 @@ def _check_locks(lock, lock_set, n):
 
 
 def simulate_design(robot: Robot, template: Campaign, rng: np.random.Generator, repeat: int = 1,
-                    workspace: Workspace = Workspace()) -> Campaign:
+                    workspace: Workspace = Workspace()):
     """A noise-free campaign on ``robot`` that measures what ``template`` measures.
+
+    Returns ``(campaign, world_R_ee, world_t_ee)``, the true poses with it.
 
     Each row of ``template`` outside a lock set becomes ``repeat`` random
     poses with the same measured columns; each lock set becomes a set of the
@@ -346,7 +348,7 @@ def simulate_design(robot: Robot, template: Campaign, rng: np.random.Generator, 
     full = measure(robot, MethodSpec("encoders", encoders=all_angles), R, t)
     mask = template.encoder_mask[source]
     has_position, has_pose = template.has_position[source], template.has_pose[source]
-    return replace(
+    design = replace(
         full,
         position=np.where(has_position[:, None], t, np.nan),
         orientation=np.where(has_pose[:, None], _quaternions(R), np.nan),
@@ -354,3 +356,4 @@ def simulate_design(robot: Robot, template: Campaign, rng: np.random.Generator, 
         encoders=np.where(mask, full.encoders, np.nan),
         lock=tuple(lock), lock_set=np.array(lock_set),
     )
+    return design, R, t
