@@ -132,7 +132,8 @@ class Campaign:
         return counts
 
 
-def _validate_locks(campaign: Campaign, where: str) -> None:
+def validate_locks(campaign: Campaign, where: str) -> None:
+    """Lock columns given together, labels naming joints, one joint and at least two rows per set."""
     for i, (label, s) in enumerate(zip(campaign.lock, campaign.lock_set)):
         if (label == "") != (s < 0):
             raise GcalInputError(f"{where} row {i + 1}: 'lock' and 'lock_set' must be given together")
@@ -246,7 +247,7 @@ def read_campaign(path: str | Path) -> Campaign:
     extra = {h: [r[col[h]] for r in rows] for h in header if h not in known}
     campaign = Campaign(q=q, position=position, orientation=orientation, alpha=alpha, encoders=encoders,
                         lock=lock, lock_set=lock_set, extra=extra)
-    _validate_locks(campaign, where)
+    validate_locks(campaign, where)
     return campaign
 
 

@@ -17,6 +17,7 @@ from gcal.errors import GcalInputError
 from gcal.io_util import atomic_write_text
 from gcal.methods import METHODS, MethodSpec
 from gcal.noise import Noise
+from gcal.parameters import is_angle
 from gcal.robot import load_robot, save_robot
 
 
@@ -241,10 +242,6 @@ _UNITS = {"q": ("µm", 1e6), "position": ("µm", 1e6), "orientation": ("µrad", 
           "encoder": ("µrad", 1e6), "lock": ("µrad", 1e6)}
 
 
-def _is_angle(name):
-    return name == "gamma" or name.startswith("t")
-
-
 def print_calibration(result, before=None, after=None, out=None):
     out = out or sys.stdout
     print(f"method       {result.method}", file=out)
@@ -257,7 +254,7 @@ def print_calibration(result, before=None, after=None, out=None):
     for j, name in enumerate(result.names):
         if not result.identifiable[j]:
             continue
-        angle = _is_angle(name)
+        angle = is_angle(name)
         print(f"{name:<10}{result.nominal_vector[j]:>12.6f}{result.estimate[j]:>14.8f}"
               f"{(result.estimate[j] - result.nominal_vector[j]) * 1e3:>10.4f} {'mrad' if angle else 'mm  '}"
               f"{result.std[j] * 1e6:>9.2f} {'µrad' if angle else 'µm'}", file=out)
@@ -287,8 +284,6 @@ def cmd_montecarlo(args):
     spec = _spec(args)
     robot = load_robot(args.robot)
     noise = Noise.parse(args.noise)
-    if args.trials < 2:
-        raise GcalInputError(f"--trials must be at least 2, got {args.trials}")
     with _progress(total=args.trials, desc="montecarlo", unit="trial") as bar:
         mc = montecarlo(robot, spec, args.trials, n_configs=args.configs, seed=args.seed, noise=noise,
                         progress=lambda: bar.update(1))
@@ -296,7 +291,7 @@ def cmd_montecarlo(args):
           f"noise {_noise_text(noise)}")
     print(f"{'parameter':<10}{'RMS error':>12}{'predicted σ':>14}{'ratio':>8}")
     for name, e, s in zip(mc.names, mc.rms_error, mc.predicted_std):
-        unit = "µrad" if _is_angle(name) else "µm"
+        unit = "µrad" if is_angle(name) else "µm"
         print(f"{name:<10}{e * 1e6:>9.3f} {unit:<4}{s * 1e6:>9.3f} {unit:<4}{e / s:>7.3f}")
     lo, hi = mc.nees_bounds
     print(f"ratio RMS error / σ: min {mc.ratio.min():.3f}, max {mc.ratio.max():.3f}")

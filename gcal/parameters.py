@@ -83,6 +83,11 @@ def _parse_offset(name: str) -> tuple[int, int]:
     raise GcalInputError(f"encoder offset {name!r} is not of the form t<1|2>off<leg>")
 
 
+def is_angle(name: str) -> bool:
+    """True for the parameters in radians (``gamma``, encoder offsets); the others are metres."""
+    return name == "gamma" or (name.startswith("t") and name[2:5] == "off")
+
+
 def base_slice(leg: int) -> slice:
     """Storage slice of ``A_leg`` (leg 0-based)."""
     return slice(3 * leg, 3 * leg + 3)

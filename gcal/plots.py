@@ -16,7 +16,7 @@ from matplotlib.colors import LogNorm
 from gcal.errors import GcalInputError
 from gcal.identify import Identifiability
 from gcal.kinematics import direct_kinematics, platform_points
-from gcal.parameters import Layout
+from gcal.parameters import Layout, is_angle
 
 IDENTIFIABLE_COLOUR = "tab:blue"
 NON_IDENTIFIABLE_COLOUR = "tab:red"
@@ -153,10 +153,6 @@ def _num(x: float) -> str:
     return f"{x:.{max(0, 2 - int(np.floor(np.log10(abs(x)))))}f}" if x != 0 else "0"
 
 
-def _is_angle(name: str) -> bool:
-    return name == "gamma" or (name.startswith("t") and "off" in name)
-
-
 def layout_of(names) -> Layout:
     """The :class:`gcal.parameters.Layout` whose storage order is ``names`` (a result's parameters)."""
     layout = Layout(gamma="gamma" in names, encoder_offsets=tuple(n for n in names if n.startswith("t")))
@@ -197,7 +193,7 @@ def plot_estimates(ax: Axes, result, truth=None) -> Axes:
     for label, k in zip(ax.get_xticklabels(), free):
         label.set_color(IDENTIFIABLE_COLOUR if k else NON_IDENTIFIABLE_COLOUR)
     ax.set_xlim(-0.7, len(names) - 0.3)
-    angles = [n for n in names if _is_angle(n)]
+    angles = [n for n in names if is_angle(n)]
     ax.set_ylabel("estimate − nominal (mm" + ("; mrad for " + ", ".join(angles) if angles else "") + ")")
     ax.set_xlabel("parameter (storage order)")
     ax.set_title(f"Calibrated parameters against nominal — {_what(result)}")

@@ -22,7 +22,7 @@ from gcal.io_util import atomic_write_text
 from gcal.methods import MethodSpec
 from gcal.noise import Noise
 from gcal.paper import INCLINOMETER_GAUGE, PAPER_ROWS, PaperRow, expected_non_identifiable, identify_method
-from gcal.parameters import FRAME_NAMES, GEOMETRY_NAMES
+from gcal.parameters import FRAME_NAMES, GEOMETRY_NAMES, is_angle
 from gcal.robot import Robot
 from gcal.simulate import Workspace, simulate_campaign
 
@@ -417,7 +417,7 @@ def calibration_report(out_dir, result, problem: Problem, before=None, after=Non
         true_vector = truth.vector(plots.layout_of(result.names))
     params = []
     for j, pname in enumerate(result.names):
-        small = "µrad" if plots._is_angle(pname) else "µm"
+        small = "µrad" if is_angle(pname) else "µm"
         held = not result.identifiable[j]
         true_cell = ("" if true_vector is None else
                      f"<td class='num'>{1e6 * (true_vector[j] - result.nominal_vector[j]):+.2f}</td>")

@@ -16,12 +16,12 @@ from factors._custom import wrap_angle
 from factors.encoders import predict_ujoint_angles
 from factors.inclinometers import predict_inclinations
 from gcal import kinematics
-from gcal.campaign import Campaign, parse_lock_label
+from gcal.campaign import Campaign, parse_lock_label, validate_locks
 from gcal.errors import GcalInputError
 from gcal.lie import expmap, normalize, rot_x, rot_y
 from gcal.methods import MethodSpec
 from gcal.noise import Noise
-from gcal.parameters import N_LEGS, Layout
+from gcal.parameters import N_LEGS, Layout, is_angle
 from gcal.robot import Robot
 
 _MAX_DRAWS_PER_POSE = 200   # give up when fewer than 1 in 200 candidates is accepted
@@ -179,9 +179,9 @@ def perturb_robot(robot: Robot, layout: Layout, names, rng: np.random.Generator,
         if not (math.isfinite(sigma) and sigma >= 0):
             raise GcalInputError(f"perturb_robot: {label!r} must be a non-negative number, got {sigma!r}")
     idx = layout.indices(names)   # unknown names raise here
-    is_angle = np.array([p == "gamma" or p in layout.encoder_offsets for p in names], dtype=bool)
+    angle = np.array([is_angle(p) for p in names], dtype=bool)
     g = robot.vector(layout)
-    g[idx] += rng.normal(0.0, 1.0, len(idx)) * np.where(is_angle, angle_sigma, length_sigma)
+    g[idx] += rng.normal(0.0, 1.0, len(idx)) * np.where(angle, angle_sigma, length_sigma)
     return robot.with_vector(layout, g, name=f"{robot.name}-truth" if name is None else name)
 
 
@@ -227,7 +227,9 @@ def measure(robot: Robot, spec: MethodSpec, world_R_ee, world_t_ee, rng: np.rand
         raise GcalInputError("measure: method 'locked' needs the 'lock' labels and 'lock_set' ids of the rows")
     if lock is not None or lock_set is not None:
         fields["lock"], fields["lock_set"] = _check_locks(lock, lock_set, n)
-    return replace(campaign, **fields)
+    campaign = replace(campaign, **fields)
+    validate_locks(campaign, "measure")
+    return campaign
 
 
 def simulate_campaign(robot: Robot, spec: MethodSpec, n_configs: int, rng: np.random.Generator,
@@ -297,7 +299,7 @@ def _check_poses(world_R_ee, world_t_ee):
 
 
 def _check_locks(lock, lock_set, n):
-    """Lock labels and set ids of ``n`` rows: both given, labels valid, one joint and >= 2 rows per set."""
+    """Lock labels and set ids of ``n`` rows, broadcast from one label or id; labels normalised."""
     if lock is None or lock_set is None:
         raise GcalInputError("measure: 'lock' and 'lock_set' must be given together")
     labels = [lock] * n if isinstance(lock, str) else list(lock)
@@ -307,10 +309,6 @@ def _check_locks(lock, lock_set, n):
     if not np.issubdtype(ids.dtype, np.integer) or np.any(ids < 0):
         raise GcalInputError("measure: 'lock_set' must be non-negative integers")
     labels = ["{}{}".format(*parse_lock_label(label)) for label in labels]
-    for s in np.unique(ids):
-        rows = np.flatnonzero(ids == s)
-        if len({labels[r] for r in rows}) > 1 or len(rows) < 2:
-            raise GcalInputError(f"measure: lock set {s} must have one joint and at least two rows")
     return tuple(labels), ids.astype(int)
 
 
