@@ -11,15 +11,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from factors._custom import wrap_angle
-from factors.encoders import predict_ujoint_angles, residual_encoders
-from factors.position import residual_position
+from gcal.factors._custom import wrap_angle
+from gcal.factors.encoders import predict_ujoint_angles, residual_encoders
+from gcal.factors.position import residual_position
 from gcal.graph import Problem
-from gcal.kinematics import base_frame
+from gcal.lie import base_frame
 from gcal.methods import MethodSpec
 from gcal.noise import Noise
-from gcal.parameters import platform_slice
 from gcal.paper import identify_method
+from gcal.parameters import platform_slice
 from gcal.robot import TABLE_1
 from gcal.simulate import perturb_robot, simulate_campaign
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from benchmarks import paper_analytic
 from benchmarks.common import Case, measurement_residual, measurement_sigma
-from factors.leg_length import residual_leg_readings
+from gcal.factors.leg_length import residual_leg_readings
 from gcal.kinematics import retract
 
 RELATIVE_TOLERANCE = 1e-10
@@ -57,7 +57,7 @@ def _linearize(case, free, R, t, g):
 
 def _schur(A_p, A_g, b, lam):
     """``(S, s, K)``: the reduced normal equations of the geometry and the pose back-substitution."""
-    n, nb = A_p.shape[0], A_g.shape[2]
+    nb = A_g.shape[2]
     A_pT = A_p.transpose(0, 2, 1)
     H_pp = A_pT @ A_p + lam * np.eye(6)
     A_r = np.concatenate([A_g, b[..., None]], axis=2)               # (n, m, nb + 1)

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from benchmarks.common import Case, measurement_error, measurement_residual, measurement_sigma, predict
-from factors.leg_length import residual_leg_readings
+from gcal.factors.leg_length import residual_leg_readings
 from gcal.identify import DEFAULT_THRESHOLD, Identifiability, analyse
 from gcal.kinematics import direct_kinematics
 

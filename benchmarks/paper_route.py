@@ -33,7 +33,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from benchmarks.common import GTOL_LM, TOLERANCES, Case, measurement_error, predict
-from factors._custom import wrap_angle
+from gcal.factors._custom import wrap_angle
 from gcal.identify import Identifiability, analyse
 from gcal.kinematics import direct_kinematics, home_pose
 from gcal.lie import expmap

@@ -37,7 +37,7 @@ from scipy.optimize import least_squares
 from scipy.sparse import csr_matrix
 
 from benchmarks.common import TOLERANCES, Case, measurement_residual, measurement_sigma
-from factors.leg_length import residual_leg_readings
+from gcal.factors.leg_length import residual_leg_readings
 from gcal.identify import DEFAULT_THRESHOLD, Identifiability, analyse
 from gcal.kinematics import direct_kinematics, retract
 from gcal.lie import expmap, right_jacobian

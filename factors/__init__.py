@@ -1,4 +1,4 @@
-"""Custom GTSAM factors, one measurement type per module.
+"""Custom GTSAM factors, one measurement type per module (installed as ``gcal.factors``).
 
 Each module has a pure, vectorised prediction function with analytic
 Jacobians, a ``residual_*`` function that maps it onto the pose tangent

@@ -2,6 +2,8 @@
 import gtsam
 import numpy as np
 
+from gcal.lie import Frames, chart
+
 
 def pose_arrays(values: gtsam.Values, key: int):
     """One ``Pose3`` from ``values`` as a batch of one: ``(1, 3, 3)``, ``(1, 3)``."""
@@ -33,3 +35,36 @@ def geometry_columns(n_rows: int, n: int, size: int):
 def wrap_angle(a):
     """Angles to ``(−π, π]``."""
     return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+
+
+def frame_of(layout, g, origin: Frames | None):
+    """The instrument and target transforms at the geometry ``g``, with their chart Jacobians.
+
+    Returns ``((R_I, t_I, C_I), (R_T, t_T, C_T))``; the target is the
+    origin's (identity by default) with ``C_T = None`` when ``layout.target``
+    is off, and the instrument likewise when ``layout.frame`` is off.
+    """
+    origin = origin or Frames()
+    if layout.frame:
+        instrument = chart(origin.instrument_R_base, origin.instrument_t_base, g[layout.frame_slice])
+    else:
+        instrument = (np.eye(3), np.zeros(3), None)
+    if layout.target:
+        target = chart(origin.ee_R_target, origin.ee_t_target, g[layout.target_slice])
+    else:
+        target = (origin.ee_R_target, origin.ee_t_target, None)
+    return instrument, target
+
+
+def frame_jacobian(layout, n_rows: int, H_instrument, C_instrument, H_target, C_target) -> np.ndarray:
+    """``H_geom (n, n_rows, P)`` of a measurement in the instrument frame: only the charts' columns are non-zero.
+
+    ``H_instrument``, ``H_target``: ``(n, n_rows, 6)`` derivatives by the frames' tangents;
+    ``C_*``: the charts' Jacobians of :func:`chart` (``(6, 6)``).
+    """
+    H_geom = np.zeros((H_instrument.shape[0], n_rows, layout.size))
+    if layout.frame:
+        H_geom[:, :, layout.frame_slice] = H_instrument @ C_instrument
+    if layout.target:
+        H_geom[:, :, layout.target_slice] = H_target @ C_target
+    return H_geom

@@ -6,9 +6,8 @@ Spec §3: ``d = (T_k·B_i − A_i)/l_i``, ``d0 = R_0ᵀ d``,
 """
 import numpy as np
 
-from factors._custom import custom_factor, geometry_columns, pose_arrays, wrap_angle
-from gcal.kinematics import base_frame
-from gcal.lie import normalize, skew
+from gcal.factors._custom import custom_factor, geometry_columns, pose_arrays, wrap_angle
+from gcal.lie import base_frame, normalize, skew
 from gcal.parameters import base_slice, platform_slice
 
 FRAME_LEGS = (0, 1, 5)   # A1, A2, A6 define F_0

@@ -5,7 +5,7 @@ sensor axes) is a parameter of the geometry vector when the layout has it.
 """
 import numpy as np
 
-from factors._custom import custom_factor, geometry_columns, pose_arrays
+from gcal.factors._custom import custom_factor, geometry_columns, pose_arrays
 from gcal.lie import skew
 
 

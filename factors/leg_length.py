@@ -6,7 +6,7 @@ The geometry rows are the paper's eq. 8.
 """
 import numpy as np
 
-from factors._custom import custom_factor, geometry_columns, pose_arrays
+from gcal.factors._custom import custom_factor, geometry_columns, pose_arrays
 from gcal.parameters import N_LEGS, base_slice, offset_index, platform_slice
 
 

@@ -13,10 +13,9 @@ pose: the same constraint with a sparse graph.
 """
 import numpy as np
 
-from factors._custom import custom_factor, pose_arrays, wrap_angle
-from factors.encoders import predict_ujoint_angles, ujoint_geometry_jacobian
-from gcal.kinematics import base_frame
-from gcal.lie import logmap, right_jacobian_inverse, rot_x, rot_y
+from gcal.factors._custom import custom_factor, pose_arrays, wrap_angle
+from gcal.factors.encoders import predict_ujoint_angles, ujoint_geometry_jacobian
+from gcal.lie import base_frame, logmap, right_jacobian_inverse, rot_x, rot_y
 from gcal.parameters import platform_slice
 
 

@@ -11,9 +11,8 @@ on the two frames' chart parameters in the geometry vector.
 """
 import numpy as np
 
-from factors._custom import custom_factor, pose_arrays
-from gcal.frame import adjoint, frame_jacobian, frame_of, inverse
-from gcal.lie import logmap, right_jacobian_inverse
+from gcal.factors._custom import custom_factor, frame_jacobian, frame_of, pose_arrays
+from gcal.lie import adjoint, inverse, logmap, right_jacobian_inverse
 
 
 def predict_pose_error(world_R_ee, world_t_ee, world_R_measured, world_t_measured, H=None):
@@ -61,7 +60,7 @@ def predict_instrument_pose_error(instrument_R_base, instrument_t_base, world_R_
 def residual_pose_in_frame(world_R_ee, world_t_ee, g, layout, origin, instrument_R_measured, instrument_t_measured):
     """Error ``(n, 6)`` of target poses measured in the instrument frame, ``H_pose (n, 6, 6)``, ``H_geom (n, 6, P)``.
 
-    ``origin``: the :class:`gcal.frame.Frames` of the charts; the frames
+    ``origin``: the :class:`gcal.lie.Frames` of the charts; the frames
     are ``origin`` moved by ``g[layout.frame_slice]`` and ``g[layout.target_slice]``.
     """
     (R_I, t_I, C_I), (R_T, t_T, C_T) = frame_of(layout, g, origin)

@@ -11,8 +11,7 @@ vector.
 """
 import numpy as np
 
-from factors._custom import custom_factor, pose_arrays
-from gcal.frame import frame_jacobian, frame_of
+from gcal.factors._custom import custom_factor, frame_jacobian, frame_of, pose_arrays
 from gcal.lie import skew
 
 
@@ -56,7 +55,7 @@ def predict_instrument_position(instrument_R_base, instrument_t_base, world_R_ee
 def residual_position_in_frame(world_R_ee, world_t_ee, g, layout, origin, instrument_p_measured):
     """Error ``(n, 3)`` of positions measured in the instrument frame, with ``H_pose`` and ``H_geom (n, 3, P)``.
 
-    ``origin``: the :class:`gcal.frame.Frames` of the charts; the frames
+    ``origin``: the :class:`gcal.lie.Frames` of the charts; the frames
     are ``origin`` moved by ``g[layout.frame_slice]`` and ``g[layout.target_slice]``.
     """
     (R_I, t_I, C_I), (R_T, t_T, C_T) = frame_of(layout, g, origin)

@@ -16,10 +16,9 @@ import numpy as np
 
 from gcal.campaign import Campaign
 from gcal.errors import GcalInputError
-from gcal.frame import Frames, registration
-from gcal.graph import quaternion_to_matrix
+from gcal.frame import registration
 from gcal.kinematics import direct_kinematics
-from gcal.lie import logmap
+from gcal.lie import Frames, logmap, quaternion_to_matrix
 from gcal.robot import Robot
 
 

@@ -16,17 +16,18 @@ import gtsam
 import numpy as np
 from scipy import stats
 
+from gcal import keys
 from gcal.campaign import Campaign
 from gcal.errors import GcalInputError
-from gcal.frame import EstimatedFrame, Frames, registration
-from gcal import keys
+from gcal.frame import EstimatedFrame, registration
 from gcal.graph import (Block, Problem, State, Step, block_key, gaussian_graph, initial_state, nuisance_ordering,
                         residual_blocks, retract_state, row_sigmas)
 from gcal.identify import Identifiability, identify_problem, r_diagonal
+from gcal.lie import Frames
 from gcal.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES
+from gcal.robot import Robot
 from gcal.simulate import simulate_design
 from gcal.solve import marginal_information, solve_step
-from gcal.robot import Robot
 
 ROBUST_KERNELS = ("huber", "cauchy")
 

@@ -300,7 +300,8 @@ def cmd_simulate(args):
 
 def _simulated_frames(args, spec):
     """The true frames of ``--instrument-frame`` / ``--target-frame``, or None (measured in F_-1)."""
-    from gcal.frame import Frames, identity, pose_from_spec
+    from gcal.frame import pose_from_spec
+    from gcal.lie import Frames, identity
     if args.target_frame and not args.instrument_frame:
         raise GcalInputError("--target-frame needs --instrument-frame")
     if not args.instrument_frame:

@@ -21,104 +21,18 @@ chart below π, and the registration puts ``T0`` within millimetres and
 milliradians of the answer.
 """
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from gcal.errors import GcalInputError
-from gcal.lie import expmap, logmap, right_jacobian, rot_x, rot_y, skew
+from gcal.lie import Frames, chart, expmap, inverse, logmap, quaternion_to_matrix, rot_x, rot_y
 
 # Points closer than this (m) count as one. A point cloud is collinear when its second
 # principal extent (RMS, m) is below this or below _COLLINEAR times the first: a line
 # measured with a tracker's noise is still a line.
 _DISTINCT = 1e-6
 _COLLINEAR = 1e-3
-
-
-def identity():
-    """``(R (3, 3), t (3,))`` of the identity transform."""
-    return np.eye(3), np.zeros(3)
-
-
-@dataclass(frozen=True)
-class Frames:
-    """The instrument frame and the target frame: ``instrument_T_base`` and ``ee_T_target``.
-
-    Used for the chart origins of a problem (the frames at ``δ = 0``) and for
-    the true frames of a simulation. ``instrument_R_base``,
-    ``instrument_t_base``: a point ``p`` of ``F_-1`` is measured as ``R·p + t``.
-    ``ee_R_target``, ``ee_t_target``: the measured target frame in ``F_E``
-    (identity when the measured pose is that of ``F_E`` itself). Metres.
-    """
-
-    instrument_R_base: np.ndarray = field(default_factory=lambda: np.eye(3))   # (3, 3)
-    instrument_t_base: np.ndarray = field(default_factory=lambda: np.zeros(3))  # (3,) m
-    ee_R_target: np.ndarray = field(default_factory=lambda: np.eye(3))         # (3, 3)
-    ee_t_target: np.ndarray = field(default_factory=lambda: np.zeros(3))        # (3,) m
-
-
-def chart(R0, t0, delta):
-    """``T(δ) = (R0·Exp(ω), t0 + R0·v)`` and its Jacobian.
-
-    Returns ``(R (3, 3), t (3,), C (6, 6))`` with ``C`` mapping ``dδ`` to the
-    body perturbation of ``T(δ)``: ``T(δ + dδ) ≈ T(δ)·Exp(C·dδ)`` (tangent
-    ``[ω, v]``), ``C = diag(Jr(ω), Exp(ω)ᵀ)``.
-    """
-    delta = np.asarray(delta, dtype=float)
-    E = expmap(delta[:3])
-    C = np.zeros((6, 6))
-    C[:3, :3] = right_jacobian(delta[:3])
-    C[3:, 3:] = E.T
-    return R0 @ E, t0 + R0 @ delta[3:], C
-
-
-def adjoint(R, t):
-    """``Ad_T`` of ``T = (R, t)`` in tangent order ``[ω, v]``: ``T·Exp(ξ)·T⁻¹ = Exp(Ad_T·ξ)``; batched."""
-    R = np.asarray(R, dtype=float)
-    out = np.zeros(R.shape[:-2] + (6, 6))
-    out[..., :3, :3] = R
-    out[..., 3:, 3:] = R
-    out[..., 3:, :3] = skew(t) @ R
-    return out
-
-
-def inverse(R, t):
-    """``T⁻¹`` of ``T = (R, t)``, batched: ``(Rᵀ, −Rᵀ·t)``."""
-    RT = np.swapaxes(R, -1, -2)
-    return RT, -np.einsum("...ij,...j->...i", RT, t)
-
-
-def frame_of(layout, g, origin: Frames | None):
-    """The instrument and target transforms at the geometry ``g``, with their chart Jacobians.
-
-    Returns ``((R_I, t_I, C_I), (R_T, t_T, C_T))``; the target is the
-    origin's (identity by default) with ``C_T = None`` when ``layout.target``
-    is off, and the instrument likewise when ``layout.frame`` is off.
-    """
-    origin = origin or Frames()
-    if layout.frame:
-        instrument = chart(origin.instrument_R_base, origin.instrument_t_base, g[layout.frame_slice])
-    else:
-        instrument = (np.eye(3), np.zeros(3), None)
-    if layout.target:
-        target = chart(origin.ee_R_target, origin.ee_t_target, g[layout.target_slice])
-    else:
-        target = (origin.ee_R_target, origin.ee_t_target, None)
-    return instrument, target
-
-
-def frame_jacobian(layout, n_rows: int, H_instrument, C_instrument, H_target, C_target) -> np.ndarray:
-    """``H_geom (n, n_rows, P)`` of a measurement in the instrument frame: only the charts' columns are non-zero.
-
-    ``H_instrument``, ``H_target``: ``(n, n_rows, 6)`` derivatives by the frames' tangents;
-    ``C_*``: the charts' Jacobians of :func:`chart` (``(6, 6)``).
-    """
-    H_geom = np.zeros((H_instrument.shape[0], n_rows, layout.size))
-    if layout.frame:
-        H_geom[:, :, layout.frame_slice] = H_instrument @ C_instrument
-    if layout.target:
-        H_geom[:, :, layout.target_slice] = H_target @ C_target
-    return H_geom
 
 
 def world_pose_of_measured(origin: Frames | None, instrument_R_measured, instrument_t_measured):
@@ -200,7 +114,7 @@ def registration(robot, campaign, target: bool = False, what="registration") -> 
     registered (Kabsch); with ``target``, the full-pose rows give both the
     instrument and the target frame (:func:`register_poses`).
     """
-    from gcal.graph import check_reach, quaternion_to_matrix   # graph imports this module
+    from gcal.graph import check_reach   # graph imports this module
     from gcal.kinematics import direct_kinematics
     rows = np.flatnonzero(campaign.has_pose if target else campaign.has_position)
     if rows.size == 0:

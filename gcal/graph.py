@@ -19,20 +19,22 @@ from dataclasses import dataclass, field, replace
 import gtsam
 import numpy as np
 
-from factors.encoders import make_encoder_factor, predict_ujoint_angles, residual_encoders
-from factors.inclinometers import make_inclinometer_factor, residual_inclinations
-from factors.leg_length import make_leg_length_factor, residual_leg_readings
-from factors.locked_joint import (make_locked_sjoint_factor, make_locked_ujoint_factor, predict_sjoint_rotation,
+from gcal.factors.encoders import make_encoder_factor, predict_ujoint_angles, residual_encoders
+from gcal.factors.inclinometers import make_inclinometer_factor, residual_inclinations
+from gcal.factors.leg_length import make_leg_length_factor, residual_leg_readings
+from gcal.factors.locked_joint import (make_locked_sjoint_factor, make_locked_ujoint_factor, predict_sjoint_rotation,
                                   residual_locked_sjoint, residual_locked_ujoint)
-from factors.pose import make_pose_factor, make_pose_in_frame_factor, residual_pose, residual_pose_in_frame
-from factors.position import (make_position_factor, make_position_in_frame_factor, residual_position,
+from gcal.factors.pose import make_pose_factor, make_pose_in_frame_factor, residual_pose, residual_pose_in_frame
+from gcal.factors.position import (make_position_factor, make_position_in_frame_factor, residual_position,
                               residual_position_in_frame)
 from gcal import keys
 from gcal.campaign import Campaign
 from gcal.errors import GcalInputError
-from gcal.frame import Frames, world_pose_of_measured
-from gcal.kinematics import base_frame, direct_kinematics, retract
-from gcal.lie import expmap
+from gcal.frame import world_pose_of_measured
+from gcal.kinematics import direct_kinematics, retract
+from gcal.lie import Frames
+from gcal.lie import base_frame
+from gcal.lie import expmap, quaternion_to_matrix
 from gcal.noise import Noise
 from gcal.parameters import Layout
 from gcal.robot import Robot
@@ -43,16 +45,6 @@ MEASUREMENT_TYPES = ("q", "pose", "position", "angle", "encoder", "lock")
 # mis-set by 2 cm is a real case), so the default is generous; readings of another robot, or in the wrong
 # unit, are off by much more and are still refused.
 REACH_MARGIN = 0.05
-
-
-def quaternion_to_matrix(wxyz: np.ndarray) -> np.ndarray:
-    """``(n, 4)`` unit quaternions (w, x, y, z) → ``(n, 3, 3)``."""
-    w, x, y, z = np.moveaxis(np.asarray(wxyz, dtype=float), -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ Poses are batches of ``world_R_ee`` ``(n, 3, 3)`` and ``world_t_ee`` ``(n, 3)``
 import numpy as np
 
 from gcal.errors import GcalInputError
-from gcal.lie import expmap, normalize, skew
+from gcal.lie import expmap
 from gcal.robot import Robot
 
 
@@ -103,23 +103,3 @@ def direct_kinematics(q, robot: Robot, world_R_ee=None, world_t_ee=None, tol=1e-
         R, t = retract(R, t, step * scale[:, None])
     e = leg_lengths(R, t, robot) - target
     return R, t, np.abs(e).max(axis=1) < max(tol, 1e-12)
-
-
-def base_frame(base_p_a):
-    """``R_0`` of docs/model.md (frames) from ``A1, A2, A6`` and the Jacobian of its body perturbation.
-
-    Returns ``(R0, D)``: ``R0`` ``(3, 3)``; ``D`` ``(3, 9)`` maps
-    ``[dA1, dA2, dA6]`` to ``δ`` with ``R0(A + dA) ≈ R0·Exp(δ)``.
-    """
-    A1, A2, A6 = base_p_a[0], base_p_a[1], base_p_a[5]
-    x, Jx = normalize(A2 - A1)
-    a6 = A6 - A1
-    z, Jz = normalize(np.cross(x, a6))
-    y = np.cross(z, x)
-    I, O = np.eye(3), np.zeros((3, 3))
-    dx = np.hstack([-Jx, Jx, O])
-    dw = -skew(a6) @ dx + skew(x) @ np.hstack([-I, O, I])
-    dz = Jz @ dw
-    dy = -skew(x) @ dz + skew(z) @ dx
-    D = np.vstack([z @ dy, x @ dz, y @ dx])
-    return np.column_stack([x, y, z]), D

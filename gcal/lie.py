@@ -1,9 +1,11 @@
-"""Small vectorised SO(3) helpers (numpy), shared by the factors and kinematics.
+"""Small vectorised SO(3) and SE(3) helpers (numpy), shared by the factors and kinematics.
 
 All functions accept a leading batch shape: vectors are ``(..., 3)``,
 rotations ``(..., 3, 3)``. Perturbations are on the right, ``R·Exp(ω)``, the
 convention of GTSAM's ``Rot3``/``Pose3`` retraction (tangent order ``[ω, v]``).
 """
+from dataclasses import dataclass, field
+
 import numpy as np
 
 _SMALL = 1e-10
@@ -102,3 +104,86 @@ def normalize(v):
     n = v / norm
     J = (np.eye(3) - n[..., :, None] * n[..., None, :]) / norm[..., None]
     return n, J
+
+
+def quaternion_to_matrix(wxyz: np.ndarray) -> np.ndarray:
+    """``(n, 4)`` unit quaternions (w, x, y, z) → ``(n, 3, 3)``."""
+    w, x, y, z = np.moveaxis(np.asarray(wxyz, dtype=float), -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+
+
+def base_frame(base_p_a):
+    """``R_0`` of docs/model.md (frames) from ``A1, A2, A6`` and the Jacobian of its body perturbation.
+
+    Returns ``(R0, D)``: ``R0`` ``(3, 3)``; ``D`` ``(3, 9)`` maps
+    ``[dA1, dA2, dA6]`` to ``δ`` with ``R0(A + dA) ≈ R0·Exp(δ)``.
+    """
+    A1, A2, A6 = base_p_a[0], base_p_a[1], base_p_a[-1]
+    x, Jx = normalize(A2 - A1)
+    a6 = A6 - A1
+    z, Jz = normalize(np.cross(x, a6))
+    y = np.cross(z, x)
+    I, O = np.eye(3), np.zeros((3, 3))
+    dx = np.hstack([-Jx, Jx, O])
+    dw = -skew(a6) @ dx + skew(x) @ np.hstack([-I, O, I])
+    dz = Jz @ dw
+    dy = -skew(x) @ dz + skew(z) @ dx
+    D = np.vstack([z @ dy, x @ dz, y @ dx])
+    return np.column_stack([x, y, z]), D
+
+
+def identity():
+    """``(R (3, 3), t (3,))`` of the identity transform."""
+    return np.eye(3), np.zeros(3)
+
+
+@dataclass(frozen=True)
+class Frames:
+    """The instrument frame and the target frame: ``instrument_T_base`` and ``ee_T_target``.
+
+    Used for the chart origins of a problem (the frames at ``δ = 0``) and for
+    the true frames of a simulation. ``instrument_R_base``,
+    ``instrument_t_base``: a point ``p`` of ``F_-1`` is measured as ``R·p + t``.
+    ``ee_R_target``, ``ee_t_target``: the measured target frame in ``F_E``
+    (identity when the measured pose is that of ``F_E`` itself). Metres.
+    """
+
+    instrument_R_base: np.ndarray = field(default_factory=lambda: np.eye(3))   # (3, 3)
+    instrument_t_base: np.ndarray = field(default_factory=lambda: np.zeros(3))  # (3,) m
+    ee_R_target: np.ndarray = field(default_factory=lambda: np.eye(3))         # (3, 3)
+    ee_t_target: np.ndarray = field(default_factory=lambda: np.zeros(3))        # (3,) m
+
+
+def chart(R0, t0, delta):
+    """``T(δ) = (R0·Exp(ω), t0 + R0·v)`` and its Jacobian.
+
+    Returns ``(R (3, 3), t (3,), C (6, 6))`` with ``C`` mapping ``dδ`` to the
+    body perturbation of ``T(δ)``: ``T(δ + dδ) ≈ T(δ)·Exp(C·dδ)`` (tangent
+    ``[ω, v]``), ``C = diag(Jr(ω), Exp(ω)ᵀ)``.
+    """
+    delta = np.asarray(delta, dtype=float)
+    E = expmap(delta[:3])
+    C = np.zeros((6, 6))
+    C[:3, :3] = right_jacobian(delta[:3])
+    C[3:, 3:] = E.T
+    return R0 @ E, t0 + R0 @ delta[3:], C
+
+
+def adjoint(R, t):
+    """``Ad_T`` of ``T = (R, t)`` in tangent order ``[ω, v]``: ``T·Exp(ξ)·T⁻¹ = Exp(Ad_T·ξ)``; batched."""
+    R = np.asarray(R, dtype=float)
+    out = np.zeros(R.shape[:-2] + (6, 6))
+    out[..., :3, :3] = R
+    out[..., 3:, 3:] = R
+    out[..., 3:, :3] = skew(t) @ R
+    return out
+
+
+def inverse(R, t):
+    """``T⁻¹`` of ``T = (R, t)``, batched: ``(Rᵀ, −Rᵀ·t)``."""
+    RT = np.swapaxes(R, -1, -2)
+    return RT, -np.einsum("...ij,...j->...i", RT, t)

@@ -33,13 +33,12 @@ from pathlib import Path
 
 import numpy as np
 
-from factors.encoders import predict_ujoint_angles
 from gcal.campaign import Campaign, parse_lock_label
 from gcal.errors import GcalInputError
-from gcal.frame import Frames
-from gcal.graph import Problem, initial_state, quaternion_to_matrix, residual_blocks, row_sigmas
-from gcal.kinematics import base_frame, home_pose, leg_jacobian, leg_lengths, readings
-from gcal.lie import normalize, rot_x, rot_y
+from gcal.factors.encoders import predict_ujoint_angles
+from gcal.graph import Problem, initial_state, residual_blocks, row_sigmas
+from gcal.kinematics import home_pose, leg_jacobian, leg_lengths, readings
+from gcal.lie import Frames, base_frame, normalize, quaternion_to_matrix, rot_x, rot_y
 from gcal.methods import MethodSpec
 from gcal.noise import Noise
 from gcal.parallel import parallel_map
@@ -378,7 +377,7 @@ def position_weight(robot: Robot, layout, free, scale, workspace: Workspace = Wo
     :class:`gcal.parameters.Layout` whose columns ``free`` are; the frame
     coordinates, if any, do not move the platform (their columns are zero).
     """
-    from factors.leg_length import residual_leg_readings
+    from gcal.factors.leg_length import residual_leg_readings
     R, t = sample_poses(robot, size, np.random.default_rng([seed, 2]), workspace)
     g = robot.vector(layout)
     _, H_pose, H_geom = residual_leg_readings(R, t, g, layout, readings(R, t, robot))

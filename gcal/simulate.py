@@ -11,13 +11,14 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from factors._custom import wrap_angle
-from factors.encoders import predict_ujoint_angles
-from factors.inclinometers import predict_inclinations
 from gcal import kinematics
 from gcal.campaign import Campaign, parse_lock_label, validate_locks
 from gcal.errors import GcalInputError
-from gcal.frame import Frames
+from gcal.factors._custom import wrap_angle
+from gcal.factors.encoders import predict_ujoint_angles
+from gcal.factors.inclinometers import predict_inclinations
+from gcal.lie import base_frame
+from gcal.lie import Frames
 from gcal.lie import expmap, rot_x, rot_y
 from gcal.methods import MethodSpec
 from gcal.noise import Noise
@@ -87,7 +88,7 @@ def sample_locked_ujoint(robot: Robot, leg: int, n: int, rng: np.random.Generato
     i, n = _check_leg(leg) - 1, _check_count(n, "n")
     R_ref, t_ref = sample_poses(robot, 1, rng, workspace)
     a, b = robot.base[i], robot.platform[i]
-    R0, _ = kinematics.base_frame(robot.base)
+    R0, _ = base_frame(robot.base)
     theta_ref = predict_ujoint_angles(R_ref, t_ref, a, b, R0)[0]
     R_home, _ = kinematics.home_pose(robot)
 
@@ -116,7 +117,7 @@ def sample_locked_sjoint(robot: Robot, leg: int, n: int, rng: np.random.Generato
     i, n = _check_leg(leg) - 1, _check_count(n, "n")
     R_ref, t_ref = sample_poses(robot, 1, rng, workspace)
     a, b = robot.base[i], robot.platform[i]
-    R0, _ = kinematics.base_frame(robot.base)
+    R0, _ = base_frame(robot.base)
     theta_ref = predict_ujoint_angles(R_ref, t_ref, a, b, R0)[0]
     leg_R_ee = (R0 @ rot_x(theta_ref[0]) @ rot_y(theta_ref[1])).T @ R_ref[0]   # R_legᵀ·R_k, fixed by the lock
     # The leg's angles get the workspace's angle range. (Tied to the translation box
@@ -238,7 +239,7 @@ def measure(robot: Robot, spec: MethodSpec, world_R_ee, world_t_ee, rng: np.rand
     if spec.method == "inclinometers":
         fields["alpha"] = add_noise(predict_inclinations(R, robot.gamma), "angle")
     if spec.method == "encoders":
-        R0, _ = kinematics.base_frame(robot.base)
+        R0, _ = base_frame(robot.base)
         encoders = np.full((n, N_LEGS, 2), np.nan)
         for leg, j in spec.encoders:
             theta = predict_ujoint_angles(R, t, robot.base[leg - 1], robot.platform[leg - 1], R0)[:, j - 1]
@@ -390,7 +391,7 @@ def simulate_design(robot: Robot, template: Campaign, rng: np.random.Generator, 
     alpha = np.full((len(source), 2), np.nan)
     alpha[has_alpha] = predict_inclinations(R[has_alpha], robot.gamma)
     encoders = np.full((len(source), N_LEGS, 2), np.nan)
-    R0, _ = kinematics.base_frame(robot.base)
+    R0, _ = base_frame(robot.base)
     for i in np.flatnonzero(mask.any(axis=(0, 2))):
         rows = np.flatnonzero(mask[:, i].any(axis=1))
         theta = predict_ujoint_angles(R[rows], t[rows], robot.base[i], robot.platform[i], R0)

@@ -5,7 +5,6 @@ campaign and robot file, and checks that the directory is exactly as it was
 afterwards. The categories are the rows of docs/bad-input.md.
 """
 import json
-import math
 import os
 import signal
 import subprocess
@@ -18,10 +17,10 @@ import pytest
 
 from gcal.campaign import read_campaign, write_campaign
 from gcal.cli import main
-from gcal.robot import TABLE_1, load_robot
-from gcal.simulate import simulate_campaign
 from gcal.methods import MethodSpec
 from gcal.noise import Noise
+from gcal.robot import TABLE_1, load_robot
+from gcal.simulate import simulate_campaign
 
 ROOT = Path(__file__).resolve().parent.parent
 GOOD_ROBOT = TABLE_1.to_toml()

@@ -17,15 +17,15 @@ from gcal.accuracy import accuracy, holdout_split
 import gcal.calibrate as calibrate_module
 from gcal.calibrate import Robust, Settings, calibrate, scaled_gradient
 from gcal.errors import GcalInputError
+from gcal.factors.encoders import predict_ujoint_angles
+from gcal.factors.locked_joint import predict_sjoint_rotation
 from gcal.graph import Problem
+from gcal.lie import base_frame
+from gcal.lie import logmap
 from gcal.methods import MethodSpec
 from gcal.noise import Noise
 from gcal.paper import PAPER_ROWS, identify_method
 from gcal.robot import TABLE_1
-from factors.encoders import predict_ujoint_angles
-from factors.locked_joint import predict_sjoint_rotation
-from gcal.kinematics import base_frame
-from gcal.lie import logmap
 from gcal.simulate import perturb_robot, sample_locked_sjoint, sample_locked_ujoint, simulate_campaign
 
 ROWS = {row.slug: row for row in PAPER_ROWS}

@@ -10,10 +10,11 @@ from gcal.accuracy import accuracy, registered_accuracy
 from gcal.calibrate import calibrate
 from gcal.campaign import Campaign
 from gcal.errors import GcalInputError
-from gcal.frame import Frames, chart, pose_from_spec, register_points, register_poses, registration
-from gcal.lie import right_jacobian
+from gcal.frame import pose_from_spec, register_points, register_poses, registration
 from gcal.graph import Problem
-from gcal.kinematics import base_frame
+from gcal.lie import Frames, chart
+from gcal.lie import right_jacobian
+from gcal.lie import base_frame
 from gcal.lie import expmap, logmap
 from gcal.methods import MethodSpec
 from gcal.noise import Noise

@@ -3,8 +3,9 @@ import numpy as np
 import pytest
 
 from gcal.campaign import Campaign
-from gcal.frame import Frames, pose_from_spec
+from gcal.frame import pose_from_spec
 from gcal.graph import Problem, build_graph, gaussian_graph, initial_state, residual_blocks
+from gcal.lie import Frames
 from gcal.methods import MethodSpec
 from gcal.noise import Noise
 from gcal.parameters import Layout

@@ -7,7 +7,8 @@ import pytest
 from gtsam.utils.numerical_derivative import numericalDerivative11
 
 from gcal.errors import GcalInputError
-from gcal.kinematics import base_frame, direct_kinematics, home_pose, leg_jacobian, leg_lengths, readings
+from gcal.kinematics import direct_kinematics, home_pose, leg_jacobian, leg_lengths, readings
+from gcal.lie import base_frame
 from gcal.robot import TABLE_1
 from tests.factors.jacobians import near_home_pose
 

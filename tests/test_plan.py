@@ -12,11 +12,11 @@ from gcal.calibrate import calibrate
 from gcal.campaign import read_campaign
 from gcal.cli import main
 from gcal.errors import GcalInputError
-from gcal.frame import Frames
 from gcal.graph import Problem
+from gcal.lie import Frames
+from gcal.lie import expmap
 from gcal.methods import MethodSpec
 from gcal.noise import Noise
-from gcal.lie import expmap
 from gcal.paper import frame_layout, identify_method
 from gcal.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES
 from gcal.robot import TABLE_1, load_robot
@@ -321,7 +321,7 @@ def test_candidates_file_errors_name_file_row_and_column(tmp_path, capsys, mutat
 
 def test_candidates_file_q_must_match_the_nominal_robot(tmp_path, capsys):
     from gcal.kinematics import readings
-    from gcal.graph import quaternion_to_matrix
+    from gcal.lie import quaternion_to_matrix
     rows = _good_rows()
     q = readings(quaternion_to_matrix(rows[:, 3:]), rows[:, :3], TABLE_1)
     q[5, 2] += 1e-4

@@ -5,12 +5,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from factors.encoders import predict_ujoint_angles
-from factors.inclinometers import predict_inclinations
-from factors.locked_joint import predict_sjoint_rotation
 from gcal import kinematics
 from gcal.campaign import read_campaign, write_campaign
 from gcal.errors import GcalInputError
+from gcal.factors.encoders import predict_ujoint_angles
+from gcal.factors.inclinometers import predict_inclinations
+from gcal.factors.locked_joint import predict_sjoint_rotation
+from gcal.lie import base_frame
 from gcal.lie import logmap
 from gcal.methods import MethodSpec
 from gcal.noise import Noise
@@ -19,7 +20,7 @@ from gcal.robot import TABLE_1
 from gcal.simulate import (Workspace, measure, perturb_robot, sample_locked_sjoint, sample_locked_ujoint,
                            sample_poses, simulate_campaign)
 
-R0, _ = kinematics.base_frame(TABLE_1.base)
+R0, _ = base_frame(TABLE_1.base)
 
 
 def assert_in_workspace(robot, R, t, workspace=Workspace()):
@@ -149,7 +150,7 @@ def test_measure_fills_only_what_the_method_measures():
     enc_truth = replace(truth, encoder_offsets=np.full((6, 2), 1e-3))
     enc = measure(enc_truth, enc_spec, R, t)
     assert enc.encoder_mask.sum() == 2 * 20
-    R0_truth, _ = kinematics.base_frame(enc_truth.base)
+    R0_truth, _ = base_frame(enc_truth.base)
     theta3 = predict_ujoint_angles(R, t, enc_truth.base[2], enc_truth.platform[2], R0_truth)
     assert np.allclose(enc.encoders[:, 2, 1], theta3[:, 1] + 1e-3, atol=1e-15)
 

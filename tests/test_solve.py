@@ -8,8 +8,9 @@ from gcal import solve
 from gcal.calibrate import Robust, _cost_and_weights, calibrate, design_identifiability
 from gcal.campaign import Campaign
 from gcal.cli import main
-from gcal.frame import Frames, identity, registration
+from gcal.frame import registration
 from gcal.graph import Problem, initial_state, residual_blocks
+from gcal.lie import Frames, identity
 from gcal.methods import MethodSpec
 from gcal.noise import Noise
 from gcal.paper import frame_layout

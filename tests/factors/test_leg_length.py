@@ -3,8 +3,8 @@ import gtsam
 import numpy as np
 import pytest
 
-from factors.leg_length import make_leg_length_factor, predict_leg_readings, residual_leg_readings
 from gcal import keys
+from gcal.factors.leg_length import make_leg_length_factor, predict_leg_readings, residual_leg_readings
 from gcal.kinematics import home_pose, leg_jacobian
 from gcal.parameters import Layout
 from gcal.robot import TABLE_1

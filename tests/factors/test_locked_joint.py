@@ -3,7 +3,7 @@ import gtsam
 import numpy as np
 import pytest
 
-from factors.locked_joint import (make_locked_sjoint_factor, make_locked_ujoint_factor, predict_sjoint_rotation,
+from gcal.factors.locked_joint import (make_locked_sjoint_factor, make_locked_ujoint_factor, predict_sjoint_rotation,
                                   residual_locked_sjoint, residual_locked_ujoint)
 from gcal import keys
 from gcal.parameters import Layout

@@ -3,10 +3,10 @@ import gtsam
 import numpy as np
 import pytest
 
-from factors.pose import (make_pose_factor, make_pose_in_frame_factor, predict_instrument_pose_error,
+from gcal.factors.pose import (make_pose_factor, make_pose_in_frame_factor, predict_instrument_pose_error,
                           predict_pose_error, residual_pose, residual_pose_in_frame)
 from gcal import keys
-from gcal.frame import Frames
+from gcal.lie import Frames
 from gcal.parameters import Layout
 from gcal.robot import TABLE_1
 from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_linearization_consistent,

@@ -3,10 +3,10 @@ import gtsam
 import numpy as np
 import pytest
 
-from factors.position import (make_position_factor, make_position_in_frame_factor, predict_instrument_position,
+from gcal.factors.position import (make_position_factor, make_position_in_frame_factor, predict_instrument_position,
                               predict_position, residual_position, residual_position_in_frame)
 from gcal import keys
-from gcal.frame import Frames
+from gcal.lie import Frames
 from gcal.parameters import Layout
 from gcal.robot import TABLE_1
 from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_linearization_consistent,

@@ -1,0 +1,75 @@
+"""The installed package: ``gcal.factors`` (from the top-level folder ``factors/``), and its import layers."""
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+# What the factors may import from gcal: its lowest layers only, so that no cycle can form.
+FACTOR_IMPORTS = {"gcal.lie", "gcal.parameters", "gcal.errors"}
+
+
+def _run(code, cwd):
+    return subprocess.run([sys.executable, "-c", code], cwd=cwd, capture_output=True, text=True, timeout=120)
+
+
+def test_factors_are_installed_as_gcal_factors(tmp_path):
+    """Outside the source tree ``import gcal.factors`` works and a top-level ``factors`` does not exist."""
+    ok = _run("import gcal.factors.position, gcal.factors; print(gcal.factors.__name__)", tmp_path)
+    assert ok.returncode == 0, ok.stderr
+    assert ok.stdout.strip() == "gcal.factors"
+    missing = _run("import factors", tmp_path)
+    assert missing.returncode != 0
+    assert "No module named 'factors'" in missing.stderr
+
+
+def _gcal_imports(path: Path) -> set[str]:
+    """The gcal modules a source file imports (at any depth: imports inside functions count)."""
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("gcal"):
+            names.add(node.module)
+        elif isinstance(node, ast.Import):
+            names.update(a.name for a in node.names if a.name.startswith("gcal"))
+    return names
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "factors").glob("*.py")), ids=lambda p: p.name)
+def test_factors_use_only_the_lowest_layers(path):
+    used = {m for m in _gcal_imports(path) if not m.startswith("gcal.factors")}
+    assert used <= FACTOR_IMPORTS, f"{path.name} imports {sorted(used - FACTOR_IMPORTS)}"
+
+
+def _module_name(path: Path) -> str:
+    if path.parent.name == "factors":
+        return "gcal.factors" + ("" if path.stem == "__init__" else "." + path.stem)
+    return "gcal" + ("" if path.stem == "__init__" else "." + path.stem)
+
+
+def test_no_import_cycle_between_modules():
+    """The module-level imports of gcal and gcal.factors form a graph without cycles."""
+    files = list((ROOT / "gcal").glob("*.py")) + list((ROOT / "factors").glob("*.py"))
+    graph = {}
+    for f in files:
+        top = set()
+        for node in ast.parse(f.read_text()).body:        # module level only: lazy imports break cycles on purpose
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("gcal"):
+                top.add(node.module)
+            elif isinstance(node, ast.Import):
+                top.update(a.name for a in node.names if a.name.startswith("gcal"))
+        graph[_module_name(f)] = {m for m in top if m != "gcal"}
+    state = {}
+
+    def visit(m, path):
+        if state.get(m) == "done":
+            return
+        assert state.get(m) != "open", "import cycle: " + " -> ".join(path + [m])
+        state[m] = "open"
+        for dep in sorted(graph.get(m, ())):
+            visit(dep, path + [m])
+        state[m] = "done"
+
+    for m in sorted(graph):
+        visit(m, [])
