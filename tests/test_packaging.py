@@ -73,3 +73,12 @@ def test_no_import_cycle_between_modules():
 
     for m in sorted(graph):
         visit(m, [])
+
+
+def test_every_subpackage_is_in_the_wheel():
+    """``pip install .`` installs only the packages pyproject.toml lists: a new gcal/<sub>/ must be listed too."""
+    import tomllib
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {"gcal." + ".".join(p.parent.relative_to(ROOT / "gcal").parts)
+             for p in (ROOT / "gcal").rglob("__init__.py") if p.parent != ROOT / "gcal"}
+    assert found | {"gcal", "gcal.factors"} == listed
