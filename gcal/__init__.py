@@ -1,10 +1,24 @@
 """gcal: geometric calibration of Stewart-Gough robots with GTSAM factor graphs.
 
+The public API (:mod:`gcal.api`; README, "Python API")::
+
+    import gcal
+    robot = gcal.load_robot("robot.toml")             # None: the paper's Table 1 robot
+    campaign = gcal.load_campaign("campaign.csv")
+    ident = gcal.identify(campaign, robot)            # or gcal.identify("position", robot)
+    fit = gcal.calibrate(campaign, robot, holdout=0.2)
+    world_R_ee, world_t_ee = gcal.forward_kinematics(campaign.q, fit.robot)
+
 The names below load on first use, so that ``import gcal`` (and the ``gcal``
 command's start-up, where Ctrl-C must be one clean line) does not wait for
-numpy and GTSAM.
+numpy and GTSAM. ``gcal.calibrate``, ``gcal.identify``, ``gcal.simulate`` and
+``gcal.export`` are the API's functions even after the modules of the same
+name are imported; reach those modules with ``from gcal.calibrate import …``
+or :func:`importlib.import_module`.
 """
 import importlib
+import sys
+import types
 from importlib.metadata import PackageNotFoundError, version as _version
 
 try:
@@ -12,11 +26,34 @@ try:
 except PackageNotFoundError:
     __version__ = "unknown (not installed)"
 
-_API = {"TABLE_1": "gcal.robot", "Robot": "gcal.robot", "load_robot": "gcal.robot", "save_robot": "gcal.robot"}
+_API = {
+    **dict.fromkeys(("TABLE_1", "Robot", "load_robot", "save_robot"), "gcal.robot"),
+    **dict.fromkeys(("load_campaign", "method_spec", "infer_method", "identify", "calibrate", "setup_calibration",
+                     "Calibration", "simulate", "simulate_plan", "read_plan", "Simulation", "forward_kinematics",
+                     "inverse_kinematics", "export"), "gcal.api"),
+    "Campaign": "gcal.campaign", "Noise": "gcal.noise", "MethodSpec": "gcal.methods", "METHODS": "gcal.methods",
+    "GcalInputError": "gcal.errors", "make_plan": "gcal.plan",
+}
 __all__ = list(_API) + ["__version__"]
+
+
+class _Package(types.ModuleType):
+    """The type of the ``gcal`` module: an API function keeps its name when a submodule of that name loads."""
+
+    def __setattr__(self, name, value):
+        if name in _API and isinstance(value, types.ModuleType):
+            return      # the import system binding gcal.calibrate (the module) onto gcal: keep the function
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
 
 
 def __getattr__(name):
     if name in _API:
         return getattr(importlib.import_module(_API[name]), name)
     raise AttributeError(f"module 'gcal' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_API))

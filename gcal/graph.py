@@ -14,7 +14,7 @@ one whitened Jacobian block per configuration. :func:`gaussian_graph` turns
 those blocks into a ``gtsam.GaussianFactorGraph``: the linearization of
 :func:`build_graph` (the tests check they are equal), at a fraction of the cost.
 """
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import gtsam
 import numpy as np
@@ -63,8 +63,12 @@ class Problem:
     def __post_init__(self):
         if not (isinstance(self.reach_margin, (int, float)) and 0 <= self.reach_margin <= 1.0):
             raise GcalInputError(f"reach margin must be between 0 and 1 m, got {self.reach_margin!r}")
+        # The layout must fit the campaign (gcal.api.calibration_layout chooses one that does).
         if self.campaign.has_alpha.any() and not self.layout.gamma:
-            object.__setattr__(self, "layout", replace(self.layout, gamma=True))
+            raise GcalInputError("the campaign has inclinometer angles (alpha1, alpha2): its layout needs gamma "
+                                 "(Layout(gamma=True))")
+        if self.layout.frame and not self.campaign.has_position.any():
+            raise GcalInputError("a layout with an instrument frame needs measured positions or poses (px, py, pz)")
 
     @property
     def lock_sets(self):

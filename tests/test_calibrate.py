@@ -6,6 +6,7 @@ non-identifiable parameters, held at nominal) is the truth's too.
 """
 import functools
 import json
+import importlib
 import math
 import re
 from dataclasses import replace
@@ -14,7 +15,6 @@ import numpy as np
 import pytest
 
 from gcal.accuracy import accuracy, holdout_split
-import gcal.calibrate as calibrate_module
 from gcal.calibrate import Robust, Settings, calibrate, scaled_gradient
 from gcal.errors import GcalInputError
 from gcal.factors.encoders import predict_ujoint_angles
@@ -28,6 +28,8 @@ from gcal.paper import PAPER_ROWS, identify_method
 from gcal.robot import TABLE_1
 from gcal.simulate import perturb_robot, sample_locked_sjoint, sample_locked_ujoint, simulate_campaign
 
+# The module, not the function: gcal.calibrate is the public API's calibrate (gcal/__init__.py).
+calibrate_module = importlib.import_module("gcal.calibrate")
 ROWS = {row.slug: row for row in PAPER_ROWS}
 every_row = pytest.mark.parametrize("slug", ROWS)
 POSITION = MethodSpec("position")

@@ -1,4 +1,5 @@
 """End-to-end tests of the ``gcal`` command line, run in-process through ``gcal.cli.main``."""
+import importlib
 import json
 import math
 from dataclasses import replace
@@ -368,7 +369,7 @@ def test_an_untrusted_calibration_exits_3_writes_its_json_and_no_robot_file(tmp_
 
 
 def test_a_nan_during_the_fit_exits_3_with_the_non_finite_status(tmp_path, capsys, monkeypatch):
-    import gcal.calibrate as calibrate_module
+    calibrate_module = importlib.import_module("gcal.calibrate")   # the module; gcal.calibrate is the API
     data = _simulated_csv(tmp_path / "camp.csv", MethodSpec("position"), 100, 9)
     real, calls = calibrate_module.residual_blocks, []
 

@@ -1,0 +1,41 @@
+"""How the public API (:mod:`gcal.api`) takes its arguments.
+
+A robot as a :class:`Robot` or its file, a campaign as a :class:`Campaign`
+or its CSV, noise as a :class:`Noise` or its ``--noise`` text, a method as a
+:class:`MethodSpec` or its description (``"locked U1,S4"``).
+"""
+from gcal.campaign import Campaign, read_campaign
+from gcal.errors import GcalInputError
+from gcal.methods import MethodSpec
+from gcal.noise import Noise
+from gcal.robot import Robot, load_robot
+
+
+def load_campaign(path) -> Campaign:
+    """Read and check a campaign CSV (columns in docs/files.md); errors name the file, row and column."""
+    return read_campaign(path)
+
+
+def as_robot(robot) -> Robot:
+    """A :class:`Robot` as it is, else a robot file to load (None: the paper's Table 1 robot)."""
+    return robot if isinstance(robot, Robot) else load_robot(robot)
+
+
+def as_noise(noise) -> Noise:
+    """A :class:`Noise` as it is, else ``"q=2e-6,position=1e-5"`` text (None: the defaults)."""
+    return noise if isinstance(noise, Noise) else Noise.parse(noise)
+
+
+def method_spec(method) -> MethodSpec:
+    """A :class:`MethodSpec` from its description: ``"position"``, ``"locked U1,S4"``, ``"encoders 1.1,3.2"``.
+
+    The inverse of :meth:`MethodSpec.describe`; a :class:`MethodSpec` is returned as it is.
+    """
+    if isinstance(method, MethodSpec):
+        return method
+    if not isinstance(method, str):
+        raise GcalInputError(f"method must be a str such as 'position' or 'locked U1,S4', or a MethodSpec, "
+                             f"got {type(method).__name__}")
+    name, _, options = method.strip().partition(" ")
+    return MethodSpec.from_options(name, locked=options if name == "locked" else None,
+                                   encoders=options if name == "encoders" else None)

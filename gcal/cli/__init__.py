@@ -1,0 +1,153 @@
+"""The ``gcal`` command line (every command and flag: docs/cli.md), a thin layer over :mod:`gcal.api`.
+
+Every command works in the same order: parse and check every option, read
+and check every input file, check every output location (writable, and not
+an input or another output), and only then compute. Outputs are collected in
+one :class:`gcal.io_util.OutputUnit` and committed together before the long
+tables are printed, so a closed stdout (``| head``) loses nothing.
+Bad input is one line on stderr and exit status 2, with nothing written;
+Ctrl-C is one line and status 130.
+"""
+import os
+import signal
+import sys
+
+
+def _interrupted_while_starting(signum, frame):
+    os.write(2, b"gcal: interrupted\n")
+    os._exit(130)
+
+
+# Ctrl-C while the libraries below load (a second or so): one line and status 130, no traceback. A
+# KeyboardInterrupt raised inside an import may surface as another error (an extension's ImportError,
+# a RuntimeError from __set_name__), so the signal is handled here, not caught. Restored at the end of
+# this module; main() handles Ctrl-C from then on.
+_SIGINT_BEFORE = None
+if signal.getsignal(signal.SIGINT) is signal.default_int_handler:     # not if SIGINT is ignored (nohup)
+    try:
+        _SIGINT_BEFORE = signal.signal(signal.SIGINT, _interrupted_while_starting)
+    except ValueError:                                                # imported outside the main thread
+        pass
+
+import warnings  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from gcal.cli.calibration import cmd_calibrate, cmd_export  # noqa: E402
+from gcal.cli.common import BYTES_PER_CONFIGURATION, MAX_TRIALS  # noqa: E402,F401 (limits named in docs/bad-input.md)
+from gcal.cli.design import cmd_identify, cmd_paper, cmd_plan  # noqa: E402
+from gcal.cli.parser import build_parser, parse_args  # noqa: E402
+from gcal.cli.printing import print_calibration, print_fit, print_identifiability, print_plan  # noqa: E402,F401
+from gcal.cli.simulation import cmd_montecarlo, cmd_simulate  # noqa: E402
+from gcal.errors import GcalInputError  # noqa: E402
+
+# The commands: ``gcal <name>`` runs ``cmd_<name>`` of this module (looked up when it runs, gcal.cli.parser).
+__all__ = ["main", "build_parser", "parse_args", "cmd_identify", "cmd_simulate", "cmd_calibrate", "cmd_montecarlo",
+           "cmd_plan", "cmd_paper", "cmd_export"]
+
+
+def _by_ctrl_c(exc: BaseException | None) -> bool:
+    """Whether ``exc`` is, or was raised while handling, a KeyboardInterrupt.
+
+    Ctrl-C during an import inside a command can surface as another error: an extension module's
+    ``ImportError: initialization failed``, or a ``RuntimeError`` from ``__set_name__``.
+    """
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
+class _PipeSafeStdout:
+    """stdout that turns a closed pipe (``gcal … | head``) into a quiet end of output, not a traceback."""
+
+    def __init__(self, stream):
+        self._stream, self.closed_pipe = stream, False
+
+    def write(self, text):
+        if not self.closed_pipe:
+            try:
+                return self._stream.write(text)
+            except BrokenPipeError:
+                self._pipe_closed()
+        return len(text)
+
+    def flush(self):
+        if not self.closed_pipe:
+            try:
+                self._stream.flush()
+            except BrokenPipeError:
+                self._pipe_closed()
+
+    def _pipe_closed(self):
+        self.closed_pipe = True
+        try:      # the interpreter flushes stdout at exit: give it somewhere harmless to write
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, self._stream.fileno())
+            os.close(devnull)
+        except (OSError, ValueError, AttributeError):
+            pass
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+def _error(message: str, code: int) -> int:
+    try:
+        print("gcal: error: " + " ".join(str(message).split()), file=sys.stderr)
+    except (BrokenPipeError, OSError):
+        pass
+    return code
+
+
+def _interrupted() -> int:
+    try:
+        print("gcal: interrupted", file=sys.stderr)
+    except (BrokenPipeError, OSError):
+        pass
+    return 130
+
+
+def main(argv=None) -> int:
+    """Run one ``gcal`` command; returns the exit status (0, 2 bad input, 3 untrusted result, 130 Ctrl-C)."""
+    stdout = sys.stdout
+    sys.stdout = _PipeSafeStdout(stdout)
+    try:
+        # Floating-point trouble inside gcal's numerics is an error, never a RuntimeWarning on stderr
+        # (underflow to zero is a correct IEEE result, not a failure); so are numpy's other runtime
+        # warnings ("Mean of empty slice").
+        with np.errstate(divide="raise", over="raise", invalid="raise", under="ignore"), \
+                warnings.catch_warnings():
+            warnings.simplefilter("error", RuntimeWarning)
+            args = parse_args(argv)
+            if args.command is None:      # bare `gcal`: the help, as a request for it
+                build_parser().print_help()
+                code = 0
+            else:
+                code = args.run(args)
+        sys.stdout.flush()
+        return code
+    except GcalInputError as exc:
+        return _error(exc, 2)
+    except (FloatingPointError, RuntimeWarning) as exc:
+        return _error(f"the computation produced a non-finite number ({exc}); nothing was written", 3)
+    except MemoryError:
+        return _error("out of memory; nothing was written (use fewer configurations)", 2)
+    except OSError as exc:
+        where = f"{exc.filename}: " if exc.filename else ""
+        return _error(f"{where}{exc.strerror or exc}; nothing was written", 2)
+    except KeyboardInterrupt:
+        return _interrupted()
+    except Exception as exc:
+        if _by_ctrl_c(exc):
+            return _interrupted()
+        raise
+    finally:
+        sys.stdout = stdout
+
+
+if _SIGINT_BEFORE is not None:
+    signal.signal(signal.SIGINT, _SIGINT_BEFORE)

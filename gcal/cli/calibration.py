@@ -1,0 +1,84 @@
+"""Commands on measured data: ``calibrate`` (a campaign to a calibrated robot) and ``export`` (to a controller)."""
+import os
+import sys
+from pathlib import Path
+
+from gcal.api import export, load_campaign, setup_calibration
+from gcal.cli.common import check_memory, json_text, progress_bar
+from gcal.cli.printing import print_calibration
+from gcal.errors import GcalInputError
+from gcal.io_util import OutputUnit
+from gcal.noise import Noise
+from gcal.robot import load_robot
+
+
+def cmd_calibrate(args):
+    """``gcal calibrate``: check every input and output, calibrate, write the outputs as one unit, print.
+
+    Exit status 3 (with RESULT.json written, ``--robot-out`` only with ``--force``) when the result is not
+    to be trusted.
+    """
+    from gcal.report import CALIBRATION_FILES
+    # 1. options and inputs (the layout and the held-out rows are decided by gcal.api)
+    if args.report and not args.plots:
+        raise GcalInputError("--report needs --plots DIR to write the report into")
+    robot = load_robot(args.robot)
+    campaign = load_campaign(args.data)
+    noise = Noise.parse(args.noise)
+    setup = setup_calibration(campaign, robot, noise=noise, method=args.method, frame=args.frame,
+                              encoder_offsets=args.encoder_offsets, holdout=args.holdout, seed=args.seed,
+                              robust=args.robust, max_iterations=args.max_iterations, noise_scale=args.noise_scale,
+                              solver=args.solver, reach_margin=args.reach_margin)
+    check_memory(campaign.n, "calibrate")
+    # 2. outputs: checked before the work
+    unit = OutputUnit(inputs={"--data": args.data, "--robot": args.robot})
+    unit.expect_file("--out", args.out)
+    unit.expect_file("--robot-out", args.robot_out)
+    unit.expect_dir("--plots", args.plots, allowed=lambda name: name in CALIBRATION_FILES)
+    # 3. the work (calibrate() first checks that the training rows are enough for the method)
+    with progress_bar(desc="calibrate", unit="iteration", delay=2.0) as bar:
+        fit = setup.run(progress=lambda it, cost: bar.update(1))
+    result = fit.result
+    # 4. outputs, as one unit, then the tables
+    if args.out:
+        unit.add_text("--out", json_text(fit.to_json()))
+    if args.robot_out and (result.trusted or args.force):    # an untrusted robot is not written (exit 3)
+        unit.add_text("--robot-out", result.robot.to_toml())
+    if args.plots:
+        _add_report(unit, args, fit, noise)
+    unit.commit()
+    print_calibration(result, fit.before, fit.after)
+    if args.plots:
+        print(f"wrote {len(os.listdir(unit.path('--plots')))} files to {args.plots}")
+    for flag, path in (("--out", args.out), ("--robot-out", args.robot_out)):
+        if path and flag in unit.added:
+            print(f"wrote {path}")
+    if result.trusted:
+        return 0
+    why = "; ".join(x for x in (None if result.converged else result.message, result.fit.advice) if x)
+    kept = (f"; {args.robot_out} not written (--force writes it)" if args.robot_out and not args.force else "")
+    print(f"gcal: the calibration is not to be trusted: {why}{kept}", file=sys.stderr)
+    return 3
+
+
+def _add_report(unit, args, fit, noise):
+    """The figures (and with ``--report`` the HTML page) into ``--plots``, as part of the output unit."""
+    from gcal.report import calibration_report, provenance_of
+    provenance = provenance_of({"campaign": args.data, "robot": args.robot}, noise, args.argv)
+    held_out = fit.campaign.subset(fit.held_out) if fit.held_out.size else None
+    unit.add_dir("--plots", lambda directory: calibration_report(
+        directory, fit.result, fit.problem, fit.before, fit.after, held_out_campaign=held_out,
+        write_html=args.report, provenance=provenance))
+
+
+def cmd_export(args):
+    """``gcal export``: a robot file for a motion controller (LinuxCNC genhexkins, or JSON)."""
+    from gcal.export import source_of
+    robot_path = Path(args.robot)
+    robot = load_robot(robot_path)
+    unit = OutputUnit(inputs={"ROBOT.toml (the robot file being exported)": args.robot})
+    unit.expect_file("--out", args.out)
+    unit.add_text("--out", export(robot, args.format, args.units, source_of(robot_path)))
+    unit.commit()
+    print(f"wrote {args.out} ({args.format}, {robot.name}, lengths in {args.units})")
+    return 0

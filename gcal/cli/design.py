@@ -1,0 +1,96 @@
+"""Commands that come before measuring: ``identify`` (what a method can estimate), ``plan``, ``paper``."""
+import os
+import time
+
+from gcal.api import identify, method_layout
+from gcal.cli.common import check_configurations, json_text, progress_bar, read_order, spec_of
+from gcal.cli.printing import print_identifiability, print_paper_table, print_plan
+from gcal.errors import GcalInputError
+from gcal.io_util import OutputUnit
+from gcal.noise import Noise
+from gcal.parallel import check_scheduler, check_workers
+from gcal.robot import load_robot
+
+
+def cmd_identify(args):
+    """``gcal identify``: the QR analysis of a method on random configurations of the nominal robot."""
+    spec = spec_of(args)
+    robot = load_robot(args.robot)
+    frame = args.frame == "estimate"
+    layout = method_layout(spec, frame)
+    order = read_order(args.order, spec, layout)
+    check_configurations(args, spec, "identify", layout)
+    unit = OutputUnit(inputs={"--robot": args.robot, "--order": args.order})
+    unit.expect_file("--json", args.json)
+    start = time.perf_counter()
+    ident = identify(spec, robot, n_configs=args.configs, seed=args.seed, order=order, frame=frame)
+    seconds = time.perf_counter() - start
+    if args.json:
+        unit.add_text("--json", json_text(ident.to_json()))
+    unit.commit()
+    print_identifiability(ident, robot.name, seconds)
+    return 0
+
+
+PLAN_FILES = ("sigma_vs_configurations.png", "planned_poses.png")   # what gcal.plan.write_plots writes
+
+
+def cmd_plan(args):
+    """``gcal plan``: choose the configurations to measure (optimal experiment design, docs/planning.md)."""
+    from gcal.plan import CRITERIA, make_plan, plan_csv, read_targets, write_plots
+    spec = spec_of(args)
+    if args.frame == "estimate":
+        method_layout(spec, frame=True)      # position and pose only
+    robot = load_robot(args.robot)
+    noise = Noise.parse(args.noise)
+    if args.criterion not in CRITERIA:
+        raise GcalInputError(f"--criterion must be one of {', '.join(CRITERIA)}, got {args.criterion!r}")
+    if args.configs < 1:
+        raise GcalInputError(f"--configs must be at least 1, got {args.configs}")
+    if args.candidates is not None and args.pool is not None:
+        raise GcalInputError("--pool and --candidates exclude each other")
+    pool = args.pool if args.pool is not None else None
+    if pool is not None and pool < args.configs:
+        raise GcalInputError(f"--pool must be at least --configs ({args.configs}), got {pool}")
+    workers, scheduler = check_workers(args.workers), check_scheduler(args.scheduler)
+    candidates = None
+    if args.candidates is not None:
+        candidates, _, _ = read_targets(args.candidates, robot, spec, need_q=False, what="candidates file")
+    unit = OutputUnit(inputs={"--robot": args.robot, "--candidates": args.candidates})
+    unit.expect_file("--out", args.out)
+    unit.expect_file("--json", args.json)
+    unit.expect_dir("--plots", args.plots, allowed=lambda name: name in PLAN_FILES)
+    kwargs = {} if pool is None else {"pool_size": pool}
+    plan = make_plan(robot, spec, args.configs, candidates=candidates, criterion=args.criterion, noise=noise,
+                     seed=args.seed, workers=workers, scheduler=scheduler, frame=args.frame, **kwargs)
+    unit.add_text("--out", plan_csv(plan))
+    if args.json:
+        unit.add_text("--json", json_text(plan.to_json()))
+    if args.plots:
+        unit.add_dir("--plots", lambda directory: write_plots(directory, plan))
+    unit.commit()
+    print_plan(plan)
+    print(f"wrote {args.out} ({len(plan.rows)} configurations in visiting order)")
+    if args.json:
+        print(f"wrote {args.json}")
+    if args.plots:
+        print(f"wrote {len(os.listdir(unit.path('--plots')))} files to {args.plots}")
+    return 0
+
+
+def cmd_paper(args):
+    """``gcal paper``: every row of the paper's table, as one HTML report with plots."""
+    from gcal.paper import PAPER_ROWS
+    from gcal.report import paper_page
+    robot = load_robot(args.robot)
+    unit = OutputUnit(inputs={"--robot": args.robot})
+    unit.expect_file("--out", args.out)
+    with progress_bar(desc="paper", unit="step") as bar:
+        page, summary = paper_page(robot, seed=args.seed, progress=lambda step: bar.update(1))
+    unit.add_text("--out", page)
+    unit.commit()
+    print_paper_table(PAPER_ROWS, summary)
+    print(f"wrote {args.out}")
+    return 0
+
+

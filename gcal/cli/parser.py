@@ -1,0 +1,294 @@
+"""The ``gcal`` command's argument parser: every command and flag (docs/cli.md), help texts and examples."""
+import argparse
+import sys
+
+from gcal import __version__
+from gcal.campaign import MAX_CONFIGURATIONS
+from gcal.cli.common import FRAME_CHOICES, MAX_ROBOT_ERROR, MAX_SEED, MAX_TRIALS, spec_of
+from gcal.errors import GcalInputError
+from gcal.graph import REACH_MARGIN
+from gcal.methods import METHODS
+from gcal.noise import Noise
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line and exit status 2."""
+
+    def error(self, message):
+        raise GcalInputError(message)
+
+
+def _integer(low, high, what="an integer"):
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text[:40]!r}") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"must be {what} in {low}…{high}, got {value}")
+        return value
+    return parse
+
+
+def _real(low, high, *, high_open=False, unit=""):
+    def parse(text):
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a number, got {text[:40]!r}") from None
+        if not (low <= value and (value < high if high_open else value <= high)):
+            raise argparse.ArgumentTypeError(f"must be in [{low:g}, {high:g}{')' if high_open else ']'}{unit}, "
+                                             f"got {text[:40]!r}")
+        return value
+    return parse
+
+
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    """Examples and exit codes as written; flag help wrapped at spaces only, so ``2e-6`` stays whole."""
+
+    def _split_lines(self, text, width):
+        import textwrap
+        return textwrap.wrap(" ".join(text.split()), width, break_on_hyphens=False, break_long_words=False)
+
+
+
+
+SEED = _integer(0, MAX_SEED, "a non-negative integer")
+CONFIGS = _integer(1, MAX_CONFIGURATIONS, "a number of configurations")
+
+EXIT_STATUS = ("exit status: 0 success; 2 bad input (one line on stderr, nothing written); 3 the computation ran but its\n"
+               "result is not to be trusted (one line on stderr saying why).")
+
+CALIBRATE_TRUST = ("calibrate exits 0 only when Levenberg-Marquardt converged (step and gradient tests) and the\n"
+                   "residuals agree with the stated noise (noise scale √(χ²/dof) within [0.5, 2]). Otherwise it exits 3,\n"
+                   "still writes --out (with \"status\" and \"fit\", for diagnosis) but not --robot-out unless --force.")
+
+NOISE_HELP = ("noise standard deviations as key=value,...: q and position in m, orientation, angle and lock in rad; "
+              "keys left out keep their default (default q=2e-6,position=1e-5,orientation=2e-5,angle=2e-5,lock=1e-6)")
+
+EXAMPLES = {
+    None: "examples:\n"
+          "  gcal identify --method position\n"
+          "  gcal simulate --method position --configs 300 --seed 1 --out campaign.csv\n"
+          "  gcal calibrate --data campaign.csv --holdout 0.2 --out result.json --robot-out calibrated.toml\n"
+          "  gcal export calibrated.toml --format linuxcnc --units mm --out hexapod.hal\n"
+          "\n" + EXIT_STATUS + " Every command and flag: docs/cli.md.",
+    "identify": "example:\n  gcal identify --method locked --locked U1,S4 --json locked.json",
+    "simulate": "example:\n  gcal simulate --method position --configs 300 --seed 1 --out campaign.csv",
+    "calibrate": CALIBRATE_TRUST + "\n\n" + EXIT_STATUS + "\n\nexample:\n  gcal calibrate --data campaign.csv --noise q=2e-6,position=1e-5 --holdout 0.2 \\\n"
+                 "      --out result.json --robot-out calibrated.toml --plots plots --report",
+    "montecarlo": "example:\n  gcal montecarlo --method position --trials 200",
+    "plan": "example:\n  gcal plan --method position --configs 30 --criterion max-std --out plan.csv --json plan.json",
+    "paper": "example:\n  gcal paper --out gcal-paper.html",
+    "export": "example:\n  gcal export calibrated.toml --format linuxcnc --units mm --out hexapod.hal",
+}
+
+
+
+def _command(name):
+    """The ``run`` of command ``name``: ``gcal.cli.cmd_<name>``, looked up when it runs (so tests may replace it)."""
+    def run(args):
+        return getattr(sys.modules["gcal.cli"], f"cmd_{name}")(args)
+    return run
+
+
+def _method_options(q, required=True):
+    q.add_argument("--method", required=required,
+                   help=f"measurement method, one of {', '.join(METHODS)} (required)")
+    q.add_argument("--locked", help="locked joints, one lock set each, e.g. U1,S4 (method locked; default U1,S4)")
+    q.add_argument("--encoders", help="measured U-joint angles i.j (angle j of U-joint i), e.g. 1.1,1.2,3.1 "
+                                      "(method encoders; default 1.1)")
+    q.add_argument("--encoder-offsets", action="store_true",
+                   help="also estimate the encoders' zero offsets t<j>off<i>, rad (not in the paper; default off)")
+
+
+def _parallel_options(q):
+    q.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
+    q.add_argument("--scheduler", help="run on a Dask cluster: address of its scheduler, tcp://HOST:PORT "
+                                       "(default: none, local processes)")
+
+
+def _add_identify(sub):
+    """The ``gcal identify`` subcommand and its flags (docs/cli.md)."""
+    q = sub.add_parser("identify", help="identifiable parameters of a method (QR in priority order)")
+    _method_options(q)
+    q.add_argument("--robot", help="robot TOML file (default: the paper's Table 1 robot)")
+    q.add_argument("--configs", type=CONFIGS,
+                   help="number of random configurations (default: about four equations per parameter)")
+    q.add_argument("--seed", type=SEED, default=0, help="seed of the random configurations (default 0)")
+    q.add_argument("--order", help="file with a priority order, every parameter name once, separated by spaces, "
+                                   "commas or new lines (default: the paper's order, docs/model.md)")
+    q.add_argument("--frame", choices=FRAME_CHOICES, default="base",
+                   help="base: positions and poses measured in the base frame, the paper's convention; "
+                        "estimate: in an instrument's own frame, whose pose (and for method pose the measured "
+                        "target's pose on the platform) are six (twelve) more unknowns (default base)")
+    q.add_argument("--json", help="also write the result as JSON to this file (default: none)")
+    q.set_defaults(run=_command("identify"))
+
+
+def _add_simulate(sub):
+    """The ``gcal simulate`` subcommand and its flags (docs/cli.md)."""
+    q = sub.add_parser("simulate", help="a synthetic campaign measured on a perturbed robot")
+    _method_options(q)
+    q.add_argument("--robot", help="nominal robot TOML file (default: the paper's Table 1 robot)")
+    q.add_argument("--truth", help="where to write the true robot TOML (default: beside --out, .truth.toml)")
+    q.add_argument("--configs", type=CONFIGS,
+                   help="number of configurations (default: about four equations per parameter)")
+    q.add_argument("--seed", type=SEED, default=0, help="seed of the true robot, the poses and the noise (default 0)")
+    q.add_argument("--noise", help=NOISE_HELP)
+    q.add_argument("--noise-free", action="store_true", help="write exact readings, no noise (default off)")
+    q.add_argument("--length-error", type=_real(0.0, MAX_ROBOT_ERROR, unit=" m"), default=1e-3,
+                   help="σ of the true robot's errors on lengths, m (default 1e-3)")
+    q.add_argument("--angle-error", type=_real(0.0, MAX_ROBOT_ERROR, unit=" rad"), default=1e-3,
+                   help="σ of the true robot's errors on angles (gamma, encoder offsets), rad (default 1e-3)")
+    q.add_argument("--instrument-frame", metavar="X,Y,Z,RX,RY,RZ",
+                   help="measure positions and poses in an instrument frame: instrument_T_base, a base-frame "
+                        "point p is measured as R·p + t with t = (X, Y, Z) in m and R = Rz(RZ)·Ry(RY)·Rx(RX) "
+                        "in degrees (default: in the base frame); the true frame is written into the truth file, "
+                        "and only what a calibration with the frame estimated identifies is perturbed; "
+                        "write --instrument-frame=-1,... when X is negative")
+    q.add_argument("--target-frame", metavar="X,Y,Z,RX,RY,RZ",
+                   help="method pose with --instrument-frame: the measured target frame in F_E, same format "
+                        "(default: F_E itself)")
+    q.add_argument("--out", required=True, help="campaign CSV to write (required)")
+    q.add_argument("--plan", help="plan CSV from gcal plan: measure exactly its configurations, commanding its q "
+                                  "(default: random configurations)")
+    q.set_defaults(run=_command("simulate"))
+
+
+def _add_calibrate(sub):
+    """The ``gcal calibrate`` subcommand and its flags (docs/cli.md)."""
+    q = sub.add_parser("calibrate", help="estimate the geometry from a campaign CSV")
+    q.add_argument("--data", required=True, help="campaign CSV, columns in docs/files.md (required)")
+    q.add_argument("--robot", help="nominal robot TOML file, the start and the gauge "
+                                   "(default: the paper's Table 1 robot)")
+    q.add_argument("--method", help="check that the campaign holds this method's columns "
+                                    "(default: the methods are read from the columns)")
+    q.add_argument("--noise", help=NOISE_HELP)
+    q.add_argument("--robust", help="robust kernel huber or cauchy, threshold 3 σ (default: none, least squares)")
+    q.add_argument("--frame", choices=FRAME_CHOICES,
+                   help="estimate: positions and poses are in an instrument's own frame, estimated with the "
+                        "geometry; base: they are in the robot's base frame, the paper's convention "
+                        "(default: estimate when the campaign has positions or poses)")
+    q.add_argument("--encoder-offsets", action="store_true",
+                   help="also estimate the encoders' zero offsets, rad (default off)")
+    q.add_argument("--holdout", type=_real(0.0, 1.0, high_open=True), default=0.0,
+                   help="fraction, in [0, 1), of the position rows held out to measure the accuracy before and "
+                        "after (default 0: none)")
+    q.add_argument("--seed", type=SEED, default=0, help="seed of the hold-out draw (default 0)")
+    q.add_argument("--reach-margin", type=_real(0.0, 1.0, unit=" m"), default=REACH_MARGIN,
+                   help=f"how far (m) a leg length from the nominal offsets may lie outside the robot's stroke "
+                        f"before the readings are refused as out of reach (default {REACH_MARGIN:g})")
+    q.add_argument("--out", help="write RESULT.json, keys in docs/files.md (default: none)")
+    q.add_argument("--robot-out", help="write the calibrated robot TOML, only when the result is trusted or with "
+                                       "--force (default: none)")
+    q.add_argument("--force", action="store_true",
+                   help="write --robot-out even when the result is not to be trusted (default off)")
+    q.add_argument("--noise-scale", choices=("stated", "estimate"), default="stated",
+                   help="stated: σ follows --noise as given; estimate: σ is multiplied by the a-posteriori noise "
+                        "scale √(χ²/dof) (default stated)")
+    q.add_argument("--max-iterations", type=int, default=100,
+                   help="most Levenberg-Marquardt iterations (default 100)")
+    q.add_argument("--plots", help="directory to write the figures into, PNG (default: none)")
+    q.add_argument("--report", action="store_true",
+                   help="also write DIR/report.html, one self-contained page (needs --plots; default off)")
+    q.add_argument("--solver", choices=("schur", "gtsam"), default="schur",
+                   help="linear solver of each step: schur, the poses eliminated in a batch and the reduced system "
+                        "solved by GTSAM; gtsam, GTSAM's elimination of the whole graph (default schur)")
+    q.set_defaults(run=_command("calibrate"))
+
+
+def _add_montecarlo(sub):
+    """The ``gcal montecarlo`` subcommand and its flags (docs/cli.md)."""
+    q = sub.add_parser("montecarlo", help="repeat simulate and calibrate: is the reported σ honest?")
+    _method_options(q)
+    q.add_argument("--trials", type=_integer(2, MAX_TRIALS), default=200,
+                   help="number of simulated campaigns (default 200)")
+    q.add_argument("--robot", help="nominal robot TOML file (default: the paper's Table 1 robot)")
+    q.add_argument("--configs", type=CONFIGS,
+                   help="configurations per trial (default: about four equations per parameter)")
+    q.add_argument("--seed", type=SEED, default=0, help="seed of the first trial (default 0)")
+    q.add_argument("--noise", help=NOISE_HELP)
+    q.add_argument("--json", help="also write the result as JSON to this file (default: none)")
+    _parallel_options(q)
+    q.set_defaults(run=_command("montecarlo"))
+
+
+def _add_plan(sub):
+    """The ``gcal plan`` subcommand and its flags (docs/cli.md)."""
+    q = sub.add_parser("plan", help="choose the configurations to measure (optimal experiment design)")
+    _method_options(q)
+    q.add_argument("--robot", help="nominal robot TOML file (default: the paper's Table 1 robot)")
+    q.add_argument("--configs", type=int, required=True, help="number of configurations to plan (required)")
+    q.add_argument("--pool", type=int, help="candidates sampled in the workspace (default 5000)")
+    q.add_argument("--candidates", help="CSV of candidate poses, target_px … target_qz, q1… optional "
+                                        "(default: sampled, see --pool)")
+    q.add_argument("--criterion", default="d",
+                   help="d, a, e, o2, o4, o5, max-std or i, defined in docs/planning.md (default d)")
+    q.add_argument("--noise", help=NOISE_HELP)
+    q.add_argument("--seed", type=int, default=0, help="seed of the candidates and the search (default 0)")
+    q.add_argument("--frame", choices=FRAME_CHOICES, default="base",
+                   help="the calibration the prediction is for: base: positions and poses measured in the base "
+                        "frame, the paper's convention; estimate (methods position and pose): in an instrument's "
+                        "own frame, estimated as calibrate --frame estimate does (default base)")
+    _parallel_options(q)
+    q.add_argument("--out", required=True, help="plan CSV to write (required)")
+    q.add_argument("--json", help="also write the prediction as JSON to this file (default: none)")
+    q.add_argument("--plots", help="directory to write the figures into, PNG (default: none)")
+    q.set_defaults(run=_command("plan"))
+
+
+def _add_paper(sub):
+    """The ``gcal paper`` subcommand and its flags (docs/cli.md)."""
+    q = sub.add_parser("paper", help="reproduce the paper's table as one HTML report with plots")
+    q.add_argument("--robot", help="robot TOML file (default: the paper's Table 1 robot)")
+    q.add_argument("--seed", type=SEED, default=0, help="seed of the random configurations (default 0)")
+    q.add_argument("--out", default="gcal-paper.html", help="HTML file to write (default gcal-paper.html)")
+    q.set_defaults(run=_command("paper"))
+
+
+def _add_export(sub):
+    """The ``gcal export`` subcommand and its flags (docs/cli.md)."""
+    q = sub.add_parser("export", help="write a robot file for a motion controller (LinuxCNC genhexkins, or JSON)")
+    q.add_argument("robot", metavar="ROBOT.toml", help="robot TOML file to export, e.g. the --robot-out of calibrate")
+    q.add_argument("--format", required=True, choices=("linuxcnc", "json"),
+                   help="linuxcnc: HAL setp lines for genhexkins, with the INI values of the offsets as comments; "
+                        "json: a flat, versioned file (required)")
+    q.add_argument("--units", choices=("mm", "m"), default="mm",
+                   help="length unit of the exported numbers, the machine's linear unit (default mm)")
+    q.add_argument("--out", required=True, help="file to write (required)")
+    q.set_defaults(run=_command("export"))
+
+
+def build_parser():
+    """The parser of every command; its ``--help`` texts are checked against docs/cli.md."""
+    p = _Parser(prog="gcal", description="Geometric calibration of Stewart-Gough robots on GTSAM factor graphs.")
+    p.add_argument("--version", action="version", version=f"gcal {__version__}",
+                   help="print the version of gcal and exit")
+    sub = p.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
+    for add in (_add_identify, _add_simulate, _add_calibrate, _add_montecarlo, _add_plan, _add_paper, _add_export):
+        add(sub)
+    # Every --help ends with an example; the top level also gives the exit codes.
+    for parser in (p, *sub.choices.values()):
+        parser.formatter_class = _Formatter
+        parser.epilog = EXAMPLES[None if parser is p else parser.prog.split()[-1]]
+    return p
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    """Parse and check the command line: options only (files are read by the command). GcalInputError if bad.
+
+    ``args.command`` is None for a bare ``gcal`` (the help is then the answer).
+    """
+    args = build_parser().parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)   # for the report's provenance
+    if args.command is None:
+        return args
+    if hasattr(args, "method") and args.command != "calibrate":
+        spec_of(args)
+    if getattr(args, "noise", None) is not None:
+        Noise.parse(args.noise)
+    return args
+
