@@ -2,10 +2,15 @@
 
 Each ``<!-- readme-test: gcal … -->`` line of README.md is run in-process with
 ``OUT`` replaced by a temporary directory, from the repository root (the
-example campaign is given by its path there).
+example campaign is given by its path there). The ``python`` block after
+``<!-- readme-test: python -->`` runs in a fresh interpreter and must print
+the block after ``<!-- readme-test: python output -->``.
 """
+import os
 import re
 import shlex
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -40,3 +45,20 @@ def test_readme_command_runs(command, out_dir, monkeypatch, capsys):
     for arg in argv:
         if arg.startswith(str(out_dir)):
             assert Path(arg).exists(), arg
+
+
+def _fenced_after(marker: str, text: str) -> str:
+    """The fenced block that follows ``<!-- readme-test: MARKER -->`` in the README."""
+    found = re.search(rf"<!-- readme-test: {marker} -->\n```[a-z]*\n(.*?)```\n", text, re.S)
+    assert found, f"README.md has no block marked readme-test: {marker}"
+    return found.group(1)
+
+
+def test_the_python_api_section_prints_what_it_shows():
+    text = (ROOT / "README.md").read_text()
+    code, shown = _fenced_after("python", text), _fenced_after("python output", text)
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    run = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True,
+                         timeout=600)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.splitlines() == shown.splitlines()
