@@ -262,15 +262,22 @@ def identify(source, robot=None, *, n_configs: int | None = None, seed: int = 0,
     ``source``: a method (``"position"``, ``"locked U1,S4"`` or a
     :class:`MethodSpec`), analysed on ``n_configs`` noise-free random
     configurations drawn with ``seed`` (default: about four equations per
-    parameter), with ``frame`` True for an instrument frame; or a campaign
+    parameter), in an instrument's frame when ``frame`` is True or
+    ``"estimate"`` (default: the base frame, the paper's convention); or a campaign
     (a :class:`Campaign` or a :class:`pathlib.Path` to its CSV), whose
     design is analysed at the nominal robot as :func:`calibrate` does, its
     method read from its columns and ``frame`` as in :func:`calibrate`.
+    ``encoder_offsets``: also the encoders' zero offsets (method encoders, or a campaign with encoder angles).
     ``order``: the priority order, every parameter name once (default: the paper's).
     """
     robot = as_robot(robot)
     if isinstance(source, (str, MethodSpec)):
-        return identify_method(robot, method_spec(source), n_configs, seed=seed, order=order, frame=bool(frame))
+        spec = method_spec(source)
+        if encoder_offsets and spec.method != "encoders":
+            raise GcalInputError(f"--encoder-offsets is only for method 'encoders', not {spec.method!r}")
+        spec = replace(spec, encoder_offsets=spec.encoder_offsets or encoder_offsets)
+        estimate = frame is True or frame == "estimate"
+        return identify_method(robot, spec, n_configs, seed=seed, order=order, frame=estimate)
     campaign = load_campaign(source) if isinstance(source, Path) else source
     if not isinstance(campaign, Campaign):
         raise GcalInputError(f"identify: source must be a method, a Campaign or a Path, got {type(source).__name__}")

@@ -47,6 +47,15 @@ def test_the_api_functions_keep_their_names_when_the_modules_of_those_names_load
         gcal.no_such_name
 
 
+def test_the_api_sits_below_the_reports_and_the_command_line():
+    """gcal.api and the modules it is made of import neither report, plots nor cli (at any depth)."""
+    import ast
+    for name in ("api", "arguments", "synthetic"):
+        tree = ast.parse((ROOT / "gcal" / f"{name}.py").read_text())
+        used = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+        assert not {m for m in used if m.split(".")[:2] in (["gcal", "report"], ["gcal", "plots"], ["gcal", "cli"])}
+
+
 def test_method_spec_reads_what_describe_writes():
     for row in PAPER_ROWS:
         assert method_spec(row.spec.describe()) == row.spec
@@ -144,6 +153,10 @@ def test_identify_a_method_and_a_campaign(position):
     in_frame = gcal.identify(position.campaign)                       # an instrument frame, by default
     assert (in_frame.rank, len(in_frame.priority_order)) == (39, 48)
     assert gcal.identify("position", frame=True).non_identifiable == in_frame.non_identifiable
+    assert gcal.identify("position", frame="base").non_identifiable == ("yB2", "zB2", "zB6")
+    assert "t1off1" in gcal.identify("encoders 1.1", encoder_offsets=True).priority_order
+    with pytest.raises(GcalInputError, match="only for method 'encoders'"):
+        gcal.identify("position", encoder_offsets=True)
     assert gcal.identify(position.campaign, frame="base").identifiable == gcal.calibrate(
         position.campaign, frame="base").result.identifiability.identifiable
     with pytest.raises(GcalInputError, match="source must be"):

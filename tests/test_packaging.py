@@ -43,14 +43,13 @@ def test_factors_use_only_the_lowest_layers(path):
 
 
 def _module_name(path: Path) -> str:
-    if path.parent.name == "factors":
-        return "gcal.factors" + ("" if path.stem == "__init__" else "." + path.stem)
-    return "gcal" + ("" if path.stem == "__init__" else "." + path.stem)
+    package = {"factors": "gcal.factors", "cli": "gcal.cli"}.get(path.parent.name, "gcal")
+    return package + ("" if path.stem == "__init__" else "." + path.stem)
 
 
 def test_no_import_cycle_between_modules():
     """The module-level imports of gcal and gcal.factors form a graph without cycles."""
-    files = list((ROOT / "gcal").glob("*.py")) + list((ROOT / "factors").glob("*.py"))
+    files = list((ROOT / "gcal").rglob("*.py")) + list((ROOT / "factors").glob("*.py"))
     graph = {}
     for f in files:
         top = set()

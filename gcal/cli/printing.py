@@ -9,6 +9,7 @@ from gcal.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES, is_angle
 
 
 def _fmt_list(names, width=100):
+    """Names on lines of at most ``width`` characters, continued under the table's value column."""
     text = " ".join(names) if names else "none"
     lines, line = [], ""
     for word in text.split():
@@ -22,6 +23,7 @@ def _fmt_list(names, width=100):
 
 
 def print_identifiability(ident, robot_name, seconds=None, out=None):
+    """The ``gcal identify`` table: rank, the identifiable and non-identifiable sets, grouping, condition."""
     out = out or sys.stdout
     print(f"method            {ident.method}", file=out)
     print(f"robot             {robot_name}", file=out)
@@ -43,7 +45,6 @@ def print_identifiability(ident, robot_name, seconds=None, out=None):
         print(f"time              {seconds:.3f} s", file=out)
 
 
-
 def noise_text(noise):
     """``--noise`` as it was understood, every key with its value."""
     return (f"q={noise.q:g},position={noise.position:g},orientation={noise.orientation:g},"
@@ -52,7 +53,6 @@ def noise_text(noise):
 
 _UNITS = {"q": ("µm", 1e6), "position": ("µm", 1e6), "orientation": ("µrad", 1e6), "angle": ("µrad", 1e6),
           "encoder": ("µrad", 1e6), "lock": ("µrad", 1e6)}
-
 
 
 def _print_frame(label, frame, out):
@@ -67,6 +67,7 @@ def _print_frame(label, frame, out):
 
 
 def print_calibration(result, before=None, after=None, out=None):
+    """The ``gcal calibrate`` table: status, fit, rank, frames, each identifiable parameter, residuals, accuracy."""
     out = out or sys.stdout
     print(f"method       {result.method}", file=out)
     print(f"robot        {result.nominal.name}", file=out)
@@ -132,8 +133,8 @@ def print_fit(result, out=None):
         print(f"advice       {fit.advice}", file=out)
 
 
-
 def print_plan(plan, out=None):
+    """The ``gcal plan`` table: criterion, the plan against random configurations, each predicted σ."""
     from gcal.plan import CRITERIA, RANDOM_DRAWS
     out = out or sys.stdout
     n = len(plan.rows)
