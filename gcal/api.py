@@ -31,7 +31,13 @@ from gcal.methods import METHODS, MethodSpec
 from gcal.paper import frame_layout, identify_method
 from gcal.parameters import Layout
 from gcal.robot import Robot
-from gcal.synthetic import Simulation, read_plan, simulate, simulate_plan, true_frames  # noqa: F401 (the API)
+from gcal.solve import SOLVERS
+from gcal.synthetic import Simulation, read_plan, simulate, simulate_plan, true_frames
+
+__all__ = ["load_campaign", "method_spec", "method_layout", "infer_method", "check_method", "calibration_frame",
+           "calibration_layout", "holdout_rows", "identify", "setup_calibration", "CalibrationSetup", "calibrate",
+           "Calibration", "simulate", "simulate_plan", "read_plan", "true_frames", "Simulation",
+           "forward_kinematics", "inverse_kinematics", "export"]
 
 
 def method_layout(method, frame: bool = False) -> Layout:
@@ -218,6 +224,10 @@ def setup_calibration(campaign, robot=None, *, noise=None, method: str | None = 
     inferred = infer_method(campaign)
     if max_iterations < 1:
         raise GcalInputError(f"--max-iterations must be at least 1, got {max_iterations}")
+    if noise_scale not in ("stated", "estimate"):
+        raise GcalInputError(f"--noise-scale must be 'stated' or 'estimate', got {noise_scale!r}")
+    if solver not in SOLVERS:
+        raise GcalInputError(f"--solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
     if encoder_offsets and not campaign.encoder_mask.any():
         raise GcalInputError("--encoder-offsets: the campaign has no encoder angles")
     check_reach(robot, campaign, reach_margin)

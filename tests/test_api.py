@@ -225,5 +225,9 @@ def test_calibrate_checks_its_options_before_the_work(position):
         gcal.calibrate(position.campaign.subset([0, 1, 2]), holdout=0.5)
     with pytest.raises(GcalInputError, match="--noise"):
         gcal.calibrate(position.campaign, noise="q=-1")
+    with pytest.raises(GcalInputError, match="--solver must be one of"):
+        gcal.calibrate(position.campaign, solver="cholesky")
+    with pytest.raises(GcalInputError, match="--noise-scale must be"):
+        gcal.calibrate(position.campaign, noise_scale="guess")
     setup = gcal.setup_calibration(position.campaign, frame="base", holdout=0.1, seed=5)
     assert setup.problem.campaign.n + setup.held_out.size == 300 and setup.method == "position"
