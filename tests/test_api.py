@@ -35,6 +35,14 @@ def test_import_gcal_loads_neither_numpy_nor_gtsam():
     assert out.stdout.split() == ["False", "False", "True"]
 
 
+def test_the_command_line_loads_the_api_only_when_a_command_runs():
+    """``gcal --help`` and the Ctrl-C guard of the start-up do not wait for scipy.stats (about 2 s)."""
+    code = "import sys, gcal.cli; print('gcal.api' in sys.modules, 'gcal.calibrate' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["False", "False"]
+
+
 def test_the_api_functions_keep_their_names_when_the_modules_of_those_names_load():
     for name in ("calibrate", "identify", "simulate", "export"):
         module = importlib.import_module(f"gcal.{name}")

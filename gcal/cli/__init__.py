@@ -37,7 +37,6 @@ from gcal.cli.calibration import cmd_calibrate, cmd_export  # noqa: E402
 from gcal.cli.common import BYTES_PER_CONFIGURATION, MAX_TRIALS  # noqa: E402,F401 (limits named in docs/bad-input.md)
 from gcal.cli.design import cmd_identify, cmd_paper, cmd_plan  # noqa: E402
 from gcal.cli.parser import build_parser, parse_args  # noqa: E402
-from gcal.cli.printing import print_calibration, print_fit, print_identifiability, print_plan  # noqa: E402,F401
 from gcal.cli.simulation import cmd_montecarlo, cmd_simulate  # noqa: E402
 from gcal.errors import GcalInputError  # noqa: E402
 

@@ -3,7 +3,6 @@ import os
 import sys
 from pathlib import Path
 
-from gcal.api import export, load_campaign, setup_calibration
 from gcal.cli.common import check_memory, json_text, progress_bar
 from gcal.cli.printing import print_calibration
 from gcal.errors import GcalInputError
@@ -18,6 +17,7 @@ def cmd_calibrate(args):
     Exit status 3 (with RESULT.json written, ``--robot-out`` only with ``--force``) when the result is not
     to be trusted.
     """
+    from gcal.api import load_campaign, setup_calibration
     from gcal.report import CALIBRATION_FILES
     # 1. options and inputs (the layout and the held-out rows are decided by gcal.api)
     if args.report and not args.plots:
@@ -73,6 +73,7 @@ def _add_report(unit, args, fit, noise):
 
 def cmd_export(args):
     """``gcal export``: a robot file for a motion controller (LinuxCNC genhexkins, or JSON)."""
+    from gcal.api import export
     from gcal.export import source_of
     robot_path = Path(args.robot)
     robot = load_robot(robot_path)

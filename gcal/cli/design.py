@@ -2,7 +2,6 @@
 import os
 import time
 
-from gcal.api import identify, method_layout
 from gcal.cli.common import check_configurations, json_text, progress_bar, read_order, spec_of
 from gcal.cli.printing import print_identifiability, print_paper_table, print_plan
 from gcal.errors import GcalInputError
@@ -14,6 +13,7 @@ from gcal.robot import load_robot
 
 def cmd_identify(args):
     """``gcal identify``: the QR analysis of a method on random configurations of the nominal robot."""
+    from gcal.api import identify, method_layout
     spec = spec_of(args)
     robot = load_robot(args.robot)
     frame = args.frame == "estimate"
@@ -37,6 +37,7 @@ PLAN_FILES = ("sigma_vs_configurations.png", "planned_poses.png")   # what gcal.
 
 def cmd_plan(args):
     """``gcal plan``: choose the configurations to measure (optimal experiment design, docs/planning.md)."""
+    from gcal.api import method_layout
     from gcal.plan import CRITERIA, make_plan, plan_csv, read_targets, write_plots
     spec = spec_of(args)
     if args.frame == "estimate":

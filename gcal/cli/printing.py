@@ -4,7 +4,6 @@ import sys
 
 import numpy as np
 
-from gcal.api import nominal_label
 from gcal.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES, is_angle
 
 
@@ -68,6 +67,7 @@ def _print_frame(label, frame, out):
 
 def print_calibration(result, before=None, after=None, out=None):
     """The ``gcal calibrate`` table: status, fit, rank, frames, each identifiable parameter, residuals, accuracy."""
+    from gcal.api import nominal_label
     out = out or sys.stdout
     print(f"method       {result.method}", file=out)
     print(f"robot        {result.nominal.name}", file=out)

@@ -1,5 +1,4 @@
 """Commands on synthetic data: ``simulate`` (a campaign measured on a perturbed robot) and ``montecarlo``."""
-from gcal.api import simulate, simulate_plan, read_plan, true_frames
 from gcal.campaign import campaign_csv
 from gcal.cli.common import check_configurations, json_text, progress_bar, spec_of, truth_path
 from gcal.cli.printing import noise_text, print_montecarlo
@@ -12,6 +11,7 @@ from gcal.robot import load_robot
 
 def cmd_simulate(args):
     """``gcal simulate``: a campaign and, beside it, the true robot it was measured on (both or neither)."""
+    from gcal.api import simulate, true_frames
     spec = spec_of(args)
     robot = load_robot(args.robot)
     noise = Noise.parse(args.noise)
@@ -48,6 +48,7 @@ def _print_truth(args, truth, sim):
 
 def _simulate_plan(args, spec, robot, noise):
     """``simulate --plan``: measure a perturbed robot at exactly the configurations of a plan file."""
+    from gcal.api import read_plan, simulate_plan
     if args.configs is not None:
         raise GcalInputError("--configs and --plan exclude each other: the plan says which configurations")
     plan = read_plan(args.plan, spec, robot)
