@@ -2,15 +2,12 @@
 
 Spec §3: ``d = (T_k·B_i − A_i)/l_i``, ``d0 = R_0ᵀ d``,
 ``θ1 = atan2(−d0_y, d0_z)``, ``θ2 = asin(d0_x)``, so ``d0 = Rx(θ1)·Ry(θ2)·e_z``.
-``R_0`` is built from ``A1, A2, A6``, so those parameters enter every angle.
+``R_0`` is built from ``A1, A2, An`` (``n`` legs), so those parameters enter every angle.
 """
 import numpy as np
 
 from gcal.factors._custom import custom_factor, geometry_columns, pose_arrays, wrap_angle
 from gcal.lie import base_frame, normalize, skew
-from gcal.parameters import base_slice, platform_slice
-
-FRAME_LEGS = (0, 1, 5)   # A1, A2, A6 define F_0
 
 
 def predict_ujoint_angles(world_R_ee, world_t_ee, base_p_a, ee_p_b, base_R0, H=None):
@@ -37,15 +34,15 @@ def predict_ujoint_angles(world_R_ee, world_t_ee, base_p_a, ee_p_b, base_R0, H=N
     return theta
 
 
-def ujoint_geometry_jacobian(H, leg, frame_D, size):
+def ujoint_geometry_jacobian(H, leg, frame_D, layout):
     """Scatter the ``A``, ``B`` and ``δ0`` Jacobians of one leg's angles into ``(n, m, P)``."""
     _, d_a, d_b, d_delta0 = H
-    H_geom = geometry_columns(d_a.shape[1], d_a.shape[0], size)
-    H_geom[:, :, base_slice(leg)] += d_a
-    H_geom[:, :, platform_slice(leg)] += d_b
-    d_frame = d_delta0 @ frame_D                       # (n, m, 9) over A1, A2, A6
-    for j, frame_leg in enumerate(FRAME_LEGS):
-        H_geom[:, :, base_slice(frame_leg)] += d_frame[:, :, 3 * j:3 * j + 3]
+    H_geom = geometry_columns(d_a.shape[1], d_a.shape[0], layout.size)
+    H_geom[:, :, layout.base_slice(leg)] += d_a
+    H_geom[:, :, layout.platform_slice(leg)] += d_b
+    d_frame = d_delta0 @ frame_D                       # (n, m, 9) over A1, A2, An
+    for j, frame_leg in enumerate(layout.frame_legs):
+        H_geom[:, :, layout.base_slice(frame_leg)] += d_frame[:, :, 3 * j:3 * j + 3]
     return H_geom
 
 
@@ -54,7 +51,7 @@ def residual_encoders(world_R_ee, world_t_ee, g, layout, angles, measured):
 
     Returns ``(e, H_pose (n, m, 6), H_geom (n, m, P))``.
     """
-    base = g[:18].reshape(6, 3)
+    base, platform = layout.base_points(g), layout.platform_points(g)
     R0, D = base_frame(base)
     n = world_R_ee.shape[0]
     e = np.empty((n, len(angles)))
@@ -64,8 +61,8 @@ def residual_encoders(world_R_ee, world_t_ee, g, layout, angles, measured):
     for row, (leg, j) in enumerate(angles):
         if leg not in cache:
             H = []
-            theta = predict_ujoint_angles(world_R_ee, world_t_ee, base[leg - 1], g[platform_slice(leg - 1)], R0, H)
-            cache[leg] = theta, H, ujoint_geometry_jacobian(H, leg - 1, D, layout.size)
+            theta = predict_ujoint_angles(world_R_ee, world_t_ee, base[leg - 1], platform[leg - 1], R0, H)
+            cache[leg] = theta, H, ujoint_geometry_jacobian(H, leg - 1, D, layout)
         theta, H, Hg = cache[leg]
         e[:, row] = theta[:, j - 1] - measured[:, row]
         H_pose[:, row] = H[0][:, j - 1]

@@ -16,7 +16,6 @@ import numpy as np
 from gcal.factors._custom import custom_factor, pose_arrays, wrap_angle
 from gcal.factors.encoders import predict_ujoint_angles, ujoint_geometry_jacobian
 from gcal.lie import base_frame, logmap, right_jacobian_inverse, rot_x, rot_y
-from gcal.parameters import platform_slice
 
 
 def residual_locked_ujoint(world_R_ee, world_t_ee, g, layout, leg, set_theta):
@@ -24,12 +23,12 @@ def residual_locked_ujoint(world_R_ee, world_t_ee, g, layout, leg, set_theta):
 
     Returns ``(e, H_pose (n, 2, 6), H_geom (n, 2, P), H_set (n, 2, 2))``.
     """
-    base = g[:18].reshape(6, 3)
+    base = layout.base_points(g)
     R0, D = base_frame(base)
     H = []
-    theta = predict_ujoint_angles(world_R_ee, world_t_ee, base[leg - 1], g[platform_slice(leg - 1)], R0, H)
+    theta = predict_ujoint_angles(world_R_ee, world_t_ee, base[leg - 1], layout.platform_points(g)[leg - 1], R0, H)
     H_set = np.broadcast_to(-np.eye(2), (theta.shape[0], 2, 2)).copy()
-    return wrap_angle(theta - set_theta), H[0], ujoint_geometry_jacobian(H, leg - 1, D, layout.size), H_set
+    return wrap_angle(theta - set_theta), H[0], ujoint_geometry_jacobian(H, leg - 1, D, layout), H_set
 
 
 def predict_sjoint_rotation(world_R_ee, world_t_ee, base_p_a, ee_p_b, base_R0, H=None):
@@ -56,10 +55,10 @@ def residual_locked_sjoint(world_R_ee, world_t_ee, g, layout, leg, set_R):
 
     ``set_R`` ``(n, 3, 3)``. Returns ``(e, H_pose (n, 3, 6), H_geom (n, 3, P), H_set (n, 3, 3))``.
     """
-    base = g[:18].reshape(6, 3)
+    base = layout.base_points(g)
     R0, D = base_frame(base)
     H = []
-    R_rel = predict_sjoint_rotation(world_R_ee, world_t_ee, base[leg - 1], g[platform_slice(leg - 1)], R0, H)
+    R_rel = predict_sjoint_rotation(world_R_ee, world_t_ee, base[leg - 1], layout.platform_points(g)[leg - 1], R0, H)
     E = np.swapaxes(set_R, -1, -2) @ R_rel
     e = logmap(E)
     Jinv = right_jacobian_inverse(e)
@@ -68,7 +67,7 @@ def residual_locked_sjoint(world_R_ee, world_t_ee, g, layout, leg, set_R):
     H_pose = -R_relT @ H[0]
     H_pose[:, :, :3] += np.eye(3)
     H_leg = [None, -R_relT @ H[1], -R_relT @ H[2], -R_relT @ H[3]]
-    H_geom = ujoint_geometry_jacobian(H_leg, leg - 1, D, layout.size)
+    H_geom = ujoint_geometry_jacobian(H_leg, leg - 1, D, layout)
     return e, Jinv @ H_pose, Jinv @ H_geom, -Jinv @ np.swapaxes(E, -1, -2)
 
 

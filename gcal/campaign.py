@@ -1,6 +1,6 @@
 """A measurement campaign: one row per configuration (docs/files.md), and its CSV file.
 
-Every configuration has its six leg readings; the other columns say what
+Every configuration has its leg readings (one per leg); the other columns say what
 else was measured there, so one campaign may mix measurement types.
 Missing measurements are NaN in the arrays (an empty cell in the CSV).
 """
@@ -17,44 +17,53 @@ from gcal.errors import GcalInputError
 from gcal.io_util import atomic_write_text, read_input
 from gcal.parameters import N_LEGS
 
-Q_COLUMNS = tuple(f"q{i}" for i in range(1, 7))
 POSITION_COLUMNS = ("px", "py", "pz")
 ORIENTATION_COLUMNS = ("qw", "qx", "qy", "qz")
 ALPHA_COLUMNS = ("alpha1", "alpha2")
 LOCK_COLUMNS = ("lock", "lock_set")
-ENCODER_COLUMNS = tuple(f"theta{j}_{i}" for i in range(1, 7) for j in (1, 2))
+
+
+def q_columns(n_legs: int = N_LEGS) -> tuple[str, ...]:
+    """``q1 … qn``: the leg reading columns of a robot with ``n_legs`` legs."""
+    return tuple(f"q{i}" for i in range(1, n_legs + 1))
+
+
+def encoder_columns(n_legs: int = N_LEGS) -> tuple[str, ...]:
+    """``theta1_1 theta2_1 … theta2_n``, in the order of :attr:`Campaign.encoders` flattened."""
+    return tuple(encoder_column(i, j) for i in range(1, n_legs + 1) for j in (1, 2))
 
 
 def encoder_column(leg: int, angle: int) -> str:
     return f"theta{angle}_{leg}"
 
 
-def parse_lock_label(label: str) -> tuple[str, int]:
-    """``"U3"`` → ``("U", 3)``. Raises :class:`GcalInputError` for a label naming no joint."""
+def parse_lock_label(label: str, n_legs: int = N_LEGS) -> tuple[str, int]:
+    """``"U3"`` → ``("U", 3)``. Raises :class:`GcalInputError` for a label naming no joint of ``n_legs`` legs."""
     text = label.strip()
-    if re.fullmatch(r"[USus][0-9]{1,3}", text) and 1 <= int(text[1:]) <= N_LEGS:
+    if re.fullmatch(r"[USus][0-9]{1,3}", text) and 1 <= int(text[1:]) <= n_legs:
         return text[0].upper(), int(text[1:])
     shown = label if len(label) <= 40 else label[:37] + "..."
-    raise GcalInputError(f"lock label {shown!r} names no joint; expected U1…U6 or S1…S6")
+    raise GcalInputError(f"lock label {shown!r} names no joint; expected U1…U{n_legs} or S1…S{n_legs}")
 
 
 @dataclass(frozen=True)
 class Campaign:
-    """Measurements of ``n`` configurations. Metres and radians; NaN = not measured."""
+    """Measurements of ``n`` configurations of a robot with ``L`` legs. Metres and radians; NaN = not measured."""
 
-    q: np.ndarray                 # (n, 6) prismatic readings q_i
+    q: np.ndarray                 # (n, L) prismatic readings q_i
     position: np.ndarray          # (n, 3) measured F_E origin in F_-1
     orientation: np.ndarray       # (n, 4) measured F_E orientation, quaternion (w, x, y, z)
     alpha: np.ndarray             # (n, 2) inclinometer angles
-    encoders: np.ndarray          # (n, 6, 2) U-joint angles θ1, θ2 of each leg
+    encoders: np.ndarray          # (n, L, 2) U-joint angles θ1, θ2 of each leg
     lock: tuple[str, ...]         # (n,) "U3"/"S5" for rows of a lock set, "" otherwise
     lock_set: np.ndarray          # (n,) lock set id, -1 outside lock sets
     extra: dict = field(default_factory=dict)   # other CSV columns, carried along: name -> list of str
 
     def __post_init__(self):
         n = np.asarray(self.q).shape[0]
-        for attr, shape in (("q", (n, 6)), ("position", (n, 3)), ("orientation", (n, 4)),
-                            ("alpha", (n, 2)), ("encoders", (n, 6, 2))):
+        legs = np.shape(self.q)[1] if np.ndim(self.q) == 2 else N_LEGS
+        for attr, shape in (("q", (n, legs)), ("position", (n, 3)), ("orientation", (n, 4)),
+                            ("alpha", (n, 2)), ("encoders", (n, legs, 2))):
             value = np.array(getattr(self, attr), dtype=float)
             if value.shape != shape:
                 raise GcalInputError(f"campaign {attr!r} must have shape {shape}, got {value.shape}")
@@ -66,10 +75,10 @@ class Campaign:
 
     @classmethod
     def empty(cls, q: np.ndarray) -> "Campaign":
-        """Leg readings only; add measurements with :func:`dataclasses.replace`."""
-        n = len(q)
+        """Leg readings ``q`` ``(n, L)`` only; add measurements with :func:`dataclasses.replace`."""
+        n, legs = np.shape(q)
         return cls(q=q, position=np.full((n, 3), np.nan), orientation=np.full((n, 4), np.nan),
-                   alpha=np.full((n, 2), np.nan), encoders=np.full((n, 6, 2), np.nan),
+                   alpha=np.full((n, 2), np.nan), encoders=np.full((n, legs, 2), np.nan),
                    lock=("",) * n, lock_set=np.full(n, -1))
 
     @classmethod
@@ -89,6 +98,11 @@ class Campaign:
         return self.q.shape[0]
 
     @property
+    def n_legs(self) -> int:
+        """Legs of the robot measured: one reading per leg on every row."""
+        return self.q.shape[1]
+
+    @property
     def has_position(self) -> np.ndarray:
         """(n,) rows with a measured position (with or without orientation)."""
         return np.all(np.isfinite(self.position), axis=1)
@@ -104,17 +118,12 @@ class Campaign:
 
     @property
     def encoder_mask(self) -> np.ndarray:
-        """(n, 6, 2) which encoder angles were measured."""
+        """(n, L, 2) which encoder angles were measured."""
         return np.isfinite(self.encoders)
 
     def lock_sets(self) -> dict[int, tuple[str, int, np.ndarray]]:
         """``{set id: (joint kind "U"/"S", leg 1-based, row indices)}``."""
-        sets = {}
-        for s in np.unique(self.lock_set[self.lock_set >= 0]):
-            rows = np.flatnonzero(self.lock_set == s)
-            kind, leg = parse_lock_label(self.lock[rows[0]])
-            sets[int(s)] = (kind, leg, rows)
-        return sets
+        return lock_sets_of(self.lock, self.lock_set, self.n_legs)
 
     def subset(self, rows) -> "Campaign":
         rows = np.asarray(rows)
@@ -126,12 +135,22 @@ class Campaign:
     def measurement_counts(self) -> dict[str, int]:
         """Number of scalar equations per measurement type (besides the leg readings)."""
         pose = self.has_pose
-        counts = {"q": 6 * self.n, "position": 3 * int(self.has_position.sum()),
+        counts = {"q": self.q.size, "position": 3 * int(self.has_position.sum()),
                   "orientation": 3 * int(pose.sum()), "angle": 2 * int(self.has_alpha.sum()),
                   "encoder": int(self.encoder_mask.sum())}
         for kind, _, rows in self.lock_sets().values():
             counts["lock"] = counts.get("lock", 0) + (2 if kind == "U" else 3) * (len(rows) - 1)
         return counts
+
+
+def lock_sets_of(lock, lock_set, n_legs: int) -> dict[int, tuple[str, int, np.ndarray]]:
+    """``{set id: (joint kind "U"/"S", leg 1-based, row indices)}`` of the labels ``lock`` and ids ``lock_set``."""
+    sets = {}
+    for s in np.unique(lock_set[lock_set >= 0]):
+        rows = np.flatnonzero(lock_set == s)
+        kind, leg = parse_lock_label(lock[rows[0]], n_legs)
+        sets[int(s)] = (kind, leg, rows)
+    return sets
 
 
 def validate_locks(campaign: Campaign, where: str) -> None:
@@ -140,7 +159,7 @@ def validate_locks(campaign: Campaign, where: str) -> None:
         if (label == "") != (s < 0):
             raise GcalInputError(f"{where} row {i + 1}: 'lock' and 'lock_set' must be given together")
         if label:
-            parse_lock_label(label)
+            parse_lock_label(label, campaign.n_legs)
     for s in np.unique(campaign.lock_set[campaign.lock_set >= 0]):
         rows = np.flatnonzero(campaign.lock_set == s)
         labels = {campaign.lock[r].upper() for r in rows}
@@ -160,17 +179,20 @@ _NOT_FINITE = re.compile(r"[+-]?(nan|inf|infinity)", re.IGNORECASE)
 _LOOKS_KNOWN = re.compile(r"(q\d+|theta\d+_\d+|alpha\d+|p[xyz]|q[wxyz]|lock|lock_set)", re.IGNORECASE)
 # Bounds of each angle column (rad): inclinometer angles are asin() of a unit vector component, encoder
 # angles θ1 = atan2(·) and θ2 = asin(·).
-_ANGLE_BOUNDS = {**{c: math.pi / 2 for c in ALPHA_COLUMNS},
-                 **{encoder_column(i, 1): math.pi for i in range(1, 7)},
-                 **{encoder_column(i, 2): math.pi / 2 for i in range(1, 7)}}
+def _angle_bounds(n_legs: int) -> dict[str, float]:
+    return {**{c: math.pi / 2 for c in ALPHA_COLUMNS},
+            **{encoder_column(i, 1): math.pi for i in range(1, n_legs + 1)},
+            **{encoder_column(i, 2): math.pi / 2 for i in range(1, n_legs + 1)}}
 
 
-def read_campaign(path: str | Path) -> Campaign:
-    """Read a campaign CSV (columns in docs/files.md). Bad files raise one :class:`GcalInputError`.
+def read_campaign(path: str | Path, n_legs: int = N_LEGS) -> Campaign:
+    """Read a campaign CSV (columns in docs/files.md) of a robot with ``n_legs`` legs.
 
-    The message names the file, the row (1 = first configuration, after the
-    header), the column and the value. A UTF-8 byte-order mark is accepted.
+    Bad files raise one :class:`GcalInputError`. The message names the file,
+    the row (1 = first configuration, after the header), the column and the
+    value. A UTF-8 byte-order mark is accepted.
     """
+    q_cols, encoder_cols, angle_bounds = q_columns(n_legs), encoder_columns(n_legs), _angle_bounds(n_legs)
     path = Path(path)
     where = f"campaign file {path}"
     raw = read_input(path, where, MAX_FILE_BYTES)
@@ -193,20 +215,20 @@ def read_campaign(path: str | Path) -> Campaign:
         raise GcalInputError(f"{where}: empty file") from None
     except csv.Error as exc:
         raise GcalInputError(f"{where} line {reader.line_num}: not valid CSV ({exc})") from None
-    missing = [c for c in Q_COLUMNS if c not in header]
+    missing = [c for c in q_cols if c not in header]
     if missing:
         raise GcalInputError(f"{where}: missing column {', '.join(repr(c) for c in missing)} "
-                             "(leg readings q1…q6 are required)")
+                             f"(leg readings q1…q{n_legs} are required)")
     dupes = sorted({h for h in header if header.count(h) > 1})
     if dupes:
         raise GcalInputError(f"{where}: duplicate column {', '.join(repr(c) for c in dupes)}")
-    known = set(Q_COLUMNS + POSITION_COLUMNS + ORIENTATION_COLUMNS + ALPHA_COLUMNS + LOCK_COLUMNS + ENCODER_COLUMNS)
+    known = set(q_cols + POSITION_COLUMNS + ORIENTATION_COLUMNS + ALPHA_COLUMNS + LOCK_COLUMNS + encoder_cols)
     for j, h in enumerate(header):
         if h == "":
             raise GcalInputError(f"{where}: column {j + 1} has an empty header")
         if h not in known and _LOOKS_KNOWN.fullmatch(h):
-            raise GcalInputError(f"{where}: column {h!r} names no measurement of this robot (legs 1…{N_LEGS}: "
-                                 f"q1…q{N_LEGS}, theta1_<i>/theta2_<i>, alpha1/alpha2, px py pz, qw qx qy qz; "
+            raise GcalInputError(f"{where}: column {h!r} names no measurement of this robot (legs 1…{n_legs}: "
+                                 f"q1…q{n_legs}, theta1_<i>/theta2_<i>, alpha1/alpha2, px py pz, qw qx qy qz; "
                                  "names are exact and lower case)")
     if not rows:
         raise GcalInputError(f"{where}: no configurations")
@@ -221,8 +243,8 @@ def read_campaign(path: str | Path) -> Campaign:
         for j, name in enumerate(names):
             if name not in col:
                 continue
-            bound = _ANGLE_BOUNDS.get(name, MAX_LENGTH)
-            unit = "rad" if name in _ANGLE_BOUNDS else "m"
+            bound = angle_bounds.get(name, MAX_LENGTH)
+            unit = "rad" if name in angle_bounds else "m"
             for i, r in enumerate(rows):
                 cell = r[col[name]].strip()
                 if cell == "":
@@ -247,7 +269,7 @@ def read_campaign(path: str | Path) -> Campaign:
             i = int(np.flatnonzero(part)[0])
             raise GcalInputError(f"{where} row {i + 1}: {', '.join(names)} must be given together")
 
-    q = numbers(Q_COLUMNS, required=True)
+    q = numbers(q_cols, required=True)
     position = numbers(POSITION_COLUMNS)
     orientation = numbers(ORIENTATION_COLUMNS)
     alpha = numbers(ALPHA_COLUMNS)
@@ -261,7 +283,7 @@ def read_campaign(path: str | Path) -> Campaign:
     if bad.any():
         raise GcalInputError(f"{where} row {int(np.flatnonzero(bad)[0]) + 1}: quaternion qw, qx, qy, qz is not unit "
                              f"(norm {norms[bad][0]:.6g})")
-    encoders = numbers(ENCODER_COLUMNS).reshape(n, 6, 2)
+    encoders = numbers(encoder_cols).reshape(n, n_legs, 2)
     lock = tuple(r[col["lock"]].strip() if "lock" in col else "" for r in rows)
     lock_set = np.full(n, -1)
     if ("lock" in col) != ("lock_set" in col):
@@ -278,7 +300,7 @@ def read_campaign(path: str | Path) -> Campaign:
         for i, label in enumerate(lock):
             if label:
                 try:
-                    parse_lock_label(label)
+                    parse_lock_label(label, n_legs)
                 except GcalInputError as exc:
                     raise GcalInputError(f"{where} row {i + 1}: {exc}") from None
     extra = {h: [r[col[h]] for r in rows] for h in header if h not in known}
@@ -295,7 +317,8 @@ def _cell(cell: str) -> str:
 
 def campaign_csv(campaign: Campaign) -> str:
     """The campaign as CSV text; only the columns it uses are written."""
-    columns = list(campaign.extra) + list(Q_COLUMNS)
+    q_cols = q_columns(campaign.n_legs)
+    columns = list(campaign.extra) + list(q_cols)
     if campaign.has_position.any():
         columns += POSITION_COLUMNS
     if campaign.has_pose.any():
@@ -305,7 +328,7 @@ def campaign_csv(campaign: Campaign) -> str:
     if (campaign.lock_set >= 0).any():
         columns += LOCK_COLUMNS
     enc_used = campaign.encoder_mask.any(axis=0)
-    columns += [encoder_column(i + 1, j + 1) for i in range(6) for j in range(2) if enc_used[i, j]]
+    columns += [encoder_column(i + 1, j + 1) for i in range(campaign.n_legs) for j in range(2) if enc_used[i, j]]
 
     def fmt(x):
         return "" if not np.isfinite(x) else repr(float(x))
@@ -318,8 +341,8 @@ def campaign_csv(campaign: Campaign) -> str:
         for c in columns:
             if c in campaign.extra:
                 row.append(campaign.extra[c][k])
-            elif c in Q_COLUMNS:
-                row.append(fmt(campaign.q[k, Q_COLUMNS.index(c)]))
+            elif c in q_cols:
+                row.append(fmt(campaign.q[k, q_cols.index(c)]))
             elif c in POSITION_COLUMNS:
                 row.append(fmt(campaign.position[k, POSITION_COLUMNS.index(c)]))
             elif c in ORIENTATION_COLUMNS:
@@ -331,7 +354,7 @@ def campaign_csv(campaign: Campaign) -> str:
             elif c == "lock_set":
                 row.append("" if campaign.lock_set[k] < 0 else str(campaign.lock_set[k]))
             else:
-                j, i = int(c[5]), int(c[7])
+                j, i = int(c[5]), int(c[7:])   # theta<j>_<i>
                 row.append(fmt(campaign.encoders[k, i - 1, j - 1]))
         writer.writerow(row)
     return out.getvalue()

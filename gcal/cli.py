@@ -137,8 +137,8 @@ def _progress(total=None, desc="", unit="it", delay=0.0):
     return tqdm(total=total, desc=desc, unit=unit, delay=delay, disable=not sys.stderr.isatty(), leave=False)
 
 
-def _spec(args) -> MethodSpec:
-    return MethodSpec.from_options(args.method, args.locked, args.encoders, args.encoder_offsets)
+def _spec(args, n_legs: int = 6) -> MethodSpec:
+    return MethodSpec.from_options(args.method, args.locked, args.encoders, args.encoder_offsets, n_legs=n_legs)
 
 
 def _read_order(path, spec: MethodSpec, layout):
@@ -222,8 +222,8 @@ def print_identifiability(ident, robot_name, seconds=None, out=None):
 
 def cmd_identify(args):
     from gcal.paper import frame_layout, identify_method
-    spec = _spec(args)
     robot = load_robot(args.robot)
+    spec = _spec(args, robot.n_legs)
     layout = frame_layout(spec) if args.frame == "estimate" else spec.layout()
     order = _read_order(args.order, spec, layout)
     _check_configurations(args, spec, "identify", layout)
@@ -243,8 +243,8 @@ def cmd_simulate(args):
     from gcal.campaign import Campaign, campaign_csv
     from gcal.paper import identify_method
     from gcal.simulate import perturb_robot, simulate_campaign
-    spec = _spec(args)
     robot = load_robot(args.robot)
+    spec = _spec(args, robot.n_legs)
     noise = Noise.parse(args.noise)
     frames = _simulated_frames(args, spec)
     if args.plan is not None and frames is not None:
@@ -398,7 +398,7 @@ def cmd_calibrate(args):
     if args.report and not args.plots:
         raise GcalInputError("--report needs --plots DIR to write the report into")
     robot = load_robot(args.robot)
-    campaign = read_campaign(args.data)
+    campaign = read_campaign(args.data, robot.n_legs)
     noise = Noise.parse(args.noise)
     robust = Robust(args.robust) if args.robust else None
     _check_method(args.method, campaign)
@@ -412,7 +412,7 @@ def cmd_calibrate(args):
     frame = _calibration_frame(args.frame, campaign)
     layout = Layout(gamma=bool(campaign.has_alpha.any()),
                     encoder_offsets=tuple(f"t{j + 1}off{i + 1}" for i, j in used),
-                    frame=frame, target=frame and bool(campaign.has_pose.any()))
+                    frame=frame, target=frame and bool(campaign.has_pose.any()), n_legs=robot.n_legs)
     test_rows = np.array([], dtype=int)
     if args.holdout:
         eligible = np.flatnonzero(campaign.has_position & (campaign.lock_set < 0))
@@ -583,8 +583,8 @@ def print_fit(result, out=None):
 def cmd_montecarlo(args):
     from gcal.montecarlo import montecarlo
     from gcal.paper import identify_method
-    spec = _spec(args)
     robot = load_robot(args.robot)
+    spec = _spec(args, robot.n_legs)
     noise = Noise.parse(args.noise)
     _check_configurations(args, spec, "montecarlo")
     n = spec.default_configurations() if args.configs is None else args.configs
@@ -626,10 +626,10 @@ PLAN_FILES = ("sigma_vs_configurations.png", "planned_poses.png")   # what gcal.
 def cmd_plan(args):
     from gcal.plan import CRITERIA, make_plan, plan_csv, read_targets, write_plots
     from gcal.paper import frame_layout
-    spec = _spec(args)
+    robot = load_robot(args.robot)
+    spec = _spec(args, robot.n_legs)
     if args.frame == "estimate":
         frame_layout(spec)      # position and pose only
-    robot = load_robot(args.robot)
     noise = Noise.parse(args.noise)
     if args.criterion not in CRITERIA:
         raise GcalInputError(f"--criterion must be one of {', '.join(CRITERIA)}, got {args.criterion!r}")
@@ -928,8 +928,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     args.argv = list(sys.argv[1:] if argv is None else argv)   # for the report's provenance
     if args.command is None:
         return args
-    if hasattr(args, "method") and args.command != "calibrate":
-        _spec(args)
+    if hasattr(args, "method") and args.command != "calibrate" and getattr(args, "robot", None) is None:
+        _spec(args)       # the paper's six-leg robot; with --robot the command checks against its legs
     if getattr(args, "noise", None) is not None:
         Noise.parse(args.noise)
     return args

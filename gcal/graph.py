@@ -63,6 +63,10 @@ class Problem:
     def __post_init__(self):
         if not (isinstance(self.reach_margin, (int, float)) and 0 <= self.reach_margin <= 1.0):
             raise GcalInputError(f"reach margin must be between 0 and 1 m, got {self.reach_margin!r}")
+        legs = {self.robot.n_legs, self.campaign.n_legs, self.layout.n_legs}
+        if len(legs) > 1:
+            raise GcalInputError(f"robot {self.robot.name!r} has {self.robot.n_legs} legs, the campaign "
+                                 f"{self.campaign.n_legs} leg readings per row, the layout {self.layout.n_legs} legs")
         if self.campaign.has_alpha.any() and not self.layout.gamma:
             object.__setattr__(self, "layout", replace(self.layout, gamma=True))
 
@@ -72,7 +76,7 @@ class Problem:
 
     def encoder_groups(self):
         """``[(angles ((leg, j), …), rows)]``: configurations grouped by which angles they measured."""
-        mask = self.campaign.encoder_mask.reshape(self.campaign.n, 12)
+        mask = self.campaign.encoder_mask.reshape(self.campaign.n, 2 * self.campaign.n_legs)
         measured = np.flatnonzero(mask.any(axis=1))
         if not measured.size:
             return []
@@ -169,8 +173,11 @@ def check_reach(robot: Robot, campaign: Campaign, margin: float = REACH_MARGIN) 
     outside ``robot.leg_length`` raises :class:`GcalInputError` naming the
     configuration, the leg and by how much.
     """
+    if campaign.n_legs != robot.n_legs:
+        raise GcalInputError(f"the campaign has {campaign.n_legs} leg readings per configuration, robot "
+                             f"{robot.name!r} has {robot.n_legs} legs")
     lo, hi = robot.leg_length
-    legs = campaign.q + robot.offsets                                   # (n, 6) m
+    legs = campaign.q + robot.offsets                                   # (n, L) m
     excess = np.maximum(lo - legs, legs - hi)                           # > 0: outside the stroke
     out = np.argwhere(excess > margin)
     if out.size:
@@ -193,7 +200,7 @@ def build_graph(problem: Problem) -> gtsam.NonlinearFactorGraph:
     graph = gtsam.NonlinearFactorGraph()
     G = keys.GEOMETRY
     for k in range(c.n):
-        graph.add(make_leg_length_factor(keys.pose(k), G, c.q[k], lay, diag(np.full(6, nz.q))))
+        graph.add(make_leg_length_factor(keys.pose(k), G, c.q[k], lay, diag(np.full(c.n_legs, nz.q))))
     for k in np.flatnonzero(c.has_pose):
         T = gtsam.Pose3(gtsam.Rot3(quaternion_to_matrix(c.orientation[k])), c.position[k])
         model = diag(np.r_[np.full(3, nz.orientation), np.full(3, nz.position)])

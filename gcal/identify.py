@@ -29,8 +29,11 @@ def paper_observation_matrix(problem: Problem, state: State) -> np.ndarray:
     measurements. Where a configuration has a measured pose, the pose is exact
     instead and the leg readings are the measurements (§4.1, eq. 8). The exact
     rows fix the pose, so eliminating it is the direct kinematic model:
-    ``W_k = H_G − H_T·(H_T^exact)⁻¹·H_G^exact``. A lock set's shared variable is
-    then eliminated by Householder QR of ``[H_L  W]``.
+    ``W_k = H_G − H_T·(H_T^exact)⁻¹·H_G^exact``. With ``L > 6`` legs the
+    exact leg rows fix the pose by least squares, and their ``L − 6``
+    directions that no pose change reaches are equations of the geometry
+    alone: they are rows of ``W`` too, with unit weight (docs/model.md). A
+    lock set's shared variable is then eliminated by Householder QR of ``[H_L  W]``.
 
     (GTSAM's constrained-noise QR elimination does the same in one step but
     loses the rank on locked sets: it gave rank 31 for U1,S4, one more than
@@ -41,14 +44,14 @@ def paper_observation_matrix(problem: Problem, state: State) -> np.ndarray:
     n, legs = problem.campaign.n, blocks[0]
     solve_rows = np.flatnonzero(~has_pose)
     if solve_rows.size == n:                                       # no exact pose: no copies
-        K = np.linalg.inv(legs.H_pose) @ legs.H_geom               # (H_T^exact)⁻¹·H_G^exact
+        K, redundant = exact_leg_elimination(legs.H_pose, legs.H_geom)   # (H_T^exact)⁻¹·H_G^exact
     else:
         K = np.zeros((n, 6, problem.layout.size))
-        K[solve_rows] = np.linalg.inv(legs.H_pose[solve_rows]) @ legs.H_geom[solve_rows]
+        K[solve_rows], redundant = exact_leg_elimination(legs.H_pose[solve_rows], legs.H_geom[solve_rows])
         if problem.layout.frame:       # a pose measured in an instrument frame depends on the frames' charts
             pose = next(b for b in blocks if b.kind == "pose")
             K[pose.rows] = np.linalg.solve(pose.H_pose, pose.H_geom)
-    plain, locked = [], {}
+    plain, locked = [redundant.reshape(-1, problem.layout.size)], {}
     for b in blocks:
         if b.kind == "pose":
             continue                                               # exact; in F_-1 H_G = 0, K stays 0 there
@@ -66,6 +69,24 @@ def paper_observation_matrix(problem: Problem, state: State) -> np.ndarray:
         R = np.linalg.qr(np.hstack([H_L, W]), mode="r")
         plain.append(R[d:, d:])                                    # Schur complement of the set variable
     return np.vstack(plain) if plain else np.zeros((0, problem.layout.size))
+
+
+def exact_leg_elimination(H_pose: np.ndarray, H_geom: np.ndarray):
+    """Legs exact: the pose change of each configuration, and what is left for the geometry.
+
+    ``H_pose`` ``(n, L, 6)``, ``H_geom`` ``(n, L, P)`` of the leg rows. The
+    rows ``H_pose·dξ + H_geom·dg = 0`` give ``dξ = −K·dg`` with ``K`` ``(n, 6, P)``:
+    ``H_pose⁻¹·H_geom`` for six legs, the least-squares solution for more. With
+    ``Q = [Q1 Q2]`` the full QR of ``H_pose``, the ``L − 6`` rows ``Q2ᵀ·H_geom``
+    ``(n, L − 6, P)`` are the equations the readings put on the geometry alone
+    (empty for six legs).
+    """
+    n, L, P = H_geom.shape
+    if L == 6:
+        return np.linalg.inv(H_pose) @ H_geom, np.zeros((n, 0, P))
+    Q, R = np.linalg.qr(H_pose, mode="complete")                 # (n, L, L), (n, L, 6)
+    QtG = np.swapaxes(Q, 1, 2) @ H_geom
+    return np.linalg.solve(R[:, :6], QtG[:, :6]), QtG[:, 6:]
 
 
 def geometry_jacobian(problem: Problem, state: State, weights=None) -> np.ndarray:
@@ -204,7 +225,8 @@ def identify_problem(problem: Problem, state: State, *, method: str, order=None,
     W = paper_observation_matrix(problem, state)
     names = problem.layout.names
     counts = problem.campaign.measurement_counts()
-    # Pose rows are exact where measured, and their six leg rows count instead: the same number.
-    n_eq = sum(v for k, v in counts.items() if k != "q")
+    # Pose rows are exact where measured, and their L leg rows count instead; elsewhere the legs are exact
+    # and L − 6 of their rows are equations of the geometry (paper_observation_matrix).
+    n_eq = sum(v for k, v in counts.items() if k != "q") + (problem.campaign.n_legs - 6) * problem.campaign.n
     return analyse(W, names, order or problem.layout.priority_order(), method=method,
                    n_configurations=problem.campaign.n, n_equations=n_eq, threshold=threshold)

@@ -1,7 +1,7 @@
 """Inverse and direct kinematic models of the Stewart-Gough robot (§2.1).
 
 Poses are batches of ``world_R_ee`` ``(n, 3, 3)`` and ``world_t_ee`` ``(n, 3)``
-(``T_k = ^-1T_E``). Perturbations follow GTSAM's ``Pose3``: tangent
+(``T_k = ^-1T_E``); a robot has ``L ≥ 6`` legs (``robot.n_legs``). Perturbations follow GTSAM's ``Pose3``: tangent
 ``ξ = [ω, v]``, ``T·Exp(ξ)``, so ``d(T·b)/dξ = [−R[b]×, R]``.
 """
 import numpy as np
@@ -12,24 +12,24 @@ from gcal.robot import Robot
 
 
 def platform_points(world_R_ee, world_t_ee, ee_p_b):
-    """World positions of the S-joint centres, ``(n, 6, 3)``."""
+    """World positions of the S-joint centres, ``(n, L, 3)``."""
     return np.swapaxes(world_R_ee @ np.asarray(ee_p_b).T, 1, 2) + world_t_ee[:, None, :]
 
 
 def leg_lengths(world_R_ee, world_t_ee, robot: Robot):
-    """Eq. 1, the IKM: ``l_i = ‖A_i − T·B_i‖``, shape ``(n, 6)`` in metres."""
+    """Eq. 1, the IKM: ``l_i = ‖A_i − T·B_i‖``, shape ``(n, L)`` in metres."""
     return np.linalg.norm(robot.base - platform_points(world_R_ee, world_t_ee, robot.platform), axis=-1)
 
 
 def readings(world_R_ee, world_t_ee, robot: Robot):
-    """Prismatic sensor readings ``q_i = l_i − qoff_i``, shape ``(n, 6)``."""
+    """Prismatic sensor readings ``q_i = l_i − qoff_i``, shape ``(n, L)``."""
     return leg_lengths(world_R_ee, world_t_ee, robot) - robot.offsets
 
 
 def leg_jacobian(world_R_ee, world_t_ee, robot: Robot):
-    """``dl/dξ``, shape ``(n, 6, 6)``: the inverse of the (inverse) kinematic Jacobian."""
+    """``dl/dξ``, shape ``(n, L, 6)``: for six legs the inverse of the (inverse) kinematic Jacobian."""
     p = platform_points(world_R_ee, world_t_ee, robot.platform)
-    u = (robot.base - p) / np.linalg.norm(robot.base - p, axis=-1, keepdims=True)   # (n, 6, 3)
+    u = (robot.base - p) / np.linalg.norm(robot.base - p, axis=-1, keepdims=True)   # (n, L, 3)
     uR = u @ world_R_ee                                                              # uᵀR
     d_omega = np.cross(uR, robot.platform)                                           # uᵀR[b]× = (Rᵀu × b)ᵀ
     return np.concatenate([d_omega, -uR], axis=-1)
@@ -73,11 +73,15 @@ def _find_home_pose(robot: Robot):
 
 
 def direct_kinematics(q, robot: Robot, world_R_ee=None, world_t_ee=None, tol=1e-13, max_iter=50):
-    """DKM by Newton's method on the leg equations, vectorised over configurations.
+    """DKM by Gauss-Newton on the ``L`` leg equations, vectorised over configurations.
 
-    ``q``: ``(n, 6)`` readings. The start is the given pose or the home pose.
+    ``q``: ``(n, L)`` readings. The start is the given pose or the home pose.
+    With six legs each step solves the square system (Newton's method); with
+    more, the least-squares step, and the pose found minimises the sum of
+    squared leg residuals, which noisy redundant readings leave non-zero.
     Returns ``(world_R_ee, world_t_ee, converged)`` with ``converged`` an
-    ``(n,)`` bool array (max leg residual below ``tol`` metres).
+    ``(n,)`` bool array: the max leg residual below ``tol`` metres, or with
+    ``L > 6`` the last step below ``tol`` (m and rad).
     """
     q = np.atleast_2d(np.asarray(q, dtype=float))
     n = q.shape[0]
@@ -87,19 +91,43 @@ def direct_kinematics(q, robot: Robot, world_R_ee=None, world_t_ee=None, tol=1e-
         world_t_ee = np.repeat(t0[None], n, axis=0)
     R, t = np.array(world_R_ee, dtype=float), np.array(world_t_ee, dtype=float)
     target = q + robot.offsets
+    small_step = np.zeros(n, dtype=bool)      # L > 6: the least-squares step has vanished
     for _ in range(max_iter):
         e = leg_lengths(R, t, robot) - target
-        done = np.abs(e).max(axis=1) < tol
+        done = (np.abs(e).max(axis=1) < tol) | small_step
         if done.all():
             break
-        J = leg_jacobian(R, t, robot)
-        try:
-            step = -np.linalg.solve(J, e[..., None])[..., 0]
-        except np.linalg.LinAlgError:
-            step = -np.einsum("nij,nj->ni", np.linalg.pinv(J), e)
+        step = -_least_squares_step(leg_jacobian(R, t, robot), e)
         step[done] = 0.0
+        if robot.n_legs > 6:
+            small_step |= np.abs(step).max(axis=1) < tol
         # Limit the step so a far start cannot jump across a singularity.
         scale = np.minimum(1.0, 0.2 / np.maximum(np.abs(step).max(axis=1), 1e-300))
         R, t = retract(R, t, step * scale[:, None])
     e = leg_lengths(R, t, robot) - target
-    return R, t, np.abs(e).max(axis=1) < max(tol, 1e-12)
+    converged = np.abs(e).max(axis=1) < max(tol, 1e-12)
+    if robot.n_legs > 6:
+        step = _least_squares_step(leg_jacobian(R, t, robot), e)
+        converged |= np.abs(step).max(axis=1) < max(tol, 1e-12)
+    return R, t, converged
+
+
+def solve_legs(J, B):
+    """``X`` ``(n, 6, k)`` with ``J·X = B`` per configuration; ``J`` ``(n, L, 6)``, ``B`` ``(n, L, k)``.
+
+    Six legs: the square solve. More: the least-squares solution (by QR),
+    the pose change that best fits ``L`` leg changes. A singular ``J``
+    falls back to the pseudo-inverse (the minimum-norm solution).
+    """
+    try:
+        if J.shape[1] == 6:
+            return np.linalg.solve(J, B)
+        Q, R = np.linalg.qr(J)                                   # (n, L, 6), (n, 6, 6)
+        return np.linalg.solve(R, np.swapaxes(Q, 1, 2) @ B)
+    except np.linalg.LinAlgError:
+        return np.linalg.pinv(J) @ B
+
+
+def _least_squares_step(J, e):
+    """``(n, 6)``: :func:`solve_legs` of one right-hand side ``e`` ``(n, L)``."""
+    return solve_legs(J, e[..., None])[..., 0]

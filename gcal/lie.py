@@ -117,10 +117,10 @@ def quaternion_to_matrix(wxyz: np.ndarray) -> np.ndarray:
 
 
 def base_frame(base_p_a):
-    """``R_0`` of docs/model.md (frames) from ``A1, A2, A6`` and the Jacobian of its body perturbation.
+    """``R_0`` of docs/model.md (frames) from ``A1, A2, An`` (the last row) and the Jacobian of its body perturbation.
 
     Returns ``(R0, D)``: ``R0`` ``(3, 3)``; ``D`` ``(3, 9)`` maps
-    ``[dA1, dA2, dA6]`` to ``δ`` with ``R0(A + dA) ≈ R0·Exp(δ)``.
+    ``[dA1, dA2, dAn]`` to ``δ`` with ``R0(A + dA) ≈ R0·Exp(δ)``.
     """
     A1, A2, A6 = base_p_a[0], base_p_a[1], base_p_a[-1]
     x, Jx = normalize(A2 - A1)

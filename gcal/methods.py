@@ -1,10 +1,10 @@
 """The measurement methods of §4 (docs/model.md) and what each one adds to a configuration."""
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from gcal.campaign import parse_lock_label
 from gcal.errors import GcalInputError
-from gcal.parameters import N_LEGS, Layout
+from gcal.parameters import N_LEGS, Layout, check_leg_count
 
 METHODS = ("pose", "position", "inclinometers", "locked", "encoders")
 PAPER_SECTION = {"pose": "4.1", "position": "4.2", "inclinometers": "4.3", "locked": "4.4", "encoders": "4.5"}
@@ -17,34 +17,38 @@ class MethodSpec:
     ``locked``: the locked joints, one lock set each, e.g. ``("U1", "S4")``.
     ``encoders``: measured U-joint angles ``((leg, j), …)``, 1-based, ``j`` in 1, 2.
     ``encoder_offsets``: also estimate the encoders' zero offsets (off by default).
+    ``n_legs``: legs of the robot the method measures (joints and angles name legs 1…n_legs).
     """
 
     method: str
     locked: tuple[str, ...] = ()
     encoders: tuple[tuple[int, int], ...] = ()
     encoder_offsets: bool = False
+    n_legs: int = N_LEGS
 
     def __post_init__(self):
+        object.__setattr__(self, "n_legs", check_leg_count(self.n_legs))
         if self.method not in METHODS:
             raise GcalInputError(f"unknown method {self.method!r}; expected one of {', '.join(METHODS)}")
         if self.method == "locked":
             if not self.locked:
                 raise GcalInputError("method 'locked' needs at least one locked joint (--locked U1,S4)")
             for label in self.locked:
-                parse_lock_label(label)
+                parse_lock_label(label, self.n_legs)
             object.__setattr__(self, "locked", tuple(label.strip().upper() for label in self.locked))
         if self.method == "encoders":
             if not self.encoders:
                 raise GcalInputError("method 'encoders' needs at least one angle (--encoders 1.1)")
             for leg, j in self.encoders:
-                if not (1 <= leg <= N_LEGS and j in (1, 2)):
-                    raise GcalInputError(f"encoder {leg}.{j} names no U-joint angle; expected i.j with i in 1…6, j in 1, 2")
+                if not (1 <= leg <= self.n_legs and j in (1, 2)):
+                    raise GcalInputError(f"encoder {leg}.{j} names no U-joint angle; expected i.j with i in "
+                                         f"1…{self.n_legs}, j in 1, 2")
             if len(set(self.encoders)) != len(self.encoders):
                 raise GcalInputError("an encoder angle is listed twice")
 
     @classmethod
     def from_options(cls, method: str, locked: str | None = None, encoders: str | None = None,
-                     encoder_offsets: bool = False) -> "MethodSpec":
+                     encoder_offsets: bool = False, n_legs: int = N_LEGS) -> "MethodSpec":
         """Parse the CLI's ``--locked U1,S4`` and ``--encoders 1.1,3.2``, with per-method defaults."""
         if encoder_offsets and method != "encoders":
             raise GcalInputError(f"--encoder-offsets is only for method 'encoders', not {method!r}")
@@ -54,7 +58,7 @@ class MethodSpec:
             raise GcalInputError(f"--encoders is only for method 'encoders', not {method!r}")
         if method == "locked":
             labels = tuple(s for s in (locked or "U1,S4").split(",") if s.strip())
-            return cls(method, locked=labels)
+            return cls(method, locked=labels, n_legs=n_legs)
         if method == "encoders":
             pairs = []
             for item in (encoders or "1.1").split(","):
@@ -62,12 +66,22 @@ class MethodSpec:
                 if not sep or not leg.isdigit() or not j.isdigit():
                     raise GcalInputError(f"--encoders: {item.strip()!r} is not i.j (angle j of U-joint i)")
                 pairs.append((int(leg), int(j)))
-            return cls(method, encoders=tuple(pairs), encoder_offsets=encoder_offsets)
-        return cls(method)
+            return cls(method, encoders=tuple(pairs), encoder_offsets=encoder_offsets, n_legs=n_legs)
+        return cls(method, n_legs=n_legs)
 
     def layout(self) -> Layout:
         offsets = tuple(f"t{j}off{leg}" for leg, j in self.encoders) if self.encoder_offsets else ()
-        return Layout(gamma=self.method == "inclinometers", encoder_offsets=offsets)
+        return Layout(gamma=self.method == "inclinometers", encoder_offsets=offsets, n_legs=self.n_legs)
+
+    def for_robot(self, robot) -> "MethodSpec":
+        """This method on ``robot``: the same options for its ``robot.n_legs`` legs (checked again)."""
+        return self if robot.n_legs == self.n_legs else replace(self, n_legs=robot.n_legs)
+
+    def check_robot(self, robot) -> None:
+        """:class:`GcalInputError` unless the method is for ``robot``'s number of legs."""
+        if robot.n_legs != self.n_legs:
+            raise GcalInputError(f"method {self.describe()} is set up for {self.n_legs} legs, robot "
+                                 f"{robot.name!r} has {robot.n_legs}")
 
     @property
     def equations_per_configuration(self) -> float:

@@ -13,7 +13,7 @@ from gcal.errors import GcalInputError
 from gcal.graph import Problem, initial_state
 from gcal.identify import Identifiability, identify_problem
 from gcal.methods import MethodSpec
-from gcal.parameters import FRAME_NAMES
+from gcal.parameters import frame_names
 from gcal.robot import Robot
 from gcal.simulate import Workspace, simulate_campaign
 
@@ -88,8 +88,9 @@ def expected_non_identifiable(row: PaperRow) -> set[str] | None:
     """The set docs/model.md states exactly, or None where it gives only a count (one extra parameter)."""
     if row.spec.method == "pose":
         return set()
+    n = row.spec.n_legs
     if row.spec.method == "position":
-        return {"yB2", "zB2", "zB6"}
+        return {"yB2", "zB2", f"zB{n}"}
     if row.rank == 30:
-        return set(FRAME_NAMES)
+        return set(frame_names(n))
     return None

@@ -33,16 +33,16 @@ from pathlib import Path
 
 import numpy as np
 
-from gcal.campaign import Campaign, parse_lock_label
+from gcal.campaign import lock_sets_of, parse_lock_label
 from gcal.errors import GcalInputError
 from gcal.factors.encoders import predict_ujoint_angles
 from gcal.graph import Problem, initial_state, residual_blocks, row_sigmas
-from gcal.kinematics import home_pose, leg_jacobian, leg_lengths, readings
+from gcal.kinematics import home_pose, leg_jacobian, leg_lengths, readings, solve_legs
 from gcal.lie import Frames, base_frame, normalize, quaternion_to_matrix, rot_x, rot_y
 from gcal.methods import MethodSpec
 from gcal.noise import Noise
 from gcal.parallel import parallel_map
-from gcal.parameters import is_angle
+from gcal.parameters import MAX_LEGS, is_angle
 from gcal.robot import Robot
 from gcal.simulate import Workspace, _quaternions, measure, sample_poses, simulate_campaign
 
@@ -86,7 +86,7 @@ class Candidates:
 
     def lock_sets(self) -> dict[int, tuple[str, int, np.ndarray]]:
         """``{set id: (kind "U"/"S", leg 1-based, rows)}``, as :meth:`gcal.campaign.Campaign.lock_sets`."""
-        return Campaign.lock_sets(self)     # it reads only ``lock`` and ``lock_set``
+        return lock_sets_of(self.lock, self.lock_set, MAX_LEGS)   # labels checked against the robot when made
 
 
 def sample_candidates(robot: Robot, spec: MethodSpec, size: int, rng: np.random.Generator,
@@ -217,7 +217,7 @@ def _read_locks(where, rows, col, spec):
     for i, r in enumerate(rows):
         label, cell = r[col["lock"]].strip(), r[col["lock_set"]].strip()
         try:
-            kind, leg = parse_lock_label(label)
+            kind, leg = parse_lock_label(label, spec.n_legs)
         except GcalInputError as exc:
             raise GcalInputError(f"{where} row {i + 1}: 'lock': {exc}") from None
         try:
@@ -381,7 +381,7 @@ def position_weight(robot: Robot, layout, free, scale, workspace: Workspace = Wo
     R, t = sample_poses(robot, size, np.random.default_rng([seed, 2]), workspace)
     g = robot.vector(layout)
     _, H_pose, H_geom = residual_leg_readings(R, t, g, layout, readings(R, t, robot))
-    d_xi = -np.linalg.solve(H_pose, H_geom[..., free] * scale)      # (size, 6, b): legs held, geometry moved
+    d_xi = -solve_legs(H_pose, H_geom[..., free] * scale)          # (size, 6, b): legs held, geometry moved
     J = R @ d_xi[:, 3:]                                             # t + R·v
     return np.einsum("kab,kac->bc", J, J) / size
 

@@ -155,7 +155,8 @@ def _num(x: float) -> str:
 
 def layout_of(names) -> Layout:
     """The :class:`gcal.parameters.Layout` whose storage order is ``names`` (a result's parameters)."""
-    layout = Layout(gamma="gamma" in names, encoder_offsets=tuple(n for n in names if n.startswith("t")))
+    layout = Layout(gamma="gamma" in names, encoder_offsets=tuple(n for n in names if n.startswith("t")),
+                    n_legs=max(6, sum(n.startswith("qoff") for n in names)))
     if layout.names != tuple(names):
         raise ValueError(f"names must be a layout's storage order, got {', '.join(names)}")
     return layout
@@ -497,12 +498,12 @@ def _magnification(displacement: float, size: float) -> float:
 
 
 def robot_drawing(nominal, calibrated, q, magnify: float | None = None) -> dict:
-    """The points of :func:`plot_robot_3d`: both robots at leg readings ``q`` (6,), displacements magnified.
+    """The points of :func:`plot_robot_3d`: both robots at leg readings ``q`` (L,), displacements magnified.
 
-    Returns ``{"nominal": (A (6, 3), P (6, 3)), "calibrated": (A, P), "magnify": factor}``
+    Returns ``{"nominal": (A (L, 3), P (L, 3)), "calibrated": (A, P), "magnify": factor}``
     with ``P`` the world S-joint centres from each robot's direct kinematics.
     """
-    q = np.asarray(q, dtype=float).reshape(1, 6)
+    q = np.asarray(q, dtype=float).reshape(1, -1)
     points = {}
     for label, robot in (("nominal", nominal), ("calibrated", calibrated)):
         R, t, ok = direct_kinematics(q, robot)

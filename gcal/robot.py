@@ -5,14 +5,14 @@ A :class:`Robot` holds the nominal or calibrated geometry. The built-in
 """
 import math
 import tomllib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from gcal.errors import GcalInputError
 from gcal.io_util import atomic_write_text, read_input
-from gcal.parameters import N_LEGS, Layout, base_slice, offset_index, platform_slice
+from gcal.parameters import MAX_LEGS, MIN_LEGS, Layout, parse_offset
 
 
 MAX_COORDINATE = 100.0   # m: no robot a lab calibrates is larger; a bigger value is a typo or garbage
@@ -23,31 +23,38 @@ _FRAME_TOLERANCE = 1e-6  # sine of the angle between the frame-defining joints
 
 
 def _check_frame(points: np.ndarray, attr: str, letter: str) -> None:
-    """Joints 1, 2 and 6 define the frame: they must be distinct and not collinear."""
-    p1, p2, p6 = points[0], points[1], points[5]
-    a, b = p2 - p1, p6 - p1
+    """Joints 1, 2 and n (the last) define the frame: they must be distinct and not collinear."""
+    n = len(points)
+    p1, p2, pn = points[0], points[1], points[-1]
+    a, b = p2 - p1, pn - p1
     na, nb = np.linalg.norm(a), np.linalg.norm(b)
     if na < 1e-9 or nb < 1e-9 or np.linalg.norm(np.cross(a, b)) < _FRAME_TOLERANCE * na * nb:
-        raise GcalInputError(f"{attr!r}: {letter}1, {letter}2 and {letter}6 are collinear or coincide, so they "
-                             "define no frame (the x axis is along 1→2, the z axis normal to 1, 2, 6)")
+        raise GcalInputError(f"{attr!r}: {letter}1, {letter}2 and {letter}{n} are collinear or coincide, so they "
+                             f"define no frame (the x axis is along 1→2, the z axis normal to 1, 2, {n})")
 
 
 @dataclass(frozen=True)
 class Robot:
-    """Geometry of a Stewart-Gough robot. Metres and radians."""
+    """Geometry of a Stewart-Gough robot with ``n ≥ 6`` legs (``n`` = rows of ``base``). Metres and radians."""
 
     name: str                    # free text, shown in reports and plot titles
-    base: np.ndarray             # (6, 3) U-joint centres A_i in F_-1
-    platform: np.ndarray         # (6, 3) S-joint centres B_i in F_E
-    offsets: np.ndarray          # (6,) leg offsets qoff_i: l_i = q_i + qoff_i
+    base: np.ndarray             # (n, 3) U-joint centres A_i in F_-1
+    platform: np.ndarray         # (n, 3) S-joint centres B_i in F_E
+    offsets: np.ndarray          # (n,) leg offsets qoff_i: l_i = q_i + qoff_i
     leg_length: tuple[float, float]  # reachable [min, max] of l_i
     gamma: float = math.pi / 2   # angle between the two inclinometer axes
-    encoder_offsets: np.ndarray = field(default_factory=lambda: np.zeros((N_LEGS, 2)))
-    # (6, 2) zero offsets of θ1, θ2 of each U-joint encoder (0 unless calibrated)
+    encoder_offsets: np.ndarray | None = None
+    # (n, 2) zero offsets of θ1, θ2 of each U-joint encoder (None: 0, the value unless calibrated)
 
     def __post_init__(self):
-        for attr, shape in (("base", (6, 3)), ("platform", (6, 3)), ("offsets", (6,)),
-                            ("encoder_offsets", (6, 2))):
+        n = np.shape(self.base)[0] if np.ndim(self.base) == 2 else -1
+        if not MIN_LEGS <= n <= MAX_LEGS:
+            raise GcalInputError(f"robot 'base' must have shape (n, 3) with {MIN_LEGS} <= n <= {MAX_LEGS} "
+                                 f"(one row per leg), got {np.shape(self.base)}")
+        if self.encoder_offsets is None:
+            object.__setattr__(self, "encoder_offsets", np.zeros((n, 2)))
+        for attr, shape in (("base", (n, 3)), ("platform", (n, 3)), ("offsets", (n,)),
+                            ("encoder_offsets", (n, 2))):
             value = np.array(getattr(self, attr), dtype=float)
             if value.shape != shape:
                 raise GcalInputError(f"robot {attr!r} must have shape {shape}, got {value.shape}")
@@ -63,32 +70,47 @@ class Robot:
         if not math.isfinite(self.gamma):
             raise GcalInputError("robot 'gamma' must be finite")
 
+    @property
+    def n_legs(self) -> int:
+        """Number of legs ``n`` (6 for the paper's robot)."""
+        return self.base.shape[0]
+
+    def layout(self, **options) -> Layout:
+        """A :class:`Layout` for this robot's legs; ``options`` are its other fields (``gamma=True``, …)."""
+        return Layout(n_legs=self.n_legs, **options)
+
     def vector(self, layout: Layout) -> np.ndarray:
         """Parameter vector in ``layout.names`` order (instrument and target frame charts at 0)."""
+        self._check_layout(layout)
         g = np.zeros(layout.size)
-        for i in range(N_LEGS):
-            g[base_slice(i)] = self.base[i]
-            g[platform_slice(i)] = self.platform[i]
-            g[offset_index(i)] = self.offsets[i]
+        n = self.n_legs
+        g[:3 * n], g[3 * n:6 * n], g[6 * n:7 * n] = self.base.ravel(), self.platform.ravel(), self.offsets
         if layout.gamma:
             g[layout.gamma_index] = self.gamma
         for name in layout.encoder_offsets:
-            leg, angle = int(name[5]), int(name[1])
+            leg, angle = parse_offset(name)
             g[layout.index(name)] = self.encoder_offsets[leg - 1, angle - 1]
         return g
 
+    def _check_layout(self, layout: Layout) -> None:
+        if layout.n_legs != self.n_legs:
+            raise GcalInputError(f"the parameter layout is for {layout.n_legs} legs, robot {self.name!r} "
+                                 f"has {self.n_legs}")
+
     def with_vector(self, layout: Layout, g: np.ndarray, name: str | None = None) -> "Robot":
         """A copy with the parameters of ``layout`` taken from ``g``."""
+        self._check_layout(layout)
         g = np.asarray(g, dtype=float)
         enc = np.array(self.encoder_offsets)
         for pname in layout.encoder_offsets:
-            enc[int(pname[5]) - 1, int(pname[1]) - 1] = g[layout.index(pname)]
+            leg, angle = parse_offset(pname)
+            enc[leg - 1, angle - 1] = g[layout.index(pname)]
         return replace(
             self,
             name=self.name if name is None else name,
-            base=np.array([g[base_slice(i)] for i in range(N_LEGS)]),
-            platform=np.array([g[platform_slice(i)] for i in range(N_LEGS)]),
-            offsets=np.array([g[offset_index(i)] for i in range(N_LEGS)]),
+            base=layout.base_points(g).copy(),
+            platform=layout.platform_points(g).copy(),
+            offsets=layout.offsets(g).copy(),
             gamma=float(g[layout.gamma_index]) if layout.gamma else self.gamma,
             encoder_offsets=enc,
         )
@@ -168,15 +190,17 @@ def load_robot(path: str | Path | None) -> Robot:
         raise GcalInputError(f"{where}: 'name' must be a non-empty string of at most {MAX_NAME} characters, "
                              f"got {_short(name)}")
     try:
+        n = _leg_count(data["base"])
+        per_leg = f" (one per leg: 'base' has {n} rows)"
         robot = Robot(
             name=name,
-            base=_matrix(data["base"], "base", 6, "xyz"),
-            platform=_matrix(data["platform"], "platform", 6, "xyz"),
-            offsets=_vector(data["offsets"], "offsets", 6),
+            base=_matrix(data["base"], "base", n, "xyz"),
+            platform=_matrix(data["platform"], "platform", n, "xyz", per_leg),
+            offsets=_vector(data["offsets"], "offsets", n, per_leg),
             leg_length=_vector(data["leg_length"], "leg_length", 2),
             gamma=_number(data.get("gamma", math.pi / 2), "gamma"),
-            encoder_offsets=(_matrix(data["encoder_offsets"], "encoder_offsets", 6, ("θ1", "θ2"))
-                             if "encoder_offsets" in data else np.zeros((6, 2))),
+            encoder_offsets=(_matrix(data["encoder_offsets"], "encoder_offsets", n, ("θ1", "θ2"), per_leg)
+                             if "encoder_offsets" in data else None),
         )
         validate_robot(robot)
         return robot
@@ -189,7 +213,7 @@ def validate_robot(robot: Robot) -> None:
 
     Every coordinate and offset within ±:data:`MAX_COORDINATE`, the leg range
     inside it, ``gamma`` at least :data:`MIN_GAMMA` from 0 and π (the two
-    inclinometer axes would coincide), and joints 1, 2, 6 of the base and of
+    inclinometer axes would coincide), and joints 1, 2, n of the base and of
     the platform spanning a frame.
     """
     for attr, columns in (("base", "xyz"), ("platform", "xyz"), ("offsets", None)):
@@ -231,15 +255,24 @@ def _number(value, key: str, where: str = "") -> float:
     return x
 
 
-def _vector(value, key: str, n: int) -> np.ndarray:
+def _leg_count(base) -> int:
+    """The number of legs: the rows of ``base`` (one U-joint per leg), from 6 to :data:`MAX_LEGS`."""
+    if not isinstance(base, list) or not MIN_LEGS <= len(base) <= MAX_LEGS:
+        raise GcalInputError(f"'base' must be a list of at least {MIN_LEGS} rows of 3 numbers (one U-joint per leg, "
+                             f"at most {MAX_LEGS}), got {_short(base)}")
+    return len(base)
+
+
+def _vector(value, key: str, n: int, hint: str = "") -> np.ndarray:
     if not isinstance(value, list) or len(value) != n:
-        raise GcalInputError(f"{key!r} must be a list of {n} numbers, got {_short(value)}")
+        raise GcalInputError(f"{key!r} must be a list of {n} numbers{hint}, got {_short(value)}")
     return np.array([_number(x, key, f"entry {j + 1}") for j, x in enumerate(value)])
 
 
-def _matrix(value, key: str, rows: int, columns) -> np.ndarray:
+def _matrix(value, key: str, rows: int, columns, hint: str = "") -> np.ndarray:
     if not isinstance(value, list) or len(value) != rows:
-        raise GcalInputError(f"{key!r} must be a list of {rows} rows of {len(columns)} numbers, got {_short(value)}")
+        raise GcalInputError(f"{key!r} must be a list of {rows} rows of {len(columns)} numbers{hint}, "
+                             f"got {_short(value)}")
     out = np.empty((rows, len(columns)))
     for i, row in enumerate(value):
         if not isinstance(row, list) or len(row) != len(columns):

@@ -22,7 +22,7 @@ from gcal.lie import Frames
 from gcal.lie import expmap, rot_x, rot_y
 from gcal.methods import MethodSpec
 from gcal.noise import Noise
-from gcal.parameters import N_LEGS, Layout, is_angle
+from gcal.parameters import Layout, is_angle
 from gcal.robot import Robot
 
 _MAX_DRAWS_PER_POSE = 200   # give up when fewer than 1 in 200 candidates is accepted
@@ -85,7 +85,7 @@ def sample_locked_ujoint(robot: Robot, leg: int, n: int, rng: np.random.Generato
     U-joint factor's noise model assumes). Returns
     ``(world_R_ee (n, 3, 3), world_t_ee (n, 3))``.
     """
-    i, n = _check_leg(leg) - 1, _check_count(n, "n")
+    i, n = _check_leg(leg, robot) - 1, _check_count(n, "n")
     R_ref, t_ref = sample_poses(robot, 1, rng, workspace)
     a, b = robot.base[i], robot.platform[i]
     R0, _ = base_frame(robot.base)
@@ -114,7 +114,7 @@ def sample_locked_sjoint(robot: Robot, leg: int, n: int, rng: np.random.Generato
     (what the locked S-joint factor's noise model assumes). Returns
     ``(world_R_ee (n, 3, 3), world_t_ee (n, 3))``.
     """
-    i, n = _check_leg(leg) - 1, _check_count(n, "n")
+    i, n = _check_leg(leg, robot) - 1, _check_count(n, "n")
     R_ref, t_ref = sample_poses(robot, 1, rng, workspace)
     a, b = robot.base[i], robot.platform[i]
     R0, _ = base_frame(robot.base)
@@ -216,6 +216,7 @@ def measure(robot: Robot, spec: MethodSpec, world_R_ee, world_t_ee, rng: np.rand
     of the target, and its origin as the position; the noise is added in the
     instrument frame. Default: in ``F_-1``, of ``F_E``.
     """
+    spec.check_robot(robot)
     R, t = _check_poses(world_R_ee, world_t_ee)
     n = R.shape[0]
     if noise is not None and rng is None:
@@ -240,7 +241,7 @@ def measure(robot: Robot, spec: MethodSpec, world_R_ee, world_t_ee, rng: np.rand
         fields["alpha"] = add_noise(predict_inclinations(R, robot.gamma), "angle")
     if spec.method == "encoders":
         R0, _ = base_frame(robot.base)
-        encoders = np.full((n, N_LEGS, 2), np.nan)
+        encoders = np.full((n, robot.n_legs, 2), np.nan)
         for leg, j in spec.encoders:
             theta = predict_ujoint_angles(R, t, robot.base[leg - 1], robot.platform[leg - 1], R0)[:, j - 1]
             encoders[:, leg - 1, j - 1] = wrap_angle(add_noise(theta + robot.encoder_offsets[leg - 1, j - 1], "angle"))
@@ -248,7 +249,7 @@ def measure(robot: Robot, spec: MethodSpec, world_R_ee, world_t_ee, rng: np.rand
     if spec.method == "locked" and lock is None:
         raise GcalInputError("measure: method 'locked' needs the 'lock' labels and 'lock_set' ids of the rows")
     if lock is not None or lock_set is not None:
-        fields["lock"], fields["lock_set"] = _check_locks(lock, lock_set, n)
+        fields["lock"], fields["lock_set"] = _check_locks(lock, lock_set, n, robot.n_legs)
     campaign = replace(campaign, **fields)
     validate_locks(campaign, "measure")
     return campaign
@@ -266,6 +267,7 @@ def simulate_campaign(robot: Robot, spec: MethodSpec, n_configs: int, rng: np.ra
     world_t_ee (n, 3))``, the true poses.
     """
     n_configs = _check_count(n_configs, "n_configs")
+    spec.check_robot(robot)
     if spec.method != "locked":
         R, t = sample_poses(robot, n_configs, rng, workspace)
         return measure(robot, spec, R, t, rng, noise, frames=frames), R, t
@@ -276,7 +278,7 @@ def simulate_campaign(robot: Robot, spec: MethodSpec, n_configs: int, rng: np.ra
     sizes = [n_configs // n_sets + (s < n_configs % n_sets) for s in range(n_sets)]
     R_parts, t_parts, lock, lock_set = [], [], [], []
     for s, (label, size) in enumerate(zip(spec.locked, sizes)):
-        kind, leg = parse_lock_label(label)
+        kind, leg = parse_lock_label(label, robot.n_legs)
         sampler = sample_locked_ujoint if kind == "U" else sample_locked_sjoint
         R, t = sampler(robot, leg, size, rng, workspace, play=0.0 if noise is None else noise.lock)
         R_parts.append(R)
@@ -322,9 +324,9 @@ def _check_count(n, what):
     return int(n)
 
 
-def _check_leg(leg):
-    if isinstance(leg, bool) or not isinstance(leg, (int, np.integer)) or not 1 <= leg <= N_LEGS:
-        raise GcalInputError(f"'leg' must be an integer in 1…{N_LEGS}, got {leg!r}")
+def _check_leg(leg, robot):
+    if isinstance(leg, bool) or not isinstance(leg, (int, np.integer)) or not 1 <= leg <= robot.n_legs:
+        raise GcalInputError(f"'leg' must be an integer in 1…{robot.n_legs}, got {leg!r}")
     return int(leg)
 
 
@@ -339,7 +341,7 @@ def _check_poses(world_R_ee, world_t_ee):
     return R, t
 
 
-def _check_locks(lock, lock_set, n):
+def _check_locks(lock, lock_set, n, n_legs):
     """Lock labels and set ids of ``n`` rows, broadcast from one label or id; labels normalised."""
     if lock is None or lock_set is None:
         raise GcalInputError("measure: 'lock' and 'lock_set' must be given together")
@@ -349,7 +351,7 @@ def _check_locks(lock, lock_set, n):
         raise GcalInputError(f"measure: 'lock' and 'lock_set' must have {n} entries, got {len(labels)} and {ids.shape}")
     if not np.issubdtype(ids.dtype, np.integer) or np.any(ids < 0):
         raise GcalInputError("measure: 'lock_set' must be non-negative integers")
-    labels = ["{}{}".format(*parse_lock_label(label)) for label in labels]
+    labels = ["{}{}".format(*parse_lock_label(label, n_legs)) for label in labels]
     return tuple(labels), ids.astype(int)
 
 
@@ -390,7 +392,7 @@ def simulate_design(robot: Robot, template: Campaign, rng: np.random.Generator, 
     orientation[has_pose] = _quaternions(R[has_pose])
     alpha = np.full((len(source), 2), np.nan)
     alpha[has_alpha] = predict_inclinations(R[has_alpha], robot.gamma)
-    encoders = np.full((len(source), N_LEGS, 2), np.nan)
+    encoders = np.full((len(source), robot.n_legs, 2), np.nan)
     R0, _ = base_frame(robot.base)
     for i in np.flatnonzero(mask.any(axis=(0, 2))):
         rows = np.flatnonzero(mask[:, i].any(axis=1))
