@@ -102,9 +102,10 @@ def linuxcnc_hal(robot: Robot, units: str = "mm", source: dict | None = None) ->
     Raises :class:`GcalInputError` for a robot that is not a hexapod.
     """
     scale = _scale(units)
-    n = robot.base.shape[0]
+    n = robot.n_legs
     if n != GENHEXKINS_LEGS:
-        raise GcalInputError(f"genhexkins drives exactly {GENHEXKINS_LEGS} struts; robot {robot.name!r} has {n} legs")
+        raise GcalInputError(f"genhexkins drives exactly {GENHEXKINS_LEGS} struts; robot {robot.name!r} has {n} legs "
+                             "(--format json writes any number of legs)")
     from_file = f"{source['file']} (sha256 {source['sha256']})" if source else f"robot {robot.name!r}"
     lo, hi = (v * scale for v in robot.leg_length)
     lines = [
@@ -168,10 +169,10 @@ def robot_json(robot: Robot, units: str = "mm", source: dict | None = None) -> d
         "frames": FRAMES,
         "leg_equation": "leg_length[i] = |base[i] - (R*platform[i] + t)| = q[i] + offsets[i], "
                         "q[i] the reading of the sensor of leg i+1",
-        "n_joints": int(robot.base.shape[0]),
+        "n_joints": robot.n_legs,
         "joints": [{"leg": i + 1, "base": [float(v) * scale for v in robot.base[i]],
                     "platform": [float(v) * scale for v in robot.platform[i]]}
-                   for i in range(robot.base.shape[0])],
+                   for i in range(robot.n_legs)],
         "offsets": [float(v) * scale for v in robot.offsets],
         "leg_length": [float(v) * scale for v in robot.leg_length],
     }

@@ -55,6 +55,11 @@ PAPER_ROWS = (
 )
 
 
+def paper_rows(n_legs: int = 6) -> tuple[PaperRow, ...]:
+    """:data:`PAPER_ROWS` with their methods set up for a robot of ``n_legs`` legs (the same options)."""
+    return tuple(replace(row, spec=replace(row.spec, n_legs=n_legs)) for row in PAPER_ROWS)
+
+
 def identify_method(robot: Robot, spec: MethodSpec, n_configs: int | None = None, seed: int = 0,
                     workspace: Workspace = Workspace(), order=None, frame: bool = False) -> Identifiability:
     """Identifiability of ``spec`` on ``robot`` from a noise-free simulated campaign.

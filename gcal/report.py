@@ -21,8 +21,8 @@ from gcal.identify import geometry_jacobian
 from gcal.io_util import atomic_write_text
 from gcal.methods import MethodSpec
 from gcal.noise import Noise
-from gcal.paper import INCLINOMETER_GAUGE, PAPER_ROWS, PaperRow, expected_non_identifiable, identify_method
-from gcal.parameters import FRAME_NAMES, GEOMETRY_NAMES, is_angle
+from gcal.paper import INCLINOMETER_GAUGE, PaperRow, expected_non_identifiable, identify_method, paper_rows
+from gcal.parameters import frame_names, geometry_names, is_angle
 from gcal.robot import Robot
 from gcal.simulate import Workspace, simulate_campaign
 
@@ -171,19 +171,22 @@ def _set_check(row: PaperRow, ident, expected) -> tuple[bool, str]:
         return ident.admissible_gauge(INCLINOMETER_GAUGE), "the paper's gauge (eqs. 16-17) is admissible"
     # A single locked joint: eqs. 23-24 and one more parameter, of the base (U) or the platform (S).
     point_set, where = ("A", "base") if row.spec.locked[0].startswith("U") else ("B", "platform")
-    extra = non - set(FRAME_NAMES)
-    ok = set(FRAME_NAMES) <= non and len(extra) == 1 and next(iter(extra))[1] == point_set
+    frame = set(frame_names(row.spec.n_legs))
+    extra = non - frame
+    ok = frame <= non and len(extra) == 1 and next(iter(extra))[1] == point_set
     return ok, f"eqs. 23-24 and one more {where} parameter"
 
 
 def paper_analysis(robot: Robot, seed: int = 0, workspace: Workspace = Workspace(), progress=None, *,
-                   n_points: int = 6, max_multiple: float = 8.0, rows=PAPER_ROWS) -> dict:
+                   n_points: int = 6, max_multiple: float = 8.0, rows=None) -> dict:
     """The numbers of :func:`paper_report`, without drawing. JSON-friendly except for ``"ident"``.
 
     Returns ``{"robot", "workspace", "seed", "noise", "rows": [...], "condition_vs_configurations":
     {method: {"n", "condition_number", "rank"}}, "predicted_std": {method: {name: σ}}}``; each row holds
     the paper's numbers, ours (``Identifiability.to_json()``), and whether they agree.
+    ``rows``: default :func:`gcal.paper.paper_rows` for the robot's legs.
     """
+    rows = paper_rows(robot.n_legs) if rows is None else rows
     noise = Noise()
     result = {"robot": robot.name, "workspace": workspace.describe(), "seed": seed,
               "noise": {"q": noise.q, "position": noise.position, "orientation": noise.orientation,
@@ -292,7 +295,7 @@ def paper_page(robot: Robot, seed: int = 0, workspace: Workspace = Workspace(), 
     paper_points = {r["method"]: (r["n_configurations"], float(r["paper_condition"])) for r in data["rows"]}
     cond_png = _png(condition_figure(curves, name, paper=paper_points))
 
-    std_names = list(GEOMETRY_NAMES) + (["gamma"] if any("gamma" in s for s in data["predicted_std"].values()) else [])
+    std_names = list(geometry_names(robot.n_legs)) + (["gamma"] if any("gamma" in s for s in data["predicted_std"].values()) else [])
     std_by_method = {m: np.array([s.get(n, np.nan) for n in std_names]) for m, s in data["predicted_std"].items()}
     std_png = _png(std_figure(std_names, std_by_method, name))
 
