@@ -1,6 +1,6 @@
 """Positioning accuracy of a robot model on held-out configurations (what calibration is for).
 
-For each held-out configuration the model predicts the pose from the six leg
+For each held-out configuration the model predicts the pose from the leg
 readings (direct kinematic model) and is compared with the measured position
 and, where measured, orientation.
 
