@@ -78,11 +78,8 @@ def sample_locked_ujoint(robot: Robot, leg: int, n: int, rng: np.random.Generato
     U-joint factor's noise model assumes). Returns
     ``(world_R_ee (n, 3, 3), world_t_ee (n, 3))``.
     """
-    i, n = check_leg(leg, robot) - 1, check_count(n, "n")
-    R_ref, t_ref = sample_poses(robot, 1, rng, workspace)
-    a, b = robot.base[i], robot.platform[i]
-    R0, _ = base_frame(robot.base)
-    theta_ref = predict_ujoint_angles(R_ref, t_ref, a, b, R0)[0]
+    n = check_count(n, "n")
+    a, b, R0, _, theta_ref = _reference_leg(robot, leg, rng, workspace)
     R_home, _ = kinematics.home_pose(robot)
 
     def draw(m):
@@ -107,11 +104,8 @@ def sample_locked_sjoint(robot: Robot, leg: int, n: int, rng: np.random.Generato
     (what the locked S-joint factor's noise model assumes). Returns
     ``(world_R_ee (n, 3, 3), world_t_ee (n, 3))``.
     """
-    i, n = check_leg(leg, robot) - 1, check_count(n, "n")
-    R_ref, t_ref = sample_poses(robot, 1, rng, workspace)
-    a, b = robot.base[i], robot.platform[i]
-    R0, _ = base_frame(robot.base)
-    theta_ref = predict_ujoint_angles(R_ref, t_ref, a, b, R0)[0]
+    n = check_count(n, "n")
+    a, b, R0, R_ref, theta_ref = _reference_leg(robot, leg, rng, workspace)
     leg_R_ee = (R0 @ rot_x(theta_ref[0]) @ rot_y(theta_ref[1])).T @ R_ref[0]   # R_legᵀ·R_k, fixed by the lock
     # The leg's angles get the workspace's angle range. (Tied to the translation box
     # instead, ±4.8°, the S-joint set was so weakly excited that its rank gap fell below 8 decades.)
@@ -127,6 +121,18 @@ def sample_locked_sjoint(robot: Robot, leg: int, n: int, rng: np.random.Generato
         return R, a + length[:, None] * R_leg[:, :, 2] - R @ b
 
     return _rejection_sample(robot, n, draw, workspace, f"sample_locked_sjoint(leg={leg})")
+
+
+def _reference_leg(robot: Robot, leg: int, rng: np.random.Generator, workspace: Workspace):
+    """Leg ``leg`` (1-based) at one pose of :func:`sample_poses`, the reference of a lock set.
+
+    Returns ``(A (3,), B (3,), R_0 (3, 3), world_R_ee (1, 3, 3), [θ1, θ2] (2,))``.
+    """
+    i = check_leg(leg, robot) - 1
+    R_ref, t_ref = sample_poses(robot, 1, rng, workspace)
+    a, b = robot.base[i], robot.platform[i]
+    R0, _ = base_frame(robot.base)
+    return a, b, R0, R_ref, predict_ujoint_angles(R_ref, t_ref, a, b, R0)[0]
 
 
 def _orientations(R_home, m, rng, half_angle):
