@@ -261,6 +261,19 @@ def test_identify_simulate_calibrate_through_the_cli(tmp_path, capsys):
     capsys.readouterr()
 
 
+def test_plan_then_simulate_the_plan_then_calibrate(tmp_path, capsys):
+    plan, data = tmp_path / "plan.csv", tmp_path / "c.csv"
+    common = ["--method", "locked", "--locked", "U8,S1", "--robot", str(ROBOT_FILE)]
+    assert main(["plan", *common, "--configs", "30", "--pool", "500", "--out", str(plan)]) == 0
+    header = plan.read_text().splitlines()[0].split(",")
+    assert header[:N + 1] == ["config"] + [f"q{i}" for i in range(1, N + 1)] and header[-2:] == ["lock", "lock_set"]
+    assert main(["simulate", *common, "--plan", str(plan), "--out", str(data)]) == 0
+    assert main(["calibrate", "--data", str(data), "--robot", str(ROBOT_FILE), "--out", str(tmp_path / "r.json")]) == 0
+    result = json.loads((tmp_path / "r.json").read_text())
+    assert result["rank"] == P - 12 and result["fit"]["consistent"]
+    capsys.readouterr()
+
+
 def test_export_json_writes_eight_legs_and_linuxcnc_refuses_them(tmp_path, capsys):
     assert main(["export", str(ROBOT_FILE), "--format", "json", "--units", "m", "--out", str(tmp_path / "r.json")]) == 0
     data = json.loads((tmp_path / "r.json").read_text())
