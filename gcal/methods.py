@@ -1,6 +1,6 @@
 """The measurement methods of §4 (docs/model.md) and what each one adds to a configuration."""
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from gcal.campaign import parse_lock_label
 from gcal.errors import GcalInputError
@@ -72,10 +72,6 @@ class MethodSpec:
     def layout(self) -> Layout:
         offsets = tuple(f"t{j}off{leg}" for leg, j in self.encoders) if self.encoder_offsets else ()
         return Layout(gamma=self.method == "inclinometers", encoder_offsets=offsets, n_legs=self.n_legs)
-
-    def for_robot(self, robot) -> "MethodSpec":
-        """This method on ``robot``: the same options for its ``robot.n_legs`` legs (checked again)."""
-        return self if robot.n_legs == self.n_legs else replace(self, n_legs=robot.n_legs)
 
     def check_robot(self, robot) -> None:
         """:class:`GcalInputError` unless the method is for ``robot``'s number of legs."""
