@@ -19,7 +19,7 @@ import pytest
 
 from gcal import keys
 from gcal.calibrate import calibrate
-from gcal.campaign import read_campaign
+from gcal.campaign import read_campaign, write_campaign
 from gcal.cli import main
 from gcal.factors.encoders import make_encoder_factor
 from gcal.factors.leg_length import make_leg_length_factor, residual_leg_readings
@@ -31,7 +31,7 @@ from gcal.methods import MethodSpec
 from gcal.noise import Noise
 from gcal.paper import INCLINOMETER_GAUGE, identify_method
 from gcal.parameters import Layout, frame_names
-from gcal.robot import load_robot
+from gcal.robot import Robot, load_robot
 from gcal.simulate import perturb_robot, sample_poses, simulate_campaign
 from tests.factors.jacobians import assert_jacobians_match_numerical, unit_noise
 
@@ -111,6 +111,23 @@ def test_the_robot_file_round_trips(tmp_path):
     back = load_robot(tmp_path / "r.toml")
     for attr in ("base", "platform", "offsets", "encoder_offsets"):
         np.testing.assert_array_equal(getattr(back, attr), getattr(ROBOT, attr))
+
+
+def test_a_campaign_of_twelve_legs_round_trips_with_two_digit_columns(tmp_path):
+    # Six pairs of legs, laid out as in eight_legs.toml: 60° sectors instead of 90°.
+    base, platform = (np.radians(np.ravel([[60 * k + lo, 60 * k + hi] for k in range(6)])) for lo, hi in ((10, 50),
+                                                                                                        (20, 40)))
+    ring = lambda angles, radius: radius * np.c_[np.cos(angles), np.sin(angles), np.zeros(len(angles))]  # noqa: E731
+    robot = Robot("twelve", base=ring(base, 0.6), platform=ring(platform, 0.3), offsets=np.full(12, 0.8),
+                  leg_length=(0.8, 1.2))
+    spec = MethodSpec("encoders", encoders=((12, 1), (10, 2)), encoder_offsets=True, n_legs=12)
+    assert spec.layout().names[-2:] == ("t1off12", "t2off10") and robot.vector(spec.layout()).shape == (7 * 12 + 2,)
+    campaign, _, _ = simulate_campaign(robot, spec, 5, np.random.default_rng(0))
+    write_campaign(campaign, tmp_path / "c.csv")
+    assert tmp_path.joinpath("c.csv").read_text().splitlines()[0].endswith("q12,theta2_10,theta1_12")
+    back = read_campaign(tmp_path / "c.csv", 12)
+    np.testing.assert_array_equal(back.q, campaign.q)
+    np.testing.assert_array_equal(back.encoders, campaign.encoders)
 
 
 # --- direct kinematics by least squares -----------------------------------------------------------
