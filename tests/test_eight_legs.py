@@ -19,7 +19,7 @@ import pytest
 
 from gcal import keys
 from gcal.calibrate import calibrate
-from gcal.campaign import read_campaign, write_campaign
+from gcal.campaign import Campaign, read_campaign, write_campaign
 from gcal.cli import main
 from gcal.factors.encoders import make_encoder_factor
 from gcal.factors.leg_length import make_leg_length_factor, residual_leg_readings
@@ -182,6 +182,15 @@ def test_ranks_and_non_identifiable_sets(name):
     if expected is not None:
         assert set(ident.non_identifiable) == expected
     assert ident.rank_gap_decades > 8
+
+
+def test_the_leg_readings_alone_identify_all_but_the_frame_coordinates():
+    """The n − 6 rows of W that six legs do not have: a redundant robot calibrates itself from its own legs."""
+    R, t = sample_poses(ROBOT, 60, np.random.default_rng(0))
+    problem = Problem(ROBOT, Campaign.empty(readings(R, t, ROBOT)), ROBOT.layout())
+    ident = identify_problem(problem, initial_state(problem, guess=(R, t)), method="legs only")
+    assert ident.n_equations == 60 * (N - 6)
+    assert ident.rank == P - 12 and set(ident.non_identifiable) == FRAME and ident.rank_gap_decades > 8
 
 
 def test_inclinometers_leave_four_base_and_three_platform_parameters_with_the_paper_gauge_admissible():
