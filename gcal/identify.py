@@ -68,7 +68,7 @@ def paper_observation_matrix(problem: Problem, state: State) -> np.ndarray:
         d = H_L.shape[1]
         R = np.linalg.qr(np.hstack([H_L, W]), mode="r")
         plain.append(R[d:, d:])                                    # Schur complement of the set variable
-    return np.vstack(plain) if plain else np.zeros((0, problem.layout.size))
+    return np.vstack(plain)
 
 
 def exact_leg_elimination(H_pose: np.ndarray, H_geom: np.ndarray):

@@ -1,9 +1,10 @@
 """Workspace poses of a robot: sampled around its home pose, kept when reachable and well conditioned.
 
-docs/model.md (files, "Simulation finds its workspace from the robot file
-alone"): poses are drawn around :func:`gcal.kinematics.home_pose` and kept
-only when every leg is inside ``robot.leg_length`` and the leg Jacobian
-``dl/dξ`` ``(L, 6)`` is well conditioned. Poses are batches ``world_R_ee``
+The workspace comes from the robot file alone: poses are drawn around
+:func:`gcal.kinematics.home_pose` (the platform centroid above the base
+centroid, level, the mean leg mid-range) and kept only when every leg is
+inside ``robot.leg_length`` and the leg Jacobian ``dl/dξ`` ``(L, 6)`` is well
+conditioned. Poses are batches ``world_R_ee``
 ``(n, 3, 3)``, ``world_t_ee`` ``(n, 3)``; metres and radians. Every function
 takes its ``np.random.Generator``.
 """
