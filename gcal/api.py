@@ -115,7 +115,7 @@ def calibration_layout(campaign: Campaign, frame: str | None = None, encoder_off
     estimated = calibration_frame(frame, campaign)
     return Layout(gamma=bool(campaign.has_alpha.any()),
                   encoder_offsets=tuple(f"t{j + 1}off{i + 1}" for i, j in used),
-                  frame=estimated, target=estimated and bool(campaign.has_pose.any()))
+                  frame=estimated, target=estimated and bool(campaign.has_pose.any()), n_legs=campaign.n_legs)
 
 
 def holdout_rows(campaign: Campaign, fraction: float, seed: int = 0) -> np.ndarray:
@@ -217,8 +217,8 @@ def setup_calibration(campaign, robot=None, *, noise=None, method: str | None = 
                       max_iterations: int = 100, noise_scale: str = "stated", solver: str = "schur",
                       reach_margin: float = REACH_MARGIN, order=None) -> CalibrationSetup:
     """Check the inputs of :func:`calibrate` and decide the layout and the held-out rows; no estimation yet."""
-    campaign = campaign if isinstance(campaign, Campaign) else load_campaign(campaign)
     robot, noise = as_robot(robot), as_noise(noise)
+    campaign = campaign if isinstance(campaign, Campaign) else load_campaign(campaign, robot.n_legs)
     robust = Robust(robust) if robust else None
     check_method(method, campaign)
     inferred = infer_method(campaign)
@@ -282,13 +282,13 @@ def identify(source, robot=None, *, n_configs: int | None = None, seed: int = 0,
     """
     robot = as_robot(robot)
     if isinstance(source, (str, MethodSpec)):
-        spec = method_spec(source)
+        spec = method_spec(source, robot.n_legs)
         if encoder_offsets and spec.method != "encoders":
             raise GcalInputError(f"--encoder-offsets is only for method 'encoders', not {spec.method!r}")
         spec = replace(spec, encoder_offsets=spec.encoder_offsets or encoder_offsets)
         estimate = frame is True or frame == "estimate"
         return identify_method(robot, spec, n_configs, seed=seed, order=order, frame=estimate)
-    campaign = load_campaign(source) if isinstance(source, Path) else source
+    campaign = load_campaign(source, robot.n_legs) if isinstance(source, Path) else source
     if not isinstance(campaign, Campaign):
         raise GcalInputError(f"identify: source must be a method, a Campaign or a Path, got {type(source).__name__}")
     check_reach(robot, campaign)

@@ -11,9 +11,12 @@ from gcal.noise import Noise
 from gcal.robot import Robot, load_robot
 
 
-def load_campaign(path) -> Campaign:
-    """Read and check a campaign CSV (columns in docs/files.md); errors name the file, row and column."""
-    return read_campaign(path)
+def load_campaign(path, n_legs: int = 6) -> Campaign:
+    """Read and check a campaign CSV (columns in docs/files.md) of a robot with ``n_legs`` legs.
+
+    Errors name the file, row and column.
+    """
+    return read_campaign(path, n_legs)
 
 
 def as_robot(robot) -> Robot:
@@ -26,10 +29,11 @@ def as_noise(noise) -> Noise:
     return noise if isinstance(noise, Noise) else Noise.parse(noise)
 
 
-def method_spec(method) -> MethodSpec:
+def method_spec(method, n_legs: int = 6) -> MethodSpec:
     """A :class:`MethodSpec` from its description: ``"position"``, ``"locked U1,S4"``, ``"encoders 1.1,3.2"``.
 
-    The inverse of :meth:`MethodSpec.describe`; a :class:`MethodSpec` is returned as it is.
+    The inverse of :meth:`MethodSpec.describe`, for a robot of ``n_legs`` legs; a :class:`MethodSpec` is
+    returned as it is.
     """
     if isinstance(method, MethodSpec):
         return method
@@ -38,4 +42,4 @@ def method_spec(method) -> MethodSpec:
                              f"got {type(method).__name__}")
     name, _, options = method.strip().partition(" ")
     return MethodSpec.from_options(name, locked=options if name == "locked" else None,
-                                   encoders=options if name == "encoders" else None)
+                                   encoders=options if name == "encoders" else None, n_legs=n_legs)

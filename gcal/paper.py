@@ -13,7 +13,7 @@ from gcal.errors import GcalInputError
 from gcal.graph import Problem, initial_state
 from gcal.identify import Identifiability, identify_problem
 from gcal.methods import MethodSpec
-from gcal.parameters import FRAME_NAMES
+from gcal.parameters import frame_names
 from gcal.robot import Robot
 from gcal.simulate import Workspace, simulate_campaign
 
@@ -55,6 +55,11 @@ PAPER_ROWS = (
 )
 
 
+def paper_rows(n_legs: int = 6) -> tuple[PaperRow, ...]:
+    """:data:`PAPER_ROWS` with their methods set up for a robot of ``n_legs`` legs (the same options)."""
+    return tuple(replace(row, spec=replace(row.spec, n_legs=n_legs)) for row in PAPER_ROWS)
+
+
 def identify_method(robot: Robot, spec: MethodSpec, n_configs: int | None = None, seed: int = 0,
                     workspace: Workspace = Workspace(), order=None, frame: bool = False) -> Identifiability:
     """Identifiability of ``spec`` on ``robot`` from a noise-free simulated campaign.
@@ -88,8 +93,9 @@ def expected_non_identifiable(row: PaperRow) -> set[str] | None:
     """The set docs/model.md states exactly, or None where it gives only a count (one extra parameter)."""
     if row.spec.method == "pose":
         return set()
+    n = row.spec.n_legs
     if row.spec.method == "position":
-        return {"yB2", "zB2", "zB6"}
+        return {"yB2", "zB2", f"zB{n}"}
     if row.rank == 30:
-        return set(FRAME_NAMES)
+        return set(frame_names(n))
     return None

@@ -100,7 +100,8 @@ def simulate(method, robot=None, *, n_configs: int | None = None, seed: int = 0,
     degrees) or ``(R, t)``; ``target_frame`` (method pose): the measured
     target's frame in ``F_E``. ``progress``: optional callable ``(configurations)``.
     """
-    spec, robot = method_spec(method), as_robot(robot)
+    robot = as_robot(robot)
+    spec = method_spec(method, robot.n_legs)
     noise = None if noise is False else as_noise(noise)
     instrument, target = true_frames(spec, instrument_frame, target_frame)
     n = spec.default_configurations() if n_configs is None else n_configs
@@ -127,7 +128,8 @@ def read_plan(path, method, robot=None):
 
     Returns ``(Candidates, q (K, n_legs), config ids or None)`` for :func:`simulate_plan`.
     """
-    return read_targets(path, as_robot(robot), method_spec(method), need_q=True, what="plan file")
+    robot = as_robot(robot)
+    return read_targets(path, robot, method_spec(method, robot.n_legs), need_q=True, what="plan file")
 
 
 def simulate_plan(method, plan, robot=None, *, seed: int = 0, noise=None, length_error: float = 1e-3,
@@ -137,7 +139,8 @@ def simulate_plan(method, plan, robot=None, *, seed: int = 0, noise=None, length
     The true robot and the noise are drawn as in :func:`simulate`; the
     measurements are in the base frame.
     """
-    spec, robot = method_spec(method), as_robot(robot)
+    robot = as_robot(robot)
+    spec = method_spec(method, robot.n_legs)
     noise = None if noise is False else as_noise(noise)
     candidates, q, config = plan
     rng = np.random.default_rng(seed)

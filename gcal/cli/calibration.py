@@ -23,7 +23,7 @@ def cmd_calibrate(args):
     if args.report and not args.plots:
         raise GcalInputError("--report needs --plots DIR to write the report into")
     robot = load_robot(args.robot)
-    campaign = load_campaign(args.data)
+    campaign = load_campaign(args.data, robot.n_legs)
     noise = Noise.parse(args.noise)
     setup = setup_calibration(campaign, robot, noise=noise, method=args.method, frame=args.frame,
                               encoder_offsets=args.encoder_offsets, holdout=args.holdout, seed=args.seed,

@@ -14,8 +14,8 @@ from gcal.robot import load_robot
 def cmd_identify(args):
     """``gcal identify``: the QR analysis of a method on random configurations of the nominal robot."""
     from gcal.api import identify, method_layout
-    spec = spec_of(args)
     robot = load_robot(args.robot)
+    spec = spec_of(args, robot.n_legs)
     frame = args.frame == "estimate"
     layout = method_layout(spec, frame)
     order = read_order(args.order, spec, layout)
@@ -39,10 +39,10 @@ def cmd_plan(args):
     """``gcal plan``: choose the configurations to measure (optimal experiment design, docs/planning.md)."""
     from gcal.api import method_layout
     from gcal.plan import CRITERIA, make_plan, plan_csv, read_targets, write_plots
-    spec = spec_of(args)
+    robot = load_robot(args.robot)
+    spec = spec_of(args, robot.n_legs)
     if args.frame == "estimate":
         method_layout(spec, frame=True)      # position and pose only
-    robot = load_robot(args.robot)
     noise = Noise.parse(args.noise)
     if args.criterion not in CRITERIA:
         raise GcalInputError(f"--criterion must be one of {', '.join(CRITERIA)}, got {args.criterion!r}")

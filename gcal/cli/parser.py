@@ -286,8 +286,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     args.argv = list(sys.argv[1:] if argv is None else argv)   # for the report's provenance
     if args.command is None:
         return args
-    if hasattr(args, "method") and args.command != "calibrate":
-        spec_of(args)
+    if hasattr(args, "method") and args.command != "calibrate" and getattr(args, "robot", None) is None:
+        spec_of(args)       # the paper's six-leg robot; with --robot the command checks against its legs
     if getattr(args, "noise", None) is not None:
         Noise.parse(args.noise)
     return args

@@ -12,8 +12,8 @@ from gcal.robot import load_robot
 def cmd_simulate(args):
     """``gcal simulate``: a campaign and, beside it, the true robot it was measured on (both or neither)."""
     from gcal.api import simulate, true_frames
-    spec = spec_of(args)
     robot = load_robot(args.robot)
+    spec = spec_of(args, robot.n_legs)
     noise = Noise.parse(args.noise)
     instrument, target = true_frames(spec, args.instrument_frame or None, args.target_frame or None)
     if args.plan is not None and instrument is not None:
@@ -71,8 +71,8 @@ def cmd_montecarlo(args):
     """``gcal montecarlo``: repeat simulate and calibrate, and compare the spread with the reported σ."""
     from gcal.montecarlo import montecarlo
     from gcal.paper import identify_method
-    spec = spec_of(args)
     robot = load_robot(args.robot)
+    spec = spec_of(args, robot.n_legs)
     noise = Noise.parse(args.noise)
     check_configurations(args, spec, "montecarlo")
     n = spec.default_configurations() if args.configs is None else args.configs
