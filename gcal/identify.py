@@ -8,14 +8,15 @@ order, are QR-decomposed without pivoting: a column is identifiable when
 ``|R_jj|`` stays above the threshold.
 """
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import gtsam
 import numpy as np
 
 from gcal.errors import GcalInputError
-from gcal.graph import Problem, State, gaussian_graph, nuisance_ordering, residual_blocks
-from gcal.solve import tsqr, one_blas_thread
+from gcal.graph import (Problem, State, gaussian_graph, initial_state, nuisance_ordering, residual_blocks,
+                        retract_state)
+from gcal.solve import marginal_information, one_blas_thread, solve_step, tsqr
 
 # |R_jj| below this (columns of unit norm) means "depends on the columns before it".
 # Analytic Jacobians leave dropped columns near 1e-14 and kept ones above 1e-4.
@@ -208,3 +209,108 @@ def identify_problem(problem: Problem, state: State, *, method: str, order=None,
     n_eq = sum(v for k, v in counts.items() if k != "q")
     return analyse(W, names, order or problem.layout.priority_order(), method=method,
                    n_configurations=problem.campaign.n, n_equations=n_eq, threshold=threshold)
+
+
+# While a lock set's poses are re-solved (:func:`locked_consistently`) its lock rows weigh this much more than their
+# stated noise. What is left of the lock's spread falls as its square (1e-4 rad of spread at 1, 1e-12 at 1e4), and
+# the rank gap with it; beyond 1e4 the whitened rows span too many decades for the pose's 6×6 solve.
+LOCK_TIGHTENING = 1e4
+LOCK_ITERATIONS = 10       # Gauss-Newton iterations at most; four or five from the DKM poses
+LOCK_STEP = 1e-12          # m, rad: a step this small has converged
+
+
+def locked_consistently(problem: Problem, state: State) -> State:
+    """``state`` with the poses and variables of each lock set re-solved so that the lock holds exactly.
+
+    With the geometry held at ``state.g``, the poses of the configurations
+    in lock sets and the sets' shared variables are fitted to their
+    measurements by Gauss-Newton, with the lock rows weighted
+    :data:`LOCK_TIGHTENING` times more than their noise: the locked joint of
+    one set then has one orientation to about 1e-12 rad, and the other
+    measurements (the leg readings) take the misfit. Linearized at the DKM
+    poses of a robot that is not the one measured, a set is locked only to
+    the robot's error (a millimetre of geometry gives about 1e-3 rad of
+    spread), and that spread breaks the symmetry behind the extra
+    non-identifiable parameter of a single locked joint (§4.4.4): the rank
+    comes out one or more higher than the campaign can identify (30 instead
+    of 29 for U1, 33 for S4). The spread is a property of the linearization
+    point, not of the data's information, so the point is moved onto the
+    model's constraint instead. (Analysing after the first LM iterations
+    does not do it: a fitted lock set is shared only to the noise, 1e-6 rad.)
+    Returns a new state; the configurations outside lock sets keep their poses.
+    """
+    sets = problem.lock_sets
+    if not sets:
+        return state
+    rows = np.sort(np.concatenate([r for _, _, r in sets.values()]))
+    strict = replace(problem.noise, lock=problem.noise.lock / LOCK_TIGHTENING)
+    sub = replace(problem, campaign=problem.campaign.subset(rows), noise=strict)
+    held = np.zeros(0, dtype=int)
+    part = State(state.world_R_ee[rows], state.world_t_ee[rows], state.g, dict(state.lock_theta), dict(state.lock_R))
+    for _ in range(LOCK_ITERATIONS):
+        step = solve_step(sub, residual_blocks(sub, part), held, elimination="qr")
+        part = retract_state(part, step, held)
+        if float(np.abs(step.pose).max()) <= LOCK_STEP:
+            break
+    R, t = state.world_R_ee.copy(), state.world_t_ee.copy()
+    R[rows], t[rows] = part.world_R_ee, part.world_t_ee
+    return State(R, t, state.g.copy(), part.lock_theta, part.lock_R)
+
+
+def campaign_identifiability(problem: Problem, state: State | None = None, *, method: str, order=None,
+                             threshold: float = DEFAULT_THRESHOLD, solver: str = "schur") -> Identifiability:
+    """What the campaign itself can estimate: QR, in the priority order, of its own marginal information.
+
+    The campaign's graph is linearized at ``state`` (default: the nominal
+    robot and its DKM poses, :func:`gcal.graph.initial_state`), with each
+    lock set first made exactly locked (:func:`locked_consistently`);
+    whitened by the problem's noise, its poses and lock set variables are
+    eliminated by QR (``solver="schur"``: :func:`gcal.solve.marginal_information`,
+    the poses in a batch; ``"gtsam"``: :func:`geometry_jacobian`, GTSAM's
+    ``EliminateQR`` of the whole graph; the two give the same rank). The
+    ``W_r`` left, ``W_rᵀW_r`` the geometry's marginal information, is
+    analysed as the paper's ``W`` (:func:`analyse`). ``n_equations`` counts
+    the scalar measurements besides the leg readings, as :func:`identify_problem`.
+    """
+    state = locked_consistently(problem, initial_state(problem) if state is None else state)
+    if solver == "gtsam":
+        W = geometry_jacobian(problem, state)
+    else:
+        W = marginal_information(problem, residual_blocks(problem, state), np.arange(problem.layout.size),
+                                 solver=solver)
+    counts = problem.campaign.measurement_counts()
+    return analyse(W, problem.layout.names, order or problem.layout.priority_order(), method=method,
+                   n_configurations=problem.campaign.n, n_equations=sum(v for k, v in counts.items() if k != "q"),
+                   threshold=threshold)
+
+
+def hold(ident: Identifiability, gauge) -> Identifiability:
+    """``ident`` with the user's ``gauge`` (parameter names) held instead of the priority order's choice.
+
+    The gauge is admissible when holding it leaves the other columns with
+    full column rank equal to the rank (docs/model.md): QR with the held
+    parameters last must drop exactly them. Raises :class:`GcalInputError`
+    naming a parameter that the gauge leaves undetermined, or one it holds
+    though the campaign determines it with the others held.
+    """
+    gauge = tuple(gauge)
+    unknown = [n for n in gauge if n not in ident.priority_order]
+    if unknown or len(set(gauge)) != len(gauge):
+        raise GcalInputError(f"gauge names unknown parameters: {', '.join(unknown)}" if unknown else
+                             f"gauge names a parameter twice: {', '.join(gauge)}")
+    order = tuple(n for n in ident.priority_order if n not in set(gauge)) + gauge
+    held = analyse(ident.W, ident.priority_order, order, method=ident.method,
+                   n_configurations=ident.n_configurations, n_equations=ident.n_equations,
+                   threshold=ident.threshold)
+    loose = [n for n in held.non_identifiable if n not in set(gauge)]
+    if loose:
+        raise GcalInputError(f"gauge {' '.join(gauge)} is not admissible: it leaves {', '.join(loose)} "
+                             f"undetermined; the campaign identifies {ident.rank} of {len(order)} parameters, "
+                             f"so hold {len(order) - ident.rank}, e.g. {' '.join(ident.non_identifiable)}")
+    extra = [n for n in gauge if n in set(held.identifiable)]
+    if extra:
+        raise GcalInputError(f"gauge {' '.join(gauge)} is not admissible: {', '.join(extra)} need not be held "
+                             f"(the campaign determines {'it' if len(extra) == 1 else 'them'} with the others "
+                             f"held); hold {len(order) - ident.rank} parameters, e.g. "
+                             f"{' '.join(ident.non_identifiable)}")
+    return held

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from gcal import solve
-from gcal.calibrate import Robust, _cost_and_weights, calibrate, design_identifiability
+from gcal.calibrate import Robust, _cost_and_weights, calibrate
+from gcal.design import design_identifiability
 from gcal.campaign import Campaign
 from gcal.cli import main
 from gcal.frame import registration
