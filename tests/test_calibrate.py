@@ -261,3 +261,47 @@ def test_a_nan_at_the_start_gives_the_non_finite_status_after_zero_iterations(mo
     data = result.to_json()
     json.dumps(data, allow_nan=False)
     assert all(p["std"] is None for p in data["parameters"].values() if p["identifiable"])
+
+
+def test_an_admissible_gauge_of_the_users_gives_the_same_fit_with_its_parameters_held():
+    """The paper's inclinometer gauge (eqs. 16-17) instead of QR's choice: another chart of the same minimum."""
+    from gcal.paper import INCLINOMETER_GAUGE
+    spec = MethodSpec("inclinometers")
+    problem, _, _ = simulated(spec, 60, seed=5, noise=Noise())
+    ours = calibrate(problem, method=spec.describe())
+    theirs = calibrate(problem, method=spec.describe(), gauge=INCLINOMETER_GAUGE)
+    assert ours.converged and theirs.converged
+    assert set(ours.identifiability.non_identifiable) != set(INCLINOMETER_GAUGE)
+    assert theirs.identifiability.non_identifiable == INCLINOMETER_GAUGE
+    held = problem.layout.indices(INCLINOMETER_GAUGE)
+    np.testing.assert_array_equal(theirs.estimate[held], theirs.nominal_vector[held])
+    assert np.all(theirs.std[held] == 0) and theirs.rank == ours.rank == 36
+    assert theirs.cost == pytest.approx(ours.cost, rel=1e-6)
+    for kind, rms in ours.residual_rms.items():
+        assert theirs.residual_rms[kind] == pytest.approx(rms, rel=1e-4)
+
+
+def test_a_gauge_that_is_not_admissible_is_refused_before_the_fit():
+    problem, _, _ = simulated(POSITION, 40, seed=5, noise=Noise())
+    with pytest.raises(GcalInputError, match="gauge yB2 zB2 is not admissible: it leaves zB6 undetermined"):
+        calibrate(problem, method="position", gauge=("yB2", "zB2"))
+
+
+def test_a_campaign_at_a_few_poses_is_judged_by_its_own_information():
+    """60 configurations at 5 poses (each measured 12 times): the design of 60 random poses is not this campaign.
+
+    The design-based gauge of the simulated design claims the position
+    method's 39 parameters; the campaign's own information has 15 (three
+    equations per distinct pose), and calibrate says what to add.
+    """
+    from gcal.design import design_identifiability
+    from gcal.identify import campaign_identifiability
+    problem, _, _ = simulated(POSITION, 5, seed=6, noise=None)
+    problem = replace(problem, campaign=problem.campaign.subset(np.arange(60) % 5))
+    assert design_identifiability(problem, method="position").rank == 39
+    own = campaign_identifiability(problem, method="position")
+    assert own.rank == 15 and own.rank_gap_decades > 6
+    with pytest.raises(GcalInputError, match=r"too close together for method position: 60 configurations identify 15 "
+                                             r"parameters, the method identifies 39; they cannot estimate .*Add "
+                                             r"configurations that move the robot more"):
+        calibrate(problem, method="position")

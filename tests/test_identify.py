@@ -175,3 +175,91 @@ def test_a_user_order_names_other_parameters_but_keeps_the_rank():
         assert other.rank == ident.rank
         assert set(other.non_identifiable) != set(ident.non_identifiable)
         assert other.rank_gap_decades >= 8
+
+
+# --- the campaign's own marginal information (the gauge of calibrate) ---------------------------
+
+@functools.cache
+def _noisy_campaign_at_nominal(slug):
+    """A noisy campaign of a perturbed Table 1 (1 mm, 1 mrad on every parameter), as a Problem on the nominal."""
+    from gcal.noise import Noise
+    from gcal.simulate import perturb_robot
+    spec = ROWS[slug].spec
+    rng = np.random.default_rng(SEED + 1)
+    truth = perturb_robot(TABLE_1, spec.layout(), spec.layout().names, rng)
+    campaign, _, _ = simulate_campaign(truth, spec, spec.default_configurations(), rng, noise=Noise())
+    return Problem(TABLE_1, campaign, spec.layout(), Noise())
+
+
+@pytest.mark.parametrize("slug", ROWS)
+def test_the_campaigns_marginal_information_and_the_papers_w_give_the_same_sets(slug):
+    """On every paper row: the paper's ``W`` (legs exact) and the whitened marginal information agree.
+
+    On the simulated design (nominal robot, noise-free) by both elimination
+    routes, and on a noisy campaign of a perturbed robot linearized at the
+    nominal one, where the paper's ``W`` at the DKM poses is not used.
+    """
+    from gcal.identify import campaign_identifiability
+    row = ROWS[slug]
+    spec = row.spec
+    campaign, _, _ = simulate_campaign(TABLE_1, spec, spec.default_configurations(), np.random.default_rng(SEED))
+    problem = Problem(TABLE_1, campaign, spec.layout())
+    paper = identify_problem(problem, initial_state(problem), method=spec.describe())
+    assert paper.rank == row.rank
+    for ident in (campaign_identifiability(problem, method=spec.describe()),
+                  campaign_identifiability(problem, method=spec.describe(), solver="gtsam"),
+                  campaign_identifiability(_noisy_campaign_at_nominal(slug), method=spec.describe())):
+        assert ident.rank == paper.rank
+        assert ident.non_identifiable == paper.non_identifiable
+        assert ident.rank_gap_decades > 6
+
+
+@pytest.mark.parametrize("locked, rank_at_dkm", [(("U1",), 30), (("S4",), 33)])
+def test_a_lock_set_is_re_solved_to_be_exactly_locked_before_the_analysis(locked, rank_at_dkm):
+    """At the nominal robot's DKM poses a single locked joint's set is locked only to the robot's error.
+
+    Analysed there, the rank comes out higher than the 29 of §4.4.4; with
+    the set's poses re-solved the lock holds to 1e-10 rad and the rank is 29.
+    """
+    from gcal.identify import campaign_identifiability, locked_consistently
+    from gcal.graph import residual_blocks
+    from gcal.solve import marginal_information
+    problem = _noisy_campaign_at_nominal(next(s for s, r in ROWS.items() if r.spec.locked == locked))
+    names, order = problem.layout.names, problem.layout.priority_order()
+    at_dkm = initial_state(problem)
+    W = marginal_information(problem, residual_blocks(problem, at_dkm), np.arange(problem.layout.size))
+    assert analyse(W, names, order, method="", n_configurations=0, n_equations=0).rank == rank_at_dkm
+    locked_state = locked_consistently(problem, at_dkm)
+    spread = max(np.abs(b.error).max() for b in residual_blocks(problem, locked_state) if b.kind == "lock")
+    assert spread < 1e-10
+    assert np.array_equal(locked_state.g, at_dkm.g)
+    assert campaign_identifiability(problem, at_dkm, method="").rank == 29
+
+
+def test_the_papers_inclinometer_gauge_is_admissible_and_held():
+    from gcal.identify import campaign_identifiability, hold
+    spec = MethodSpec("inclinometers")
+    ident = campaign_identifiability(_noisy_campaign_at_nominal(next(s for s, r in ROWS.items() if r.spec == spec)),
+                                     method=spec.describe())
+    assert set(ident.non_identifiable) != set(INCLINOMETER_GAUGE)      # QR in the priority order picks others
+    held = hold(ident, INCLINOMETER_GAUGE)
+    assert held.rank == ident.rank == 36
+    assert held.non_identifiable == INCLINOMETER_GAUGE
+    assert ident.admissible_gauge(INCLINOMETER_GAUGE)
+
+
+@pytest.mark.parametrize("gauge, named", [
+    (("yB2", "zB2"), "it leaves zB6 undetermined"),                       # one too few
+    (("yB2", "zB2", "zB6", "xA2"), "xA2 need not be held"),                # one too many
+    (("yB2", "zB2", "zA2"), "it leaves zB6 undetermined"),                 # zA2 is determined: zB6 is not
+    (("yB2", "zB2", "zB7"), "unknown parameters: zB7"),
+])
+def test_a_gauge_that_is_not_admissible_is_refused_naming_the_parameter(gauge, named):
+    from gcal.errors import GcalInputError
+    from gcal.identify import campaign_identifiability, hold
+    spec = MethodSpec("position")
+    ident = campaign_identifiability(_noisy_campaign_at_nominal(next(s for s, r in ROWS.items() if r.spec == spec)),
+                                     method=spec.describe())
+    assert ident.non_identifiable == ("yB2", "zB2", "zB6")
+    with pytest.raises(GcalInputError, match=named):
+        hold(ident, gauge)
