@@ -187,13 +187,7 @@ def calibrate(problem: Problem, *, method: str, robust: Robust | None = None, se
         # geometry's millimetres against micrometres of noise); start it from the least-squares fit.
         state = _levenberg_marquardt(problem, state, free, None, settings, solver, progress, residual_blocks).state
     lm = _levenberg_marquardt(problem, state, free, robust, settings, solver, progress, residual_blocks)
-    cov = _covariance_at(problem, lm, free, ident, solver)
-    rises = (_linearity(problem, lm.state, lm.blocks, free, lm.weights, cov, robust)
-             if _finite(lm.blocks) and np.all(np.isfinite(cov)) else (math.inf, math.inf))
-    fit = goodness_of_fit(problem, lm.blocks, free, robust, rises, lm.status)
-    applied = noise_scale == "estimate" and fit.reduced_chi2 is not None
-    if applied:
-        cov = cov * fit.reduced_chi2
+    cov, fit, applied = _uncertainty(problem, lm, free, ident, robust, noise_scale, solver)
     std = np.zeros(len(names))
     std[free] = np.sqrt(np.diag(cov))
     frames = _estimated_frames(problem, lm.state.g, free, cov)
@@ -214,6 +208,17 @@ def _campaign_gauge(problem: Problem, state: State, *, method: str, order, gauge
         return hold(ident, gauge)
     check_enough_data(problem, ident, method=method, order=order)
     return ident
+
+
+def _uncertainty(problem: Problem, lm, free: np.ndarray, ident: Identifiability, robust: Robust | None,
+                 noise_scale: str, solver: str):
+    """``(covariance (b, b), Fit, noise scale applied)`` at the end of ``lm`` (see :func:`calibrate`)."""
+    cov = _covariance_at(problem, lm, free, ident, solver)
+    rises = (_linearity(problem, lm.state, lm.blocks, free, lm.weights, cov, robust)
+             if _finite(lm.blocks) and np.all(np.isfinite(cov)) else (math.inf, math.inf))
+    fit = goodness_of_fit(problem, lm.blocks, free, robust, rises, lm.status)
+    applied = noise_scale == "estimate" and fit.reduced_chi2 is not None
+    return (cov * fit.reduced_chi2 if applied else cov), fit, applied
 
 
 def _covariance_at(problem: Problem, lm, free: np.ndarray, ident: Identifiability, solver: str) -> np.ndarray:

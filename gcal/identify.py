@@ -212,8 +212,8 @@ def identify_problem(problem: Problem, state: State, *, method: str, order=None,
 
 
 # While a lock set's poses are re-solved (:func:`locked_consistently`) its lock rows weigh this much more than their
-# stated noise. What is left of the lock's spread falls as its square (1e-4 rad of spread at 1, 1e-12 at 1e4), and
-# the rank gap with it; beyond 1e4 the whitened rows span too many decades for the pose's 6×6 solve.
+# stated noise. What is left of the lock's spread falls as its square (1e-4 rad at 1, 1e-10 or less at 1e4), and the
+# rank gap with it; beyond 1e4 the whitened rows span too many decades for the pose's 6×6 solve.
 LOCK_TIGHTENING = 1e4
 LOCK_ITERATIONS = 10       # Gauss-Newton iterations at most; four or five from the DKM poses
 LOCK_STEP = 1e-12          # m, rad: a step this small has converged
@@ -226,7 +226,7 @@ def locked_consistently(problem: Problem, state: State) -> State:
     in lock sets and the sets' shared variables are fitted to their
     measurements by Gauss-Newton, with the lock rows weighted
     :data:`LOCK_TIGHTENING` times more than their noise: the locked joint of
-    one set then has one orientation to about 1e-12 rad, and the other
+    one set then has one orientation to 1e-10 rad or better, and the other
     measurements (the leg readings) take the misfit. Linearized at the DKM
     poses of a robot that is not the one measured, a set is locked only to
     the robot's error (a millimetre of geometry gives about 1e-3 rad of

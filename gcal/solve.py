@@ -165,6 +165,33 @@ def tsqr(X: np.ndarray) -> np.ndarray:
     return np.linalg.qr(X, mode="r") if X.shape[0] > X.shape[1] else X
 
 
+def _fill_chunk(A_p, A_r, problem: Problem, blocks, w, cols: _Columns, k0: int, k1: int) -> None:
+    """Whitened rows of configurations ``k0:k1``, block after block, into ``A_p (c, m, 6)``, ``A_r (c, m, width)``.
+
+    ``w``: each block's robust weights or None. Rows a configuration does not
+    have are left as they are (zero).
+    """
+    c = k1 - k0
+    top = np.zeros(c, dtype=int)
+    for b, wb in zip(blocks, w):
+        i0, i1 = np.searchsorted(b.rows, (k0, k1))
+        if i0 == i1:
+            continue
+        rows = b.error.shape[1]
+        if i1 - i0 == c and np.all(top == top[0]):  # every configuration: write in place
+            r = slice(top[0], top[0] + rows)
+            _whiten_into(A_p[:, r], A_r[:, r], problem, b, cols, slice(i0, i1), wb)
+            top += rows
+            continue
+        part_p, part_r = np.zeros((i1 - i0, rows, 6)), np.zeros((i1 - i0, rows, cols.width))
+        _whiten_into(part_p, part_r, problem, b, cols, slice(i0, i1), wb)
+        at = b.rows[i0:i1] - k0
+        where = (at[:, None], top[at][:, None] + np.arange(rows))
+        A_p[where] = part_p
+        A_r[where] = part_r
+        top[at] += rows
+
+
 def _reduce(problem: Problem, blocks, cols: _Columns, weights, damping, elimination, back_substitution=True):
     """Eliminate every pose, :data:`CHUNK` configurations at a time (see the module's docstring).
 
@@ -194,24 +221,7 @@ def _reduce(problem: Problem, blocks, cols: _Columns, weights, damping, eliminat
         if k0 and not uniform:
             A_p[:] = 0.0
             A_r[:] = 0.0
-        top = np.zeros(c, dtype=int)
-        for b, wb in zip(blocks, w):
-            i0, i1 = np.searchsorted(b.rows, (k0, k1))
-            if i0 == i1:
-                continue
-            rows = b.error.shape[1]
-            if i1 - i0 == c and np.all(top == top[0]):  # every configuration: write in place
-                r = slice(top[0], top[0] + rows)
-                _whiten_into(A_p[:, r], A_r[:, r], problem, b, cols, slice(i0, i1), wb)
-                top += rows
-                continue
-            part_p, part_r = np.zeros((i1 - i0, rows, 6)), np.zeros((i1 - i0, rows, cols.width))
-            _whiten_into(part_p, part_r, problem, b, cols, slice(i0, i1), wb)
-            at = b.rows[i0:i1] - k0
-            where = (at[:, None], top[at][:, None] + np.arange(rows))
-            A_p[where] = part_p
-            A_r[where] = part_r
-            top[at] += rows
+        _fill_chunk(A_p, A_r, problem, blocks, w, cols, k0, k1)
         A_pT = A_p.transpose(0, 2, 1)
         Kc = K[k0:k1] if back_substitution else K_chunk
         np.matmul(np.linalg.inv(A_pT @ A_p + eye), A_pT @ A_r, out=Kc)
