@@ -13,12 +13,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy import stats
 
-from gcal.design import check_enough_data
 from gcal.errors import GcalInputError
 from gcal.fit import Fit, _covariance, _finite_or_none, _linearity, CONSISTENT_NOISE_SCALE, LINEARITY_TOLERANCE
 from gcal.frame import EstimatedFrame, registration
 from gcal.graph import Block, Problem, State, initial_state, residual_blocks
-from gcal.identify import Identifiability, campaign_identifiability, hold, r_diagonal
+from gcal.gauge import campaign_gauge
+from gcal.identify import Identifiability, r_diagonal
 from gcal.lie import Frames
 from gcal.lm import (ROBUST_KERNELS, STATUSES, Robust, Settings, _block_norms, _cost_and_weights, _finite,
                      _levenberg_marquardt, _whitened, scaled_gradient)
@@ -146,11 +146,10 @@ def calibrate(problem: Problem, *, method: str, robust: Robust | None = None, se
 
     The parameters held at their nominal values (the gauge) are those the
     campaign's own marginal information cannot determine, by QR in the
-    priority ``order`` (:func:`gcal.identify.campaign_identifiability`), and
-    the campaign is checked to identify as much as its method can
-    (:func:`gcal.design.check_enough_data`). ``gauge``: the user's own
-    choice of parameters to hold (names), checked as admissible on the
-    campaign's information (:func:`gcal.identify.hold`); no method check then.
+    priority ``order``, and the campaign is checked to identify as much as
+    its method can (:func:`gcal.gauge.campaign_gauge`). ``gauge``: the
+    user's own choice of parameters to hold (names), checked as admissible
+    on the campaign's information (:func:`gcal.identify.hold`).
     ``design``: an identifiability already known whose identifiable set is
     used as is, unchecked (a Monte-Carlo run repeats one design).
     ``progress``: optional callable ``(iteration, cost)`` after each step.
@@ -179,7 +178,7 @@ def calibrate(problem: Problem, *, method: str, robust: Robust | None = None, se
         problem = replace(problem, frame_origin=registration(problem.robot, problem.campaign,
                                                              target=problem.layout.target))
     state = initial_state(problem)
-    ident = design or _campaign_gauge(problem, state, method=method, order=order, gauge=gauge)
+    ident = design or campaign_gauge(problem, state, method=method, order=order, gauge=gauge)
     names = problem.layout.names
     free = np.array(sorted(names.index(n) for n in ident.identifiable), dtype=int)
     if robust is not None:
@@ -199,15 +198,6 @@ def calibrate(problem: Problem, *, method: str, robust: Robust | None = None, se
         residual_rms=residual_rms(problem, lm.blocks), cost=lm.cost, downweighted=_downweighted(problem, lm, robust),
         fit=fit, state=lm.state, blocks=lm.blocks, seconds=time.perf_counter() - start, noise_scale_applied=applied,
         measurement_frame=frames[0], target_frame=frames[1], frame_origin=problem.frame_origin)
-
-
-def _campaign_gauge(problem: Problem, state: State, *, method: str, order, gauge) -> Identifiability:
-    """The campaign's identifiability at the nominal ``state``, with the user's ``gauge`` held if given."""
-    ident = campaign_identifiability(problem, state, method=method, order=order)
-    if gauge is not None:
-        return hold(ident, gauge)
-    check_enough_data(problem, ident, method=method, order=order)
-    return ident
 
 
 def _uncertainty(problem: Problem, lm, free: np.ndarray, ident: Identifiability, robust: Robust | None,

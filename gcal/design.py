@@ -15,7 +15,7 @@ import numpy as np
 from gcal.campaign import Campaign
 from gcal.errors import GcalInputError
 from gcal.graph import Problem, initial_state
-from gcal.identify import Identifiability, identify_problem
+from gcal.identify import Identifiability, equations, identify_problem
 from gcal.simulate import simulate_design
 
 
@@ -68,42 +68,57 @@ def design_identifiability(problem: Problem, *, method: str, order=None, seed: i
     return identify_problem(dp, initial_state(dp, guess=(R, t)), method=method, order=order)
 
 
-def check_enough_data(problem: Problem, ident: Identifiability, *, method: str, order=None) -> None:
+def _design_of(problem: Problem, n: int, seed: int, *, method: str, order=None) -> Identifiability:
+    """A design of ``n`` configurations of the campaign's rows, taken in turn (:func:`design_identifiability`)."""
+    sub = replace(problem, campaign=problem.campaign.subset(np.arange(n) % problem.campaign.n))
+    return design_identifiability(sub, method=method, order=order, seed=seed)
+
+
+def _equations_per_row(campaign: Campaign) -> float:
+    return max(equations(campaign) / campaign.n, 1e-9)
+
+
+def reference_identifiability(problem: Problem, *, method: str, order=None) -> Identifiability:
+    """What the campaign's method identifies with enough data: the reference of :func:`check_enough_data`.
+
+    A design of the campaign's rows, taken in turn, with at least as many
+    configurations as the campaign and about eight equations per parameter.
+    """
+    n_full = max(problem.campaign.n,
+                 math.ceil(SATURATION * problem.layout.size / _equations_per_row(problem.campaign)))
+    return _design_of(problem, n_full, seed=1, method=method, order=order)
+
+
+def check_enough_data(problem: Problem, ident: Identifiability, reference: Identifiability, *, method: str,
+                      order=None) -> None:
     """One clear error when the campaign identifies fewer parameters than its method can.
 
     ``ident``: the campaign's own identifiability
-    (:func:`gcal.identify.campaign_identifiability`). The reference is a
-    design of the campaign's rows, taken in turn, with at least as many
-    configurations as the campaign and about eight equations per parameter.
-    When a design of the campaign's size reaches the reference rank, the
-    campaign's configurations are too close together (or too special) and
-    the error names what they cannot estimate. Otherwise there are too few:
-    the number needed is found by growing such a design until it reaches
-    the reference rank (counting equations is not enough: the position
-    method gains only two ranks per configuration after the seventh).
+    (:func:`gcal.identify.campaign_identifiability`); ``reference``:
+    :func:`reference_identifiability`. When a design of the campaign's size
+    reaches the reference rank, the campaign's configurations are too close
+    together (or too special) and the error names what they cannot
+    estimate. Otherwise there are too few: the number needed is found by
+    growing such a design until it reaches the reference rank (counting
+    equations is not enough: the position method gains only two ranks per
+    configuration after the seventh).
     """
-    template = problem.campaign
-    n_eq = sum(v for k, v in template.measurement_counts().items() if k != "q")
-    per_row = max(n_eq / template.n, 1e-9)
-
-    def design_of(n, seed):
-        sub = replace(problem, campaign=template.subset(np.arange(n) % template.n))
-        return design_identifiability(sub, method=method, order=order, seed=seed)
-
-    n_full = max(template.n, math.ceil(SATURATION * problem.layout.size / per_row))
-    full = design_of(n_full, seed=1)
-    if ident.rank >= full.rank:
+    if ident.rank >= reference.rank:
         return
-    head = (f"{template.n} configurations identify {ident.rank} parameters, the method identifies {full.rank}")
-    if n_full == template.n or design_of(template.n, seed=2).rank >= full.rank:
-        missing = [n for n in full.identifiable if n in set(ident.non_identifiable)]
+    template = problem.campaign
+    per_row = _equations_per_row(template)
+    n_full = max(template.n, math.ceil(SATURATION * problem.layout.size / per_row))
+    head = f"{template.n} configurations identify {ident.rank} parameters, the method identifies {reference.rank}"
+    if n_full == template.n or _design_of(problem, template.n, 2, method=method, order=order).rank >= reference.rank:
+        missing = [n for n in reference.identifiable if n in set(ident.non_identifiable)]
         raise GcalInputError(f"the campaign's configurations are too close together for method {method}: {head}; "
                              f"they cannot estimate {', '.join(missing)}. Add configurations that move the robot "
                              "more (in position and orientation), or hold more parameters (gauge)")
-    lo, hi = template.n, n_full                         # rank at lo < full.rank <= rank at hi
+    lo, hi = template.n, n_full                         # rank at lo < reference.rank <= rank at hi
     while hi - lo > 1:
         mid = (lo + hi) // 2
-        lo, hi = (lo, mid) if design_of(mid, seed=2).rank >= full.rank else (mid, hi)
+        enough = _design_of(problem, mid, 2, method=method, order=order).rank >= reference.rank
+        lo, hi = (lo, mid) if enough else (mid, hi)
     raise GcalInputError(f"too few configurations for method {method}: {head}; "
                          f"it needs at least {hi} configurations (about "
                          f"{math.ceil(4 * problem.layout.size / per_row)} for four equations per parameter)")

@@ -203,12 +203,17 @@ def identify_problem(problem: Problem, state: State, *, method: str, order=None,
                      threshold: float = DEFAULT_THRESHOLD) -> Identifiability:
     """Identifiability of a campaign at ``state`` (usually the nominal robot and its poses)."""
     W = paper_observation_matrix(problem, state)
-    names = problem.layout.names
-    counts = problem.campaign.measurement_counts()
-    # Pose rows are exact where measured, and their six leg rows count instead: the same number.
-    n_eq = sum(v for k, v in counts.items() if k != "q")
-    return analyse(W, names, order or problem.layout.priority_order(), method=method,
-                   n_configurations=problem.campaign.n, n_equations=n_eq, threshold=threshold)
+    return analyse(W, problem.layout.names, order or problem.layout.priority_order(), method=method,
+                   n_configurations=problem.campaign.n, n_equations=equations(problem.campaign),
+                   threshold=threshold)
+
+
+def equations(campaign) -> int:
+    """Scalar measurements besides the leg readings: the rows of the paper's ``W`` (legs exact).
+
+    Pose rows are exact where measured, and their six leg rows count instead: the same number.
+    """
+    return sum(v for k, v in campaign.measurement_counts().items() if k != "q")
 
 
 # While a lock set's poses are re-solved (:func:`locked_consistently`) its lock rows weigh this much more than their
@@ -278,10 +283,8 @@ def campaign_identifiability(problem: Problem, state: State | None = None, *, me
     else:
         W = marginal_information(problem, residual_blocks(problem, state), np.arange(problem.layout.size),
                                  solver=solver)
-    counts = problem.campaign.measurement_counts()
     return analyse(W, problem.layout.names, order or problem.layout.priority_order(), method=method,
-                   n_configurations=problem.campaign.n, n_equations=sum(v for k, v in counts.items() if k != "q"),
-                   threshold=threshold)
+                   n_configurations=problem.campaign.n, n_equations=equations(problem.campaign), threshold=threshold)
 
 
 def hold(ident: Identifiability, gauge) -> Identifiability:
