@@ -6,6 +6,10 @@ observation matrix ``W`` (eq. 7) of the geometry, up to an orthogonal row
 transform. Its columns, scaled to unit norm and placed in the priority
 order, are QR-decomposed without pivoting: a column is identifiable when
 ``|R_jj|`` stays above the threshold.
+
+:func:`campaign_identifiability` analyses a measured campaign the same way,
+from its own marginal information (whitened by its noise, legs not exact),
+the gauge of :func:`gcal.calibrate.calibrate`; :func:`hold` checks a user's gauge.
 """
 import math
 from dataclasses import dataclass, field, replace

@@ -1,0 +1,29 @@
+"""The gauge of a calibration (gcal.gauge): from the campaign's own information, the saturating rows first."""
+import numpy as np
+import pytest
+
+from gcal.graph import Problem, initial_state
+from gcal.design import saturating_rows
+from gcal.gauge import campaign_gauge
+from gcal.identify import campaign_identifiability
+from gcal.methods import MethodSpec
+from gcal.noise import Noise
+from gcal.robot import TABLE_1
+from gcal.simulate import perturb_robot, simulate_campaign
+
+
+@pytest.mark.parametrize("spec", [MethodSpec("position"), MethodSpec("locked", locked=("U1",)),
+                                  MethodSpec("encoders", encoders=((1, 1),))], ids=lambda s: s.describe())
+def test_the_saturating_rows_give_the_whole_campaigns_sets(spec):
+    """A campaign of 400 configurations: the gauge from its first rows is the gauge of all of them."""
+    rng = np.random.default_rng(11)
+    truth = perturb_robot(TABLE_1, spec.layout(), spec.layout().names, rng)
+    campaign, _, _ = simulate_campaign(truth, spec, 400, rng, noise=Noise())
+    problem = Problem(TABLE_1, campaign, spec.layout(), Noise())
+    state = initial_state(problem)
+    whole = campaign_identifiability(problem, state, method=spec.describe())
+    gauge = campaign_gauge(problem, state, method=spec.describe(), order=None, gauge=None)
+    assert saturating_rows(campaign, problem.layout.size).size < 200       # the route of the first rows is taken
+    assert gauge.n_configurations == 400
+    assert gauge.rank == whole.rank
+    assert gauge.non_identifiable == whole.non_identifiable
