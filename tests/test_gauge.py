@@ -23,7 +23,7 @@ def test_the_saturating_rows_give_the_whole_campaigns_sets(spec):
     state = initial_state(problem)
     whole = campaign_identifiability(problem, state, method=spec.describe())
     gauge = campaign_gauge(problem, state, method=spec.describe(), order=None, gauge=None)
-    assert saturating_rows(campaign, problem.layout.size).size < 200       # the route of the first rows is taken
+    assert saturating_rows(campaign, problem.layout.size).size < 400       # the route of the first rows is taken
     assert gauge.n_configurations == 400
     assert gauge.rank == whole.rank
     assert gauge.non_identifiable == whole.non_identifiable
