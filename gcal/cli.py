@@ -698,13 +698,14 @@ def print_plan(plan, out=None):
 
 
 def cmd_paper(args):
-    from gcal.paper import PAPER_ROWS
+    from gcal.paper import PAPER_ROWS, paper_analysis
     from gcal.report import paper_page
     robot = load_robot(args.robot)
     unit = OutputUnit(inputs={"--robot": args.robot})
     unit.expect_file("--out", args.out)
     with _progress(desc="paper", unit="step") as bar:
-        page, summary = paper_page(robot, seed=args.seed, progress=lambda step: bar.update(1))
+        summary = paper_analysis(robot, seed=args.seed, progress=lambda step: bar.update(1))
+        page = paper_page(summary)
     unit.add_text("--out", page)
     unit.commit()
     print(f"{'section':<8}{'method':<36}{'rank':>5}{'paper':>7}{'cond':>9}{'paper':>7}{'gap':>7}  non-identifiable")

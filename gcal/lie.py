@@ -116,6 +116,33 @@ def quaternion_to_matrix(wxyz: np.ndarray) -> np.ndarray:
     ], -2)
 
 
+def matrix_to_quaternion(world_R_ee: np.ndarray) -> np.ndarray:
+    """``(n, 3, 3)`` rotations → ``(n, 4)`` unit quaternions ``(w, x, y, z)``, ``w ≥ 0`` (``q``, ``−q``: one rotation).
+
+    Vectorised Shepperd's method: each rotation uses the largest of
+    ``1 + trace``, ``1 + 2R_xx − trace``, … so that the square root never
+    loses precision (the same quaternion as ``gtsam.Rot3.toQuaternion``).
+    """
+    R = np.asarray(world_R_ee, dtype=float)
+    d = np.stack([R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2], R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]], axis=-1)
+    case = np.argmax(d * np.array([1.0, 2.0, 2.0, 2.0]) - np.array([0.0, 1.0, 1.0, 1.0]) * d[:, :1], axis=1)
+    out = np.empty((R.shape[0], 4))
+    m = lambda i, j: R[:, i, j]
+    cases = [
+        lambda: (1 + d[:, 0], m(2, 1) - m(1, 2), m(0, 2) - m(2, 0), m(1, 0) - m(0, 1)),
+        lambda: (m(2, 1) - m(1, 2), 1 + 2 * m(0, 0) - d[:, 0], m(0, 1) + m(1, 0), m(0, 2) + m(2, 0)),
+        lambda: (m(0, 2) - m(2, 0), m(0, 1) + m(1, 0), 1 + 2 * m(1, 1) - d[:, 0], m(1, 2) + m(2, 1)),
+        lambda: (m(1, 0) - m(0, 1), m(0, 2) + m(2, 0), m(1, 2) + m(2, 1), 1 + 2 * m(2, 2) - d[:, 0]),
+    ]
+    for c, terms in enumerate(cases):
+        rows = case == c
+        if rows.any():
+            q = np.stack(terms(), axis=-1)[rows]
+            out[rows] = q / (2.0 * np.sqrt(q[:, c:c + 1]))
+    out /= np.linalg.norm(out, axis=1, keepdims=True)
+    return out * np.where(out[:, :1] < 0, -1.0, 1.0)
+
+
 def base_frame(base_p_a):
     """``R_0`` of docs/model.md (frames) from ``A1, A2, A6`` and the Jacobian of its body perturbation.
 

@@ -1,21 +1,18 @@
 """The paper's identifiability table (§4), row by row, with the sets expected in docs/model.md.
 
 Each :class:`PaperRow` names a method with its options and what the paper
-reports for it; :func:`identify_method` simulates a noise-free campaign of
-random configurations on a robot and analyses it.
+reports for it; :func:`paper_analysis` analyses every row on a robot with
+:mod:`gcal.design` (rank, non-identifiable set, condition number against
+the campaign size, predicted σ) and says whether it agrees with the paper.
 """
-import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
-import numpy as np
-
-from gcal.errors import GcalInputError
-from gcal.graph import Problem, initial_state
-from gcal.identify import Identifiability, identify_problem
+from gcal.design import condition_curve, frame_layout, identify_method, predicted_std  # noqa: F401 (re-exported)
 from gcal.methods import MethodSpec
+from gcal.noise import Noise
 from gcal.parameters import FRAME_NAMES
 from gcal.robot import Robot
-from gcal.simulate import Workspace, simulate_campaign
+from gcal.simulate import Workspace
 
 INCLINOMETER_GAUGE = ("xA1", "yA1", "zA1", "yA2", "xB1", "yB1", "zB1")   # eqs. 16-17
 
@@ -55,35 +52,6 @@ PAPER_ROWS = (
 )
 
 
-def identify_method(robot: Robot, spec: MethodSpec, n_configs: int | None = None, seed: int = 0,
-                    workspace: Workspace = Workspace(), order=None, frame: bool = False) -> Identifiability:
-    """Identifiability of ``spec`` on ``robot`` from a noise-free simulated campaign.
-
-    ``n_configs`` defaults to about four equations per parameter (the paper's choice).
-    ``frame``: the positions (poses) are measured in an instrument's frame
-    (and of a target frame on the platform), six (twelve) more unknowns
-    (:func:`frame_layout`); by default in ``F_-1``, the paper's convention.
-    """
-    layout = frame_layout(spec) if frame else spec.layout()
-    if n_configs is not None:
-        n = n_configs
-    elif frame:   # four equations per parameter, the frames' included
-        n = math.ceil(4 * layout.size / spec.equations_per_configuration)
-    else:
-        n = spec.default_configurations()
-    campaign, _, _ = simulate_campaign(robot, spec, n, np.random.default_rng(seed), workspace=workspace)
-    problem = Problem(robot, campaign, layout)
-    return identify_problem(problem, initial_state(problem), method=spec.describe(), order=order)
-
-
-def frame_layout(spec: MethodSpec):
-    """``spec``'s layout with the instrument frame, and for the pose method the target frame."""
-    if spec.method not in ("pose", "position"):
-        raise GcalInputError(f"an instrument frame is estimated for methods that measure positions or poses "
-                             f"(position, pose), not {spec.method!r}; use --frame base")
-    return replace(spec.layout(), frame=True, target=spec.method == "pose")
-
-
 def expected_non_identifiable(row: PaperRow) -> set[str] | None:
     """The set docs/model.md states exactly, or None where it gives only a count (one extra parameter)."""
     if row.spec.method == "pose":
@@ -93,3 +61,56 @@ def expected_non_identifiable(row: PaperRow) -> set[str] | None:
     if row.rank == 30:
         return set(FRAME_NAMES)
     return None
+
+
+def _set_check(row: PaperRow, ident, expected) -> tuple[bool, str]:
+    """Whether our non-identifiable set is the one docs/model.md states, and what was checked."""
+    non = set(ident.non_identifiable)
+    if expected is not None:
+        return non == expected, "the set stated in docs/model.md" if expected else "none, as docs/model.md states"
+    if row.spec.method == "inclinometers":
+        return ident.admissible_gauge(INCLINOMETER_GAUGE), "the paper's gauge (eqs. 16-17) is admissible"
+    # A single locked joint: eqs. 23-24 and one more parameter, of the base (U) or the platform (S).
+    point_set, where = ("A", "base") if row.spec.locked[0].startswith("U") else ("B", "platform")
+    extra = non - set(FRAME_NAMES)
+    ok = set(FRAME_NAMES) <= non and len(extra) == 1 and next(iter(extra))[1] == point_set
+    return ok, f"eqs. 23-24 and one more {where} parameter"
+
+
+def paper_analysis(robot: Robot, seed: int = 0, workspace: Workspace = Workspace(), progress=None, *,
+                   n_points: int = 6, max_multiple: float = 8.0, rows=PAPER_ROWS) -> dict:
+    """The numbers of :func:`paper_report`, without drawing. JSON-friendly except for ``"ident"``.
+
+    Returns ``{"robot", "workspace", "seed", "noise", "rows": [...], "condition_vs_configurations":
+    {method: {"n", "condition_number", "rank"}}, "predicted_std": {method: {name: σ}}}``; each row holds
+    the paper's numbers, ours (``Identifiability.to_json()``), and whether they agree.
+    """
+    noise = Noise()
+    result = {"robot": robot.name, "workspace": workspace.describe(), "seed": seed,
+              "noise": {"q": noise.q, "position": noise.position, "orientation": noise.orientation,
+                        "angle": noise.angle, "lock": noise.lock},
+              "rows": [], "condition_vs_configurations": {}, "predicted_std": {}, "ident": {}}
+    for row in rows:
+        method = row.spec.describe()
+        if progress:
+            progress(f"identifiability: {method}")
+        ident = identify_method(robot, row.spec, None, seed, workspace)
+        expected = expected_non_identifiable(row)
+        agrees_set, set_check = _set_check(row, ident, expected)
+        result["rows"].append({
+            "section": row.section, "title": row.title, "slug": row.slug, "method": method,
+            "paper_rank": row.rank, "paper_condition": row.paper_condition,
+            "paper_non_identifiable": row.non_identifiable,
+            "expected_non_identifiable": None if expected is None else sorted(expected),
+            "rank_agrees": ident.rank == row.rank, "set_agrees": agrees_set, "set_check": set_check,
+            **ident.to_json(),
+        })
+        result["ident"][method] = ident
+        result["condition_vs_configurations"][method] = condition_curve(
+            robot, row.spec, ident.rank, seed=seed, workspace=workspace, n_points=n_points,
+            max_multiple=max_multiple, progress=progress)
+        if progress:
+            progress(f"predicted σ: {method}")
+        result["predicted_std"][method] = predicted_std(robot, row.spec, ident, seed=seed, workspace=workspace,
+                                                        noise=noise)
+    return result

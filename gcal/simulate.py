@@ -19,7 +19,7 @@ from gcal.factors.encoders import predict_ujoint_angles
 from gcal.factors.inclinometers import predict_inclinations
 from gcal.lie import base_frame
 from gcal.lie import Frames
-from gcal.lie import expmap, rot_x, rot_y
+from gcal.lie import expmap, matrix_to_quaternion, rot_x, rot_y
 from gcal.methods import MethodSpec
 from gcal.noise import Noise
 from gcal.parameters import N_LEGS, Layout, is_angle
@@ -235,7 +235,7 @@ def measure(robot: Robot, spec: MethodSpec, world_R_ee, world_t_ee, rng: np.rand
             R_m, t_m = R_I @ R_m, t_m @ R_I.T + t_I
         fields["position"] = add_noise(t_m, "position")
     if spec.method == "pose":
-        fields["orientation"] = _quaternions(R_m @ expmap(add_noise(np.zeros((n, 3)), "orientation")))
+        fields["orientation"] = matrix_to_quaternion(R_m @ expmap(add_noise(np.zeros((n, 3)), "orientation")))
     if spec.method == "inclinometers":
         fields["alpha"] = add_noise(predict_inclinations(R, robot.gamma), "angle")
     if spec.method == "encoders":
@@ -285,33 +285,6 @@ def simulate_campaign(robot: Robot, spec: MethodSpec, n_configs: int, rng: np.ra
         lock_set += [s] * size
     R, t = np.concatenate(R_parts), np.concatenate(t_parts)
     return measure(robot, spec, R, t, rng, noise, lock=lock, lock_set=lock_set), R, t
-
-
-def _quaternions(world_R_ee):
-    """``(n, 4)`` unit quaternions ``(w, x, y, z)`` with ``w ≥ 0`` (``q`` and ``−q`` are one rotation).
-
-    Vectorised Shepperd's method: each rotation uses the largest of
-    ``1 + trace``, ``1 + 2R_xx − trace``, … so that the square root never
-    loses precision (the same quaternion as ``gtsam.Rot3.toQuaternion``).
-    """
-    R = np.asarray(world_R_ee, dtype=float)
-    d = np.stack([R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2], R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]], axis=-1)
-    case = np.argmax(d * np.array([1.0, 2.0, 2.0, 2.0]) - np.array([0.0, 1.0, 1.0, 1.0]) * d[:, :1], axis=1)
-    out = np.empty((R.shape[0], 4))
-    m = lambda i, j: R[:, i, j]
-    cases = [
-        lambda: (1 + d[:, 0], m(2, 1) - m(1, 2), m(0, 2) - m(2, 0), m(1, 0) - m(0, 1)),
-        lambda: (m(2, 1) - m(1, 2), 1 + 2 * m(0, 0) - d[:, 0], m(0, 1) + m(1, 0), m(0, 2) + m(2, 0)),
-        lambda: (m(0, 2) - m(2, 0), m(0, 1) + m(1, 0), 1 + 2 * m(1, 1) - d[:, 0], m(1, 2) + m(2, 1)),
-        lambda: (m(1, 0) - m(0, 1), m(0, 2) + m(2, 0), m(1, 2) + m(2, 1), 1 + 2 * m(2, 2) - d[:, 0]),
-    ]
-    for c, terms in enumerate(cases):
-        rows = case == c
-        if rows.any():
-            q = np.stack(terms(), axis=-1)[rows]
-            out[rows] = q / (2.0 * np.sqrt(q[:, c:c + 1]))
-    out /= np.linalg.norm(out, axis=1, keepdims=True)
-    return out * np.where(out[:, :1] < 0, -1.0, 1.0)
 
 
 # --- argument checks ----------------------------------------------------------
@@ -387,7 +360,7 @@ def simulate_design(robot: Robot, template: Campaign, rng: np.random.Generator, 
     has_alpha, mask = template.has_alpha[source], template.encoder_mask[source]
     # Only what the template measures is computed: no quaternion, inclination or angle for rows without one.
     orientation = np.full((len(source), 4), np.nan)
-    orientation[has_pose] = _quaternions(R[has_pose])
+    orientation[has_pose] = matrix_to_quaternion(R[has_pose])
     alpha = np.full((len(source), 2), np.nan)
     alpha[has_alpha] = predict_inclinations(R[has_alpha], robot.gamma)
     encoders = np.full((len(source), N_LEGS, 2), np.nan)

@@ -21,8 +21,8 @@ from gcal.calibrate import calibrate
 from gcal.graph import Problem
 from gcal.methods import MethodSpec
 from gcal.noise import Noise
-from gcal.paper import PAPER_ROWS, identify_method
-from gcal.report import DPI, calibration_figures, condition_figure, paper_analysis, r_diagonal_figure
+from gcal.paper import PAPER_ROWS, identify_method, paper_analysis
+from gcal.report import DPI, calibration_figures, condition_figure, r_diagonal_figure
 from gcal.robot import TABLE_1
 from gcal.simulate import perturb_robot, simulate_campaign
 

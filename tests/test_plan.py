@@ -298,8 +298,8 @@ def _write(path, header, rows):
 
 def _good_rows(n=40):
     R, t = sample_poses(TABLE_1, n, np.random.default_rng(8))
-    from gcal.simulate import _quaternions
-    return np.hstack([t, _quaternions(R)])
+    from gcal.lie import matrix_to_quaternion
+    return np.hstack([t, matrix_to_quaternion(R)])
 
 
 @pytest.mark.parametrize("mutate, words", [

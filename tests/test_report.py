@@ -8,8 +8,8 @@ matplotlib.use("Agg")
 
 import pytest
 
-from gcal.paper import PAPER_ROWS
-from gcal.report import calibration_report, paper_report
+from gcal.paper import PAPER_ROWS, paper_analysis
+from gcal.report import calibration_report, paper_page, paper_report
 from gcal.robot import TABLE_1
 from tests.test_plots import small_calibration
 
@@ -49,12 +49,13 @@ def _check_self_contained(path) -> _Refs:
 def paper(tmp_path_factory):
     path = tmp_path_factory.mktemp("paper") / "paper.html"
     steps = []
-    data = paper_report(path, TABLE_1, seed=0, progress=steps.append, n_points=3, max_multiple=2.0)
-    return path, data, steps
+    analysis = paper_analysis(TABLE_1, seed=0, progress=steps.append, n_points=3, max_multiple=2.0)
+    data = paper_report(path, analysis)
+    return path, data, steps, analysis
 
 
 def test_paper_report_embeds_every_figure(paper):
-    path, data, _ = paper
+    path, data, *_ = paper
     page = _check_self_contained(path)
     assert page.images == len(PAPER_ROWS) + 2      # one |R_jj| per row, condition vs n, σ
     text = path.read_text(encoding="utf-8")
@@ -62,7 +63,7 @@ def test_paper_report_embeds_every_figure(paper):
 
 
 def test_paper_report_returns_what_it_computed(paper):
-    _, data, steps = paper
+    _, data, steps, _ = paper
     json.dumps(data)                                # ready for the CLI's --json
     assert [r["rank"] for r in data["rows"]] == [row.rank for row in PAPER_ROWS]
     assert all(r["rank_agrees"] and r["set_agrees"] for r in data["rows"])
@@ -75,7 +76,16 @@ def test_paper_report_returns_what_it_computed(paper):
     assert len(position) == 39 and "yB2" not in position
     assert all(0 < s < 1e-2 for s in position.values())     # metres, with 10 µm position noise
     assert "gamma" in data["predicted_std"]["inclinometers"]
-    assert any(s.startswith("identifiability") for s in steps) and steps[-1] == "drawing figures"
+    assert any(s.startswith("identifiability") for s in steps) and steps[-1] == f"predicted σ: {methods[-1]}"
+
+
+def test_paper_page_draws_the_numbers_it_is_given_and_computes_none(paper):
+    """The page shows the analysis it is handed: a changed rank and verdict appear as given."""
+    *_, analysis = paper
+    changed = dict(analysis, rows=[dict(analysis["rows"][0], rank=17, rank_agrees=False)] + analysis["rows"][1:])
+    text = paper_page(changed)
+    assert '<td class="num">17</td>' in text and '<td class="bad">no' in text
+    assert '<td class="num">17</td>' not in paper_page(analysis)
 
 
 def test_calibration_report_writes_every_figure(tmp_path):
