@@ -1,47 +1,11 @@
-"""The --noise option and the measurement method options (docs/cli.md)."""
-import re
-from dataclasses import fields
+"""The measurement methods of §4 and their options (docs/cli.md): parsing, layouts, equations per configuration."""
+import math
 
 import pytest
 
 from gcal.errors import GcalInputError
-from gcal.methods import MethodSpec
-from gcal.noise import Noise
+from gcal.methods import METHODS, MethodSpec
 from gcal.parameters import Layout
-
-
-def test_noise_parse_sets_given_keys_and_keeps_defaults():
-    noise = Noise.parse(" q=1e-6, angle = 3e-5")
-    assert (noise.q, noise.angle) == (1e-6, 3e-5)
-    assert (noise.position, noise.orientation, noise.lock) == (Noise().position, Noise().orientation, Noise().lock)
-
-
-@pytest.mark.parametrize("text", [None, ""])
-def test_noise_parse_of_nothing_is_the_default(text):
-    assert Noise.parse(text) == Noise()
-
-
-@pytest.mark.parametrize("text, expected", [
-    ("q", "'q' is not key=value"),
-    ("weight=1", "'weight=1' is not key=value"),
-    ("q=1e-6,", "'' is not key=value"),
-    ("q=small", "q must be a number, got 'small'"),
-    ("position=0", "'position' must be a positive number"),
-    ("angle=-1e-5", "'angle' must be a positive number"),
-    ("q=nan", "'q' must be a positive number"),
-    ("q=inf", "'q' must be a positive number"),
-])
-def test_noise_parse_rejects(text, expected):
-    with pytest.raises(GcalInputError, match=re.escape(expected)) as caught:
-        Noise.parse(text)
-    assert "\n" not in str(caught.value)
-
-
-def test_noise_scaled_multiplies_every_deviation():
-    noise = Noise.parse("q=1e-6")
-    scaled = noise.scaled(2.0)
-    for f in fields(Noise):
-        assert getattr(scaled, f.name) == 2.0 * getattr(noise, f.name), f.name
 
 
 @pytest.mark.parametrize("method", ["pose", "position", "inclinometers"])
@@ -90,3 +54,30 @@ def test_bad_method_options(options, expected):
     with pytest.raises(GcalInputError, match=expected):
         MethodSpec.from_options(*options)
 
+
+SPECS = [MethodSpec("pose"), MethodSpec("position"), MethodSpec("inclinometers"),
+         MethodSpec("locked", locked=("U1", "S4")), MethodSpec("encoders", encoders=((1, 1), (3, 2)))]
+
+
+@pytest.mark.parametrize("spec", SPECS, ids=lambda s: s.method)
+def test_default_campaign_size_gives_about_four_equations_per_parameter(spec):
+    """The paper's choice (§4): n = ⌈4 · parameters / equations per configuration⌉ (lock sets add their own)."""
+    n = spec.default_configurations()
+    assert n * spec.equations_per_configuration >= 4 * spec.layout().size
+    assert (n - 1 - len(spec.locked)) * spec.equations_per_configuration < 4 * spec.layout().size
+
+
+def test_equations_per_configuration_count_what_each_method_measures():
+    eq = {s.method: s.equations_per_configuration for s in SPECS}
+    assert eq["pose"] == 6 and eq["position"] == 3 and eq["inclinometers"] == 2
+    assert eq["encoders"] == 2 and math.isclose(eq["locked"], 2.5)
+
+
+@pytest.mark.parametrize("spec", SPECS, ids=lambda s: s.method)
+def test_describe_names_the_method_and_its_options_and_parses_back(spec):
+    text = spec.describe()
+    assert text.split()[0] == spec.method and spec.method in METHODS
+    if spec.method == "locked":
+        assert MethodSpec.from_options("locked", ",".join(spec.locked)) == spec and "U1" in text
+    if spec.method == "encoders":
+        assert "1.1" in text and "3.2" in text
