@@ -34,7 +34,8 @@ def geometry_columns(n_rows: int, n: int, size: int):
 
 def wrap_angle(a):
     """Angles to ``(−π, π]``."""
-    return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+    w = np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+    return np.where(w <= -np.pi, w + 2.0 * np.pi, w)   # a just above π: the mod rounds to 2π, giving −π
 
 
 def frame_of(layout, g, origin: Frames | None):
