@@ -22,11 +22,22 @@ their own are marked ``slow`` (``-m 'not slow'`` deselects them).
 """
 from dataclasses import replace
 from functools import lru_cache
+from html.parser import HTMLParser
+from pathlib import Path
 
 import numpy as np
 import pytest
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
+from gcal.methods import MethodSpec
 from gcal.robot import TABLE_1
+
+ROOT = Path(__file__).resolve().parent.parent       # the repository: robots/, docs/, scenarios/
+# One specification per method, with the options the planner tests use.
+PLAN_SPECS = {"position": MethodSpec("position"), "encoders": MethodSpec("encoders", encoders=((1, 1),)),
+              "locked": MethodSpec("locked", locked=("U1", "S4")), "pose": MethodSpec("pose"),
+              "inclinometers": MethodSpec("inclinometers")}
 
 
 # --- the Table 1 robot and small seeded campaigns ----------------------------------------------------
@@ -38,9 +49,17 @@ def table_1():
 
 
 @lru_cache(maxsize=None)
-def identifiable(spec, robot=TABLE_1) -> tuple[str, ...]:
-    """The identifiable parameters of ``spec`` on ``robot`` (default campaign size, seed 0), computed once."""
+def _identifiable_on_table_1(spec) -> tuple[str, ...]:
     from gcal.design import identify_method
+    return tuple(identify_method(TABLE_1, spec).identifiable)
+
+
+def identifiable(spec, robot=TABLE_1) -> tuple[str, ...]:
+    """The identifiable parameters of ``spec`` on ``robot`` (default campaign size, seed 0); once per method
+    on Table 1."""
+    from gcal.design import identify_method
+    if robot is TABLE_1:
+        return _identifiable_on_table_1(spec)
     return tuple(identify_method(robot, spec).identifiable)
 
 
@@ -61,7 +80,6 @@ def consistent_fit(method="position", locked=(), n=150, seed=5, stated=1.0):
     from gcal.calibrate import calibrate
     from gcal.design import identify_method
     from gcal.graph import Problem
-    from gcal.methods import MethodSpec
     from gcal.noise import Noise
     from gcal.simulate import perturb_robot, simulate_campaign
     spec = MethodSpec(method, locked=locked) if locked else MethodSpec(method)
@@ -83,7 +101,6 @@ def small_calibration():
     from gcal.calibrate import Robust, calibrate
     from gcal.design import identify_method
     from gcal.graph import Problem
-    from gcal.methods import MethodSpec
     from gcal.noise import Noise
     from gcal.simulate import perturb_robot, simulate_campaign
     spec = MethodSpec("position")
@@ -99,6 +116,18 @@ def small_calibration():
     problem = Problem(TABLE_1, campaign.subset(train), spec.layout(), Noise())
     result = calibrate(problem, method=spec.describe(), robust=Robust())
     return result, problem, accuracy(TABLE_1, held_out), accuracy(result.robot, held_out), held_out, truth
+
+
+def plan_information(robot, spec, size, seed=0, noise=None):
+    """``(candidates, information)``: ``size`` candidates sampled with ``seed`` and their
+    :class:`gcal.plan_information.Information` on the parameters ``spec`` identifies."""
+    from gcal.design import identify_method
+    from gcal.noise import Noise
+    from gcal.plan_candidates import sample_candidates
+    from gcal.plan_information import candidate_information
+    candidates = sample_candidates(robot, spec, size, np.random.default_rng(seed))
+    ident = identify_method(robot, spec, seed=seed)
+    return candidates, candidate_information(robot, spec, candidates, ident.identifiable, noise or Noise())
 
 
 # --- the paper's table, once per run -----------------------------------------------------------------
@@ -145,3 +174,62 @@ def assert_one_line_error(code, err, *words):
     assert lines[0].startswith("gcal: error: ") and "Traceback" not in err, err
     for w in words:
         assert w in lines[0], lines[0]
+
+
+# --- figures and pages ----------------------------------------------------------------------------------
+
+def axes(projection=None, size=(8, 4)):
+    """One Axes on a new headless Figure (2-D, or ``projection="3d"``)."""
+    fig = Figure(figsize=size, layout="constrained")
+    return fig.add_subplot(projection=projection)
+
+
+def check_labelled(ax, *, must_name=()):
+    """The Axes has a title naming ``must_name``, both axis labels, and draws something."""
+    assert ax.get_title(), "title missing"
+    assert ax.get_xlabel() and ax.get_ylabel(), "axis label missing"
+    for word in must_name:
+        assert word in ax.get_title(), f"title {ax.get_title()!r} does not name {word!r}"
+    assert ax.lines or ax.patches or ax.collections or ax.images, "nothing drawn"
+
+
+def labels_overlap(fig, labels) -> bool:
+    """Whether two consecutive text labels of the drawn ``fig`` overlap."""
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    boxes = [t.get_window_extent(renderer) for t in labels if t.get_text()]
+    return any(a.overlaps(b) for a, b in zip(boxes, boxes[1:]))
+
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+class _Refs(HTMLParser):
+    """Every src/href value, every id and every <img> of a page."""
+
+    def __init__(self):
+        super().__init__()
+        self.refs, self.ids, self.images = [], set(), 0
+
+    def handle_starttag(self, tag, attrs):
+        for key, value in attrs:
+            if key in ("src", "href"):
+                self.refs.append(value or "")
+            if key == "id":
+                self.ids.add(value)
+        self.images += tag == "img"
+
+
+def check_self_contained(path) -> _Refs:
+    """The page at ``path`` links only to its own anchors and embeds its images as ``data:`` URIs."""
+    text = path.read_text(encoding="utf-8")
+    page = _Refs()
+    page.feed(text)
+    for ref in page.refs:
+        if ref.startswith("#"):
+            assert ref[1:] in page.ids, f"in-page link {ref} has no target"
+        else:
+            assert ref.startswith("data:image/png;base64,"), f"external reference {ref[:60]!r}"
+    assert "url(" not in text and "@import" not in text
+    return page

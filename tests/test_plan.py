@@ -1,7 +1,5 @@
-"""Planning the configurations to measure: the predicted covariance, the search, the files, the claims."""
+"""Plans: assembled, deterministic, better than random campaigns; the plan and candidate files; the plan CLI."""
 import json
-import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,147 +8,12 @@ from gcal import plan as P
 from gcal.accuracy import accuracy
 from gcal.calibrate import calibrate
 from gcal.campaign import read_campaign
-from gcal.cli import main
-from gcal.errors import GcalInputError
 from gcal.graph import Problem
-from gcal.lie import Frames
-from gcal.lie import expmap
-from gcal.methods import MethodSpec
 from gcal.noise import Noise
-from gcal.paper import frame_layout, identify_method
-from gcal.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES
+from gcal.paper import identify_method
 from gcal.robot import TABLE_1, load_robot
 from gcal.simulate import measure, perturb_robot, sample_poses
-
-ROOT = Path(__file__).resolve().parent.parent
-SECOND = load_robot(ROOT / "robots" / "second_hexapod.toml")
-SPECS = {"position": MethodSpec("position"), "encoders": MethodSpec("encoders", encoders=((1, 1),)),
-         "locked": MethodSpec("locked", locked=("U1", "S4")), "pose": MethodSpec("pose"),
-         "inclinometers": MethodSpec("inclinometers")}
-
-
-def _info(robot, spec, size, seed=0, noise=Noise()):
-    candidates = P.sample_candidates(robot, spec, size, np.random.default_rng(seed))
-    ident = identify_method(robot, spec, seed=seed)
-    return candidates, P.candidate_information(robot, spec, candidates, ident.identifiable, noise)
-
-
-@pytest.mark.parametrize("method", ["position", "encoders", "locked", "pose", "inclinometers"])
-def test_predicted_std_equals_what_calibrate_reports_at_those_configurations(method):
-    spec = SPECS[method]
-    noise = Noise(q=3e-6, position=2e-5, angle=1e-5, lock=2e-6)
-    n = 30 if method != "encoders" else 48
-    plan = P.make_plan(TABLE_1, spec, n, pool_size=400, noise=noise, seed=2, compare=False)
-    locks = {"lock": plan.lock, "lock_set": plan.lock_set} if method == "locked" else {}
-    campaign = measure(TABLE_1, spec, plan.world_R_ee, plan.world_t_ee, **locks)     # noise-free, nominal robot
-    result = calibrate(Problem(TABLE_1, campaign, spec.layout(), noise), method=spec.describe())
-    free = [result.names.index(n) for n in plan.names]
-    assert np.all(result.identifiable[free]) and result.rank == len(plan.names)
-    np.testing.assert_allclose(plan.std, result.std[free], rtol=1e-6)
-
-
-# An instrument 2 m away, turned 30° about a tilted axis: a frame far from the planner's identity origin.
-FAR = Frames(expmap(np.radians(30.0) * np.array([1.0, 2.0, 2.0]) / 3.0), np.array([2.0, 0.0, 0.0]))
-
-
-@pytest.mark.parametrize("method, rank, size", [("position", 39, 48), ("pose", 42, 54)])
-def test_frame_estimate_predicts_what_calibrate_frame_estimate_reports(method, rank, size):
-    spec = SPECS[method]
-    noise = Noise(q=3e-6, position=2e-5, orientation=1e-5)
-    plan = P.make_plan(TABLE_1, spec, 30, pool_size=400, noise=noise, seed=2, compare=False, frame="estimate")
-    layout = frame_layout(spec)
-    assert plan.frame == "estimate" and plan.to_json()["frame"] == "estimate"
-    assert layout.size == size and len(plan.names) == rank
-    frames = INSTRUMENT_FRAME_NAMES + (TARGET_FRAME_NAMES if method == "pose" else ())
-    assert set(frames) <= set(plan.names)                          # the frame charts are planned for
-    base = P.make_plan(TABLE_1, spec, 30, pool_size=400, noise=noise, seed=2, compare=False)
-    assert set(base.names) - set(plan.names)                      # the base coordinates the frame absorbs
-    campaign = measure(TABLE_1, spec, plan.world_R_ee, plan.world_t_ee, frames=FAR)   # noise-free, nominal robot
-    result = calibrate(Problem(TABLE_1, campaign, layout, noise), method=spec.describe())
-    free = [result.names.index(n) for n in plan.names]
-    assert np.all(result.identifiable[free]) and result.rank == rank
-    np.testing.assert_allclose(plan.std, result.std[free], rtol=1e-6)
-
-
-@pytest.mark.parametrize("method", ["position", "pose"])
-def test_frame_estimate_prediction_does_not_depend_on_where_the_instrument_stands(method):
-    spec = SPECS[method]
-    candidates = P.sample_candidates(TABLE_1, spec, 120, np.random.default_rng(4))
-    names = identify_method(TABLE_1, spec, frame=True).identifiable
-    rows = np.arange(0, 120, 3)
-    cov = [P.geometry_covariance(P.candidate_information(TABLE_1, spec, candidates, names, Noise(), frame=True,
-                                                         frame_origin=origin), rows)
-           for origin in (None, FAR)]
-    np.testing.assert_allclose(np.sqrt(np.diag(cov[1])), np.sqrt(np.diag(cov[0])), rtol=1e-6)
-    assert cov[0].shape == (len(names),) * 2
-
-
-def test_rank_r_updates_equal_a_fresh_inverse_and_scans_equal_direct_evaluation():
-    _, info = _info(TABLE_1, SPECS["locked"], 200, seed=1)
-    rng = np.random.default_rng(0)
-    rows = rng.choice(200, 40, replace=False)
-    for criterion in P.CRITERIA:
-        design = P._Design(info, criterion)
-        design.reset(design.information(rows[:30]))
-        design.chosen[rows[:30]] = True
-        design.members = list(rows[:30])
-        for k in rows[30:36]:
-            design.update(int(k), 1)
-        for k in rows[:4]:
-            design.update(int(k), -1)
-        M = design.information()
-        np.testing.assert_allclose(design.M, M, rtol=1e-9, atol=1e-9 * np.abs(M).max())
-        C = np.linalg.inv(M)
-        np.testing.assert_allclose(design.C[:info.b, :info.b], C[:info.b, :info.b], rtol=1e-6,
-                                   atol=1e-9 * np.abs(C[:info.b, :info.b]).max())
-        FC = info.F @ C
-        if criterion != "d":                       # D-optimality keeps only F_k C F_kᵀ
-            np.testing.assert_allclose(design.G, FC, rtol=1e-6, atol=1e-8 * np.abs(FC).max())
-        FCF = np.einsum("kap,kcp->kac", FC, info.F)
-        np.testing.assert_allclose(design.Q, FCF, rtol=1e-6, atol=1e-8 * np.abs(FCF).max())
-        members = np.flatnonzero(design.chosen)
-        if criterion == "d":                       # an exchange scored without moving
-            k, cand = members[3], np.flatnonzero(~design.chosen)[:8]
-            for j, loss in zip(cand, design.exchange_losses_d(k, cand)):
-                direct = _loss("d", P.geometry_covariance(info, np.r_[np.setdiff1d(members, [k]), j]), info)
-                assert loss == pytest.approx(direct, rel=1e-7), (k, j)
-        for sign, cand in ((1, np.flatnonzero(~design.chosen)[:8]), (-1, members[:8])):
-            losses = design.scan(cand, sign)
-            for k, loss in zip(cand, losses):
-                new = np.setdiff1d(members, [k]) if sign < 0 else np.r_[members, k]
-                cov = P.geometry_covariance(info, new)
-                direct = _loss(criterion, cov, info)
-                # The spectral criteria score only their shortlist (inf elsewhere); the smallest
-                # eigenvalues of C carry the round-off of the updates, hence their looser tolerance.
-                if np.isfinite(loss):
-                    rel = 1e-7 if criterion in ("d", "a", "max-std") else 1e-5
-                    assert loss == pytest.approx(direct, rel=rel, abs=1e-12), (criterion, sign, k)
-
-
-def _loss(criterion, cov, info):
-    idx = P.indices_of(cov, info.position_weight)
-    if criterion == "d":
-        return -math.log(idx["d"])
-    if criterion in ("a", "max-std", "i"):
-        return idx[criterion]
-    return -idx[criterion]
-
-
-@pytest.mark.parametrize("criterion", ["d", "max-std", "e", "i"])
-def test_no_single_exchange_improves_the_final_design(criterion):
-    _, info = _info(TABLE_1, SPECS["position"], 150, seed=3)
-    search = P.optimise(info, 20, criterion)
-    assert len(set(search.rows.tolist())) == 20
-    best = _loss(criterion, P.geometry_covariance(info, search.rows), info)
-    assert best == pytest.approx(search.loss, rel=1e-9)
-    outside = np.setdiff1d(np.arange(150), search.rows)
-    for i in range(20):
-        for j in outside:
-            trial = search.rows.copy()
-            trial[i] = j
-            cov = P.geometry_covariance(info, trial)
-            if cov is not None:
-                assert _loss(criterion, cov, info) >= best - 1e-9 * abs(best), (i, j)
+from tests.conftest import PLAN_SPECS as SPECS, assert_one_line_error as one_line_error, run_cli as run
 
 
 def test_the_plan_is_deterministic_for_a_seed_and_beats_random_selection():
@@ -160,31 +23,6 @@ def test_the_plan_is_deterministic_for_a_seed_and_beats_random_selection():
     np.testing.assert_array_equal(a.std, b.std)
     assert a.equivalent_random >= 4 * 30          # the benchmark's target for max-std on position
     assert a.random_std > 2.5 * a.largest[1]
-
-
-@pytest.mark.parametrize("robot", [TABLE_1, SECOND], ids=["table-1", "second"])
-def test_equivalent_random_size_is_the_smallest_random_campaign_as_good(robot):
-    plan = P.make_plan(robot, SPECS["encoders"], 42, pool_size=1500, criterion="d", seed=1)
-    info = plan.curves["info"]
-    randoms = P.RandomCampaigns(info, np.random.default_rng([1, 1]))
-    n, target = plan.equivalent_random, plan.indices["max-std"]
-    assert randoms.median(n) <= target < randoms.median(n - 1)
-    assert n >= 3 * 42                              # the benchmark's target for d on encoders
-
-
-def test_visiting_order_is_a_permutation_and_2_opt_only_shortens_the_path():
-    rng = np.random.default_rng(4)
-    q = rng.uniform(0, 0.3, (40, 6))
-    path = P._short_path(q, q.mean(axis=0))
-    assert sorted(path.tolist()) == list(range(40))
-    length = np.sum(np.linalg.norm(np.diff(q[path], axis=0), axis=1))
-    # nearest neighbour alone, from the same start
-    order, left = [path[0]], set(range(40)) - {path[0]}
-    while left:
-        nxt = min(left, key=lambda j: np.linalg.norm(q[order[-1]] - q[j]))
-        order.append(nxt)
-        left.remove(nxt)
-    assert length <= np.sum(np.linalg.norm(np.diff(q[order], axis=0), axis=1)) + 1e-12
 
 
 def test_a_planned_campaign_calibrates_within_4_sigma_and_more_accurately_than_as_many_random():
@@ -217,28 +55,7 @@ def test_a_planned_campaign_calibrates_within_4_sigma_and_more_accurately_than_a
     assert np.all(np.array(planned_rms) < np.array(random_rms)), (planned_rms, random_rms)
 
 
-def test_too_few_configurations_is_bad_input():
-    _, info = _info(TABLE_1, SPECS["position"], 100)
-    with pytest.raises(GcalInputError, match="identify"):
-        P.optimise(info, 5, "d")
-    with pytest.raises(GcalInputError, match="criterion"):
-        P.optimise(info, 30, "f")
-
-
 # --- command line ----------------------------------------------------------------------------------
-
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def one_line_error(code, err, *words):
-    assert code == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("gcal: error: ") and "Traceback" not in err, err
-    for w in words:
-        assert w in lines[0], lines[0]
 
 
 def test_plan_cli_writes_the_plan_file_json_and_plots_and_simulate_measures_exactly_there(tmp_path, capsys):

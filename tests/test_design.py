@@ -1,0 +1,64 @@
+"""Design analysis of simulated campaigns: identify_method, the instrument frame's layout, condition curves, σ."""
+import math
+
+import numpy as np
+import pytest
+
+from gcal.design import _minimum_configurations, condition_curve, frame_layout, identify_method, predicted_std
+from gcal.errors import GcalInputError
+from gcal.methods import MethodSpec
+from gcal.noise import Noise
+from gcal.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES
+from gcal.robot import TABLE_1
+
+POSITION = MethodSpec("position")
+
+
+def test_identify_method_uses_four_equations_per_parameter_by_default():
+    ident = identify_method(TABLE_1, POSITION)
+    assert ident.n_configurations == POSITION.default_configurations() == math.ceil(4 * 42 / 3)
+    assert ident.rank == 39 and set(ident.non_identifiable) == {"yB2", "zB2", "zB6"}
+    small = identify_method(TABLE_1, POSITION, n_configs=20, seed=3)
+    assert small.n_configurations == 20 and small.rank == 39
+
+
+def test_identify_method_is_deterministic_for_a_seed():
+    a, b = identify_method(TABLE_1, POSITION, 30, seed=7), identify_method(TABLE_1, POSITION, 30, seed=7)
+    assert a.condition_number == b.condition_number and np.array_equal(a.r_diag, b.r_diag)
+    assert identify_method(TABLE_1, POSITION, 30, seed=8).condition_number != a.condition_number
+
+
+def test_an_instrument_frame_adds_its_six_coordinates_and_takes_the_base_frame():
+    layout = frame_layout(POSITION)
+    assert layout.frame and not layout.target and layout.names[-6:] == INSTRUMENT_FRAME_NAMES
+    assert frame_layout(MethodSpec("pose")).names[-12:] == INSTRUMENT_FRAME_NAMES + TARGET_FRAME_NAMES
+    ident = identify_method(TABLE_1, POSITION, frame=True)
+    assert ident.n_configurations == math.ceil(4 * layout.size / 3)
+    assert ident.rank == 39 and {"xA1", "yA1", "zA1", "yA2", "zA2", "zA6"} <= set(ident.non_identifiable)
+    for method in ("inclinometers", "locked"):
+        spec = MethodSpec(method, locked=("U1",)) if method == "locked" else MethodSpec(method)
+        with pytest.raises(GcalInputError, match="positions or poses"):
+            frame_layout(spec)
+
+
+def test_minimum_configurations_have_as_many_equations_as_parameters():
+    assert _minimum_configurations(POSITION, 39) == 13
+    locked = MethodSpec("locked", locked=("U1", "S4"))
+    assert _minimum_configurations(locked, 30) == math.ceil(30 / locked.equations_per_configuration) + 2
+
+
+def test_the_condition_curve_starts_at_full_rank_and_runs_over_growing_sizes():
+    curve = condition_curve(TABLE_1, POSITION, 39, n_points=3, max_multiple=2.0)
+    assert curve["n"] == sorted(set(curve["n"])) and len(curve["n"]) == 3
+    assert curve["n"][-1] == round(2.0 * POSITION.default_configurations())
+    assert all(r == 39 for r in curve["rank"])
+    assert all(c >= 1 for c in curve["condition_number"])
+    assert curve["condition_number"][0] > curve["condition_number"][-1]   # more configurations, better conditioned
+
+
+def test_predicted_std_scales_with_the_noise_and_covers_the_identifiable_parameters():
+    ident = identify_method(TABLE_1, POSITION)
+    std = predicted_std(TABLE_1, POSITION, ident)
+    assert list(std) == list(ident.identifiable) and all(0 < s < 1e-2 for s in std.values())
+    double = predicted_std(TABLE_1, POSITION, ident, noise=Noise().scaled(2.0))
+    assert all(double[n] == pytest.approx(2.0 * std[n], rel=1e-9) for n in std)
