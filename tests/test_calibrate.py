@@ -177,19 +177,32 @@ def test_the_linearity_check_flags_a_single_locked_s_joint_and_passes_the_positi
     assert calibrate(problem, method="position").fit.linear
 
 
-def test_max_iterations_is_a_status_not_convergence():
-    problem, _, _ = simulated(POSITION, 100, seed=9, noise=Noise())
-    result = calibrate(problem, method="position", settings=Settings(max_iterations=1))
-    assert result.status == "max-iterations" and not result.converged and not result.trusted
-    assert result.to_json()["status"] == "max-iterations" and result.to_json()["converged"] is False
+def _in_millimetres(problem):
+    return replace(problem, campaign=replace(problem.campaign, position=1000 * problem.campaign.position))
 
 
-def test_the_damping_cap_is_no_descent_not_convergence():
+NOT_CONVERGED = {   # status: (edit of the problem, settings, words of the message)
+    "max-iterations": (lambda problem: problem, Settings(max_iterations=1), "maximum number of iterations (1)"),
+    "no-descent": (_in_millimetres, Settings(), "damping reached its cap"),
+}
+
+
+@pytest.mark.parametrize("status", NOT_CONVERGED)
+def test_a_calibration_that_does_not_converge_is_returned_untrusted_with_its_reason(status):
+    """The non-convergence path at the library level: a status, not an exception; never trusted (so the CLI
+    exits 3 and writes no robot file); a JSON without NaN that says why."""
+    edit, settings, words = NOT_CONVERGED[status]
     problem, _, _ = simulated(POSITION, 100, seed=9, noise=Noise())
-    in_mm = replace(problem, campaign=replace(problem.campaign, position=1000 * problem.campaign.position))
-    result = calibrate(in_mm, method="position")
-    assert result.status == "no-descent" and "damping reached its cap" in result.message
-    assert "millimetres" in result.fit.advice
+    result = calibrate(edit(problem), method="position", settings=settings)
+    assert result.status == status and not result.converged and not result.trusted
+    assert words in result.message
+    assert result.iterations <= settings.max_iterations and np.all(np.isfinite(result.estimate))
+    out = json.loads(json.dumps(result.to_json(), allow_nan=False))
+    assert out["status"] == status and out["converged"] is False and out["message"] == result.message
+    if status == "max-iterations":
+        assert result.iterations == 1
+    else:
+        assert "millimetres" in result.fit.advice
 
 
 def test_a_nan_in_a_jacobian_gives_the_non_finite_status_and_no_nan_in_the_json(monkeypatch):

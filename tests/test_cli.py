@@ -2,7 +2,6 @@
 import json
 import math
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,24 +14,7 @@ from gcal.paper import PAPER_ROWS, identify_method
 from gcal.parameters import Layout
 from gcal.robot import TABLE_1, load_robot
 from gcal.simulate import Workspace, perturb_robot, simulate_campaign
-
-ROOT = Path(__file__).resolve().parent.parent
-
-
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def assert_one_line_error(code, err, *words):
-    assert code == 2
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith("gcal: error: ")
-    assert "Traceback" not in err
-    for w in words:
-        assert w in lines[0], lines[0]
+from tests.conftest import ROOT, assert_one_line_error, run_cli as run
 
 
 def test_identify_json_follows_the_spec(tmp_path, capsys):
