@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from gtsam.utils.numerical_derivative import numericalDerivative11
 
-from gcal.lie import expmap, logmap, normalize, right_jacobian_inverse, rot_x, rot_y, skew
+from gcal.lie import (expmap, logmap, matrix_to_quaternion, normalize, quaternion_to_matrix, right_jacobian_inverse,
+                      rot_x, rot_y, skew)
 
 # Rotation angles across the small-angle branches (1e-10, 1e-6, 1e-5) up to near π.
 ANGLES = (0.0, 1e-12, 1e-7, 3e-6, 2e-5, 0.1, 1.0, 2.5, 3.1)
@@ -68,3 +69,16 @@ def test_skew_is_the_cross_product():
 def test_rot_x_and_rot_y_match_gtsam(angle):
     np.testing.assert_allclose(rot_x(angle), gtsam.Rot3.Rx(angle).matrix(), rtol=0, atol=1e-15)
     np.testing.assert_allclose(rot_y(angle), gtsam.Rot3.Ry(angle).matrix(), rtol=0, atol=1e-15)
+
+
+def test_matrix_to_quaternion_inverts_quaternion_to_matrix_with_w_nonnegative():
+    rng = np.random.default_rng(11)
+    q = rng.normal(size=(200, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q[:4] = [[0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1], [-1, 0, 0, 0]]     # rotations by π, and −identity
+    back = matrix_to_quaternion(quaternion_to_matrix(q))
+    assert np.all(back[:, 0] >= 0) and np.allclose(np.linalg.norm(back, axis=1), 1.0)
+    np.testing.assert_allclose(np.abs(np.sum(back * q, axis=1)), 1.0, atol=1e-12)   # q or −q: one rotation
+    for R, b in zip(quaternion_to_matrix(q[4:10]), back[4:10]):
+        g = gtsam.Rot3(R).toQuaternion()
+        np.testing.assert_allclose(np.sign(g.w() or 1.0) * np.array([g.w(), g.x(), g.y(), g.z()]), b, atol=1e-12)
