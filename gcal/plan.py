@@ -62,6 +62,8 @@ def read_targets(path, robot: Robot, spec: MethodSpec, *, need_q: bool, what: st
     nominal robot, one set per joint of ``spec.locked``. Returns
     ``(Candidates, q (K, n_legs) or None, config ids or None)``; bad input
     raises one :class:`GcalInputError` naming the file, row and column.
+    Longer than 60 lines: the checks run in the order a user fixes a file
+    (columns, cells, then the poses), and one function keeps that order visible.
     """
     path = Path(path)
     where = f"{what} {path}"
