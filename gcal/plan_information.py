@@ -10,6 +10,7 @@ for angles), so every parameter is counted in units of the error it is
 expected to have. The information of a design is ``M = Σ F_kᵀF_k``; lock
 variables are shared by the configurations of their lock set, so they are
 kept in ``M`` and marginalised when a criterion is evaluated:
+the covariance of the geometry is the top-left ``b × b`` block of ``M⁻¹``.
 docs/planning.md defines the criteria and gives their references.
 """
 import math

@@ -10,11 +10,11 @@ from gcal.campaign import campaign_csv, read_campaign
 from gcal.cli import main
 from gcal.methods import MethodSpec
 from gcal.noise import Noise
-from gcal.paper import PAPER_ROWS, identify_method
+from gcal.paper import PAPER_ROWS
 from gcal.parameters import Layout
 from gcal.robot import TABLE_1, load_robot
 from gcal.simulate import Workspace, perturb_robot, simulate_campaign
-from tests.conftest import ROOT, assert_one_line_error, run_cli as run
+from tests.conftest import ROOT, assert_one_line_error, identifiable, run_cli as run
 
 
 def test_identify_json_follows_the_spec(tmp_path, capsys):
@@ -287,7 +287,7 @@ def test_frame_estimate_needs_positions(tmp_path, capsys):
 def _simulated_csv(path, spec, n, seed, robot=TABLE_1, noise=Noise(), workspace=Workspace(), edit=None):
     """A campaign CSV measured on ``robot`` perturbed, optionally edited as a Campaign."""
     rng = np.random.default_rng(seed)
-    truth = perturb_robot(robot, spec.layout(), identify_method(robot, spec).identifiable, rng)
+    truth = perturb_robot(robot, spec.layout(), identifiable(spec, robot), rng)
     campaign, _, _ = simulate_campaign(truth, spec, n, rng, noise=noise, workspace=workspace)
     if edit is not None:
         campaign = edit(campaign)

@@ -47,11 +47,15 @@ def test_paper_report_returns_what_it_computed(paper):
 
 
 def test_paper_page_draws_the_numbers_it_is_given_and_computes_none(paper):
-    """The page shows the analysis it is handed: a changed rank and verdict appear as given."""
-    *_, analysis = paper
-    changed = dict(analysis, rows=[dict(analysis["rows"][0], rank=17, rank_agrees=False)] + analysis["rows"][1:])
-    text = paper_page(changed)
-    assert '<td class="num">17</td>' in text and '<td class="bad">no' in text
-    assert '<td class="num">17</td>' not in paper_page(analysis)
+    """The page shows the analysis it is handed: a changed rank and verdict appear as given (one row, drawn)."""
+    path, *_, analysis = paper
+    first = analysis["rows"][0]
+    method = first["method"]
+    one = dict(analysis, rows=[dict(first, rank=17, rank_agrees=False)], ident={method: analysis["ident"][method]},
+               condition_vs_configurations={method: analysis["condition_vs_configurations"][method]},
+               predicted_std={method: analysis["predicted_std"][method]})
+    text = paper_page(one)
+    assert '<td class="num">17</td>' in text and '<td class="bad">no' in text and text.count("<img") == 3
+    assert '<td class="num">17</td>' not in path.read_text(encoding="utf-8")
 
 

@@ -23,6 +23,7 @@ def test_every_paper_section_has_a_scenario():
     assert len(stems) == len(PAPER_ROWS)
 
 
+@pytest.mark.slow      # the whole paper table, twice: some 15 s each on a busy machine
 @pytest.mark.parametrize("robot", [(), ("--robot", str(SECOND_HEXAPOD))], ids=["table-1", "second-hexapod"])
 def test_paper_table_prints_every_row_beside_the_paper_and_saves_one_figure(tmp_path, robot):
     done = run("paper_table.py", "--out", str(tmp_path), *robot)
