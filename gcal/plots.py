@@ -6,7 +6,7 @@ bar) and never calls ``plt.show()``. What they draw is computed apart:
 :func:`residual_samples` and :func:`robot_drawing` return arrays, the rest
 comes from the library's results. Titles name the method and the robot;
 axes carry units. Figure sizes that keep the labels apart are in
-:mod:`gcal.report`.
+:mod:`gcal.report` and :mod:`gcal.report_calibration`.
 
 This module draws one calibration; the identifiability figures are in
 :mod:`gcal.plot_identify`, the robot drawing in :mod:`gcal.plot_robot` and
