@@ -14,11 +14,11 @@ from gcal.robot import TABLE_1
 POSITION = MethodSpec("position")
 
 
-def test_identify_method_uses_four_equations_per_parameter_by_default():
-    ident = identify_method(TABLE_1, POSITION)
+def test_identify_method_uses_four_equations_per_parameter_by_default(table_1):
+    ident = identify_method(table_1, POSITION)
     assert ident.n_configurations == POSITION.default_configurations() == math.ceil(4 * 42 / 3)
     assert ident.rank == 39 and set(ident.non_identifiable) == {"yB2", "zB2", "zB6"}
-    small = identify_method(TABLE_1, POSITION, n_configs=20, seed=3)
+    small = identify_method(table_1, POSITION, n_configs=20, seed=3)
     assert small.n_configurations == 20 and small.rank == 39
 
 
