@@ -132,13 +132,6 @@ def plan_information(robot, spec, size, seed=0, noise=None):
 
 # --- the paper's table, once per run -----------------------------------------------------------------
 
-@pytest.fixture(scope="session")
-def paper_idents():
-    """``{PaperRow: Identifiability}`` of every paper row on Table 1 (default size, seed 0)."""
-    from gcal.design import identify_method
-    from gcal.paper import PAPER_ROWS
-    return {row: identify_method(TABLE_1, row.spec) for row in PAPER_ROWS}
-
 
 @pytest.fixture(scope="session")
 def small_paper_analysis():

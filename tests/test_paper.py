@@ -29,8 +29,9 @@ def test_the_analysis_agrees_with_the_paper_on_every_row(small_paper_analysis):
     assert steps[0] == "identifiability: pose" and steps[-1].startswith("predicted σ:")
 
 
-def test_a_wrong_set_is_not_taken_for_the_papers(paper_idents):
-    by_method = {row.spec.describe(): (row, ident) for row, ident in paper_idents.items()}
+def test_a_wrong_set_is_not_taken_for_the_papers(small_paper_analysis):
+    idents = small_paper_analysis[0]["ident"]
+    by_method = {row.spec.describe(): (row, idents[row.spec.describe()]) for row in PAPER_ROWS}
     row, ident = by_method["inclinometers"]
     assert _set_check(row, ident, None)[0] and ident.admissible_gauge(INCLINOMETER_GAUGE)
     assert not _set_check(row, ident, {"xA1"})[0]

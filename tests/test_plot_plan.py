@@ -1,4 +1,7 @@
-"""Figures of a plan: σ against the campaign size (plan and random), and the planned poses in visiting order."""
+"""Figures of a plan: σ against the campaign size (plan and random), and the planned poses in visiting order.
+
+That ``write_plots`` writes both files is checked through ``gcal plan --plots`` (tests/test_plan.py).
+"""
 import matplotlib
 
 matplotlib.use("Agg")
@@ -9,7 +12,7 @@ import pytest
 from gcal.plan import make_plan
 from gcal.plot_plan import draw_planned_poses, draw_sigma_curves, write_plots
 from gcal.robot import TABLE_1
-from tests.conftest import PLAN_SPECS, PNG_MAGIC, axes, check_labelled
+from tests.conftest import PLAN_SPECS, axes, check_labelled
 
 
 @pytest.fixture(scope="module")
@@ -35,12 +38,6 @@ def test_planned_poses_are_coloured_in_visiting_order(plan):
     points = draw_planned_poses(ax, plan, plan.curves["pool_t"])
     assert np.array_equal(points.get_array(), np.arange(len(plan.rows)))
     assert "20 planned configurations" in ax.get_title() and ax.get_zlabel() == "z (m)"
-
-
-def test_write_plots_writes_the_two_figures(plan, tmp_path):
-    written = write_plots(tmp_path / "plots", plan)
-    assert [p.name for p in written] == ["sigma_vs_configurations.png", "planned_poses.png"]
-    assert all(p.read_bytes().startswith(PNG_MAGIC) for p in written)
 
 
 def test_the_figures_stay_importable_from_gcal_plan():
