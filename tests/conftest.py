@@ -2,7 +2,8 @@
 
 Layout: ``tests/test_<module>.py`` tests ``gcal/<module>.py`` and
 ``tests/factors/test_<module>.py`` tests ``factors/<module>.py`` (installed as
-``gcal.factors.<module>``; ``tests/factors/test_custom.py`` is ``_custom``).
+``gcal.factors.<module>``; ``tests/factors/test_custom.py`` is ``_custom``). ``gcal/__main__.py`` has no suite
+of its own: the subprocess runs of ``test_bad_input.py`` and ``test_faults.py`` go through it.
 These suites are kept on their own because they test a property of the whole
 tool, not of one module:
 
