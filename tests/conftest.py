@@ -19,7 +19,8 @@ tool, not of one module:
 Expensive set-ups are computed once per test run here (session scope) and
 shared: the paper table's analysis, a small robust calibration, consistent
 calibrations of simulated campaigns. Tests that take a minute or more on
-their own are marked ``slow`` (``-m 'not slow'`` deselects them).
+their own, and the scenario runs of the whole paper table, are marked ``slow``
+(``-m "not slow"`` deselects them).
 """
 from dataclasses import replace
 from functools import lru_cache
