@@ -20,11 +20,13 @@ import numpy as np
 
 from gcal.accuracy import Accuracy, accuracy, holdout_split, registered_accuracy
 from gcal.arguments import as_noise, as_robot, load_campaign, method_spec
-from gcal.calibrate import CalibrationResult, Robust, Settings, calibrate as _calibrate, design_identifiability
+from gcal.calibrate import CalibrationResult, Robust, Settings, calibrate as _calibrate
 from gcal.campaign import Campaign
 from gcal.errors import GcalInputError
 from gcal.export import export_text
-from gcal.graph import REACH_MARGIN, Problem, check_reach
+from gcal.frame import registration
+from gcal.gauge import campaign_gauge
+from gcal.graph import REACH_MARGIN, Problem, check_reach, initial_state
 from gcal.identify import Identifiability
 from gcal.kinematics import direct_kinematics, readings
 from gcal.methods import METHODS, MethodSpec
@@ -195,11 +197,13 @@ class CalibrationSetup:
     noise_scale: str             # "stated" or "estimate"
     solver: str                  # "schur" or "gtsam"
     order: tuple[str, ...] | None   # priority order of the identifiability analysis (None: the paper's)
+    gauge: tuple[str, ...] | None   # parameters to hold, the user's choice (None: from the campaign's information)
 
     def run(self, progress=None) -> Calibration:
         """Estimate the geometry; ``progress``: optional callable ``(iteration, cost)`` after each step."""
         result = _calibrate(self.problem, method=self.method, robust=self.robust, settings=self.settings,
-                            order=self.order, noise_scale=self.noise_scale, solver=self.solver, progress=progress)
+                            order=self.order, gauge=self.gauge, noise_scale=self.noise_scale, solver=self.solver,
+                            progress=progress)
         problem = replace(self.problem, frame_origin=result.frame_origin)
         before = after = None
         if self.held_out.size:
@@ -215,7 +219,7 @@ class CalibrationSetup:
 def setup_calibration(campaign, robot=None, *, noise=None, method: str | None = None, frame: str | None = None,
                       encoder_offsets: bool = False, holdout: float = 0.0, seed: int = 0, robust: str | None = None,
                       max_iterations: int = 100, noise_scale: str = "stated", solver: str = "schur",
-                      reach_margin: float = REACH_MARGIN, order=None) -> CalibrationSetup:
+                      reach_margin: float = REACH_MARGIN, order=None, gauge=None) -> CalibrationSetup:
     """Check the inputs of :func:`calibrate` and decide the layout and the held-out rows; no estimation yet."""
     robot, noise = as_robot(robot), as_noise(noise)
     campaign = campaign if isinstance(campaign, Campaign) else load_campaign(campaign, robot.n_legs)
@@ -236,7 +240,7 @@ def setup_calibration(campaign, robot=None, *, noise=None, method: str | None = 
     train = campaign.subset(np.setdiff1d(np.arange(campaign.n), held_out))
     return CalibrationSetup(Problem(robot, train, layout, noise, reach_margin=reach_margin), campaign, held_out,
                             inferred, robust, Settings(max_iterations=max_iterations), noise_scale, solver,
-                            None if order is None else tuple(order))
+                            None if order is None else tuple(order), None if gauge is None else tuple(gauge))
 
 
 def calibrate(campaign, robot=None, *, progress=None, **options) -> Calibration:
@@ -254,7 +258,8 @@ def calibrate(campaign, robot=None, *, progress=None, **options) -> Calibration:
     - ``method``: a method name the campaign must hold; ``encoder_offsets``;
       ``robust`` (``"huber"`` or ``"cauchy"``); ``max_iterations``;
       ``noise_scale`` (``"stated"`` or ``"estimate"``); ``solver``
-      (``"schur"`` or ``"gtsam"``); ``reach_margin`` (m); ``order``.
+      (``"schur"`` or ``"gtsam"``); ``reach_margin`` (m); ``order``; ``gauge`` (names of the
+      parameters to hold instead of those the campaign's information leaves undetermined; checked admissible).
 
     ``progress``: optional callable ``(iteration, cost)``. A run that did not
     converge or whose fit disagrees with the noise is returned, not raised:
@@ -266,7 +271,7 @@ def calibrate(campaign, robot=None, *, progress=None, **options) -> Calibration:
 # --- identify ---------------------------------------------------------------------------------------
 
 def identify(source, robot=None, *, n_configs: int | None = None, seed: int = 0, order=None,
-             frame: str | bool | None = None, encoder_offsets: bool = False) -> Identifiability:
+             frame: str | bool | None = None, encoder_offsets: bool = False, gauge=None) -> Identifiability:
     """What can be estimated: the QR analysis in the priority order (docs/model.md, §3 of the paper).
 
     ``source``: a method (``"position"``, ``"locked U1,S4"`` or a
@@ -274,9 +279,10 @@ def identify(source, robot=None, *, n_configs: int | None = None, seed: int = 0,
     configurations drawn with ``seed`` (default: about four equations per
     parameter), in an instrument's frame when ``frame`` is True or
     ``"estimate"`` (default: the base frame, the paper's convention); or a campaign
-    (a :class:`Campaign` or a :class:`pathlib.Path` to its CSV), whose
-    design is analysed at the nominal robot as :func:`calibrate` does, its
-    method read from its columns and ``frame`` as in :func:`calibrate`.
+    (a :class:`Campaign` or a :class:`pathlib.Path` to its CSV), whose own
+    marginal information is analysed at the nominal robot as :func:`calibrate`
+    does (:func:`gcal.gauge.campaign_gauge`; ``gauge``: names to hold, checked
+    admissible), its method read from its columns and ``frame`` as in :func:`calibrate`.
     ``encoder_offsets``: also the encoders' zero offsets (method encoders, or a campaign with encoder angles).
     ``order``: the priority order, every parameter name once (default: the paper's).
     """
@@ -293,7 +299,9 @@ def identify(source, robot=None, *, n_configs: int | None = None, seed: int = 0,
         raise GcalInputError(f"identify: source must be a method, a Campaign or a Path, got {type(source).__name__}")
     check_reach(robot, campaign)
     problem = Problem(robot, campaign, calibration_layout(campaign, frame, encoder_offsets))
-    return design_identifiability(problem, method=infer_method(campaign), order=order, seed=seed)
+    if problem.layout.frame:
+        problem = replace(problem, frame_origin=registration(robot, campaign, target=problem.layout.target))
+    return campaign_gauge(problem, initial_state(problem), method=infer_method(campaign), order=order, gauge=gauge)
 
 
 # --- kinematics and export --------------------------------------------------------------------------

@@ -81,13 +81,14 @@ def cmd_plan(args):
 
 def cmd_paper(args):
     """``gcal paper``: every row of the paper's table, as one HTML report with plots."""
-    from gcal.paper import PAPER_ROWS
+    from gcal.paper import PAPER_ROWS, paper_analysis
     from gcal.report import paper_page
     robot = load_robot(args.robot)
     unit = OutputUnit(inputs={"--robot": args.robot})
     unit.expect_file("--out", args.out)
     with progress_bar(desc="paper", unit="step") as bar:
-        page, summary = paper_page(robot, seed=args.seed, progress=lambda step: bar.update(1))
+        summary = paper_analysis(robot, seed=args.seed, progress=lambda step: bar.update(1))
+        page = paper_page(summary)
     unit.add_text("--out", page)
     unit.commit()
     print_paper_table(PAPER_ROWS, summary)
