@@ -6,7 +6,9 @@ Spec §3: ``d = (T_k·B_i − A_i)/l_i``, ``d0 = R_0ᵀ d``,
 """
 import numpy as np
 
+from gcal.factors import keys
 from gcal.factors._custom import custom_factor, geometry_columns, pose_arrays, wrap_angle
+from gcal.factors.measurement import Block, Measurement, add_noise, diagonal, fill
 from gcal.lie import base_frame, normalize, skew
 from gcal.parameters import base_slice, platform_slice
 
@@ -88,3 +90,106 @@ def make_encoder_factor(pose_key, geometry_key, angles, measured, layout, noise_
         return e, (H_pose, H_geom)
 
     return custom_factor(noise_model, (pose_key, geometry_key), evaluate)
+
+
+def encoder_column(leg: int, angle: int) -> str:
+    """CSV column of angle ``θ<angle>`` of U-joint ``leg`` (both 1-based), e.g. ``theta2_3``."""
+    return f"theta{angle}_{leg}"
+
+
+class Encoders(Measurement):
+    """Absolute U-joint angles ``theta<j>_<i>``; any subset of the angles on any configuration.
+
+    ``campaign.measurements["encoders"]`` is ``(n, 2·n_legs)``: ``θ1, θ2`` of
+    leg 1, then of leg 2, … (``Campaign.encoders`` shows it ``(n, n_legs, 2)``).
+    """
+
+    def csv_columns(self, n_legs):
+        return tuple(encoder_column(i, j) for i in range(1, n_legs + 1) for j in (1, 2))
+
+    def column_hint(self, n_legs):
+        return "theta1_<i>/theta2_<i>"
+
+    def column_bound(self, column):
+        return np.pi if column.startswith("theta1_") else np.pi / 2   # θ1 = atan2(·), θ2 = asin(·)
+
+    def row_mask(self, campaign):
+        return np.isfinite(campaign.measurements[self.field]).any(axis=1)
+
+    def equations_per_configuration(self, spec):
+        return len(spec.encoders)
+
+    def equations(self, campaign):
+        return np.isfinite(campaign.measurements[self.field]).sum(axis=1)
+
+    def describe(self, campaign):
+        used = np.flatnonzero(np.isfinite(campaign.measurements[self.field]).any(axis=0))
+        return "encoders " + ",".join(f"{i // 2 + 1}.{i % 2 + 1}" for i in used) if used.size else None
+
+    def groups(self, campaign):
+        """``[(angles ((leg, j), …), rows)]``: configurations grouped by which angles they measured."""
+        mask = np.isfinite(campaign.measurements[self.field])
+        measured = np.flatnonzero(mask.any(axis=1))
+        if not measured.size:
+            return []
+        # One pass over the distinct patterns, not over the rows (the blocks are asked for at every step).
+        patterns, first, which = np.unique(mask[measured], axis=0, return_index=True, return_inverse=True)
+        which = which.ravel()
+        return [(tuple((i // 2 + 1, i % 2 + 1) for i in np.flatnonzero(patterns[p])), measured[which == p])
+                for p in np.argsort(first)]            # in order of each group's first configuration
+
+    def blocks(self, problem, state):
+        c, R, t = problem.campaign, state.world_R_ee, state.world_t_ee
+        out = []
+        for angles, rows in self.groups(c):
+            measured = np.stack([c.encoders[rows, leg - 1, j - 1] for leg, j in angles], axis=-1)
+            out.append(Block(self.name, rows, *residual_encoders(R[rows], t[rows], state.g, problem.layout, angles,
+                                                                 measured), problem.noise.angle))
+        return out
+
+    def factors(self, problem):
+        c, out = problem.campaign, []
+        for angles, rows in self.groups(c):
+            model = diagonal(np.full(len(angles), problem.noise.angle))
+            for k in rows:
+                measured = [c.encoders[k, leg - 1, j - 1] for leg, j in angles]
+                out.append(make_encoder_factor(keys.pose(k), keys.GEOMETRY, angles, measured, problem.layout, model))
+        return out
+
+    def noise_key(self):
+        return "angle"          # the key the inclinometers introduce: one σ for every angle sensor
+
+    def spec_mask(self, spec, n, n_legs):
+        which = np.zeros((n, 2 * n_legs), dtype=bool)
+        if self.fills(spec):
+            which[:, [2 * (leg - 1) + j - 1 for leg, j in spec.encoders]] = True
+        return which
+
+    def simulate(self, robot, world_R_ee, world_t_ee, which, rng=None, noise=None, frames=None, spec=None):
+        """Angles plus ``robot.encoder_offsets``, wrapped to ``(−π, π]``.
+
+        With noise the angles are drawn in the order of ``spec.encoders`` (a
+        :class:`gcal.methods.MethodSpec`), else leg by leg.
+        """
+        n_legs = which.shape[1] // 2
+        out = np.full(which.shape, np.nan)
+        R0, _ = base_frame(robot.base)
+        if noise is not None:
+            for leg, j in spec.encoders:
+                theta = predict_ujoint_angles(world_R_ee, world_t_ee, robot.base[leg - 1], robot.platform[leg - 1],
+                                              R0)[:, j - 1]
+                out[:, 2 * (leg - 1) + j - 1] = wrap_angle(add_noise(theta + robot.encoder_offsets[leg - 1, j - 1],
+                                                                     rng, noise, "angle"))
+            return fill(which, out)
+        mask = which.reshape(-1, n_legs, 2)
+        for i in np.flatnonzero(mask.any(axis=(0, 2))):
+            rows = np.flatnonzero(mask[:, i].any(axis=1))
+            theta = predict_ujoint_angles(world_R_ee[rows], world_t_ee[rows], robot.base[i], robot.platform[i], R0)
+            out[rows, 2 * i:2 * i + 2] = wrap_angle(theta + robot.encoder_offsets[i])
+        return fill(which, out)
+
+
+MEASUREMENT = Encoders(
+    name="encoder", field="encoders", columns=tuple(encoder_column(i, j) for i in range(1, 7) for j in (1, 2)),
+    units="rad", bound=np.pi, noise=(), methods=(("encoders", "4.5"),), label="encoder angles",
+    display_units="µrad", display_scale=1e6, column_rank=5)

@@ -5,7 +5,9 @@ sensor axes) is a parameter of the geometry vector when the layout has it.
 """
 import numpy as np
 
+from gcal.factors import keys
 from gcal.factors._custom import custom_factor, geometry_columns, pose_arrays
+from gcal.factors.measurement import Block, Measurement, NoiseKey, add_noise, diagonal, fill
 from gcal.lie import skew
 
 
@@ -53,3 +55,33 @@ def make_inclinometer_factor(pose_key, geometry_key, alpha_measured, layout, gam
         return e, (H_pose, H_geom)
 
     return custom_factor(noise_model, (pose_key, geometry_key), evaluate)
+
+
+class Inclinometers(Measurement):
+    """Two inclinometer angles ``alpha1 alpha2`` per configuration; ``gamma`` from the layout or the robot."""
+
+    def blocks(self, problem, state):
+        c = problem.campaign
+        rows = np.flatnonzero(self.row_mask(c))
+        if not rows.size:
+            return []
+        res = residual_inclinations(state.world_R_ee[rows], state.g, problem.layout, problem.robot.gamma, c.alpha[rows])
+        return [Block(self.name, rows, *res, problem.noise.angle)]
+
+    def factors(self, problem):
+        c, model = problem.campaign, diagonal(np.full(2, problem.noise.angle))
+        return [make_inclinometer_factor(keys.pose(k), keys.GEOMETRY, c.alpha[k], problem.layout, problem.robot.gamma,
+                                         model) for k in np.flatnonzero(self.row_mask(c))]
+
+    def simulate(self, robot, world_R_ee, world_t_ee, which, rng=None, noise=None, frames=None, spec=None):
+        out = np.full(which.shape, np.nan)
+        rows = which.any(axis=1)
+        out[rows] = add_noise(predict_inclinations(world_R_ee[rows], robot.gamma), rng, noise, "angle")
+        return fill(which, out)
+
+
+MEASUREMENT = Inclinometers(
+    name="angle", field="alpha", columns=("alpha1", "alpha2"), units="rad", bound=np.pi / 2,
+    noise=(NoiseKey("angle", 2e-5, "rad", "inclinometer and U-joint encoder angles"),),
+    methods=(("inclinometers", "4.3"),), label="inclinometer angles", display_units="µrad", display_scale=1e6,
+    column_rank=3)

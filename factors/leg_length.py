@@ -6,7 +6,9 @@ The geometry rows are the paper's eq. 8.
 """
 import numpy as np
 
+from gcal.factors import keys
 from gcal.factors._custom import custom_factor, geometry_columns, pose_arrays
+from gcal.factors.measurement import Block, Measurement, NoiseKey, diagonal, in_chunks
 from gcal.parameters import N_LEGS, base_slice, offset_index, platform_slice
 
 
@@ -54,3 +56,46 @@ def make_leg_length_factor(pose_key, geometry_key, q, layout, noise_model):
         return e, (H_pose, H_geom)
 
     return custom_factor(noise_model, (pose_key, geometry_key), evaluate)
+
+
+class LegReadings(Measurement):
+    """The prismatic readings ``q1 … q6``: on every configuration, and what ties each pose to the geometry.
+
+    ``Campaign.q`` holds them (not ``measurements``); simulation computes them
+    with :func:`gcal.kinematics.readings`.
+    """
+
+    def csv_columns(self, n_legs):
+        return tuple(f"q{i}" for i in range(1, n_legs + 1))
+
+    def column_hint(self, n_legs):
+        return f"q1…q{n_legs}"
+
+    def row_mask(self, campaign):
+        return np.ones(campaign.n, dtype=bool)
+
+    def equations(self, campaign):
+        return np.full(campaign.n, campaign.q.shape[1])
+
+    def describe(self, campaign):
+        return None
+
+    def blocks(self, problem, state):
+        lay, g = problem.layout, state.g
+        legs = in_chunks(lambda R, t, q: residual_leg_readings(R, t, g, lay, q),
+                         state.world_R_ee, state.world_t_ee, problem.campaign.q)
+        return [Block(self.name, np.arange(problem.campaign.n), *legs, problem.noise.q)]
+
+    def factors(self, problem):
+        c = problem.campaign
+        model = diagonal(np.full(c.q.shape[1], problem.noise.q))
+        return [make_leg_length_factor(keys.pose(k), keys.GEOMETRY, c.q[k], problem.layout, model) for k in range(c.n)]
+
+    def fills(self, spec):
+        return True
+
+
+MEASUREMENT = LegReadings(
+    name="q", field=None, columns=tuple(f"q{i}" for i in range(1, 7)), units="m", bound=1e4,
+    noise=(NoiseKey("q", 2e-6, "m", "prismatic leg readings"),), methods=(),
+    label="leg readings q", display_units="µm", display_scale=1e6, column_rank=0)

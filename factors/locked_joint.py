@@ -13,7 +13,9 @@ pose: the same constraint with a sparse graph.
 """
 import numpy as np
 
+from gcal.factors import keys
 from gcal.factors._custom import custom_factor, pose_arrays, wrap_angle
+from gcal.factors.measurement import Block, Measurement, NoiseKey, diagonal
 from gcal.factors.encoders import predict_ujoint_angles, ujoint_geometry_jacobian
 from gcal.lie import base_frame, logmap, right_jacobian_inverse, rot_x, rot_y
 from gcal.parameters import platform_slice
@@ -92,3 +94,68 @@ def make_locked_sjoint_factor(pose_key, geometry_key, set_key, leg, layout, nois
         return e, H
 
     return custom_factor(noise_model, (pose_key, geometry_key, set_key), evaluate)
+
+
+def lock_dimension(joint: str) -> int:
+    """Equations per configuration of a locked ``"U"`` (2) or ``"S"`` (3) joint."""
+    return 2 if joint == "U" else 3
+
+
+class LockedJoint(Measurement):
+    """Lock sets: the columns ``lock`` (``U3``, ``S5``) and ``lock_set`` (an integer), read by the campaign itself.
+
+    A set of ``m`` configurations adds ``d·m`` residuals and one shared
+    unknown of dimension ``d`` (2 for a U-joint, 3 for an S-joint).
+    """
+
+    def row_mask(self, campaign):
+        return campaign.lock_set >= 0
+
+    def equations_per_configuration(self, spec):
+        return sum(lock_dimension(label[0]) for label in spec.locked) / len(spec.locked)
+
+    def equations(self, campaign):
+        eq = np.zeros(campaign.n, dtype=int)
+        for joint, _, rows in campaign.lock_sets().values():
+            eq[rows[1:]] = lock_dimension(joint)     # the first row of a set fixes its shared unknown
+        return eq
+
+    def describe(self, campaign):
+        rows = np.flatnonzero(self.row_mask(campaign))
+        return "locked " + ",".join(sorted({campaign.lock[k] for k in rows})) if rows.size else None
+
+    def blocks(self, problem, state):
+        R, t, g, lay, out = state.world_R_ee, state.world_t_ee, state.g, problem.layout, []
+        for s, (joint, leg, rows) in problem.lock_sets.items():
+            if joint == "U":
+                e, Hp, Hg, Hl = residual_locked_ujoint(R[rows], t[rows], g, lay, leg, state.lock_theta[s][None])
+            else:
+                e, Hp, Hg, Hl = residual_locked_sjoint(R[rows], t[rows], g, lay, leg, state.lock_R[s][None])
+            out.append(Block(self.name, rows, e, Hp, Hg, problem.noise.lock, s, Hl))
+        return out
+
+    def factors(self, problem):
+        out = []
+        for s, (joint, leg, rows) in problem.lock_sets.items():
+            make = make_locked_ujoint_factor if joint == "U" else make_locked_sjoint_factor
+            model = diagonal(np.full(lock_dimension(joint), problem.noise.lock))
+            out += [make(keys.pose(k), keys.GEOMETRY, keys.lock_set(s), leg, problem.layout, model) for k in rows]
+        return out
+
+    def initial_values(self, lock_sets, world_R_ee, world_t_ee, robot):
+        """``({set: θ (2,)}, {set: R (3, 3)})``: each set's shared unknown from the poses of its rows on ``robot``."""
+        R0, _ = base_frame(robot.base)
+        theta, rot = {}, {}
+        for s, (joint, leg, rows) in lock_sets.items():
+            args = (world_R_ee[rows], world_t_ee[rows], robot.base[leg - 1], robot.platform[leg - 1], R0)
+            if joint == "U":
+                theta[s] = predict_ujoint_angles(*args).mean(axis=0)
+            else:
+                rot[s] = predict_sjoint_rotation(*args)[0]
+        return theta, rot
+
+
+MEASUREMENT = LockedJoint(
+    name="lock", field=None, columns=("lock", "lock_set"), units="", bound=2**31 - 1,
+    noise=(NoiseKey("lock", 1e-6, "rad", "play of a locked passive joint"),), methods=(("locked", "4.4"),),
+    label="locked joints", display_units="µrad", display_scale=1e6, column_rank=4)

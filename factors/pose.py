@@ -11,8 +11,11 @@ on the two frames' chart parameters in the geometry vector.
 """
 import numpy as np
 
+from gcal.factors import keys
 from gcal.factors._custom import custom_factor, frame_jacobian, frame_of, pose_arrays
-from gcal.lie import adjoint, inverse, logmap, right_jacobian_inverse
+from gcal.factors.measurement import Block, Measurement, NoiseKey, add_noise, diagonal, fill
+from gcal.factors.position import measured_poses
+from gcal.lie import adjoint, expmap, inverse, logmap, quaternion_to_matrix, right_jacobian_inverse
 
 
 def predict_pose_error(world_R_ee, world_t_ee, world_R_measured, world_t_measured, H=None):
@@ -94,3 +97,103 @@ def make_pose_in_frame_factor(pose_key, geometry_key, instrument_T_measured, lay
         return e, (H_pose, H_geom)
 
     return custom_factor(noise_model, (pose_key, geometry_key), evaluate)
+
+
+def matrix_to_quaternion(world_R_ee):
+    """``(n, 4)`` unit quaternions ``(w, x, y, z)`` with ``w ≥ 0`` (``q`` and ``−q`` are one rotation).
+
+    Vectorised Shepperd's method: each rotation uses the largest of
+    ``1 + trace``, ``1 + 2R_xx − trace``, … so that the square root never
+    loses precision (the same quaternion as ``gtsam.Rot3.toQuaternion``).
+    """
+    R = np.asarray(world_R_ee, dtype=float)
+    d = np.stack([R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2], R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]], axis=-1)
+    case = np.argmax(d * np.array([1.0, 2.0, 2.0, 2.0]) - np.array([0.0, 1.0, 1.0, 1.0]) * d[:, :1], axis=1)
+    out = np.empty((R.shape[0], 4))
+    m = lambda i, j: R[:, i, j]
+    cases = [
+        lambda: (1 + d[:, 0], m(2, 1) - m(1, 2), m(0, 2) - m(2, 0), m(1, 0) - m(0, 1)),
+        lambda: (m(2, 1) - m(1, 2), 1 + 2 * m(0, 0) - d[:, 0], m(0, 1) + m(1, 0), m(0, 2) + m(2, 0)),
+        lambda: (m(0, 2) - m(2, 0), m(0, 1) + m(1, 0), 1 + 2 * m(1, 1) - d[:, 0], m(1, 2) + m(2, 1)),
+        lambda: (m(1, 0) - m(0, 1), m(0, 2) + m(2, 0), m(1, 2) + m(2, 1), 1 + 2 * m(2, 2) - d[:, 0]),
+    ]
+    for c, terms in enumerate(cases):
+        rows = case == c
+        if rows.any():
+            q = np.stack(terms(), axis=-1)[rows]
+            out[rows] = q / (2.0 * np.sqrt(q[:, c:c + 1]))
+    out /= np.linalg.norm(out, axis=1, keepdims=True)
+    return out * np.where(out[:, :1] < 0, -1.0, 1.0)
+
+
+class Pose(Measurement):
+    """Measured orientation ``qw qx qy qz`` with the position: the full pose ``^-1T_E`` (§4.1).
+
+    Its residual rows are ``[orientation (3, rad), position (3, m)]``, with the
+    ``orientation`` and ``position`` noise keys.
+    """
+
+    def row_mask(self, campaign):
+        return campaign.has_pose
+
+    def equations_per_configuration(self, spec):
+        return 6
+
+    def equations(self, campaign):
+        return self.row_mask(campaign) * 6
+
+    def counts(self, campaign):
+        n = int(self.row_mask(campaign).sum())
+        return {"position": 3 * n, "orientation": 3 * n}
+
+    def noise_key(self):
+        return None             # orientation rows, then position rows
+
+    def row_sigmas(self, noise, m):
+        return np.r_[np.full(3, noise.orientation), np.full(3, noise.position)]
+
+    def summary(self, block):
+        return [("orientation", block.error[:, :3]), ("position", block.error[:, 3:])]
+
+    def displays(self):
+        return [("orientation", self.label, self.display_units, self.display_scale)]   # "position": Position's
+
+    def blocks(self, problem, state):
+        c, lay = problem.campaign, problem.layout
+        rows = np.flatnonzero(self.row_mask(c))
+        if not rows.size:
+            return []
+        R, t = state.world_R_ee[rows], state.world_t_ee[rows]
+        measured = quaternion_to_matrix(c.orientation[rows]), c.position[rows]
+        if lay.frame:   # in the instrument frame: H_geom has the frame's (and target's) columns
+            e, Hp, Hg = residual_pose_in_frame(R, t, state.g, lay, problem.frame_origin, *measured)
+        else:
+            e, Hp = residual_pose(R, t, *measured)
+            Hg = np.zeros(e.shape + (lay.size,))
+        return [Block(self.name, rows, e, Hp, Hg, np.nan, geometry=bool(lay.frame))]
+
+    def factors(self, problem):
+        import gtsam
+        c, lay = problem.campaign, problem.layout
+        model = diagonal(self.row_sigmas(problem.noise, 6))
+        out = []
+        for k in np.flatnonzero(self.row_mask(c)):
+            T = gtsam.Pose3(gtsam.Rot3(quaternion_to_matrix(c.orientation[k])), c.position[k])
+            out.append(make_pose_in_frame_factor(keys.pose(k), keys.GEOMETRY, T, lay, problem.frame_origin, model)
+                       if lay.frame else make_pose_factor(keys.pose(k), T, model))
+        return out
+
+    def simulate(self, robot, world_R_ee, world_t_ee, which, rng=None, noise=None, frames=None, spec=None):
+        R_m, _ = measured_poses(world_R_ee, world_t_ee, frames)
+        out = np.full(which.shape, np.nan)
+        rows = which.any(axis=1)
+        if noise is not None:
+            R_m = R_m @ expmap(add_noise(np.zeros((len(R_m), 3)), rng, noise, "orientation"))
+        out[rows] = matrix_to_quaternion(R_m[rows])
+        return fill(which, out)
+
+
+MEASUREMENT = Pose(
+    name="pose", field="orientation", columns=("qw", "qx", "qy", "qz"), units="", bound=1e4,
+    noise=(NoiseKey("orientation", 2e-5, "rad", "measured F_E orientation (per axis)"),), methods=(("pose", "4.1"),),
+    label="orientation", display_units="µrad", display_scale=1e6, column_rank=2)

@@ -11,7 +11,9 @@ vector.
 """
 import numpy as np
 
+from gcal.factors import keys
 from gcal.factors._custom import custom_factor, frame_jacobian, frame_of, pose_arrays
+from gcal.factors.measurement import Block, Measurement, NoiseKey, add_noise, diagonal, fill
 from gcal.lie import skew
 
 
@@ -86,3 +88,53 @@ def make_position_in_frame_factor(pose_key, geometry_key, instrument_p_measured,
         return e, (H_pose, H_geom)
 
     return custom_factor(noise_model, (pose_key, geometry_key), evaluate)
+
+
+def measured_poses(world_R_ee, world_t_ee, frames=None):
+    """The poses an instrument measures, ``instrument_T_base·T_k·ee_T_target`` (``frames``), or ``T_k`` itself."""
+    if frames is None:
+        return world_R_ee, world_t_ee
+    R_I, t_I = frames.instrument_R_base, frames.instrument_t_base
+    R_m, t_m = world_R_ee @ frames.ee_R_target, world_R_ee @ frames.ee_t_target + world_t_ee
+    return R_I @ R_m, t_m @ R_I.T + t_I
+
+
+class Position(Measurement):
+    """Measured ``F_E`` origin (or target origin in an instrument frame) where no orientation is measured."""
+
+    def row_mask(self, campaign):
+        return campaign.has_position & ~campaign.has_pose
+
+    def blocks(self, problem, state):
+        c, lay = problem.campaign, problem.layout
+        rows = np.flatnonzero(self.row_mask(c))
+        if not rows.size:
+            return []
+        R, t, measured = state.world_R_ee[rows], state.world_t_ee[rows], c.position[rows]
+        if lay.frame:
+            e, Hp, Hg = residual_position_in_frame(R, t, state.g, lay, problem.frame_origin, measured)
+        else:
+            e, Hp = residual_position(R, t, measured)
+            Hg = np.zeros(e.shape + (lay.size,))
+        return [Block(self.name, rows, e, Hp, Hg, problem.noise.position, geometry=bool(lay.frame))]
+
+    def factors(self, problem):
+        c, lay = problem.campaign, problem.layout
+        model = diagonal(np.full(3, problem.noise.position))
+        if lay.frame:
+            return [make_position_in_frame_factor(keys.pose(k), keys.GEOMETRY, c.position[k], lay,
+                                                  problem.frame_origin, model) for k in np.flatnonzero(self.row_mask(c))]
+        return [make_position_factor(keys.pose(k), c.position[k], model) for k in np.flatnonzero(self.row_mask(c))]
+
+    def fills(self, spec):
+        return spec.method in ("pose", "position")   # a full pose is a position and an orientation
+
+    def simulate(self, robot, world_R_ee, world_t_ee, which, rng=None, noise=None, frames=None, spec=None):
+        _, t_m = measured_poses(world_R_ee, world_t_ee, frames)
+        return fill(which, add_noise(t_m, rng, noise, "position"))
+
+
+MEASUREMENT = Position(
+    name="position", field="position", columns=("px", "py", "pz"), units="m", bound=1e4,
+    noise=(NoiseKey("position", 1e-5, "m", "measured F_E origin (laser tracker)"),), methods=(("position", "4.2"),),
+    label="position", display_units="µm", display_scale=1e6, column_rank=1)

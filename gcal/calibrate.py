@@ -19,6 +19,7 @@ from scipy import stats
 from gcal import keys
 from gcal.campaign import Campaign
 from gcal.errors import GcalInputError
+from gcal.factors.registry import BY_NAME
 from gcal.frame import EstimatedFrame, registration
 from gcal.graph import (Block, Problem, State, Step, block_key, gaussian_graph, initial_state, nuisance_ordering,
                         residual_blocks, retract_state, row_sigmas)
@@ -236,11 +237,8 @@ def residual_rms(problem: Problem, blocks: list[Block]) -> dict:
         count[kind] = count.get(kind, 0) + e.size
 
     for b in blocks:
-        if b.kind == "pose":
-            add("orientation", b.error[:, :3])
-            add("position", b.error[:, 3:])
-        else:
-            add(b.kind, b.error)
+        for kind, e in BY_NAME[b.kind].summary(b):     # a full pose: its orientation and position apart
+            add(kind, e)
     return {k: math.sqrt(sq[k] / count[k]) for k in sq}
 
 
@@ -731,7 +729,7 @@ def _likely_causes(problem: Problem, blocks: list[Block], robust, by_type: dict)
         share = {k: x / red for k, (x, red) in by_type.items() if red > 0.5}
         worst = max(share, key=share.get)
         scale = math.sqrt(share[worst])
-        key = {"q": "q", "position": "position", "angle": "angle", "encoder": "angle", "lock": "lock"}.get(worst)
+        key = BY_NAME[worst].noise_key() if worst in BY_NAME else None
         if scale < 10 and key is not None:
             causes.append(f"the largest misfit is in the {worst} residuals (noise scale {scale:.3g} there): if that "
                           f"is their noise, give --noise {key}={scale * getattr(problem.noise, key):.2g}")

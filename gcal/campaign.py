@@ -1,32 +1,34 @@
 """A measurement campaign: one row per configuration (docs/files.md), and its CSV file.
 
-Every configuration has its six leg readings; the other columns say what
-else was measured there, so one campaign may mix measurement types.
-Missing measurements are NaN in the arrays (an empty cell in the CSV).
+Every configuration has its leg readings; the other columns say what else
+was measured there, so one campaign may mix measurement types. Which columns
+exist, their bounds and units come from the measurement registry
+(:mod:`gcal.factors.registry`). Missing measurements are NaN in the arrays
+(an empty cell in the CSV).
 """
 import csv
 import io
-import math
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from gcal.csv_table import all_or_none, check_columns, check_rows, numbers, read_table, show_cell, unit_quaternions
 from gcal.errors import GcalInputError
-from gcal.io_util import atomic_write_text, read_input
+from gcal.factors.encoders import encoder_column
+from gcal.factors.locked_joint import lock_dimension
+from gcal.factors.registry import BY_NAME, REGISTRY, with_field
+from gcal.io_util import atomic_write_text
 from gcal.parameters import N_LEGS
 
-Q_COLUMNS = tuple(f"q{i}" for i in range(1, 7))
-POSITION_COLUMNS = ("px", "py", "pz")
-ORIENTATION_COLUMNS = ("qw", "qx", "qy", "qz")
-ALPHA_COLUMNS = ("alpha1", "alpha2")
-LOCK_COLUMNS = ("lock", "lock_set")
-ENCODER_COLUMNS = tuple(f"theta{j}_{i}" for i in range(1, 7) for j in (1, 2))
-
-
-def encoder_column(leg: int, angle: int) -> str:
-    return f"theta{angle}_{leg}"
+Q_COLUMNS = BY_NAME["q"].csv_columns(N_LEGS)
+POSITION_COLUMNS = BY_NAME["position"].columns
+ORIENTATION_COLUMNS = BY_NAME["pose"].columns
+ALPHA_COLUMNS = BY_NAME["angle"].columns
+LOCK_COLUMNS = BY_NAME["lock"].columns
+ENCODER_COLUMNS = BY_NAME["encoder"].csv_columns(N_LEGS)
+__all__ = ["Campaign", "encoder_column", "parse_lock_label", "read_campaign", "write_campaign", "validate_locks"]
 
 
 def parse_lock_label(label: str) -> tuple[str, int]:
@@ -38,55 +40,95 @@ def parse_lock_label(label: str) -> tuple[str, int]:
     raise GcalInputError(f"lock label {shown!r} names no joint; expected U1…U6 or S1…S6")
 
 
-@dataclass(frozen=True)
-class Campaign:
-    """Measurements of ``n`` configurations. Metres and radians; NaN = not measured."""
+def _field_shape(m, n: int, n_legs: int) -> tuple[int, int]:
+    return n, len(m.csv_columns(n_legs))
 
-    q: np.ndarray                 # (n, 6) prismatic readings q_i
-    position: np.ndarray          # (n, 3) measured F_E origin in F_-1
-    orientation: np.ndarray       # (n, 4) measured F_E orientation, quaternion (w, x, y, z)
-    alpha: np.ndarray             # (n, 2) inclinometer angles
-    encoders: np.ndarray          # (n, 6, 2) U-joint angles θ1, θ2 of each leg
+
+@dataclass(frozen=True, init=False)
+class Campaign:
+    """Measurements of ``n`` configurations. Metres and radians; NaN = not measured.
+
+    ``Campaign(q, position=…, alpha=…, …)``: any registered field may be given
+    by name (``position (n, 3)``, ``orientation (n, 4)``, ``alpha (n, 2)``,
+    ``encoders (n, n_legs, 2)``, …); the others are all NaN.
+    """
+
+    q: np.ndarray                 # (n, n_legs) prismatic readings q_i
+    measurements: dict            # field name (Measurement.field) -> (n, k) values of its CSV columns
     lock: tuple[str, ...]         # (n,) "U3"/"S5" for rows of a lock set, "" otherwise
     lock_set: np.ndarray          # (n,) lock set id, -1 outside lock sets
-    extra: dict = field(default_factory=dict)   # other CSV columns, carried along: name -> list of str
+    extra: dict                   # other CSV columns, carried along: name -> list of str
 
-    def __post_init__(self):
-        n = np.asarray(self.q).shape[0]
-        for attr, shape in (("q", (n, 6)), ("position", (n, 3)), ("orientation", (n, 4)),
-                            ("alpha", (n, 2)), ("encoders", (n, 6, 2))):
-            value = np.array(getattr(self, attr), dtype=float)
+    def __init__(self, q, measurements=None, lock=None, lock_set=None, extra=None, **fields):
+        q = np.array(q, dtype=float)
+        if q.ndim != 2 or q.shape[1] != N_LEGS:
+            raise GcalInputError(f"campaign 'q' must have shape (n, {N_LEGS}), got {q.shape}")
+        n, n_legs = q.shape
+        known = {m.field: m for m in with_field()}
+        unknown = sorted(set(fields) - set(known))
+        if unknown:
+            raise GcalInputError(f"campaign has no measurement {', '.join(map(repr, unknown))}; "
+                                 f"expected {', '.join(known)}")
+        given = dict(measurements or {}) | fields
+        values = {}
+        for name, m in known.items():
+            shape = _field_shape(m, n, n_legs)
+            value = np.array(given[name], dtype=float) if name in given else np.full(shape, np.nan)
+            if name == "encoders" and value.shape == (n, n_legs, 2):
+                value = value.reshape(shape)
             if value.shape != shape:
-                raise GcalInputError(f"campaign {attr!r} must have shape {shape}, got {value.shape}")
+                raise GcalInputError(f"campaign {name!r} must have shape {shape}, got {value.shape}")
+            values[name] = value
+        lock = ("",) * n if lock is None else tuple(lock)
+        if len(lock) != n:
+            raise GcalInputError(f"campaign 'lock' must have {n} entries, got {len(lock)}")
+        lock_set = np.full(n, -1) if lock_set is None else np.array(lock_set, dtype=int).reshape(n)
+        for attr, value in (("q", q), ("measurements", values), ("lock", lock), ("lock_set", lock_set),
+                            ("extra", dict(extra or {}))):
             object.__setattr__(self, attr, value)
-        object.__setattr__(self, "lock_set", np.array(self.lock_set, dtype=int).reshape(n))
-        object.__setattr__(self, "lock", tuple(self.lock))
-        if len(self.lock) != n:
-            raise GcalInputError(f"campaign 'lock' must have {n} entries, got {len(self.lock)}")
 
     @classmethod
     def empty(cls, q: np.ndarray) -> "Campaign":
-        """Leg readings only; add measurements with :func:`dataclasses.replace`."""
-        n = len(q)
-        return cls(q=q, position=np.full((n, 3), np.nan), orientation=np.full((n, 4), np.nan),
-                   alpha=np.full((n, 2), np.nan), encoders=np.full((n, 6, 2), np.nan),
-                   lock=("",) * n, lock_set=np.full(n, -1))
+        """Leg readings only; add measurements with :func:`dataclasses.replace` (e.g. ``position=…``)."""
+        return cls(q=q)
 
     @classmethod
     def concatenate(cls, parts) -> "Campaign":
         """The rows of several campaigns, in order (lock set ids are kept as they are)."""
         parts = list(parts)
-
-        def stack(attr):
-            return np.concatenate([getattr(p, attr) for p in parts])
         names = [k for k in parts[0].extra if all(k in p.extra for p in parts)]
-        return cls(q=stack("q"), position=stack("position"), orientation=stack("orientation"), alpha=stack("alpha"),
-                   encoders=stack("encoders"), lock=sum((p.lock for p in parts), ()), lock_set=stack("lock_set"),
+        return cls(q=np.concatenate([p.q for p in parts]),
+                   measurements={f: np.concatenate([p.measurements[f] for p in parts]) for f in parts[0].measurements},
+                   lock=sum((p.lock for p in parts), ()), lock_set=np.concatenate([p.lock_set for p in parts]),
                    extra={k: sum((list(p.extra[k]) for p in parts), []) for k in names})
 
     @property
     def n(self) -> int:
         return self.q.shape[0]
+
+    @property
+    def n_legs(self) -> int:
+        return self.q.shape[1]
+
+    @property
+    def position(self) -> np.ndarray:
+        """(n, 3) measured F_E origin in F_-1."""
+        return self.measurements["position"]
+
+    @property
+    def orientation(self) -> np.ndarray:
+        """(n, 4) measured F_E orientation, quaternion (w, x, y, z)."""
+        return self.measurements["orientation"]
+
+    @property
+    def alpha(self) -> np.ndarray:
+        """(n, 2) inclinometer angles."""
+        return self.measurements["alpha"]
+
+    @property
+    def encoders(self) -> np.ndarray:
+        """(n, n_legs, 2) U-joint angles θ1, θ2 of each leg (a view of ``measurements["encoders"]``)."""
+        return self.measurements["encoders"].reshape(self.n, self.n_legs, 2)
 
     @property
     def has_position(self) -> np.ndarray:
@@ -104,7 +146,7 @@ class Campaign:
 
     @property
     def encoder_mask(self) -> np.ndarray:
-        """(n, 6, 2) which encoder angles were measured."""
+        """(n, n_legs, 2) which encoder angles were measured."""
         return np.isfinite(self.encoders)
 
     def lock_sets(self) -> dict[int, tuple[str, int, np.ndarray]]:
@@ -118,19 +160,21 @@ class Campaign:
 
     def subset(self, rows) -> "Campaign":
         rows = np.asarray(rows)
-        return Campaign(q=self.q[rows], position=self.position[rows], orientation=self.orientation[rows],
-                        alpha=self.alpha[rows], encoders=self.encoders[rows],
+        return Campaign(q=self.q[rows], measurements={f: v[rows] for f, v in self.measurements.items()},
                         lock=tuple(self.lock[i] for i in rows), lock_set=self.lock_set[rows],
                         extra={k: [v[i] for i in rows] for k, v in self.extra.items()})
 
     def measurement_counts(self) -> dict[str, int]:
-        """Number of scalar equations per measurement type (besides the leg readings)."""
-        pose = self.has_pose
-        counts = {"q": 6 * self.n, "position": 3 * int(self.has_position.sum()),
-                  "orientation": 3 * int(pose.sum()), "angle": 2 * int(self.has_alpha.sum()),
-                  "encoder": int(self.encoder_mask.sum())}
-        for kind, _, rows in self.lock_sets().values():
-            counts["lock"] = counts.get("lock", 0) + (2 if kind == "U" else 3) * (len(rows) - 1)
+        """Number of scalar equations per measurement type (the leg readings as ``q``).
+
+        A full pose counts its three position equations under ``position``, its
+        three orientation ones under ``orientation``; a lock set of ``m`` rows
+        ``d·(m − 1)``.
+        """
+        counts = {}
+        for m in REGISTRY:
+            for name, value in m.counts(self).items():
+                counts[name] = counts.get(name, 0) + value
         return counts
 
 
@@ -153,16 +197,13 @@ def validate_locks(campaign: Campaign, where: str) -> None:
 
 MAX_CONFIGURATIONS = 1_000_000   # rows of a campaign file (and --configs): about 1 GB of arrays at most
 MAX_FILE_BYTES = 2**30            # 1 GiB: a million configurations with every column take about 300 MB
-MAX_LENGTH = 1e4                 # m: |q|, |p| beyond 10 km no robot or instrument produces (a typo or garbage)
 MAX_LOCK_SET = 2**31 - 1
-_NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
-_NOT_FINITE = re.compile(r"[+-]?(nan|inf|infinity)", re.IGNORECASE)
 _LOOKS_KNOWN = re.compile(r"(q\d+|theta\d+_\d+|alpha\d+|p[xyz]|q[wxyz]|lock|lock_set)", re.IGNORECASE)
-# Bounds of each angle column (rad): inclinometer angles are asin() of a unit vector component, encoder
-# angles θ1 = atan2(·) and θ2 = asin(·).
-_ANGLE_BOUNDS = {**{c: math.pi / 2 for c in ALPHA_COLUMNS},
-                 **{encoder_column(i, 1): math.pi for i in range(1, 7)},
-                 **{encoder_column(i, 2): math.pi / 2 for i in range(1, 7)}}
+
+
+def known_columns(n_legs: int = N_LEGS) -> dict[str, object]:
+    """``{CSV column: the registered Measurement it belongs to}`` for a robot with ``n_legs`` legs."""
+    return {c: m for m in REGISTRY for c in m.csv_columns(n_legs)}
 
 
 def read_campaign(path: str | Path) -> Campaign:
@@ -173,95 +214,54 @@ def read_campaign(path: str | Path) -> Campaign:
     """
     path = Path(path)
     where = f"campaign file {path}"
-    raw = read_input(path, where, MAX_FILE_BYTES)
-    if b"\0" in raw:
-        raise GcalInputError(f"{where}: not a text file (it holds NUL bytes)")
-    try:
-        text = raw.decode("utf-8-sig")   # tolerate a spreadsheet's byte-order mark
-    except UnicodeDecodeError as exc:
-        raise GcalInputError(f"{where}: not a UTF-8 text file (byte {exc.start})") from None
-    reader = csv.reader(io.StringIO(text, newline=""))
-    try:
-        header = [h.strip() for h in next(reader)]
-        rows = []
-        for r in reader:
-            if any(cell.strip() for cell in r):
-                rows.append(r)
-                if len(rows) > MAX_CONFIGURATIONS:
-                    raise GcalInputError(f"{where}: more than {MAX_CONFIGURATIONS} configurations")
-    except StopIteration:
-        raise GcalInputError(f"{where}: empty file") from None
-    except csv.Error as exc:
-        raise GcalInputError(f"{where} line {reader.line_num}: not valid CSV ({exc})") from None
-    missing = [c for c in Q_COLUMNS if c not in header]
-    if missing:
-        raise GcalInputError(f"{where}: missing column {', '.join(repr(c) for c in missing)} "
-                             "(leg readings q1…q6 are required)")
-    dupes = sorted({h for h in header if header.count(h) > 1})
-    if dupes:
-        raise GcalInputError(f"{where}: duplicate column {', '.join(repr(c) for c in dupes)}")
-    known = set(Q_COLUMNS + POSITION_COLUMNS + ORIENTATION_COLUMNS + ALPHA_COLUMNS + LOCK_COLUMNS + ENCODER_COLUMNS)
+    header, rows = read_table(path, where, MAX_FILE_BYTES, MAX_CONFIGURATIONS)
+    n_legs = N_LEGS
+    known = known_columns(n_legs)
+    check_columns(header, BY_NAME["q"].csv_columns(n_legs), where, f"leg readings q1…q{n_legs} are required")
+    _check_header(header, known, where, n_legs)
+    col = check_rows(header, rows, where)
+    q = numbers(rows, col, BY_NAME["q"].csv_columns(n_legs), where, lambda c: known[c].column_bound(c),
+                lambda c: known[c].units, required="leg readings are required on every row")
+    measurements = _read_measurements(rows, col, where, n_legs)
+    lock, lock_set = _read_locks(rows, col, where)
+    extra = {h: [r[col[h]] for r in rows] for h in header if h not in known}
+    campaign = Campaign(q=q, measurements=measurements, lock=lock, lock_set=lock_set, extra=extra)
+    validate_locks(campaign, where)
+    return campaign
+
+
+def _check_header(header, known, where: str, n_legs: int) -> None:
+    """No empty header, and no column that looks like a measurement but names none of this robot."""
+    lower = {c.lower() for c in known}
     for j, h in enumerate(header):
         if h == "":
             raise GcalInputError(f"{where}: column {j + 1} has an empty header")
-        if h not in known and _LOOKS_KNOWN.fullmatch(h):
-            raise GcalInputError(f"{where}: column {h!r} names no measurement of this robot (legs 1…{N_LEGS}: "
-                                 f"q1…q{N_LEGS}, theta1_<i>/theta2_<i>, alpha1/alpha2, px py pz, qw qx qy qz; "
-                                 "names are exact and lower case)")
-    if not rows:
-        raise GcalInputError(f"{where}: no configurations")
-    col = {h: j for j, h in enumerate(header)}
-    n = len(rows)
-    for i, r in enumerate(rows):
-        if len(r) != len(header):
-            raise GcalInputError(f"{where} row {i + 1}: {len(r)} cells, header has {len(header)}")
+        if h not in known and (_LOOKS_KNOWN.fullmatch(h) or h.lower() in lower):
+            hints = ", ".join(m.column_hint(n_legs) for m in sorted(REGISTRY, key=lambda m: m.column_rank))
+            raise GcalInputError(f"{where}: column {h!r} names no measurement of this robot (legs 1…{n_legs}: "
+                                 f"{hints}; names are exact and lower case)")
 
-    def numbers(names, required=False):
-        out = np.full((n, len(names)), np.nan)
-        for j, name in enumerate(names):
-            if name not in col:
-                continue
-            bound = _ANGLE_BOUNDS.get(name, MAX_LENGTH)
-            unit = "rad" if name in _ANGLE_BOUNDS else "m"
-            for i, r in enumerate(rows):
-                cell = r[col[name]].strip()
-                if cell == "":
-                    if required:
-                        raise GcalInputError(f"{where} row {i + 1}: empty {name!r}; leg readings are required on every row")
-                    continue
-                if _NOT_FINITE.fullmatch(cell):
-                    raise GcalInputError(f"{where} row {i + 1}: {name!r} is {cell!r}; measurements must be finite "
-                                         "(leave the cell empty for 'not measured')")
-                if not _NUMBER.fullmatch(cell):
-                    raise GcalInputError(f"{where} row {i + 1}: {name!r} is not a number: {_cell(cell)}")
-                value = float(cell)
-                if not abs(value) <= bound:
-                    raise GcalInputError(f"{where} row {i + 1}: {name!r} is {_cell(cell)} {unit}; no robot gives "
-                                         f"that (expected within ±{bound:.4g} {unit})")
-                out[i, j] = value
-        return out
 
-    def all_or_none(values, names):
-        part = np.isfinite(values).any(axis=1) & ~np.isfinite(values).all(axis=1)
-        if part.any():
-            i = int(np.flatnonzero(part)[0])
-            raise GcalInputError(f"{where} row {i + 1}: {', '.join(names)} must be given together")
-
-    q = numbers(Q_COLUMNS, required=True)
-    position = numbers(POSITION_COLUMNS)
-    orientation = numbers(ORIENTATION_COLUMNS)
-    alpha = numbers(ALPHA_COLUMNS)
-    for values, names in ((position, POSITION_COLUMNS), (orientation, ORIENTATION_COLUMNS), (alpha, ALPHA_COLUMNS)):
-        all_or_none(values, names)
+def _read_measurements(rows, col, where: str, n_legs: int) -> dict:
+    """The registered fields' columns, each all given or all empty on a row; orientations unit, with a position."""
+    values = {}
+    for m in with_field():
+        names = m.csv_columns(n_legs)
+        values[m.field] = numbers(rows, col, names, where, m.column_bound, lambda c, u=m.units: u)
+    for m in with_field():
+        if m.field != "encoders":                # encoder angles may be given one by one
+            all_or_none(values[m.field], m.csv_columns(n_legs), where)
+    position, orientation = values["position"], values["orientation"]
     lonely = np.isfinite(orientation).all(axis=1) & ~np.isfinite(position).all(axis=1)
     if lonely.any():
         raise GcalInputError(f"{where} row {int(np.flatnonzero(lonely)[0]) + 1}: an orientation needs px, py, pz too")
-    norms = np.linalg.norm(orientation, axis=1)
-    bad = np.isfinite(norms) & (np.abs(norms - 1.0) > 1e-6)
-    if bad.any():
-        raise GcalInputError(f"{where} row {int(np.flatnonzero(bad)[0]) + 1}: quaternion qw, qx, qy, qz is not unit "
-                             f"(norm {norms[bad][0]:.6g})")
-    encoders = numbers(ENCODER_COLUMNS).reshape(n, 6, 2)
+    unit_quaternions(orientation, ORIENTATION_COLUMNS, where)
+    return values
+
+
+def _read_locks(rows, col, where: str) -> tuple[tuple[str, ...], np.ndarray]:
+    """The ``lock`` labels and ``lock_set`` ids (``""`` and -1 outside lock sets)."""
+    n = len(rows)
     lock = tuple(r[col["lock"]].strip() if "lock" in col else "" for r in rows)
     lock_set = np.full(n, -1)
     if ("lock" in col) != ("lock_set" in col):
@@ -273,7 +273,7 @@ def read_campaign(path: str | Path) -> Campaign:
                 continue
             if not re.fullmatch(r"[0-9]{1,10}", cell) or int(cell) > MAX_LOCK_SET:
                 raise GcalInputError(f"{where} row {i + 1}: 'lock_set' must be an integer in 0…{MAX_LOCK_SET}, "
-                                     f"got {_cell(cell)}")
+                                     f"got {show_cell(cell)}")
             lock_set[i] = int(cell)
         for i, label in enumerate(lock):
             if label:
@@ -281,59 +281,35 @@ def read_campaign(path: str | Path) -> Campaign:
                     parse_lock_label(label)
                 except GcalInputError as exc:
                     raise GcalInputError(f"{where} row {i + 1}: {exc}") from None
-    extra = {h: [r[col[h]] for r in rows] for h in header if h not in known}
-    campaign = Campaign(q=q, position=position, orientation=orientation, alpha=alpha, encoders=encoders,
-                        lock=lock, lock_set=lock_set, extra=extra)
-    validate_locks(campaign, where)
-    return campaign
-
-
-def _cell(cell: str) -> str:
-    """A cell for a message: quoted, and cut short if long."""
-    return repr(cell) if len(cell) <= 40 else repr(cell[:37] + "...") + f" ({len(cell)} characters)"
+    return lock, lock_set
 
 
 def campaign_csv(campaign: Campaign) -> str:
-    """The campaign as CSV text; only the columns it uses are written."""
-    columns = list(campaign.extra) + list(Q_COLUMNS)
-    if campaign.has_position.any():
-        columns += POSITION_COLUMNS
-    if campaign.has_pose.any():
-        columns += ORIENTATION_COLUMNS
-    if campaign.has_alpha.any():
-        columns += ALPHA_COLUMNS
-    if (campaign.lock_set >= 0).any():
-        columns += LOCK_COLUMNS
-    enc_used = campaign.encoder_mask.any(axis=0)
-    columns += [encoder_column(i + 1, j + 1) for i in range(6) for j in range(2) if enc_used[i, j]]
+    """The campaign as CSV text; only the columns it uses are written (in the registry's column order)."""
+    n_legs = campaign.n_legs
+    columns = {c: ("extra", c) for c in campaign.extra}
+    columns |= {c: ("q", j) for j, c in enumerate(BY_NAME["q"].csv_columns(n_legs))}
+    for m in sorted(REGISTRY, key=lambda m: m.column_rank):
+        if m.name == "lock":
+            if (campaign.lock_set >= 0).any():
+                columns |= {c: ("lock", c) for c in LOCK_COLUMNS}
+        elif m.field is not None:
+            used = np.isfinite(campaign.measurements[m.field]).any(axis=0)
+            columns |= {c: (m.field, j) for j, c in enumerate(m.csv_columns(n_legs)) if used[j]}
 
-    def fmt(x):
+    def cell(k, where, j):
+        if where == "extra":
+            return campaign.extra[j][k]
+        if where == "lock":
+            return campaign.lock[k] if j == "lock" else ("" if campaign.lock_set[k] < 0 else str(campaign.lock_set[k]))
+        x = campaign.q[k, j] if where == "q" else campaign.measurements[where][k, j]
         return "" if not np.isfinite(x) else repr(float(x))
 
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
-    writer.writerow(columns)
+    writer.writerow(list(columns))
     for k in range(campaign.n):
-        row = []
-        for c in columns:
-            if c in campaign.extra:
-                row.append(campaign.extra[c][k])
-            elif c in Q_COLUMNS:
-                row.append(fmt(campaign.q[k, Q_COLUMNS.index(c)]))
-            elif c in POSITION_COLUMNS:
-                row.append(fmt(campaign.position[k, POSITION_COLUMNS.index(c)]))
-            elif c in ORIENTATION_COLUMNS:
-                row.append(fmt(campaign.orientation[k, ORIENTATION_COLUMNS.index(c)]))
-            elif c in ALPHA_COLUMNS:
-                row.append(fmt(campaign.alpha[k, ALPHA_COLUMNS.index(c)]))
-            elif c == "lock":
-                row.append(campaign.lock[k])
-            elif c == "lock_set":
-                row.append("" if campaign.lock_set[k] < 0 else str(campaign.lock_set[k]))
-            else:
-                j, i = int(c[5]), int(c[7])
-                row.append(fmt(campaign.encoders[k, i - 1, j - 1]))
-        writer.writerow(row)
+        writer.writerow([cell(k, *columns[c]) for c in columns])
     return out.getvalue()
 
 

@@ -19,27 +19,20 @@ from dataclasses import dataclass, field, replace
 import gtsam
 import numpy as np
 
-from gcal.factors.encoders import make_encoder_factor, predict_ujoint_angles, residual_encoders
-from gcal.factors.inclinometers import make_inclinometer_factor, residual_inclinations
-from gcal.factors.leg_length import make_leg_length_factor, residual_leg_readings
-from gcal.factors.locked_joint import (make_locked_sjoint_factor, make_locked_ujoint_factor, predict_sjoint_rotation,
-                                  residual_locked_sjoint, residual_locked_ujoint)
-from gcal.factors.pose import make_pose_factor, make_pose_in_frame_factor, residual_pose, residual_pose_in_frame
-from gcal.factors.position import (make_position_factor, make_position_in_frame_factor, residual_position,
-                              residual_position_in_frame)
 from gcal import keys
 from gcal.campaign import Campaign
 from gcal.errors import GcalInputError
+from gcal.factors.locked_joint import MEASUREMENT as LOCKED, lock_dimension
+from gcal.factors.measurement import CHUNK, Block, in_chunks
+from gcal.factors.registry import BY_NAME, REGISTRY
 from gcal.frame import world_pose_of_measured
 from gcal.kinematics import direct_kinematics, retract
-from gcal.lie import Frames
-from gcal.lie import base_frame
-from gcal.lie import expmap, quaternion_to_matrix
+from gcal.lie import Frames, expmap, quaternion_to_matrix
 from gcal.noise import Noise
 from gcal.parameters import Layout
 from gcal.robot import Robot
 
-MEASUREMENT_TYPES = ("q", "pose", "position", "angle", "encoder", "lock")
+MEASUREMENT_TYPES = tuple(m.name for m in REGISTRY)   # the kinds of Block, in the order of a configuration's rows
 # How far (m) a leg length computed with the nominal offsets may lie outside the robot's stroke before the
 # readings are called out of reach. A robot that needs calibrating can be off by centimetres (a leg offset
 # mis-set by 2 cm is a real case), so the default is generous; readings of another robot, or in the wrong
@@ -65,6 +58,10 @@ class Problem:
             raise GcalInputError(f"reach margin must be between 0 and 1 m, got {self.reach_margin!r}")
         if self.campaign.has_alpha.any() and not self.layout.gamma:
             object.__setattr__(self, "layout", replace(self.layout, gamma=True))
+        needed = tuple(n for m in REGISTRY if m.parameters and m.present(self.campaign) for n in m.layout_names())
+        missing = tuple(n for n in needed if n not in self.layout.measured)
+        if missing:   # a measurement type's own unknowns (a ball bar's pivots) are always estimated with it
+            object.__setattr__(self, "layout", replace(self.layout, measured=self.layout.measured + missing))
 
     @property
     def lock_sets(self):
@@ -72,15 +69,7 @@ class Problem:
 
     def encoder_groups(self):
         """``[(angles ((leg, j), …), rows)]``: configurations grouped by which angles they measured."""
-        mask = self.campaign.encoder_mask.reshape(self.campaign.n, 12)
-        measured = np.flatnonzero(mask.any(axis=1))
-        if not measured.size:
-            return []
-        # One pass over the distinct patterns, not over the rows (residual_blocks asks at every step).
-        patterns, first, which = np.unique(mask[measured], axis=0, return_index=True, return_inverse=True)
-        which = which.ravel()
-        return [(tuple((i // 2 + 1, i % 2 + 1) for i in np.flatnonzero(patterns[p])), measured[which == p])
-                for p in np.argsort(first)]            # in order of each group's first configuration
+        return BY_NAME["encoder"].groups(self.campaign)
 
 
 @dataclass
@@ -109,9 +98,6 @@ class State:
         for s, R in self.lock_R.items():
             v.insert(keys.lock_set(s), gtsam.Rot3(R))
         return v
-
-
-CHUNK = 1024   # configurations evaluated together: their arrays stay in cache
 
 
 def _direct_kinematics(q, robot: Robot, guess=None):
@@ -151,15 +137,7 @@ def initial_state(problem: Problem, robot: Robot | None = None, guess=None) -> S
         t[pose] = c.position[pose]
         if problem.layout.frame:   # the measured target pose in the instrument frame, back to world_T_ee
             R[pose], t[pose] = world_pose_of_measured(problem.frame_origin, R[pose], t[pose])
-    state = State(R, t, robot.vector(problem.layout), {}, {})
-    R0, _ = base_frame(robot.base)
-    for s, (kind, leg, rows) in problem.lock_sets.items():
-        args = (R[rows], t[rows], robot.base[leg - 1], robot.platform[leg - 1], R0)
-        if kind == "U":
-            state.lock_theta[s] = predict_ujoint_angles(*args).mean(axis=0)
-        else:
-            state.lock_R[s] = predict_sjoint_rotation(*args)[0]
-    return state
+    return State(R, t, robot.vector(problem.layout), *LOCKED.initial_values(problem.lock_sets, R, t, robot))
 
 
 def check_reach(robot: Robot, campaign: Campaign, margin: float = REACH_MARGIN) -> None:
@@ -187,106 +165,22 @@ def check_reach(robot: Robot, campaign: Campaign, margin: float = REACH_MARGIN) 
 # --- the reference graph -----------------------------------------------------------------------
 
 def build_graph(problem: Problem) -> gtsam.NonlinearFactorGraph:
-    """The calibration graph of CustomFactors, one per configuration and measured quantity."""
-    c, lay, nz = problem.campaign, problem.layout, problem.noise
-    diag = gtsam.noiseModel.Diagonal.Sigmas
+    """The calibration graph of CustomFactors, one per configuration and measured quantity (registry order)."""
     graph = gtsam.NonlinearFactorGraph()
-    G = keys.GEOMETRY
-    for k in range(c.n):
-        graph.add(make_leg_length_factor(keys.pose(k), G, c.q[k], lay, diag(np.full(6, nz.q))))
-    for k in np.flatnonzero(c.has_pose):
-        T = gtsam.Pose3(gtsam.Rot3(quaternion_to_matrix(c.orientation[k])), c.position[k])
-        model = diag(np.r_[np.full(3, nz.orientation), np.full(3, nz.position)])
-        graph.add(make_pose_in_frame_factor(keys.pose(k), G, T, lay, problem.frame_origin, model) if lay.frame
-                  else make_pose_factor(keys.pose(k), T, model))
-    for k in np.flatnonzero(c.has_position & ~c.has_pose):
-        model = diag(np.full(3, nz.position))
-        graph.add(make_position_in_frame_factor(keys.pose(k), G, c.position[k], lay, problem.frame_origin, model)
-                  if lay.frame else make_position_factor(keys.pose(k), c.position[k], model))
-    for k in np.flatnonzero(c.has_alpha):
-        graph.add(make_inclinometer_factor(keys.pose(k), G, c.alpha[k], lay, problem.robot.gamma,
-                                           diag(np.full(2, nz.angle))))
-    for angles, rows in problem.encoder_groups():
-        for k in rows:
-            measured = [c.encoders[k, leg - 1, j - 1] for leg, j in angles]
-            graph.add(make_encoder_factor(keys.pose(k), G, angles, measured, lay, diag(np.full(len(angles), nz.angle))))
-    for s, (kind, leg, rows) in problem.lock_sets.items():
-        make = make_locked_ujoint_factor if kind == "U" else make_locked_sjoint_factor
-        dim = 2 if kind == "U" else 3
-        for k in rows:
-            graph.add(make(keys.pose(k), G, keys.lock_set(s), leg, lay, diag(np.full(dim, nz.lock))))
+    for m in REGISTRY:
+        for factor in m.factors(problem):
+            graph.add(factor)
     return graph
 
 
 # --- batched linearization ---------------------------------------------------------------------
 
-@dataclass
-class Block:
-    """Residuals of one measurement type at the configurations ``rows``."""
-
-    kind: str                  # one of MEASUREMENT_TYPES
-    rows: np.ndarray           # (n_b,) configuration indices
-    error: np.ndarray          # (n_b, m) unwhitened error
-    H_pose: np.ndarray         # (n_b, m, 6)
-    H_geom: np.ndarray         # (n_b, m, P)
-    sigma: float               # noise standard deviation of every row
-    lock: int = -1             # lock set id (kind "lock"), else -1
-    H_lock: np.ndarray | None = None   # (n_b, m, d) for kind "lock"
-
-
-def _in_chunks(fn, *arrays):
-    """``fn(*arrays)``, evaluated :data:`CHUNK` rows at a time: the same arrays, computed in cache."""
-    n = len(arrays[0])
-    if n <= CHUNK:
-        return fn(*arrays)
-    out = None
-    for k0 in range(0, n, CHUNK):
-        k = slice(k0, min(n, k0 + CHUNK))
-        part = fn(*(a[k] for a in arrays))
-        if out is None:
-            out = [np.empty((n,) + p.shape[1:], dtype=p.dtype) for p in part]
-        for o, p in zip(out, part):
-            o[k] = p
-    return tuple(out)
+_in_chunks = in_chunks   # the name graph's callers used
 
 
 def residual_blocks(problem: Problem, state: State) -> list[Block]:
-    """All residuals and Jacobians at ``state``, one :class:`Block` per measurement type."""
-    c, lay, nz = problem.campaign, problem.layout, problem.noise
-    R, t, g = state.world_R_ee, state.world_t_ee, state.g
-    legs = _in_chunks(lambda R, t, q: residual_leg_readings(R, t, g, lay, q), R, t, c.q)
-    blocks = [Block("q", np.arange(c.n), *legs, nz.q)]
-    rows = np.flatnonzero(c.has_pose)
-    if rows.size:
-        measured = quaternion_to_matrix(c.orientation[rows]), c.position[rows]
-        if lay.frame:   # in the instrument frame: H_geom has the frame's (and target's) columns
-            e, Hp, Hg = residual_pose_in_frame(R[rows], t[rows], g, lay, problem.frame_origin, *measured)
-        else:
-            e, Hp = residual_pose(R[rows], t[rows], *measured)
-            Hg = np.zeros(e.shape + (lay.size,))
-        blocks.append(Block("pose", rows, e, Hp, Hg, np.nan))
-    rows = np.flatnonzero(c.has_position & ~c.has_pose)
-    if rows.size:
-        if lay.frame:
-            e, Hp, Hg = residual_position_in_frame(R[rows], t[rows], g, lay, problem.frame_origin, c.position[rows])
-        else:
-            e, Hp = residual_position(R[rows], t[rows], c.position[rows])
-            Hg = np.zeros(e.shape + (lay.size,))
-        blocks.append(Block("position", rows, e, Hp, Hg, nz.position))
-    rows = np.flatnonzero(c.has_alpha)
-    if rows.size:
-        blocks.append(Block("angle", rows, *residual_inclinations(R[rows], g, lay, problem.robot.gamma, c.alpha[rows]),
-                            nz.angle))
-    for angles, rows in problem.encoder_groups():
-        measured = np.stack([c.encoders[rows, leg - 1, j - 1] for leg, j in angles], axis=-1)
-        blocks.append(Block("encoder", rows, *residual_encoders(R[rows], t[rows], g, lay, angles, measured), nz.angle))
-    for s, (kind, leg, rows) in problem.lock_sets.items():
-        if kind == "U":
-            e, Hp, Hg, Hl = residual_locked_ujoint(R[rows], t[rows], g, lay, leg, state.lock_theta[s][None])
-        else:
-            e, Hp, Hg, Hl = residual_locked_sjoint(R[rows], t[rows], g, lay, leg, state.lock_R[s][None])
-        blocks.append(Block("lock", rows, e, Hp, Hg, nz.lock, s, Hl))
-    return blocks
+    """All residuals and Jacobians at ``state``: the blocks of each registered type, in registry order."""
+    return [b for m in REGISTRY for b in m.blocks(problem, state)]
 
 
 def block_key(block: Block) -> tuple:
@@ -295,10 +189,8 @@ def block_key(block: Block) -> tuple:
 
 
 def row_sigmas(block: Block, noise: Noise) -> np.ndarray:
-    """``(m,)`` standard deviation of each row of a block."""
-    if block.kind == "pose":
-        return np.r_[np.full(3, noise.orientation), np.full(3, noise.position)]
-    return np.full(block.error.shape[1], block.sigma)
+    """``(m,)`` standard deviation of each row of a block, from ``noise``."""
+    return BY_NAME[block.kind].row_sigmas(noise, block.error.shape[1])
 
 
 def gaussian_graph(problem: Problem, blocks: list[Block], free: np.ndarray, weights=None,
@@ -315,59 +207,18 @@ def gaussian_graph(problem: Problem, blocks: list[Block], free: np.ndarray, weig
     geometry is mostly information that the poses absorb.)
     """
     n = problem.campaign.n
-    lock_dims = {s: (2 if kind == "U" else 3) for s, (kind, _, _) in problem.lock_sets.items()}
-    scales = []                                     # per block, (n_b, m): 1/σ, times √w
-    for b in blocks:
-        scale = np.broadcast_to(1.0 / row_sigmas(b, problem.noise), b.error.shape).copy()
-        if weights is not None and block_key(b) in weights:
-            scale *= np.sqrt(weights[block_key(b)])[:, None]
-        scales.append(scale)
+    lock_dims = {s: lock_dimension(kind) for s, (kind, _, _) in problem.lock_sets.items()}
+    scales = _row_scales(problem, blocks, weights)
     # A configuration's factor stacks the rows of its blocks in block order. Configurations
     # that are in the same blocks are whitened and stacked together in numpy (a group);
     # only the factors are made one by one.
-    where = np.full((len(blocks), n), -1)          # row of configuration k in block i, -1 if absent
-    for i, b in enumerate(blocks):
-        where[i, b.rows] = np.arange(len(b.rows))
-    is_lock = np.array([b.lock >= 0 for b in blocks], dtype=bool)
-    n_locks = (where[is_lock] >= 0).sum(axis=0)
-    if np.any(n_locks > 1):
-        k = int(np.flatnonzero(n_locks > 1)[0])
-        raise GcalInputError(f"configuration {k + 1} belongs to more than one lock set")
-    members, group = np.unique(where.T >= 0, axis=0, return_inverse=True)
-    group = group.ravel()
-    extra = 6 if damping > 0 else 0                # damping rows √λ·I on the pose
-    stacks = []
+    where, members, group = _configuration_groups(blocks, n)
     slot = np.empty(n, dtype=int)                  # index of configuration k in its group
+    stacks = []
     for g, member in enumerate(members):
         ks = np.flatnonzero(group == g)
         slot[ks] = np.arange(len(ks))
-        parts = np.flatnonzero(member)
-        m = sum(blocks[i].error.shape[1] for i in parts) + extra
-        A_pose, A_geom, rhs = np.empty((len(ks), m, 6)), np.empty((len(ks), m, len(free))), np.empty((len(ks), m))
-        lock = next((i for i in parts if is_lock[i]), None)
-        lock_key = A_lock = None
-        if lock is not None:
-            s = blocks[lock].lock
-            lock_key, A_lock = keys.lock_set(s), np.zeros((len(ks), m, lock_dims[s]))
-        top = 0
-        for i in parts:
-            b, scale, rows = blocks[i], scales[i], where[i, ks]
-            H_pose, H_geom, error, H_lock = b.H_pose, b.H_geom, b.error, b.H_lock
-            if not np.array_equal(rows, np.arange(len(b.rows))):
-                H_pose, H_geom, error, scale = H_pose[rows], H_geom[rows], error[rows], scale[rows]
-                H_lock = None if H_lock is None else H_lock[rows]
-            rr = slice(top, top + error.shape[1])
-            np.multiply(H_pose, scale[..., None], out=A_pose[:, rr])
-            np.multiply(H_geom[..., free], scale[..., None], out=A_geom[:, rr])
-            np.multiply(-error, scale, out=rhs[:, rr])
-            if i == lock:
-                np.multiply(H_lock, scale[..., None], out=A_lock[:, rr])
-            top = rr.stop
-        if extra:
-            A_pose[:, top:] = np.sqrt(damping) * np.eye(6)
-            A_geom[:, top:] = 0.0
-            rhs[:, top:] = 0.0
-        stacks.append((A_pose, A_geom, rhs, lock_key, A_lock, gtsam.noiseModel.Unit.Create(m)))
+        stacks.append(_stack_group(blocks, scales, where[:, ks], np.flatnonzero(member), free, lock_dims, damping))
     gfg = gtsam.GaussianFactorGraph()
     G = keys.GEOMETRY
     for k, (g, j) in enumerate(zip(group.tolist(), slot.tolist())):
@@ -381,6 +232,72 @@ def gaussian_graph(problem: Problem, blocks: list[Block], free: np.ndarray, weig
         for s, dim in lock_dims.items():
             _add_damping(gfg, keys.lock_set(s), dim, damping)
     return gfg
+
+
+def _row_scales(problem: Problem, blocks: list[Block], weights) -> list[np.ndarray]:
+    """Per block, ``(n_b, m)`` whitening factors: 1/σ, times √w with robust weights."""
+    scales = []
+    for b in blocks:
+        scale = np.broadcast_to(1.0 / row_sigmas(b, problem.noise), b.error.shape).copy()
+        if weights is not None and block_key(b) in weights:
+            scale *= np.sqrt(weights[block_key(b)])[:, None]
+        scales.append(scale)
+    return scales
+
+
+def _configuration_groups(blocks: list[Block], n: int):
+    """``(where, members, group)``: configurations grouped by the blocks they are in.
+
+    ``where (len(blocks), n)``: row of configuration ``k`` in block ``i``, -1 if
+    absent; ``members (n_groups, len(blocks))`` bool; ``group (n,)``.
+    Raises :class:`GcalInputError` for a configuration in two lock sets.
+    """
+    where = np.full((len(blocks), n), -1)
+    for i, b in enumerate(blocks):
+        where[i, b.rows] = np.arange(len(b.rows))
+    is_lock = np.array([b.lock >= 0 for b in blocks], dtype=bool)
+    n_locks = (where[is_lock] >= 0).sum(axis=0)
+    if np.any(n_locks > 1):
+        k = int(np.flatnonzero(n_locks > 1)[0])
+        raise GcalInputError(f"configuration {k + 1} belongs to more than one lock set")
+    members, group = np.unique(where.T >= 0, axis=0, return_inverse=True)
+    return where, members, group.ravel()
+
+
+def _stack_group(blocks, scales, where, parts, free, lock_dims, damping):
+    """The whitened rows of one group of configurations: ``(A_pose, A_geom, rhs, lock key, A_lock, model)``.
+
+    ``where (len(blocks), n_g)``: the group's rows in each block; ``parts``: the
+    blocks it is in, in order. With ``damping`` the pose gets rows ``√λ·I``.
+    """
+    n_g = where.shape[1]
+    extra = 6 if damping > 0 else 0
+    m = sum(blocks[i].error.shape[1] for i in parts) + extra
+    A_pose, A_geom, rhs = np.empty((n_g, m, 6)), np.empty((n_g, m, len(free))), np.empty((n_g, m))
+    lock = next((i for i in parts if blocks[i].lock >= 0), None)
+    lock_key = A_lock = None
+    if lock is not None:
+        s = blocks[lock].lock
+        lock_key, A_lock = keys.lock_set(s), np.zeros((n_g, m, lock_dims[s]))
+    top = 0
+    for i in parts:
+        b, scale, rows = blocks[i], scales[i], where[i]
+        H_pose, H_geom, error, H_lock = b.H_pose, b.H_geom, b.error, b.H_lock
+        if not np.array_equal(rows, np.arange(len(b.rows))):
+            H_pose, H_geom, error, scale = H_pose[rows], H_geom[rows], error[rows], scale[rows]
+            H_lock = None if H_lock is None else H_lock[rows]
+        rr = slice(top, top + error.shape[1])
+        np.multiply(H_pose, scale[..., None], out=A_pose[:, rr])
+        np.multiply(H_geom[..., free], scale[..., None], out=A_geom[:, rr])
+        np.multiply(-error, scale, out=rhs[:, rr])
+        if i == lock:
+            np.multiply(H_lock, scale[..., None], out=A_lock[:, rr])
+        top = rr.stop
+    if extra:
+        A_pose[:, top:] = np.sqrt(damping) * np.eye(6)
+        A_geom[:, top:] = 0.0
+        rhs[:, top:] = 0.0
+    return A_pose, A_geom, rhs, lock_key, A_lock, gtsam.noiseModel.Unit.Create(m)
 
 
 def _add_damping(gfg, key, dim, damping):

@@ -1,18 +1,8 @@
-"""GTSAM keys of the calibration graph; each letter's meaning is written once here.
+"""GTSAM keys of the calibration graph: the letters are defined in :mod:`gcal.factors.keys`.
 
-- ``X(k)``: ``Pose3`` ``^-1T_E`` of configuration ``k`` (tangent ``[ω, v]``).
-- ``G(0)``: the geometry ``Vector`` in :class:`gcal.parameters.Layout` order.
-- ``L(s)``: shared orientation of lock set ``s``: ``Vector2`` ``[θ1, θ2]`` for a
-  locked U-joint, ``Rot3`` for a locked S-joint.
+They live with the factors (the lowest layer) so that each measurement type
+can build its own ``gtsam.CustomFactor``; this module keeps the short import.
 """
-from gtsam.symbol_shorthand import G, L, X
+from gcal.factors.keys import GEOMETRY, lock_set, pose
 
-GEOMETRY = G(0)
-
-
-def pose(k: int) -> int:
-    return X(k)
-
-
-def lock_set(s: int) -> int:
-    return L(s)
+__all__ = ["GEOMETRY", "lock_set", "pose"]

@@ -1,13 +1,18 @@
-"""The measurement methods of §4 (docs/model.md) and what each one adds to a configuration."""
+"""The measurement methods of §4 (docs/model.md) and what each one adds to a configuration.
+
+The method ids come from the measurement registry (:mod:`gcal.factors.registry`):
+each measurement type declares the methods it serves.
+"""
 import math
 from dataclasses import dataclass
 
 from gcal.campaign import parse_lock_label
 from gcal.errors import GcalInputError
+from gcal.factors import registry
 from gcal.parameters import N_LEGS, Layout
 
-METHODS = ("pose", "position", "inclinometers", "locked", "encoders")
-PAPER_SECTION = {"pose": "4.1", "position": "4.2", "inclinometers": "4.3", "locked": "4.4", "encoders": "4.5"}
+METHODS = registry.methods()
+PAPER_SECTION = registry.paper_sections()
 
 
 @dataclass(frozen=True)
@@ -67,20 +72,13 @@ class MethodSpec:
 
     def layout(self) -> Layout:
         offsets = tuple(f"t{j}off{leg}" for leg, j in self.encoders) if self.encoder_offsets else ()
-        return Layout(gamma=self.method == "inclinometers", encoder_offsets=offsets)
+        measured = tuple(name for m in registry.serving(self.method) for name in m.layout_names())
+        return Layout(gamma=self.method == "inclinometers", encoder_offsets=offsets, measured=measured)
 
     @property
     def equations_per_configuration(self) -> float:
         """Independent equations one configuration adds (legs exact, paper convention)."""
-        if self.method == "pose":
-            return 6
-        if self.method == "position":
-            return 3
-        if self.method == "inclinometers":
-            return 2
-        if self.method == "encoders":
-            return len(self.encoders)
-        return sum(2 if label[0] == "U" else 3 for label in self.locked) / len(self.locked)
+        return registry.serving(self.method)[0].equations_per_configuration(self)
 
     def default_configurations(self) -> int:
         """About four times as many equations as parameters, as the paper does."""

@@ -1,23 +1,24 @@
-"""Measurement noise standard deviations (``--noise``, docs/cli.md)."""
+"""Measurement noise standard deviations (``--noise``, docs/cli.md).
+
+The keys, their defaults and units come from the measurement registry
+(:func:`gcal.factors.registry.noise_keys`): a new measurement type brings its own.
+"""
 import math
-from dataclasses import dataclass, fields, replace
+from dataclasses import field, fields, make_dataclass, replace
 
 from gcal.errors import GcalInputError
+from gcal.factors.registry import noise_keys
 
 
 MIN_SIGMA = 1e-12   # m or rad: below, whitening (1/σ) overflows squared residuals; no instrument is that good
 MAX_SIGMA = 0.1     # m or rad: a σ of 10 cm or 6° is not a measurement any more
 
 
-@dataclass(frozen=True)
-class Noise:
-    """One standard deviation per measurement type. Metres and radians."""
+_KEYS = {k.name: k for k in noise_keys()}
 
-    q: float = 2e-6             # prismatic leg readings, m
-    position: float = 1e-5      # measured F_E origin (laser tracker), m
-    orientation: float = 2e-5   # measured F_E orientation, rad (per axis)
-    angle: float = 2e-5         # inclinometer and U-joint encoder angles, rad
-    lock: float = 1e-6          # play of a locked passive joint, rad
+
+class _NoiseMethods:
+    """The behaviour of :class:`Noise`; its fields are the registry's noise keys."""
 
     def __post_init__(self):
         for f in fields(self):
@@ -54,10 +55,18 @@ class Noise:
             raise GcalInputError(f"--noise: {exc}") from None
         for key, value in updates.items():
             if not (MIN_SIGMA <= value <= MAX_SIGMA):
-                unit = "m" if key in ("q", "position") else "rad"
+                unit = _KEYS[key].unit
                 raise GcalInputError(f"--noise: {key}={value!r} {unit} is not a plausible standard deviation "
                                      f"(expected {MIN_SIGMA:g} to {MAX_SIGMA:g} {unit})")
         return noise
 
     def scaled(self, factor: float) -> "Noise":
         return Noise(**{f.name: getattr(self, f.name) * factor for f in fields(self)})
+
+
+Noise = make_dataclass(
+    "Noise", [(k.name, float, field(default=k.default)) for k in noise_keys()], bases=(_NoiseMethods,), frozen=True,
+    namespace={"__doc__": "One standard deviation per noise key, in metres or radians: "
+                          + "; ".join(f"{k.name}: {k.meaning}, {k.unit} (default {k.default:g})"
+                                      for k in noise_keys()) + ".",
+               "__module__": __name__})

@@ -43,11 +43,14 @@ class Layout:
 
     ``names`` is the storage order: the 42 geometry names, then ``gamma`` if
     the inclinometer angle is estimated, then the encoder offsets, then the
-    instrument frame and the target frame if they are estimated.
+    unknowns of measurement types (``measured``), then the instrument frame
+    and the target frame if they are estimated.
     """
 
     gamma: bool = False                      # True: `gamma` is a parameter (inclinometers)
     encoder_offsets: tuple[str, ...] = ()    # e.g. ("t1off1", "t2off3"), estimated zero offsets
+    measured: tuple[str, ...] = ()           # unknowns a measurement type brings (gcal.factors.registry), e.g. a
+                                             # ball bar's pivots; after the encoder offsets, in this order
     frame: bool = False                      # True: positions and poses are measured in an instrument frame
     target: bool = False                     # True: a measured pose is that of a target frame on the platform
 
@@ -58,11 +61,13 @@ class Layout:
                 raise GcalInputError(f"encoder offset {name!r} names no U-joint angle")
         if self.target and not self.frame:
             raise GcalInputError("a target frame is estimated only with the instrument frame (frame=True)")
+        if len(set(self.names)) != len(self.names):
+            raise GcalInputError(f"a parameter is listed twice in the layout: {', '.join(self.method_names)}")
 
     @property
     def method_names(self) -> tuple[str, ...]:
         """The parameters after the 42 geometry names, in storage order (also their priority order)."""
-        return ((("gamma",) if self.gamma else ()) + tuple(self.encoder_offsets)
+        return ((("gamma",) if self.gamma else ()) + tuple(self.encoder_offsets) + tuple(self.measured)
                 + (INSTRUMENT_FRAME_NAMES if self.frame else ()) + (TARGET_FRAME_NAMES if self.target else ()))
 
     @property

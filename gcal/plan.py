@@ -33,7 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gcal.campaign import Campaign, parse_lock_label
+from gcal.campaign import MAX_CONFIGURATIONS, MAX_FILE_BYTES, Campaign, parse_lock_label
+from gcal.csv_table import check_columns, check_rows, numbers, read_table, unit_quaternions
 from gcal.errors import GcalInputError
 from gcal.factors.encoders import predict_ujoint_angles
 from gcal.graph import Problem, initial_state, residual_blocks, row_sigmas
@@ -125,50 +126,13 @@ def read_targets(path, robot: Robot, spec: MethodSpec, *, need_q: bool, what: st
     """
     path = Path(path)
     where = f"{what} {path}"
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise GcalInputError(f"{where}: no such file") from None
-    except (UnicodeDecodeError, IsADirectoryError):
-        raise GcalInputError(f"{where}: not a text file") from None
-    reader = csv.reader(io.StringIO(text))
-    header = [h.strip() for h in next(reader, [])]
-    rows = [r for r in reader if any(c.strip() for c in r)]
+    header, rows = read_table(path, where, MAX_FILE_BYTES, MAX_CONFIGURATIONS)
     qcols = q_columns(robot)
-    required = TARGET_COLUMNS + (qcols if need_q else ())
-    missing = [c for c in required if c not in header]
-    if missing:
-        raise GcalInputError(f"{where}: missing column {', '.join(repr(c) for c in missing)}")
-    dupes = sorted({h for h in header if header.count(h) > 1})
-    if dupes:
-        raise GcalInputError(f"{where}: duplicate column {', '.join(repr(c) for c in dupes)}")
-    if not rows:
-        raise GcalInputError(f"{where}: no configurations")
-    col = {h: j for j, h in enumerate(header)}
-    for i, r in enumerate(rows):
-        if len(r) != len(header):
-            raise GcalInputError(f"{where} row {i + 1}: {len(r)} cells, header has {len(header)}")
-
-    def numbers(names):
-        out = np.empty((len(rows), len(names)))
-        for i, r in enumerate(rows):
-            for j, name in enumerate(names):
-                cell = r[col[name]].strip()
-                try:
-                    out[i, j] = float(cell)
-                except ValueError:
-                    raise GcalInputError(f"{where} row {i + 1}: {name!r} is not a number: {cell!r}") from None
-                if not math.isfinite(out[i, j]):
-                    raise GcalInputError(f"{where} row {i + 1}: {name!r} is {cell!r}; it must be finite")
-        return out
-
-    target = numbers(TARGET_COLUMNS)
+    check_columns(header, TARGET_COLUMNS + (qcols if need_q else ()), where)
+    col = check_rows(header, rows, where)
+    target = numbers(rows, col, TARGET_COLUMNS, where, required="a target pose is required on every row")
     t, quat = target[:, :3], target[:, 3:]
-    norms = np.linalg.norm(quat, axis=1)
-    bad = np.flatnonzero(np.abs(norms - 1.0) > 1e-6)
-    if bad.size:
-        raise GcalInputError(f"{where} row {bad[0] + 1}: quaternion target_qw, target_qx, target_qy, target_qz is not "
-                             f"unit (norm {norms[bad[0]]:.6g})")
+    unit_quaternions(quat, TARGET_COLUMNS[3:], where)
     R = quaternion_to_matrix(quat)
     lengths = leg_lengths(R, t, robot)
     lo, hi = robot.leg_length
@@ -185,7 +149,7 @@ def read_targets(path, robot: Robot, spec: MethodSpec, *, need_q: bool, what: st
                              f"(leg Jacobian condition {cond[bad[0]]:.3g} ≥ {workspace.max_condition:g})")
     q = None
     if all(c in col for c in qcols):
-        q = numbers(qcols)
+        q = numbers(rows, col, qcols, where, required="give the leg readings on every row or none")
         nominal = readings(R, t, robot)
         off = np.argwhere(np.abs(q - nominal) > Q_TOLERANCE)
         if off.size:

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from gcal.errors import GcalInputError
+from gcal.factors.registry import REGISTRY
 from gcal.io_util import atomic_write_text, read_input
 from gcal.parameters import N_LEGS, Layout, base_slice, offset_index, platform_slice
 
@@ -44,6 +45,9 @@ class Robot:
     gamma: float = math.pi / 2   # angle between the two inclinometer axes
     encoder_offsets: np.ndarray = field(default_factory=lambda: np.zeros((N_LEGS, 2)))
     # (6, 2) zero offsets of θ1, θ2 of each U-joint encoder (0 unless calibrated)
+    measured: dict = field(default_factory=dict)
+    # {name: value} of the unknowns measurement types declare (a ball bar's pivots), from their robot-file
+    # tables; a name left out takes the type's nominal value (Measurement.nominal_parameters)
 
     def __post_init__(self):
         for attr, shape in (("base", (6, 3)), ("platform", (6, 3)), ("offsets", (6,)),
@@ -62,6 +66,14 @@ class Robot:
         object.__setattr__(self, "leg_length", lo_hi)
         if not math.isfinite(self.gamma):
             raise GcalInputError("robot 'gamma' must be finite")
+        object.__setattr__(self, "measured", {str(k): float(v) for k, v in dict(self.measured).items()})
+
+    def measured_values(self) -> dict:
+        """``{name: value}`` of every registered measurement type's unknowns: the robot's own, else nominal."""
+        values = {}
+        for m in REGISTRY:
+            values |= m.nominal_parameters(self.base, self.platform)
+        return values | self.measured
 
     def vector(self, layout: Layout) -> np.ndarray:
         """Parameter vector in ``layout.names`` order (instrument and target frame charts at 0)."""
@@ -75,6 +87,10 @@ class Robot:
         for name in layout.encoder_offsets:
             leg, angle = int(name[5]), int(name[1])
             g[layout.index(name)] = self.encoder_offsets[leg - 1, angle - 1]
+        if layout.measured:
+            values = self.measured_values()
+            for name in layout.measured:
+                g[layout.index(name)] = values[name]
         return g
 
     def with_vector(self, layout: Layout, g: np.ndarray, name: str | None = None) -> "Robot":
@@ -91,6 +107,7 @@ class Robot:
             offsets=np.array([g[offset_index(i)] for i in range(N_LEGS)]),
             gamma=float(g[layout.gamma_index]) if layout.gamma else self.gamma,
             encoder_offsets=enc,
+            measured=self.measured | {p: float(g[layout.index(p)]) for p in layout.measured},
         )
 
     def to_toml(self) -> str:
@@ -106,7 +123,8 @@ class Robot:
         ]
         if np.any(self.encoder_offsets != 0):
             lines.append(f"encoder_offsets = {rows(self.encoder_offsets)}")
-        return "\n".join(lines) + "\n"
+        tables = [m.robot_table_toml(self.measured) for m in REGISTRY if m.robot_table]
+        return "\n".join(lines + [t for t in tables if t]) + "\n"
 
 
 def _toml_string(s: str) -> str:
@@ -159,10 +177,11 @@ def load_robot(path: str | Path | None) -> Robot:
     missing = [k for k in _REQUIRED if k not in data]
     if missing:
         raise GcalInputError(f"{where}: missing key {', '.join(repr(k) for k in missing)}")
-    unknown = sorted(set(data) - set(_REQUIRED) - set(_OPTIONAL) - set(_IGNORED))
+    tables = {m.robot_table: m for m in REGISTRY if m.robot_table}    # declared by measurement types
+    unknown = sorted(set(data) - set(_REQUIRED) - set(_OPTIONAL) - set(_IGNORED) - set(tables))
     if unknown:
         raise GcalInputError(f"{where}: unknown key {', '.join(repr(k) for k in unknown)} "
-                             f"(expected {', '.join(_REQUIRED + _OPTIONAL)})")
+                             f"(expected {', '.join(_REQUIRED + _OPTIONAL + tuple(tables))})")
     name = data.get("name", path.stem)
     if not isinstance(name, str) or not name.strip() or len(name) > MAX_NAME:
         raise GcalInputError(f"{where}: 'name' must be a non-empty string of at most {MAX_NAME} characters, "
@@ -177,6 +196,8 @@ def load_robot(path: str | Path | None) -> Robot:
             gamma=_number(data.get("gamma", math.pi / 2), "gamma"),
             encoder_offsets=(_matrix(data["encoder_offsets"], "encoder_offsets", 6, ("θ1", "θ2"))
                              if "encoder_offsets" in data else np.zeros((6, 2))),
+            measured={k: v for t, m in tables.items() if t in data
+                      for k, v in m.read_robot_table(data[t], f"table [{t}]").items()},
         )
         validate_robot(robot)
         return robot

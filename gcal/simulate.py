@@ -14,12 +14,10 @@ import numpy as np
 from gcal import kinematics
 from gcal.campaign import Campaign, parse_lock_label, validate_locks
 from gcal.errors import GcalInputError
-from gcal.factors._custom import wrap_angle
 from gcal.factors.encoders import predict_ujoint_angles
-from gcal.factors.inclinometers import predict_inclinations
-from gcal.lie import base_frame
-from gcal.lie import Frames
-from gcal.lie import expmap, rot_x, rot_y
+from gcal.factors.pose import matrix_to_quaternion
+from gcal.factors.registry import with_field
+from gcal.lie import Frames, base_frame, expmap, rot_x, rot_y
 from gcal.methods import MethodSpec
 from gcal.noise import Noise
 from gcal.parameters import N_LEGS, Layout, is_angle
@@ -220,36 +218,17 @@ def measure(robot: Robot, spec: MethodSpec, world_R_ee, world_t_ee, rng: np.rand
     n = R.shape[0]
     if noise is not None and rng is None:
         raise GcalInputError("measure: noise needs a random generator 'rng'")
-
-    def add_noise(x, kind):
-        """``x`` plus ``N(0, σ)`` with ``σ`` the ``kind`` field of ``noise``."""
-        return x if noise is None else x + rng.normal(0.0, getattr(noise, kind), np.shape(x))
-
-    campaign = Campaign.empty(add_noise(kinematics.readings(R, t, robot), "q"))
+    q = kinematics.readings(R, t, robot)
+    q = q if noise is None else q + rng.normal(0.0, noise.q, q.shape)
     fields = {}
-    if spec.method in ("pose", "position"):
-        R_m, t_m = R, t
-        if frames is not None:
-            R_I, t_I = frames.instrument_R_base, frames.instrument_t_base
-            R_m, t_m = R @ frames.ee_R_target, R @ frames.ee_t_target + t
-            R_m, t_m = R_I @ R_m, t_m @ R_I.T + t_I
-        fields["position"] = add_noise(t_m, "position")
-    if spec.method == "pose":
-        fields["orientation"] = _quaternions(R_m @ expmap(add_noise(np.zeros((n, 3)), "orientation")))
-    if spec.method == "inclinometers":
-        fields["alpha"] = add_noise(predict_inclinations(R, robot.gamma), "angle")
-    if spec.method == "encoders":
-        R0, _ = base_frame(robot.base)
-        encoders = np.full((n, N_LEGS, 2), np.nan)
-        for leg, j in spec.encoders:
-            theta = predict_ujoint_angles(R, t, robot.base[leg - 1], robot.platform[leg - 1], R0)[:, j - 1]
-            encoders[:, leg - 1, j - 1] = wrap_angle(add_noise(theta + robot.encoder_offsets[leg - 1, j - 1], "angle"))
-        fields["encoders"] = encoders
+    for m in with_field():     # in column order: the noise is drawn in the same order every time
+        if m.fills(spec):
+            which = m.spec_mask(spec, n, q.shape[1])
+            fields[m.field] = m.simulate(robot, R, t, which, rng, noise, frames, spec)
     if spec.method == "locked" and lock is None:
         raise GcalInputError("measure: method 'locked' needs the 'lock' labels and 'lock_set' ids of the rows")
-    if lock is not None or lock_set is not None:
-        fields["lock"], fields["lock_set"] = _check_locks(lock, lock_set, n)
-    campaign = replace(campaign, **fields)
+    locks = _check_locks(lock, lock_set, n) if lock is not None or lock_set is not None else (None, None)
+    campaign = Campaign(q=q, measurements=fields, lock=locks[0], lock_set=locks[1])
     validate_locks(campaign, "measure")
     return campaign
 
@@ -287,31 +266,7 @@ def simulate_campaign(robot: Robot, spec: MethodSpec, n_configs: int, rng: np.ra
     return measure(robot, spec, R, t, rng, noise, lock=lock, lock_set=lock_set), R, t
 
 
-def _quaternions(world_R_ee):
-    """``(n, 4)`` unit quaternions ``(w, x, y, z)`` with ``w ≥ 0`` (``q`` and ``−q`` are one rotation).
-
-    Vectorised Shepperd's method: each rotation uses the largest of
-    ``1 + trace``, ``1 + 2R_xx − trace``, … so that the square root never
-    loses precision (the same quaternion as ``gtsam.Rot3.toQuaternion``).
-    """
-    R = np.asarray(world_R_ee, dtype=float)
-    d = np.stack([R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2], R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]], axis=-1)
-    case = np.argmax(d * np.array([1.0, 2.0, 2.0, 2.0]) - np.array([0.0, 1.0, 1.0, 1.0]) * d[:, :1], axis=1)
-    out = np.empty((R.shape[0], 4))
-    m = lambda i, j: R[:, i, j]
-    cases = [
-        lambda: (1 + d[:, 0], m(2, 1) - m(1, 2), m(0, 2) - m(2, 0), m(1, 0) - m(0, 1)),
-        lambda: (m(2, 1) - m(1, 2), 1 + 2 * m(0, 0) - d[:, 0], m(0, 1) + m(1, 0), m(0, 2) + m(2, 0)),
-        lambda: (m(0, 2) - m(2, 0), m(0, 1) + m(1, 0), 1 + 2 * m(1, 1) - d[:, 0], m(1, 2) + m(2, 1)),
-        lambda: (m(1, 0) - m(0, 1), m(0, 2) + m(2, 0), m(1, 2) + m(2, 1), 1 + 2 * m(2, 2) - d[:, 0]),
-    ]
-    for c, terms in enumerate(cases):
-        rows = case == c
-        if rows.any():
-            q = np.stack(terms(), axis=-1)[rows]
-            out[rows] = q / (2.0 * np.sqrt(q[:, c:c + 1]))
-    out /= np.linalg.norm(out, axis=1, keepdims=True)
-    return out * np.where(out[:, :1] < 0, -1.0, 1.0)
+_quaternions = matrix_to_quaternion   # the name plan and the tests use
 
 
 # --- argument checks ----------------------------------------------------------
@@ -383,23 +338,10 @@ def simulate_design(robot: Robot, template: Campaign, rng: np.random.Generator, 
         lock_set += [s] * (repeat * len(rows))
     R, t = np.concatenate(R_parts), np.concatenate(t_parts)
     source = np.array(source, dtype=int)
-    has_position, has_pose = template.has_position[source], template.has_pose[source]
-    has_alpha, mask = template.has_alpha[source], template.encoder_mask[source]
     # Only what the template measures is computed: no quaternion, inclination or angle for rows without one.
-    orientation = np.full((len(source), 4), np.nan)
-    orientation[has_pose] = _quaternions(R[has_pose])
-    alpha = np.full((len(source), 2), np.nan)
-    alpha[has_alpha] = predict_inclinations(R[has_alpha], robot.gamma)
-    encoders = np.full((len(source), N_LEGS, 2), np.nan)
-    R0, _ = base_frame(robot.base)
-    for i in np.flatnonzero(mask.any(axis=(0, 2))):
-        rows = np.flatnonzero(mask[:, i].any(axis=1))
-        theta = predict_ujoint_angles(R[rows], t[rows], robot.base[i], robot.platform[i], R0)
-        encoders[rows, i] = np.where(mask[rows, i], wrap_angle(theta + robot.encoder_offsets[i]), np.nan)
-    design = replace(
-        Campaign.empty(kinematics.readings(R, t, robot)),
-        position=np.where(has_position[:, None], t, np.nan), orientation=orientation, alpha=alpha,
-        encoders=encoders, lock=tuple(lock), lock_set=np.array(lock_set, dtype=int),
-    )
+    fields = {m.field: m.simulate(robot, R, t, np.isfinite(template.measurements[m.field])[source])
+              for m in with_field()}
+    design = Campaign(q=kinematics.readings(R, t, robot), measurements=fields, lock=tuple(lock),
+                      lock_set=np.array(lock_set, dtype=int))
     validate_locks(design, "simulate_design")
     return design, R, t

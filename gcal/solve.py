@@ -136,9 +136,9 @@ def _whiten_into(A_p, A_r, problem: Problem, b: Block, cols: _Columns, sl: slice
     scale = scale if weight is None else np.sqrt(weight[sl])[:, None] * scale
     scale = scale[..., None]
     np.multiply(b.H_pose[sl], scale, out=A_p)
-    # Positions and poses in the base frame measure the pose alone (H_geom is zero); in an
-    # instrument frame they depend on the frame's chart columns.
-    if b.kind not in ("pose", "position") or problem.layout.frame:
+    # Positions and poses in the base frame measure the pose alone (H_geom is zero, Block.geometry
+    # False); in an instrument frame they depend on the frame's chart columns.
+    if b.geometry:
         H = b.H_geom[sl]
         for first, stop, at in cols.runs:
             np.multiply(H[..., first:stop], scale, out=A_r[..., at:at + stop - first])

@@ -1,0 +1,212 @@
+"""What a measurement type declares: :class:`Measurement`, the base of every entry of the registry.
+
+A measurement type is one module of ``gcal.factors``: its prediction and
+residual functions with analytic Jacobians, its ``gtsam.CustomFactor``, and
+one :class:`Measurement` instance that tells the rest of gcal everything it
+needs (CSV columns and their bounds, rows, noise keys, method ids, labels,
+simulation). :mod:`gcal.factors.registry` lists them.
+
+The methods take the calibration problem and state by duck typing (this
+layer may not import :mod:`gcal.graph`): ``problem`` has ``campaign``,
+``layout``, ``noise``, ``robot``, ``frame_origin`` and ``lock_sets``;
+``state`` has ``world_R_ee (n, 3, 3)``, ``world_t_ee (n, 3)``, ``g (P,)``,
+``lock_theta`` and ``lock_R``.
+"""
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+
+@dataclass(frozen=True)
+class NoiseKey:
+    """One key of ``--noise``: a standard deviation shared by the rows that name it."""
+
+    name: str        # e.g. "position"
+    default: float   # σ, in ``unit``
+    unit: str        # "m" or "rad"
+    meaning: str     # one line for docs and help
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """An extra unknown of the geometry that a measurement type brings (e.g. a ball bar's pivot)."""
+
+    name: str        # as in the parameter layout, e.g. "bar_xA"
+    unit: str        # "m" or "rad"
+    meaning: str
+
+
+@dataclass
+class Block:
+    """Residuals of one measurement type at the configurations ``rows``."""
+
+    kind: str                  # the measurement type's name (:attr:`Measurement.name`)
+    rows: np.ndarray           # (n_b,) configuration indices
+    error: np.ndarray          # (n_b, m) unwhitened error
+    H_pose: np.ndarray         # (n_b, m, 6)
+    H_geom: np.ndarray         # (n_b, m, P)
+    sigma: float               # noise standard deviation of every row (NaN when the rows differ, see row_sigmas)
+    lock: int = -1             # lock set id (kind "lock"), else -1
+    H_lock: np.ndarray | None = None   # (n_b, m, d) for kind "lock"
+    geometry: bool = True      # False: H_geom is zero (a measurement of the pose alone)
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """Everything about one measurement type. Subclasses fill in the behaviour.
+
+    Campaign storage: the values of :attr:`columns` are the ``(n, k)`` array
+    ``campaign.measurements[field]`` (NaN = not measured); a type without a
+    field of its own (``field=None``) reads other columns.
+    """
+
+    name: str                        # residual type, Block.kind and key of the residual summary, e.g. "position"
+    field: str | None                # key of Campaign.measurements holding its columns, e.g. "position"
+    columns: tuple[str, ...]         # CSV columns (six-leg robot; see csv_columns), e.g. ("px", "py", "pz")
+    units: str                       # unit of the columns: "m" or "rad"
+    bound: float                     # |value| a CSV cell may have, in ``units`` (larger: refused as garbage)
+    noise: tuple[NoiseKey, ...]      # the --noise keys this type introduces
+    methods: tuple[tuple[str, str], ...]   # method ids it serves with their paper section, e.g. (("position", "4.2"),)
+    label: str                       # what plots and reports call its residuals, e.g. "inclinometer angles"
+    display_units: str               # e.g. "µm"
+    display_scale: float             # value in display units = scale × value in ``units``
+    column_rank: int                 # place of its columns in a written CSV, and the order simulation draws noise
+    parameters: tuple[Parameter, ...] = ()   # extra unknowns of the geometry it needs (in priority order)
+    robot_table: str | None = None   # robot-file table holding the nominal values of ``parameters``
+
+    # --- campaign --------------------------------------------------------------------------------
+
+    def csv_columns(self, n_legs: int) -> tuple[str, ...]:
+        """The CSV columns of a robot with ``n_legs`` legs (most types: :attr:`columns`)."""
+        return self.columns
+
+    def column_bound(self, column: str) -> float:
+        """``|value|`` allowed in ``column``, in :attr:`units`."""
+        return self.bound
+
+    def row_mask(self, campaign) -> np.ndarray:
+        """``(n,)`` bool: the configurations that carry this measurement."""
+        return np.all(np.isfinite(campaign.measurements[self.field]), axis=1)
+
+    def present(self, campaign) -> bool:
+        """True when any configuration of ``campaign`` carries it."""
+        return bool(self.row_mask(campaign).any())
+
+    def equations(self, campaign) -> np.ndarray:
+        """``(n,)`` scalar equations this type adds at each configuration."""
+        return self.row_mask(campaign) * len(self.columns)
+
+    def equations_per_configuration(self, spec) -> float:
+        """Scalar equations one configuration measured by method ``spec`` adds (legs exact, the paper's way)."""
+        return len(self.columns)
+
+    def counts(self, campaign) -> dict[str, int]:
+        """``{residual summary name: scalar equations}`` of the whole campaign."""
+        return {self.name: int(self.equations(campaign).sum())}
+
+    def column_hint(self, n_legs: int) -> str:
+        """Its columns, as an error message lists them."""
+        return " ".join(self.csv_columns(n_legs))
+
+    def describe(self, campaign) -> str | None:
+        """The method the campaign's columns of this type say, e.g. ``"position"``; None when absent."""
+        return self.methods[0][0] if self.methods and self.present(campaign) else None
+
+    def noise_key(self) -> str | None:
+        """The one ``--noise`` key of all its rows (None when its rows use several)."""
+        return self.noise[0].name if self.noise else None
+
+    def row_sigmas(self, noise, m: int) -> np.ndarray:
+        """``(m,)`` standard deviation of each residual row."""
+        return np.full(m, getattr(noise, self.noise_key()))
+
+    def summary(self, block: Block):
+        """``[(name, (n_b, m') error)]`` for the residual RMS summary: by default the whole block."""
+        return [(self.name, block.error)]
+
+    def displays(self) -> list[tuple[str, str, str, float]]:
+        """``[(summary name, label, display units, scale)]`` of the names :meth:`summary` gives that are its own."""
+        return [(self.name, self.label, self.display_units, self.display_scale)]
+
+    # --- parameters --------------------------------------------------------------------------------
+
+    def layout_names(self) -> tuple[str, ...]:
+        """Names of :attr:`parameters`, as added to the parameter layout."""
+        return tuple(p.name for p in self.parameters)
+
+    def nominal_parameters(self, base: np.ndarray, platform: np.ndarray) -> dict:
+        """``{name: value}`` of :attr:`parameters` when the robot file does not give them."""
+        return {}
+
+    def read_robot_table(self, table, where: str) -> dict:
+        """``{name: value}`` from the robot file's :attr:`robot_table`; raises ``GcalInputError``."""
+        return {}
+
+    def robot_table_toml(self, values: dict) -> str:
+        """The TOML table of :attr:`robot_table` for ``values`` (``{name: value}``)."""
+        return ""
+
+    # --- estimation ----------------------------------------------------------------------------------
+
+    def blocks(self, problem, state) -> list[Block]:
+        """Batched residuals and Jacobians of every configuration that carries it."""
+        raise NotImplementedError
+
+    def factors(self, problem) -> list:
+        """The reference ``gtsam.CustomFactor`` s, one per configuration (or lock set row)."""
+        raise NotImplementedError
+
+    # --- simulation ------------------------------------------------------------------------------------
+
+    def fills(self, spec) -> bool:
+        """True when method ``spec`` (a :class:`gcal.methods.MethodSpec`) measures this type's columns."""
+        return spec.method in {m for m, _ in self.methods}
+
+    def spec_mask(self, spec, n: int, n_legs: int) -> np.ndarray:
+        """``(n, k)`` bool: the columns method ``spec`` measures at each of ``n`` configurations."""
+        return np.full((n, len(self.csv_columns(n_legs))), self.fills(spec))
+
+    def simulate(self, robot, world_R_ee, world_t_ee, which, rng=None, noise=None, frames=None,
+                 spec=None) -> np.ndarray:
+        """``(n, k)`` readings at the given true poses of ``robot`` where ``which`` ``(n, k)`` is True, NaN elsewhere.
+
+        With ``noise`` (and ``rng``) the readings get the noise of its keys.
+        ``frames``: positions and poses as an instrument in its own frame
+        measures them. ``spec``: the method measured, when there is one.
+        """
+        raise NotImplementedError
+
+
+def add_noise(x, rng, noise, key: str):
+    """``x`` plus ``N(0, σ)`` with ``σ`` the ``key`` field of ``noise`` (``x`` itself without noise)."""
+    return x if noise is None else x + rng.normal(0.0, getattr(noise, key), np.shape(x))
+
+
+def fill(which: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``values`` where ``which``, NaN elsewhere (both ``(n, k)``)."""
+    return np.where(which, values, np.nan)
+
+
+CHUNK = 1024   # configurations evaluated together: their arrays stay in cache
+
+
+def in_chunks(fn, *arrays):
+    """``fn(*arrays)``, evaluated :data:`CHUNK` rows at a time: the same arrays, computed in cache."""
+    n = len(arrays[0])
+    if n <= CHUNK:
+        return fn(*arrays)
+    out = None
+    for k0 in range(0, n, CHUNK):
+        k = slice(k0, min(n, k0 + CHUNK))
+        part = fn(*(a[k] for a in arrays))
+        if out is None:
+            out = [np.empty((n,) + p.shape[1:], dtype=p.dtype) for p in part]
+        for o, p in zip(out, part):
+            o[k] = p
+    return tuple(out)
+
+
+def diagonal(sigmas):
+    """A GTSAM diagonal noise model of the standard deviations ``sigmas``."""
+    return gtsam.noiseModel.Diagonal.Sigmas(np.asarray(sigmas, dtype=float))

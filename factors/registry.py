@@ -1,0 +1,78 @@
+"""The measurement registry: every measurement type gcal knows, one :class:`Measurement` per module.
+
+Graph, campaign, noise, methods and simulation loop over :data:`REGISTRY`
+instead of switching on a type by hand. Adding a type is one module in
+``gcal.factors`` (its residual, factor and :class:`Measurement`) and one
+line below. The order of :data:`REGISTRY` is the order of the residual
+blocks of a configuration; :attr:`Measurement.column_rank` orders the CSV
+columns and the noise keys.
+"""
+from gcal.factors import encoders, inclinometers, leg_length, locked_joint, pose, position
+from gcal.factors.measurement import Measurement, NoiseKey
+
+REGISTRY: tuple[Measurement, ...] = (
+    leg_length.MEASUREMENT,       # "q": leg readings, on every configuration
+    pose.MEASUREMENT,             # "pose": orientation with position, §4.1
+    position.MEASUREMENT,         # "position": position alone, §4.2
+    inclinometers.MEASUREMENT,    # "angle": two inclinometers, §4.3
+    encoders.MEASUREMENT,         # "encoder": U-joint encoder angles, §4.5
+    locked_joint.MEASUREMENT,     # "lock": lock sets of a passive joint, §4.4
+)
+
+BY_NAME: dict[str, Measurement] = {m.name: m for m in REGISTRY}
+
+
+def by_column_rank() -> tuple[Measurement, ...]:
+    """The registry in CSV column order (leg readings first)."""
+    return tuple(sorted(REGISTRY, key=lambda m: m.column_rank))
+
+
+def with_field() -> tuple[Measurement, ...]:
+    """The types that keep their own columns in ``Campaign.measurements``, in CSV column order."""
+    return tuple(m for m in by_column_rank() if m.field is not None)
+
+
+def noise_keys() -> tuple[NoiseKey, ...]:
+    """Every ``--noise`` key, in CSV column order of the types that introduce them."""
+    return tuple(k for m in by_column_rank() for k in m.noise)
+
+
+def methods() -> tuple[str, ...]:
+    """Every method id, in the paper's section order (types not in the paper last, in registry order)."""
+    found = {}
+    for i, m in enumerate(REGISTRY):
+        for method, section in m.methods:
+            found.setdefault(method, (section or "9", i))
+    return tuple(sorted(found, key=lambda method: found[method]))
+
+
+def paper_sections() -> dict[str, str]:
+    """``{method id: paper section}`` of the methods the paper describes."""
+    return {method: section for m in REGISTRY for method, section in m.methods if section}
+
+
+def serving(method: str) -> tuple[Measurement, ...]:
+    """The types whose columns ``method`` measures, in registry order."""
+    return tuple(m for m in REGISTRY if method in {x for x, _ in m.methods})
+
+
+def residual_displays() -> dict[str, tuple[str, str, float]]:
+    """``{residual summary name: (label, display units, scale)}``, e.g. ``"position": ("position", "µm", 1e6)``."""
+    return {name: (label, units, scale) for m in REGISTRY for name, label, units, scale in m.displays()}
+
+
+def present(campaign) -> tuple[Measurement, ...]:
+    """The types (besides the leg readings) that ``campaign`` carries, in registry order."""
+    return tuple(m for m in REGISTRY if m.methods and m.present(campaign))
+
+
+def infer_method(campaign) -> str:
+    """The methods a campaign's columns hold, e.g. ``"position"`` or ``"pose+position"``; ``""`` for legs only."""
+    order = {method: i for i, method in enumerate(methods())}
+    parts = [(order[m.methods[0][0]], m.describe(campaign)) for m in present(campaign)]
+    return "+".join(text for _, text in sorted(parts))
+
+
+def parameters():
+    """Every extra unknown a measurement type declares, as ``(measurement, Parameter)``."""
+    return tuple((m, p) for m in REGISTRY for p in m.parameters)
