@@ -17,7 +17,6 @@ import numpy as np
 from gcal.csv_table import all_or_none, check_columns, check_rows, numbers, read_table, show_cell, unit_quaternions
 from gcal.errors import GcalInputError
 from gcal.factors.encoders import encoder_column
-from gcal.factors.locked_joint import lock_dimension
 from gcal.factors.registry import BY_NAME, REGISTRY, with_field
 from gcal.io_util import atomic_write_text
 from gcal.parameters import N_LEGS

@@ -7,7 +7,7 @@ Poses are batches ``world_R_ee`` ``(n, 3, 3)``, ``world_t_ee`` ``(n, 3)``;
 metres and radians. Every function takes its ``np.random.Generator``.
 """
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
