@@ -57,8 +57,9 @@ def test_the_blocks_come_in_registry_order_and_the_counts_are_the_campaigns_equa
     assert [order.index(b.kind) for b in blocks] == sorted(order.index(b.kind) for b in blocks)
     # 43 rows: 10 poses (6 equations, 3 of them position), 10 positions, 10 inclinometer pairs, 10 of three
     # encoder angles, and a lock set of 3 rows whose first pays for the set's shared unknown.
-    assert campaign.measurement_counts() == {"q": 6 * 43, "position": 60, "orientation": 30, "angle": 20,
-                                             "encoder": 30, "lock": 4}
+    counts = {name: value for name, value in campaign.measurement_counts().items() if value}
+    assert counts == {"q": 6 * 43, "position": 60, "orientation": 30, "angle": 20,
+                      "encoder": 30, "lock": 4}
 
 
 @pytest.mark.parametrize("m", registry.REGISTRY, ids=lambda m: m.name)
