@@ -1,6 +1,6 @@
 """A measurement campaign: one row per configuration (docs/files.md), and its CSV file.
 
-Every configuration has its leg readings; the other columns say what else
+Every configuration has its leg readings (one per leg); the other columns say what else
 was measured there, so one campaign may mix measurement types. Which columns
 exist, their bounds and units come from the measurement registry
 (:mod:`gcal.factors.registry`). Missing measurements are NaN in the arrays
@@ -19,7 +19,7 @@ from gcal.errors import GcalInputError
 from gcal.factors.encoders import encoder_column
 from gcal.factors.registry import BY_NAME, REGISTRY, with_field
 from gcal.io_util import atomic_write_text
-from gcal.parameters import N_LEGS
+from gcal.parameters import MAX_LEGS, MIN_LEGS, N_LEGS
 
 Q_COLUMNS = BY_NAME["q"].csv_columns(N_LEGS)
 POSITION_COLUMNS = BY_NAME["position"].columns
@@ -30,13 +30,23 @@ ENCODER_COLUMNS = BY_NAME["encoder"].csv_columns(N_LEGS)
 __all__ = ["Campaign", "encoder_column", "parse_lock_label", "read_campaign", "write_campaign", "validate_locks"]
 
 
-def parse_lock_label(label: str) -> tuple[str, int]:
-    """``"U3"`` → ``("U", 3)``. Raises :class:`GcalInputError` for a label naming no joint."""
+def q_columns(n_legs: int = N_LEGS) -> tuple[str, ...]:
+    """``q1 … qn``: the leg reading columns of a robot with ``n_legs`` legs."""
+    return BY_NAME["q"].csv_columns(n_legs)
+
+
+def encoder_columns(n_legs: int = N_LEGS) -> tuple[str, ...]:
+    """``theta1_1 theta2_1 … theta2_n``, in the order of :attr:`Campaign.encoders` flattened."""
+    return BY_NAME["encoder"].csv_columns(n_legs)
+
+
+def parse_lock_label(label: str, n_legs: int = N_LEGS) -> tuple[str, int]:
+    """``"U3"`` → ``("U", 3)``. Raises :class:`GcalInputError` for a label naming no joint of ``n_legs`` legs."""
     text = label.strip()
-    if re.fullmatch(r"[USus][0-9]{1,3}", text) and 1 <= int(text[1:]) <= N_LEGS:
+    if re.fullmatch(r"[USus][0-9]{1,3}", text) and 1 <= int(text[1:]) <= n_legs:
         return text[0].upper(), int(text[1:])
     shown = label if len(label) <= 40 else label[:37] + "..."
-    raise GcalInputError(f"lock label {shown!r} names no joint; expected U1…U6 or S1…S6")
+    raise GcalInputError(f"lock label {shown!r} names no joint; expected U1…U{n_legs} or S1…S{n_legs}")
 
 
 def _field_shape(m, n: int, n_legs: int) -> tuple[int, int]:
@@ -45,14 +55,14 @@ def _field_shape(m, n: int, n_legs: int) -> tuple[int, int]:
 
 @dataclass(frozen=True, init=False)
 class Campaign:
-    """Measurements of ``n`` configurations. Metres and radians; NaN = not measured.
+    """Measurements of ``n`` configurations of a robot with ``L`` legs. Metres and radians; NaN = not measured.
 
     ``Campaign(q, position=…, alpha=…, …)``: any registered field may be given
     by name (``position (n, 3)``, ``orientation (n, 4)``, ``alpha (n, 2)``,
     ``encoders (n, n_legs, 2)``, …); the others are all NaN.
     """
 
-    q: np.ndarray                 # (n, n_legs) prismatic readings q_i
+    q: np.ndarray                 # (n, L) prismatic readings q_i
     measurements: dict            # field name (Measurement.field) -> (n, k) values of its CSV columns
     lock: tuple[str, ...]         # (n,) "U3"/"S5" for rows of a lock set, "" otherwise
     lock_set: np.ndarray          # (n,) lock set id, -1 outside lock sets
@@ -60,8 +70,9 @@ class Campaign:
 
     def __init__(self, q, measurements=None, lock=None, lock_set=None, extra=None, **fields):
         q = np.array(q, dtype=float)
-        if q.ndim != 2 or q.shape[1] != N_LEGS:
-            raise GcalInputError(f"campaign 'q' must have shape (n, {N_LEGS}), got {q.shape}")
+        if q.ndim != 2 or not MIN_LEGS <= q.shape[1] <= MAX_LEGS:
+            raise GcalInputError(f"campaign 'q' must have shape (n, L) with {MIN_LEGS} <= L <= {MAX_LEGS} legs, "
+                                 f"got {q.shape}")
         n, n_legs = q.shape
         known = {m.field: m for m in with_field()}
         unknown = sorted(set(fields) - set(known))
@@ -150,12 +161,7 @@ class Campaign:
 
     def lock_sets(self) -> dict[int, tuple[str, int, np.ndarray]]:
         """``{set id: (joint kind "U"/"S", leg 1-based, row indices)}``."""
-        sets = {}
-        for s in np.unique(self.lock_set[self.lock_set >= 0]):
-            rows = np.flatnonzero(self.lock_set == s)
-            kind, leg = parse_lock_label(self.lock[rows[0]])
-            sets[int(s)] = (kind, leg, rows)
-        return sets
+        return lock_sets_of(self.lock, self.lock_set, self.n_legs)
 
     def subset(self, rows) -> "Campaign":
         rows = np.asarray(rows)
@@ -177,13 +183,23 @@ class Campaign:
         return counts
 
 
+def lock_sets_of(lock, lock_set, n_legs: int) -> dict[int, tuple[str, int, np.ndarray]]:
+    """``{set id: (joint kind "U"/"S", leg 1-based, row indices)}`` of the labels ``lock`` and ids ``lock_set``."""
+    sets = {}
+    for s in np.unique(lock_set[lock_set >= 0]):
+        rows = np.flatnonzero(lock_set == s)
+        kind, leg = parse_lock_label(lock[rows[0]], n_legs)
+        sets[int(s)] = (kind, leg, rows)
+    return sets
+
+
 def validate_locks(campaign: Campaign, where: str) -> None:
     """Lock columns given together, labels naming joints, one joint and at least two rows per set."""
     for i, (label, s) in enumerate(zip(campaign.lock, campaign.lock_set)):
         if (label == "") != (s < 0):
             raise GcalInputError(f"{where} row {i + 1}: 'lock' and 'lock_set' must be given together")
         if label:
-            parse_lock_label(label)
+            parse_lock_label(label, campaign.n_legs)
     for s in np.unique(campaign.lock_set[campaign.lock_set >= 0]):
         rows = np.flatnonzero(campaign.lock_set == s)
         labels = {campaign.lock[r].upper() for r in rows}
@@ -205,16 +221,16 @@ def known_columns(n_legs: int = N_LEGS) -> dict[str, object]:
     return {c: m for m in REGISTRY for c in m.csv_columns(n_legs)}
 
 
-def read_campaign(path: str | Path) -> Campaign:
-    """Read a campaign CSV (columns in docs/files.md). Bad files raise one :class:`GcalInputError`.
+def read_campaign(path: str | Path, n_legs: int = N_LEGS) -> Campaign:
+    """Read a campaign CSV (columns in docs/files.md) of a robot with ``n_legs`` legs.
 
-    The message names the file, the row (1 = first configuration, after the
-    header), the column and the value. A UTF-8 byte-order mark is accepted.
+    Bad files raise one :class:`GcalInputError`. The message names the file,
+    the row (1 = first configuration, after the header), the column and the
+    value. A UTF-8 byte-order mark is accepted.
     """
     path = Path(path)
     where = f"campaign file {path}"
     header, rows = read_table(path, where, MAX_FILE_BYTES, MAX_CONFIGURATIONS)
-    n_legs = N_LEGS
     known = known_columns(n_legs)
     check_columns(header, BY_NAME["q"].csv_columns(n_legs), where, f"leg readings q1…q{n_legs} are required")
     _check_header(header, known, where, n_legs)
@@ -222,7 +238,7 @@ def read_campaign(path: str | Path) -> Campaign:
     q = numbers(rows, col, BY_NAME["q"].csv_columns(n_legs), where, lambda c: known[c].column_bound(c),
                 lambda c: known[c].units, required="leg readings are required on every row")
     measurements = _read_measurements(rows, col, where, n_legs)
-    lock, lock_set = _read_locks(rows, col, where)
+    lock, lock_set = _read_locks(rows, col, where, n_legs)
     extra = {h: [r[col[h]] for r in rows] for h in header if h not in known}
     campaign = Campaign(q=q, measurements=measurements, lock=lock, lock_set=lock_set, extra=extra)
     validate_locks(campaign, where)
@@ -258,7 +274,7 @@ def _read_measurements(rows, col, where: str, n_legs: int) -> dict:
     return values
 
 
-def _read_locks(rows, col, where: str) -> tuple[tuple[str, ...], np.ndarray]:
+def _read_locks(rows, col, where: str, n_legs: int) -> tuple[tuple[str, ...], np.ndarray]:
     """The ``lock`` labels and ``lock_set`` ids (``""`` and -1 outside lock sets)."""
     n = len(rows)
     lock = tuple(r[col["lock"]].strip() if "lock" in col else "" for r in rows)
@@ -277,7 +293,7 @@ def _read_locks(rows, col, where: str) -> tuple[tuple[str, ...], np.ndarray]:
         for i, label in enumerate(lock):
             if label:
                 try:
-                    parse_lock_label(label)
+                    parse_lock_label(label, n_legs)
                 except GcalInputError as exc:
                     raise GcalInputError(f"{where} row {i + 1}: {exc}") from None
     return lock, lock_set

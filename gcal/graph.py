@@ -56,6 +56,10 @@ class Problem:
     def __post_init__(self):
         if not (isinstance(self.reach_margin, (int, float)) and 0 <= self.reach_margin <= 1.0):
             raise GcalInputError(f"reach margin must be between 0 and 1 m, got {self.reach_margin!r}")
+        legs = {self.robot.n_legs, self.campaign.n_legs, self.layout.n_legs}
+        if len(legs) > 1:
+            raise GcalInputError(f"robot {self.robot.name!r} has {self.robot.n_legs} legs, the campaign "
+                                 f"{self.campaign.n_legs} leg readings per row, the layout {self.layout.n_legs} legs")
         if self.campaign.has_alpha.any() and not self.layout.gamma:
             object.__setattr__(self, "layout", replace(self.layout, gamma=True))
         needed = tuple(n for m in REGISTRY if m.parameters and m.present(self.campaign) for n in m.layout_names())
@@ -147,8 +151,11 @@ def check_reach(robot: Robot, campaign: Campaign, margin: float = REACH_MARGIN) 
     outside ``robot.leg_length`` raises :class:`GcalInputError` naming the
     configuration, the leg and by how much.
     """
+    if campaign.n_legs != robot.n_legs:
+        raise GcalInputError(f"the campaign has {campaign.n_legs} leg readings per configuration, robot "
+                             f"{robot.name!r} has {robot.n_legs} legs")
     lo, hi = robot.leg_length
-    legs = campaign.q + robot.offsets                                   # (n, 6) m
+    legs = campaign.q + robot.offsets                                   # (n, L) m
     excess = np.maximum(lo - legs, legs - hi)                           # > 0: outside the stroke
     out = np.argwhere(excess > margin)
     if out.size:
