@@ -27,6 +27,19 @@ def custom_factor(noise_model, keys, evaluate):
     return gtsam.CustomFactor(noise_model, list(keys), error)
 
 
+def pose_geometry_factor(noise_model, pose_key, geometry_key, residual):
+    """A ``CustomFactor`` on (``Pose3``, geometry ``Vector``) of ``residual(R, t, g) -> (e, H_pose, H_geom)``.
+
+    ``residual`` takes a batch of one pose ``(1, 3, 3)``, ``(1, 3)`` and the geometry ``(P,)``.
+    """
+    def evaluate(values):
+        R, t = pose_arrays(values, pose_key)
+        e, H_pose, H_geom = residual(R, t, values.atVector(geometry_key))
+        return e, (H_pose, H_geom)
+
+    return custom_factor(noise_model, (pose_key, geometry_key), evaluate)
+
+
 def geometry_columns(n_rows: int, n: int, size: int):
     """A zero geometry Jacobian ``(n, n_rows, size)`` to scatter into."""
     return np.zeros((n, n_rows, size))

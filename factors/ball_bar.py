@@ -20,8 +20,8 @@ import numpy as np
 
 from gcal.errors import GcalInputError
 from gcal.factors import keys
-from gcal.factors._custom import custom_factor, geometry_columns, pose_arrays
-from gcal.factors.measurement import Block, Measurement, NoiseKey, Parameter, add_noise, diagonal, fill
+from gcal.factors._custom import geometry_columns, pose_geometry_factor
+from gcal.factors.measurement import Measurement, NoiseKey, Parameter, add_noise, diagonal, fill
 
 BASE_PIVOT = ("bar_xA", "bar_yA", "bar_zA")          # p_b in F_-1, m
 PLATFORM_PIVOT = ("bar_xB", "bar_yB", "bar_zB")      # p_e in F_E, m
@@ -62,26 +62,16 @@ def residual_bar_length(world_R_ee, world_t_ee, g, layout, measured):
 def make_ball_bar_factor(pose_key, geometry_key, measured, layout, noise_model):
     """Factor on (``Pose3``, geometry) for one measured length ``measured`` (m)."""
     d = np.array([[float(measured)]])
-
-    def evaluate(values):
-        R, t = pose_arrays(values, pose_key)
-        e, H_pose, H_geom = residual_bar_length(R, t, values.atVector(geometry_key), layout, d)
-        return e, (H_pose, H_geom)
-
-    return custom_factor(noise_model, (pose_key, geometry_key), evaluate)
+    return pose_geometry_factor(noise_model, pose_key, geometry_key,
+                                lambda R, t, g: residual_bar_length(R, t, g, layout, d))
 
 
 class BallBar(Measurement):
     """The ball bar's length at the configurations where it is mounted."""
 
-    def blocks(self, problem, state):
-        c = problem.campaign
-        rows = np.flatnonzero(self.row_mask(c))
-        if not rows.size:
-            return []
-        res = residual_bar_length(state.world_R_ee[rows], state.world_t_ee[rows], state.g, problem.layout,
-                                  c.measurements[self.field][rows])
-        return [Block(self.name, rows, *res, problem.noise.ballbar)]
+    def residual(self, problem, state, rows):
+        return residual_bar_length(state.world_R_ee[rows], state.world_t_ee[rows], state.g, problem.layout,
+                                   problem.campaign.measurements[self.field][rows])
 
     def factors(self, problem):
         c, model = problem.campaign, diagonal([problem.noise.ballbar])

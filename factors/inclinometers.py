@@ -7,7 +7,7 @@ import numpy as np
 
 from gcal.factors import keys
 from gcal.factors._custom import custom_factor, geometry_columns, pose_arrays
-from gcal.factors.measurement import Block, Measurement, NoiseKey, add_noise, diagonal, fill
+from gcal.factors.measurement import Measurement, NoiseKey, add_noise, diagonal, fill
 from gcal.lie import skew
 
 
@@ -60,13 +60,9 @@ def make_inclinometer_factor(pose_key, geometry_key, alpha_measured, layout, gam
 class Inclinometers(Measurement):
     """Two inclinometer angles ``alpha1 alpha2`` per configuration; ``gamma`` from the layout or the robot."""
 
-    def blocks(self, problem, state):
-        c = problem.campaign
-        rows = np.flatnonzero(self.row_mask(c))
-        if not rows.size:
-            return []
-        res = residual_inclinations(state.world_R_ee[rows], state.g, problem.layout, problem.robot.gamma, c.alpha[rows])
-        return [Block(self.name, rows, *res, problem.noise.angle)]
+    def residual(self, problem, state, rows):
+        return residual_inclinations(state.world_R_ee[rows], state.g, problem.layout, problem.robot.gamma,
+                                     problem.campaign.alpha[rows])
 
     def factors(self, problem):
         c, model = problem.campaign, diagonal(np.full(2, problem.noise.angle))

@@ -150,8 +150,25 @@ class Measurement:
     # --- estimation ----------------------------------------------------------------------------------
 
     def blocks(self, problem, state) -> list[Block]:
-        """Batched residuals and Jacobians of every configuration that carries it."""
+        """Batched residuals and Jacobians of every configuration that carries it: one :class:`Block`.
+
+        Types whose rows differ in shape (encoder angles, lock sets) return several.
+        """
+        rows = np.flatnonzero(self.row_mask(problem.campaign))
+        if not rows.size:
+            return []
+        key = self.noise_key()
+        sigma = getattr(problem.noise, key) if key else np.nan
+        return [Block(self.name, rows, *self.residual(problem, state, rows), sigma,
+                      geometry=self.touches_geometry(problem.layout))]
+
+    def residual(self, problem, state, rows: np.ndarray):
+        """``(error (n_b, m), H_pose (n_b, m, 6), H_geom (n_b, m, P))`` at the configurations ``rows``."""
         raise NotImplementedError
+
+    def touches_geometry(self, layout) -> bool:
+        """False when ``H_geom`` is zero for this layout (the whitening then skips it)."""
+        return True
 
     def factors(self, problem) -> list:
         """The reference ``gtsam.CustomFactor`` s, one per configuration (or lock set row)."""

@@ -13,7 +13,7 @@ import numpy as np
 
 from gcal.factors import keys
 from gcal.factors._custom import custom_factor, frame_jacobian, frame_of, pose_arrays
-from gcal.factors.measurement import Block, Measurement, NoiseKey, add_noise, diagonal, fill
+from gcal.factors.measurement import Measurement, NoiseKey, add_noise, diagonal, fill
 from gcal.factors.position import measured_poses
 from gcal.lie import adjoint, expmap, inverse, logmap, quaternion_to_matrix, right_jacobian_inverse
 
@@ -158,19 +158,17 @@ class Pose(Measurement):
     def displays(self):
         return [("orientation", self.label, self.display_units, self.display_scale)]   # "position": Position's
 
-    def blocks(self, problem, state):
+    def residual(self, problem, state, rows):
         c, lay = problem.campaign, problem.layout
-        rows = np.flatnonzero(self.row_mask(c))
-        if not rows.size:
-            return []
         R, t = state.world_R_ee[rows], state.world_t_ee[rows]
         measured = quaternion_to_matrix(c.orientation[rows]), c.position[rows]
         if lay.frame:   # in the instrument frame: H_geom has the frame's (and target's) columns
-            e, Hp, Hg = residual_pose_in_frame(R, t, state.g, lay, problem.frame_origin, *measured)
-        else:
-            e, Hp = residual_pose(R, t, *measured)
-            Hg = np.zeros(e.shape + (lay.size,))
-        return [Block(self.name, rows, e, Hp, Hg, np.nan, geometry=bool(lay.frame))]
+            return residual_pose_in_frame(R, t, state.g, lay, problem.frame_origin, *measured)
+        e, Hp = residual_pose(R, t, *measured)
+        return e, Hp, np.zeros(e.shape + (lay.size,))
+
+    def touches_geometry(self, layout):
+        return bool(layout.frame)    # in F_-1 a pose measures the pose alone
 
     def factors(self, problem):
         import gtsam

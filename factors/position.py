@@ -13,7 +13,7 @@ import numpy as np
 
 from gcal.factors import keys
 from gcal.factors._custom import custom_factor, frame_jacobian, frame_of, pose_arrays
-from gcal.factors.measurement import Block, Measurement, NoiseKey, add_noise, diagonal, fill
+from gcal.factors.measurement import Measurement, NoiseKey, add_noise, diagonal, fill
 from gcal.lie import skew
 
 
@@ -105,18 +105,16 @@ class Position(Measurement):
     def row_mask(self, campaign):
         return campaign.has_position & ~campaign.has_pose
 
-    def blocks(self, problem, state):
-        c, lay = problem.campaign, problem.layout
-        rows = np.flatnonzero(self.row_mask(c))
-        if not rows.size:
-            return []
-        R, t, measured = state.world_R_ee[rows], state.world_t_ee[rows], c.position[rows]
+    def residual(self, problem, state, rows):
+        lay = problem.layout
+        R, t, measured = state.world_R_ee[rows], state.world_t_ee[rows], problem.campaign.position[rows]
         if lay.frame:
-            e, Hp, Hg = residual_position_in_frame(R, t, state.g, lay, problem.frame_origin, measured)
-        else:
-            e, Hp = residual_position(R, t, measured)
-            Hg = np.zeros(e.shape + (lay.size,))
-        return [Block(self.name, rows, e, Hp, Hg, problem.noise.position, geometry=bool(lay.frame))]
+            return residual_position_in_frame(R, t, state.g, lay, problem.frame_origin, measured)
+        e, Hp = residual_position(R, t, measured)
+        return e, Hp, np.zeros(e.shape + (lay.size,))
+
+    def touches_geometry(self, layout):
+        return bool(layout.frame)    # in F_-1 a position measures the pose alone
 
     def factors(self, problem):
         c, lay = problem.campaign, problem.layout
