@@ -2,13 +2,15 @@
 
 :func:`build_graph` makes the reference ``gtsam.NonlinearFactorGraph``: per
 configuration ``k`` one leg-length factor on ``(X(k), G)`` and one factor per
-measured quantity; per lock set a shared variable ``L(s)``::
+measured quantity; per lock set a shared variable ``L(s)``. Both it and
+:func:`residual_blocks` loop over the measurement registry
+(:mod:`gcal.factors.registry`): each type makes its own factors and blocks::
 
       L(s) ──locked──┐
                      X(k) ──legs── G(0)        (one X(k) per configuration)
-      position/pose/inclinometers/encoders ──┘
+      position/pose/inclinometers/encoders/ball bar ──┘
 
-:func:`linearize` evaluates the same residual functions for all
+:func:`residual_blocks` evaluates the same residual functions for all
 configurations at once (numpy, no Python callback per factor) and returns
 one whitened Jacobian block per configuration. :func:`gaussian_graph` turns
 those blocks into a ``gtsam.GaussianFactorGraph``: the linearization of
