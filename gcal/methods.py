@@ -4,7 +4,7 @@ The method ids come from the measurement registry (:mod:`gcal.factors.registry`)
 each measurement type declares the methods it serves.
 """
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from gcal.campaign import parse_lock_label
 from gcal.errors import GcalInputError
@@ -79,10 +79,6 @@ class MethodSpec:
         measured = tuple(name for m in registry.serving(self.method) for name in m.layout_names())
         return Layout(gamma=self.method == "inclinometers", encoder_offsets=offsets, measured=measured,
                       n_legs=self.n_legs)
-
-    def for_robot(self, robot) -> "MethodSpec":
-        """This method on ``robot``: the same options for its ``robot.n_legs`` legs (checked again)."""
-        return self if robot.n_legs == self.n_legs else replace(self, n_legs=robot.n_legs)
 
     def check_robot(self, robot) -> None:
         """:class:`GcalInputError` unless the method is for ``robot``'s number of legs."""
