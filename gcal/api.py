@@ -24,6 +24,7 @@ from gcal.calibrate import CalibrationResult, Robust, Settings, calibrate as _ca
 from gcal.campaign import Campaign
 from gcal.errors import GcalInputError
 from gcal.export import export_text
+from gcal.factors import registry
 from gcal.frame import registration
 from gcal.gauge import campaign_gauge
 from gcal.graph import REACH_MARGIN, Problem, check_reach, initial_state
@@ -51,27 +52,16 @@ def method_layout(method, frame: bool = False) -> Layout:
 # --- what a campaign holds -------------------------------------------------------------------------
 
 def infer_method(campaign: Campaign) -> str:
-    """The measurement methods a campaign's columns hold, e.g. ``position`` or ``pose+position``."""
-    parts = []
-    if campaign.has_pose.any():
-        parts.append("pose")
-    if (campaign.has_position & ~campaign.has_pose).any():
-        parts.append("position")
-    if campaign.has_alpha.any():
-        parts.append("inclinometers")
-    if (campaign.lock_set >= 0).any():
-        labels = sorted({campaign.lock[k] for k in np.flatnonzero(campaign.lock_set >= 0)})
-        parts.append("locked " + ",".join(labels))
-    if campaign.encoder_mask.any():
-        used = np.argwhere(campaign.encoder_mask.any(axis=0))
-        parts.append("encoders " + ",".join(f"{i + 1}.{j + 1}" for i, j in used))
-    if not parts:
-        raise GcalInputError("the campaign has leg readings only: add positions, poses, inclinometer angles, "
-                             "lock sets or encoder angles")
-    return "+".join(parts)
+    """The measurement methods a campaign's columns hold, e.g. ``position`` or ``pose+position``.
 
-
-_METHOD_NEEDS = {"pose": "has_pose", "position": "has_position", "inclinometers": "has_alpha"}
+    Read from the measurement registry (:func:`gcal.factors.registry.infer_method`);
+    a campaign of leg readings only is refused.
+    """
+    method = registry.infer_method(campaign)
+    if not method:
+        raise GcalInputError("the campaign has leg readings only: add the columns of a measurement ("
+                             + ", ".join(m.label for m in registry.REGISTRY if m.methods) + ")")
+    return method
 
 
 def check_method(method: str | None, campaign: Campaign) -> None:
@@ -80,9 +70,10 @@ def check_method(method: str | None, campaign: Campaign) -> None:
         return
     if method not in METHODS:
         raise GcalInputError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}")
-    present = {"locked": (campaign.lock_set >= 0).any(), "encoders": campaign.encoder_mask.any()}
-    present.update({m: getattr(campaign, attr).any() for m, attr in _METHOD_NEEDS.items()})
-    if not present[method]:
+    present = {name for m in registry.present(campaign) for name, _ in m.methods}
+    if campaign.has_position.any():
+        present.add("position")          # a measured pose holds a measured position
+    if method not in present:
         raise GcalInputError(f"--method {method}: the campaign has no columns for it")
 
 
@@ -117,6 +108,7 @@ def calibration_layout(campaign: Campaign, frame: str | None = None, encoder_off
     estimated = calibration_frame(frame, campaign)
     return Layout(gamma=bool(campaign.has_alpha.any()),
                   encoder_offsets=tuple(f"t{j + 1}off{i + 1}" for i, j in used),
+                  measured=tuple(n for m in registry.present(campaign) for n in m.layout_names()),
                   frame=estimated, target=estimated and bool(campaign.has_pose.any()), n_legs=campaign.n_legs)
 
 

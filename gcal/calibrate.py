@@ -14,6 +14,7 @@ import numpy as np
 from scipy import stats
 
 from gcal.errors import GcalInputError
+from gcal.factors.registry import BY_NAME
 from gcal.fit import Fit, _covariance, _finite_or_none, _linearity, CONSISTENT_NOISE_SCALE, LINEARITY_TOLERANCE
 from gcal.frame import EstimatedFrame, registration
 from gcal.graph import Block, Problem, State, initial_state, residual_blocks
@@ -131,11 +132,8 @@ def residual_rms(problem: Problem, blocks: list[Block]) -> dict:
         count[kind] = count.get(kind, 0) + e.size
 
     for b in blocks:
-        if b.kind == "pose":
-            add("orientation", b.error[:, :3])
-            add("position", b.error[:, 3:])
-        else:
-            add(b.kind, b.error)
+        for kind, e in BY_NAME[b.kind].summary(b):     # a full pose: its orientation and position apart
+            add(kind, e)
     return {k: math.sqrt(sq[k] / count[k]) for k in sq}
 
 
@@ -354,7 +352,7 @@ def _likely_causes(problem: Problem, blocks: list[Block], robust, by_type: dict)
         share = {k: x / red for k, (x, red) in by_type.items() if red > 0.5}
         worst = max(share, key=share.get)
         scale = math.sqrt(share[worst])
-        key = {"q": "q", "position": "position", "angle": "angle", "encoder": "angle", "lock": "lock"}.get(worst)
+        key = BY_NAME[worst].noise_key() if worst in BY_NAME else None
         if scale < 10 and key is not None:
             causes.append(f"the largest misfit is in the {worst} residuals (noise scale {scale:.3g} there): if that "
                           f"is their noise, give --noise {key}={scale * getattr(problem.noise, key):.2g}")

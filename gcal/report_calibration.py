@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from gcal import __version__, plots
+from gcal.factors.registry import noise_keys
 from gcal.graph import Problem
 from gcal.noise import Noise
 from gcal.parameters import is_angle
@@ -114,14 +115,13 @@ def provenance_of(inputs: dict, noise: Noise, command: list[str] | None = None) 
             "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC")}
 
 
-_NOISE_UNITS = {"q": "m (leg readings)", "position": "m (positions)", "orientation": "rad (orientations)",
-                "angle": "rad (inclinometer and encoder angles)", "lock": "rad (play of a locked joint)"}
+_NOISE_UNITS = {k.name: f"{k.unit} — {k.meaning}" for k in noise_keys()}   # the registry's --noise keys
 
 
 def _provenance_html(prov: dict) -> str:
     rows = "".join(f"<tr><td>{_esc(f['role'])}</td><td><code>{_esc(f['file'])}</code></td>"
                    f"<td><code>{_esc(f['sha256'] or '—')}</code></td></tr>" for f in prov["inputs"])
-    noise = ", ".join(f"{_esc(k)} {v:g} {_esc(_NOISE_UNITS.get(k, ''))}" for k, v in prov["noise"].items())
+    noise = "; ".join(f"{_esc(k)} = {v:g} {_esc(_NOISE_UNITS.get(k, ''))}" for k, v in prov["noise"].items())
     command = f"<code>{_esc(prov['command'])}</code>" if prov["command"] else "— (called from Python)"
     return (("<table><tr><th>input</th><th>file</th><th>SHA-256</th></tr>" + rows + "</table>" if rows else
              "<p>No input files were named (called from Python).</p>")
@@ -278,7 +278,7 @@ def _parameters_html(result, truth: Robot | None) -> str:
 def _residuals_html(result) -> tuple[str, str]:
     """The table of residual RMS per measurement type, and the list of down-weighted measurements."""
     resid = "".join(f"<tr><td>{_esc(plots.RESIDUAL_LABELS.get(k, k))}</td>"
-                    f"<td class='num'>{1e6 * v:.3g}</td><td>{_RESIDUAL_UNITS.get(k, '')}</td></tr>"
+                    f"<td class='num'>{plots.RESIDUAL_UNITS[k][1] * v:.3g}</td><td>{_RESIDUAL_UNITS[k]}</td></tr>"
                     for k, v in result.residual_rms.items())
     if result.downweighted:
         down = ("<table><tr><th>configuration</th><th>measurement</th><th>robust weight</th></tr>"

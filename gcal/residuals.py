@@ -4,15 +4,22 @@ What the residual figures and the report's verdict draw: arrays computed
 from a :class:`gcal.calibrate.CalibrationResult`'s blocks, in metres or
 radians (raw) or dimensionless (standardised).
 """
+from dataclasses import replace
+
 import numpy as np
 
+from gcal.factors.registry import BY_NAME, residual_displays
 from gcal.graph import row_sigmas
 
-# Residual types: what residual_rms reports, the unit shown and the factor from SI to it.
-RESIDUAL_UNITS = {"q": ("µm", 1e6), "position": ("µm", 1e6), "orientation": ("µrad", 1e6),
-                  "angle": ("µrad", 1e6), "encoder": ("µrad", 1e6), "lock": ("µrad", 1e6)}
-RESIDUAL_LABELS = {"q": "leg readings q", "position": "position", "orientation": "orientation",
-                   "angle": "inclinometer angles", "encoder": "encoder angles", "lock": "locked joints"}
+# Residual types (what residual_rms reports), as the measurement registry declares them:
+# the unit shown and the factor from metres or radians to it, and the label of plots and reports.
+RESIDUAL_UNITS = {name: (units, scale) for name, (_, units, scale) in residual_displays().items()}
+RESIDUAL_LABELS = {name: label for name, (label, _, _) in residual_displays().items()}
+
+
+def _split(b, values):
+    """``[(type, (n_b, m') part of values)]``: a block's columns by residual type (a full pose splits in two)."""
+    return BY_NAME[b.kind].summary(replace(b, error=values))
 
 
 def residual_samples(result) -> dict:
@@ -32,11 +39,8 @@ def residual_samples(result) -> dict:
 
     for b in result.blocks:
         type_name = f"lock set {b.lock}" if b.kind == "lock" else b.kind
-        if b.kind == "pose":
-            add("orientation", type_name, b.rows, b.error[:, :3])
-            add("position", type_name, b.rows, b.error[:, 3:])
-        else:
-            add(b.kind, type_name, b.rows, b.error)
+        for kind, e in _split(b, b.error):
+            add(kind, type_name, b.rows, e)
     return out
 
 
@@ -70,11 +74,8 @@ def standardised_residuals(result, noise) -> dict:
 
     for b, h in zip(result.blocks, lev):
         e_w = b.error / row_sigmas(b, noise)
-        if b.kind == "pose":
-            add("orientation", b.rows, e_w[:, :3], h[:, :3])
-            add("position", b.rows, e_w[:, 3:], h[:, 3:])
-        else:
-            add(b.kind, b.rows, e_w, h)
+        for (kind, e), (_, h_part) in zip(_split(b, e_w), _split(b, h)):
+            add(kind, b.rows, e, h_part)
     return out
 
 

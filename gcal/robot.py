@@ -5,12 +5,13 @@ A :class:`Robot` holds the nominal or calibrated geometry. The built-in
 """
 import math
 import tomllib
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from gcal.errors import GcalInputError
+from gcal.factors.registry import REGISTRY
 from gcal.io_util import atomic_write_text, read_input
 from gcal.parameters import MAX_LEGS, MIN_LEGS, Layout, parse_offset
 
@@ -45,6 +46,9 @@ class Robot:
     gamma: float = math.pi / 2   # angle between the two inclinometer axes
     encoder_offsets: np.ndarray | None = None
     # (n, 2) zero offsets of θ1, θ2 of each U-joint encoder (None: 0, the value unless calibrated)
+    measured: dict = field(default_factory=dict)
+    # {name: value} of the unknowns measurement types declare (a ball bar's pivots), from their robot-file
+    # tables; a name left out takes the type's nominal value (Measurement.nominal_parameters)
 
     def __post_init__(self):
         n = np.shape(self.base)[0] if np.ndim(self.base) == 2 else -1
@@ -69,6 +73,14 @@ class Robot:
         object.__setattr__(self, "leg_length", lo_hi)
         if not math.isfinite(self.gamma):
             raise GcalInputError("robot 'gamma' must be finite")
+        object.__setattr__(self, "measured", {str(k): float(v) for k, v in dict(self.measured).items()})
+
+    def measured_values(self) -> dict:
+        """``{name: value}`` of every registered measurement type's unknowns: the robot's own, else nominal."""
+        values = {}
+        for m in REGISTRY:
+            values |= m.nominal_parameters(self.base, self.platform)
+        return values | self.measured
 
     @property
     def n_legs(self) -> int:
@@ -90,6 +102,10 @@ class Robot:
         for name in layout.encoder_offsets:
             leg, angle = parse_offset(name)
             g[layout.index(name)] = self.encoder_offsets[leg - 1, angle - 1]
+        if layout.measured:
+            values = self.measured_values()
+            for name in layout.measured:
+                g[layout.index(name)] = values[name]
         return g
 
     def _check_layout(self, layout: Layout) -> None:
@@ -113,6 +129,7 @@ class Robot:
             offsets=layout.offsets(g).copy(),
             gamma=float(g[layout.gamma_index]) if layout.gamma else self.gamma,
             encoder_offsets=enc,
+            measured=self.measured | {p: float(g[layout.index(p)]) for p in layout.measured},
         )
 
     def to_toml(self) -> str:
@@ -128,7 +145,8 @@ class Robot:
         ]
         if np.any(self.encoder_offsets != 0):
             lines.append(f"encoder_offsets = {rows(self.encoder_offsets)}")
-        return "\n".join(lines) + "\n"
+        tables = [m.robot_table_toml(self.measured) for m in REGISTRY if m.robot_table]
+        return "\n".join(lines + [t for t in tables if t]) + "\n"
 
 
 def _toml_string(s: str) -> str:
@@ -181,10 +199,11 @@ def load_robot(path: str | Path | None) -> Robot:
     missing = [k for k in _REQUIRED if k not in data]
     if missing:
         raise GcalInputError(f"{where}: missing key {', '.join(repr(k) for k in missing)}")
-    unknown = sorted(set(data) - set(_REQUIRED) - set(_OPTIONAL) - set(_IGNORED))
+    tables = {m.robot_table: m for m in REGISTRY if m.robot_table}    # declared by measurement types
+    unknown = sorted(set(data) - set(_REQUIRED) - set(_OPTIONAL) - set(_IGNORED) - set(tables))
     if unknown:
         raise GcalInputError(f"{where}: unknown key {', '.join(repr(k) for k in unknown)} "
-                             f"(expected {', '.join(_REQUIRED + _OPTIONAL)})")
+                             f"(expected {', '.join(_REQUIRED + _OPTIONAL + tuple(tables))})")
     name = data.get("name", path.stem)
     if not isinstance(name, str) or not name.strip() or len(name) > MAX_NAME:
         raise GcalInputError(f"{where}: 'name' must be a non-empty string of at most {MAX_NAME} characters, "
@@ -201,6 +220,8 @@ def load_robot(path: str | Path | None) -> Robot:
             gamma=_number(data.get("gamma", math.pi / 2), "gamma"),
             encoder_offsets=(_matrix(data["encoder_offsets"], "encoder_offsets", n, ("θ1", "θ2"), per_leg)
                              if "encoder_offsets" in data else None),
+            measured={k: v for t, m in tables.items() if t in data
+                      for k, v in m.read_robot_table(data[t], f"table [{t}]").items()},
         )
         validate_robot(robot)
         return robot

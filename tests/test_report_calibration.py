@@ -75,7 +75,7 @@ def test_report_names_its_inputs_by_sha256(tmp_path, capsys):
     shown = dict(re.findall(r"<td><code>([^<]+)</code></td><td><code>([0-9a-f]{64})</code></td>", page))
     assert shown == {str(campaign): hashlib.sha256(campaign.read_bytes()).hexdigest(),
                      str(robot): hashlib.sha256(robot.read_bytes()).hexdigest()}
-    assert "q 2e-06 m (leg readings), position 1e-05 m (positions)" in page
+    assert "q = 2e-06 m — prismatic leg readings; position = 1e-05 m — measured F_E origin" in page
     assert "gcal calibrate --data " in page and "--holdout 0.2" in page
     assert re.search(r"gcal \d+\.\d+\.\d+, gtsam 4\.\d+\.\d+; computed \d{4}-\d\d-\d\d", page)
     assert "Verdict:" in page and "Standardised residuals" in page

@@ -1,6 +1,7 @@
 """The tables the ``gcal`` commands print (units: µm and µrad for errors and σ, mm and mrad for changes)."""
 import math
 import sys
+from dataclasses import fields
 
 import numpy as np
 
@@ -45,13 +46,14 @@ def print_identifiability(ident, robot_name, seconds=None, out=None):
 
 
 def noise_text(noise):
-    """``--noise`` as it was understood, every key with its value."""
-    return (f"q={noise.q:g},position={noise.position:g},orientation={noise.orientation:g},"
-            f"angle={noise.angle:g},lock={noise.lock:g}")
+    """``--noise`` as it was understood, every key with its value (the registry's keys, in their order)."""
+    return ",".join(f"{f.name}={getattr(noise, f.name):g}" for f in fields(noise))
 
 
-_UNITS = {"q": ("µm", 1e6), "position": ("µm", 1e6), "orientation": ("µrad", 1e6), "angle": ("µrad", 1e6),
-          "encoder": ("µrad", 1e6), "lock": ("µrad", 1e6)}
+def _units() -> dict:
+    """Residual summary names -> (display units, factor from metres or radians), from the measurement registry."""
+    from gcal.factors import registry     # loads GTSAM: not at the command's start-up
+    return {name: (units, scale) for name, (_, units, scale) in registry.residual_displays().items()}
 
 
 def _print_frame(label, frame, out):
@@ -92,7 +94,8 @@ def print_calibration(result, before=None, after=None, out=None):
               f"{(result.estimate[j] - result.nominal_vector[j]) * 1e3:>10.4f} {'mrad' if angle else 'mm  '}"
               f"{result.std[j] * 1e6:>9.2f} {'µrad' if angle else 'µm'}", file=out)
     print("", file=out)
-    print("residual RMS " + "   ".join(f"{k} {v * _UNITS[k][1]:.3g} {_UNITS[k][0]}"
+    units = _units()
+    print("residual RMS " + "   ".join(f"{k} {v * units[k][1]:.3g} {units[k][0]}"
                                       for k, v in result.residual_rms.items()), file=out)
     if result.downweighted:
         print(f"down-weighted {len(result.downweighted)} measurements (whitened residual above 2× the kernel threshold):", file=out)
