@@ -12,6 +12,7 @@ layer may not import :mod:`gcal.graph`): ``problem`` has ``campaign``,
 ``state`` has ``world_R_ee (n, 3, 3)``, ``world_t_ee (n, 3)``, ``g (P,)``,
 ``lock_theta`` and ``lock_R``.
 """
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import gtsam
@@ -53,7 +54,7 @@ class Block:
 
 
 @dataclass(frozen=True)
-class Measurement:
+class Measurement(ABC):
     """Everything about one measurement type. Subclasses fill in the behaviour.
 
     Campaign storage: the values of :attr:`columns` are the ``(n, k)`` array
@@ -163,16 +164,21 @@ class Measurement:
                       geometry=self.touches_geometry(problem.layout))]
 
     def residual(self, problem, state, rows: np.ndarray):
-        """``(error (n_b, m), H_pose (n_b, m, 6), H_geom (n_b, m, P))`` at the configurations ``rows``."""
-        raise NotImplementedError
+        """``(error (n_b, m), H_pose (n_b, m, 6), H_geom (n_b, m, P))`` at the configurations ``rows``.
+
+        Used by the default :meth:`blocks`; a type that overrides :meth:`blocks` (its rows differ in shape)
+        need not define it.
+        """
+        raise TypeError(f"measurement type {self.name!r} makes its blocks itself (Measurement.blocks), "
+                        "not from one residual")
 
     def touches_geometry(self, layout) -> bool:
         """False when ``H_geom`` is zero for this layout (the whitening then skips it)."""
         return True
 
+    @abstractmethod
     def factors(self, problem) -> list:
         """The reference ``gtsam.CustomFactor`` s, one per configuration (or lock set row)."""
-        raise NotImplementedError
 
     # --- simulation ------------------------------------------------------------------------------------
 
@@ -190,9 +196,10 @@ class Measurement:
 
         With ``noise`` (and ``rng``) the readings get the noise of its keys.
         ``frames``: positions and poses as an instrument in its own frame
-        measures them. ``spec``: the method measured, when there is one.
+        measures them. ``spec``: the method measured, when there is one. Only the types with columns of
+        their own (:attr:`field`) are simulated this way.
         """
-        raise NotImplementedError
+        raise TypeError(f"measurement type {self.name!r} has no columns of its own to simulate")
 
 
 def add_noise(x, rng, noise, key: str):

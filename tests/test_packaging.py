@@ -81,3 +81,19 @@ def test_every_subpackage_is_in_the_wheel():
     found = {"gcal." + ".".join(p.parent.relative_to(ROOT / "gcal").parts)
              for p in (ROOT / "gcal").rglob("__init__.py") if p.parent != ROOT / "gcal"}
     assert found | {"gcal", "gcal.factors"} == listed
+
+
+def _sources():
+    return sorted(list((ROOT / "gcal").rglob("*.py")) + list((ROOT / "factors").glob("*.py")))
+
+
+@pytest.mark.parametrize("path", _sources(), ids=lambda p: str(p.relative_to(ROOT)))
+def test_modules_and_functions_stay_small(path):
+    """No module over 400 lines; no function over 60 lines unless its docstring says why ("Longer than 60 lines: …")."""
+    source = path.read_text()
+    assert source.count("\n") <= 400, f"{path.name} has {source.count(chr(10))} lines"
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            length = node.end_lineno - node.lineno + 1
+            reason = "Longer than 60 lines" in " ".join((ast.get_docstring(node) or "").split())
+            assert length <= 60 or reason, f"{path.name}: {node.name} has {length} lines and no reason"

@@ -110,6 +110,28 @@ def _interrupted() -> int:
     return 130
 
 
+def _load_libraries(args) -> None:
+    """Import what the command computes with (and draws with) as the start-up does: Ctrl-C there is one line, 130.
+
+    These imports (GTSAM's and scipy's extension modules, matplotlib) take a second or more; a
+    KeyboardInterrupt raised inside them may surface as another error or leave an extension half
+    initialised, so the signal is handled as at start-up rather than caught.
+    """
+    import importlib
+    names = ["gcal.api"] + (["gcal.report", "gcal.plots"] if getattr(args, "plots", None) or args.command == "paper"
+                            else [])
+    import threading
+    handled = (signal.getsignal(signal.SIGINT) is signal.default_int_handler
+               and threading.current_thread() is threading.main_thread())      # main() called from a thread: as is
+    before = signal.signal(signal.SIGINT, _interrupted_while_starting) if handled else None
+    try:
+        for name in names:
+            importlib.import_module(name)
+    finally:
+        if handled:
+            signal.signal(signal.SIGINT, before)
+
+
 def main(argv=None) -> int:
     """Run one ``gcal`` command; returns the exit status (0, 2 bad input, 3 untrusted result, 130 Ctrl-C)."""
     stdout = sys.stdout
@@ -126,6 +148,7 @@ def main(argv=None) -> int:
                 build_parser().print_help()
                 code = 0
             else:
+                _load_libraries(args)
                 code = args.run(args)
         sys.stdout.flush()
         return code

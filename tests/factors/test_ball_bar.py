@@ -137,3 +137,22 @@ def test_with_realistic_noise_every_identifiable_parameter_is_within_4_sigma():
     assert np.all(result.std[idx] > 0)
     assert np.abs(z).max() < 4, dict(zip(ident.identifiable, np.round(z, 2)))
     assert np.abs(result.estimate[idx] - truth.vector(LAYOUT)[idx]).max() > 0    # it did estimate something
+
+
+def test_the_command_line_simulates_identifies_and_calibrates_a_ball_bar(cli, tmp_path):
+    """The ball bar through ``gcal``, as a user runs it: the method is read from the ``ballbar`` column."""
+    import json
+    data, out, robot_out = tmp_path / "bb.csv", tmp_path / "R.json", tmp_path / "T.toml"
+    code, _, err = cli("simulate", "--method", "ballbar", "--seed", 3, "--out", data)
+    assert code == 0, err
+    code, printed, err = cli("calibrate", "--data", data, "--out", out, "--robot-out", robot_out)
+    assert code == 0, err
+    result = json.loads(out.read_text())
+    assert result["method"] == "ballbar" and result["status"] == "converged" and result["fit"]["consistent"]
+    assert result["rank"] == 36
+    assert {"bar_xA", "bar_zB"} <= {n for n, p in result["parameters"].items() if p["identifiable"]}
+    assert set(result["residuals"]) == {"q", "ballbar"}
+    assert "ballbar" in printed and "µm" in printed
+    assert set(BASE_PIVOT) <= set(load_robot(robot_out).measured)
+    code, _, err = cli("calibrate", "--data", data, "--method", "position", "--out", tmp_path / "P.json")
+    assert code == 2 and "no columns" in err
