@@ -10,6 +10,7 @@ from gcal.methods import MethodSpec
 from gcal.noise import Noise
 from gcal.robot import TABLE_1
 from gcal.simulate import perturb_robot, simulate_campaign
+from tests.conftest import assert_one_line_error
 
 
 @pytest.mark.parametrize("spec", [MethodSpec("position"), MethodSpec("locked", locked=("U1",)),
@@ -27,3 +28,21 @@ def test_the_saturating_rows_give_the_whole_campaigns_sets(spec):
     assert gauge.n_configurations == 400
     assert gauge.rank == whole.rank
     assert gauge.non_identifiable == whole.non_identifiable
+
+
+def test_the_command_line_holds_a_users_gauge_and_refuses_one_that_is_not_admissible(cli, tmp_path):
+    """``calibrate --gauge``: the paper's inclinometer gauge gives the same fit; two names alone are refused."""
+    import json
+    data = tmp_path / "inc.csv"
+    assert cli("simulate", "--method", "inclinometers", "--seed", 2, "--out", data)[0] == 0
+    assert cli("calibrate", "--data", data, "--out", tmp_path / "own.json")[0] == 0
+    code, _, err = cli("calibrate", "--data", data, "--gauge", "xA1,yA1,zA1,yA2,xB1,yB1,zB1", "--out", tmp_path / "g.json")
+    assert code == 0, err
+    own, held = (json.loads((tmp_path / f).read_text()) for f in ("own.json", "g.json"))
+    assert {n for n, p in held["parameters"].items() if not p["identifiable"]} == {"xA1", "yA1", "zA1", "yA2", "xB1",
+                                                                                   "yB1", "zB1"}
+    assert held["rank"] == own["rank"] == 36
+    assert held["fit"]["chi2"] == pytest.approx(own["fit"]["chi2"], rel=1e-6)   # another gauge, the same fit
+    code, _, err = cli("calibrate", "--data", data, "--gauge", "xA1,yA1", "--out", tmp_path / "bad.json")
+    assert_one_line_error(code, err, "not admissible", "zA6")
+    assert not (tmp_path / "bad.json").exists()

@@ -28,7 +28,8 @@ def cmd_calibrate(args):
     setup = setup_calibration(campaign, robot, noise=noise, method=args.method, frame=args.frame,
                               encoder_offsets=args.encoder_offsets, holdout=args.holdout, seed=args.seed,
                               robust=args.robust, max_iterations=args.max_iterations, noise_scale=args.noise_scale,
-                              solver=args.solver, reach_margin=args.reach_margin)
+                              solver=args.solver, reach_margin=args.reach_margin,
+                              gauge=None if args.gauge is None else [n.strip() for n in args.gauge.split(",") if n.strip()])
     check_memory(campaign.n, "calibrate")
     # 2. outputs: checked before the work
     unit = OutputUnit(inputs={"--data": args.data, "--robot": args.robot})

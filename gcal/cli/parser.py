@@ -197,6 +197,9 @@ def _add_calibrate(sub):
     q.add_argument("--solver", choices=("schur", "gtsam"), default="schur",
                    help="linear solver of each step: schur, the poses eliminated in a batch and the reduced system "
                         "solved by GTSAM; gtsam, GTSAM's elimination of the whole graph (default schur)")
+    q.add_argument("--gauge", help="parameters to hold at their nominal values, comma-separated names, instead of "
+                                   "those the campaign's information leaves undetermined in the priority order; "
+                                   "refused unless admissible (default: from the campaign)")
     q.set_defaults(run=_command("calibrate"))
 
 
