@@ -202,7 +202,7 @@ def _uncertainty(problem: Problem, lm, free: np.ndarray, ident: Identifiability,
                  noise_scale: str, solver: str):
     """``(covariance (b, b), Fit, noise scale applied)`` at the end of ``lm`` (see :func:`calibrate`)."""
     cov = _covariance_at(problem, lm, free, ident, solver)
-    rises = (_linearity(problem, lm.state, lm.blocks, free, lm.weights, cov, robust)
+    rises = (_linearity(problem, lm.state, lm.blocks, free, lm.weights, cov, robust, solver=solver)
              if _finite(lm.blocks) and np.all(np.isfinite(cov)) else (math.inf, math.inf))
     fit = goodness_of_fit(problem, lm.blocks, free, robust, rises, lm.status)
     applied = noise_scale == "estimate" and fit.reduced_chi2 is not None

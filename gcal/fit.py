@@ -8,6 +8,7 @@ import numpy as np
 from gcal import keys
 from gcal.graph import Block, Problem, State, Step, gaussian_graph, nuisance_ordering, residual_blocks, retract_state
 from gcal.lm import Robust, _cost_and_weights, _finite
+from gcal.solve import nuisance_response
 
 CONSISTENT_NOISE_SCALE = (0.5, 2.0)   # a-posteriori noise scale accepted as consistent with the stated noise
 LINEARITY_TOLERANCE = 0.2             # cost rise at ±1σ may differ from ½ by this fraction (see _linearity)
@@ -56,7 +57,7 @@ def _finite_or_none(x):
 
 
 def _linearity(problem: Problem, state: State, blocks: list[Block], free: np.ndarray, weights, cov: np.ndarray,
-               robust: Robust | None, axes: int = 4) -> tuple[float, float]:
+               robust: Robust | None, axes: int = 4, solver: str = "schur") -> tuple[float, float]:
     """The smallest and largest cost rise ``ΔS`` at ±1σ; ½ for both when the problem is linear.
 
     Along each of the ``axes`` principal axes of the correlation matrix with
@@ -68,37 +69,41 @@ def _linearity(problem: Problem, state: State, blocks: list[Block], free: np.nda
     curvature of the geometry's profile cost, not the poses' own (a pose
     moved linearly by millimetres is off its leg readings by micrometres).
     A linear problem gives ``ΔS = ½`` exactly, and so does one with no free parameter.
+    ``solver``: ``"schur"`` (:func:`gcal.solve.nuisance_response`, the poses
+    eliminated in a batch) or ``"gtsam"`` (GTSAM's elimination of the whole graph).
     """
     if not free.size:
         return 0.5, 0.5
     sd = np.sqrt(np.diag(cov))
     lam, U = np.linalg.eigh(cov / np.outer(sd, sd))
-
-    def conditionals_at(blocks):
-        """The poses and lock set variables given the geometry, as a Gaussian Bayes net at ``blocks``."""
-        gfg = gaussian_graph(problem, blocks, free, weights=weights)
-        return gfg.eliminatePartialSequential(nuisance_ordering(problem), gtsam.EliminateQR)[0]
-
-    def nuisance_step(conditionals, dg):
-        """Poses and lock set variables of the least-squares solution given the geometry step ``dg``."""
-        given = gtsam.VectorValues()
-        given.insert(keys.GEOMETRY, dg)
-        delta = conditionals.optimize(given)
-        n = problem.campaign.n
-        pose = np.asarray(delta.vector([keys.pose(k) for k in range(n)])).reshape(n, 6)
-        return Step(pose, dg, {s: np.asarray(delta.at(keys.lock_set(s))) for s in problem.lock_sets})
-
-    at_solution = conditionals_at(blocks)
+    response = nuisance_response if solver == "schur" else _gtsam_response
+    held = free[:0] if solver == "schur" else free     # GTSAM's graph keeps the geometry's columns
+    at_solution = response(problem, blocks, free, weights=weights)
     cost0 = _cost_and_weights(problem, blocks, robust)[0]
     rises = []
     for j in np.argsort(lam)[::-1][:axes]:
         for sign in (1.0, -1.0):
             dg = sign * sd * math.sqrt(max(lam[j], 0.0)) * U[:, j]
-            moved = retract_state(state, nuisance_step(at_solution, dg), free)
+            moved = retract_state(state, at_solution(dg), free)
             moved_blocks = residual_blocks(problem, moved)
             if _finite(moved_blocks):
-                step = nuisance_step(conditionals_at(moved_blocks), np.zeros(free.size))
-                moved_blocks = residual_blocks(problem, retract_state(moved, step, free))
+                step = response(problem, moved_blocks, held, weights=weights)(np.zeros(held.size))
+                moved_blocks = residual_blocks(problem, retract_state(moved, step, held))
             rise = _cost_and_weights(problem, moved_blocks, robust)[0] - cost0
             rises.append(rise if math.isfinite(rise) else math.inf)
     return min(rises), max(rises)
+
+
+def _gtsam_response(problem: Problem, blocks: list[Block], free: np.ndarray, *, weights=None):
+    """:func:`gcal.solve.nuisance_response` by GTSAM: the poses' and lock variables' Gaussian Bayes net given ``G``."""
+    gfg = gaussian_graph(problem, blocks, free, weights=weights)
+    conditionals = gfg.eliminatePartialSequential(nuisance_ordering(problem), gtsam.EliminateQR)[0]
+
+    def given(dg):
+        values = gtsam.VectorValues()
+        values.insert(keys.GEOMETRY, dg)
+        delta = conditionals.optimize(values)
+        n = problem.campaign.n
+        pose = np.asarray(delta.vector([keys.pose(k) for k in range(n)])).reshape(n, 6)
+        return Step(pose, dg, {s: np.asarray(delta.at(keys.lock_set(s))) for s in problem.lock_sets})
+    return given

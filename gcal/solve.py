@@ -330,12 +330,39 @@ def solve_step(problem: Problem, blocks: list[Block], free: np.ndarray, *, weigh
             raise
         red = _reduce(problem, blocks, cols, weights, damping, "qr")
         dg, lock = _solve_reduced(red, damping)
-    x = np.zeros((problem.campaign.n, cols.width))  # [δG, δL of the configuration's set, −1]
+    return _back_substitute(red, dg, lock)
+
+
+def _back_substitute(red: _Reduced, dg, lock) -> Step:
+    """Every pose from ``δG`` and the ``δL(s)``: ``ξ_k = −K_k·[δG; δL; −1]``, in a batch."""
+    cols = red.cols
+    x = np.zeros((len(cols.set_of), cols.width))   # [δG, δL of the configuration's set, −1]
     x[:, :cols.n_free] = dg
     x[:, -1] = -1.0
     for s, d in cols.lock_dims.items():
         x[cols.set_of == s, cols.n_free:cols.n_free + d] = lock[s]
     return Step(-np.einsum("nij,nj->ni", red.K, x), dg, lock)
+
+
+@one_blas_thread
+def nuisance_response(problem: Problem, blocks: list[Block], free: np.ndarray, *, weights=None):
+    """``δG (len(free),) -> Step``: the least-squares poses and lock variables of the undamped system, ``δG`` held.
+
+    What GTSAM's conditionals of the poses and lock variables given ``G`` give.
+    The poses are eliminated by QR once; a call solves each lock set's ``R``
+    rows for ``δL(s)`` and back-substitutes the poses. With ``free`` empty
+    (``δG`` of size 0): the Gauss-Newton step with the geometry held.
+    """
+    red = _reduce(problem, blocks, _columns(problem, free), weights, 0.0, "qr")
+
+    def given(dg):
+        dg = np.asarray(dg, dtype=float)
+        lock = {}
+        for s, d in red.cols.lock_dims.items():
+            R = red.root[s]                             # columns [L(s), G, b]
+            lock[s] = np.linalg.lstsq(R[:, :d], R[:, -1] - R[:, d:-1] @ dg, rcond=None)[0]
+        return _back_substitute(red, dg, lock)
+    return given
 
 
 @one_blas_thread

@@ -6,6 +6,7 @@ import pytest
 
 from gcal import solve
 from gcal.calibrate import Robust, _cost_and_weights, calibrate
+from gcal.fit import _linearity
 from gcal.design import design_identifiability
 from gcal.campaign import Campaign
 from gcal.cli import main
@@ -176,3 +177,15 @@ def test_an_unknown_solver_is_a_one_line_error(capsys):
     assert main(["calibrate", "--data", "examples/tracker_campaign.csv", "--solver", "lu"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("gcal: error: ") and "--solver" in err[0]
+
+
+@pytest.mark.parametrize("name", ["position", "locked-U1-S4", "position-in-tracker"])
+def test_the_linearity_check_gives_gtsams_cost_rises(name):
+    problem, method = _problem(name)
+    result = calibrate(problem, method=method)
+    free = np.flatnonzero(result.identifiable)
+    rises = {solver: np.array(_linearity(problem, result.state, result.blocks, free, None, result.covariance, None,
+                                         solver=solver))
+             for solver in ("schur", "gtsam")}
+    assert np.all(np.isfinite(rises["gtsam"])) and np.all(rises["gtsam"] != 0.5)   # ran, not the ½ of no axes
+    assert relative(rises["schur"], rises["gtsam"]) < 1e-8
