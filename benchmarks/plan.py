@@ -3,6 +3,7 @@
     python -m benchmarks.plan                 # plan vs random: 2 robots × 3 methods × 2 criteria
     python -m benchmarks.plan --timing        # pool sizes 2500…20000, 50 configurations, position
     python -m benchmarks.plan --montecarlo    # gcal montecarlo, 200 trials, --workers 1 against --workers 2
+    python -m benchmarks.plan --heldout --pool 3000 --trials 5   # held-out accuracy: plans against random
 
 For each robot (Table 1, robots/second_hexapod.toml), method (position,
 encoders 1.1, locked U1,S4) and criterion (max-std, d), a plan of N
@@ -125,6 +126,75 @@ def montecarlo_speedup(trials: int, repeats: int):
           f"median: {np.median(times[1]) / np.median(times[2]):.2f}×; outputs identical: {same}")
 
 
+def heldout(pool: int, trials: int, seed: int, n: int = 30, factor: int = 3):
+    """Held-out positioning accuracy of a plan of ``n`` against ``n`` and ``factor·n`` random configurations.
+
+    Table 1, position method. One pool of candidates (seed ``seed``); the plans
+    are made on the nominal robot. Per trial: a true robot (perturbed on the
+    identifiable parameters), the planned campaign measured where the plan's
+    leg readings take the true robot, random campaigns of ``n`` and
+    ``factor·n`` candidates, and ``hold`` held-out candidates, all three drawn
+    without overlap from the candidates the plans did not choose, so the
+    held-out poses come from the same pool as the random campaigns. Campaigns
+    carry the default noise; held-out positions are exact (the error is the
+    model's alone). Also the predicted RMS ``√tr(W·Σ)`` (``W`` the mean of
+    ``J_xᵀJ_x`` over workspace poses, docs/planning.md) and where the poses lie:
+    the mean rank (0…1) of their distance from the pool's centre.
+    """
+    from gcal.accuracy import accuracy
+    from gcal.calibrate import calibrate
+    from gcal.graph import Problem
+    from gcal.noise import Noise
+    from gcal.design import identify_method
+    from gcal.plan import Candidates, candidate_information, commanded_poses, geometry_covariance, sample_candidates
+    from gcal.simulate import measure, perturb_robot
+    spec, noise, hold = METHODS["position"], Noise(), 300
+    candidates = sample_candidates(TABLE_1, spec, pool, np.random.default_rng(seed))
+    ident = identify_method(TABLE_1, spec)
+    info = candidate_information(TABLE_1, spec, candidates, ident.identifiable, noise)
+    radius = np.linalg.norm(candidates.world_t_ee - candidates.world_t_ee.mean(axis=0), axis=1)
+    rank = np.argsort(np.argsort(radius)) / (candidates.n - 1)
+    plans = {c: make_plan(TABLE_1, spec, n, candidates=candidates, criterion=c, seed=seed, compare=False)
+             for c in ("d", "a", "max-std", "i")}
+    chosen = np.unique(np.concatenate([p.rows for p in plans.values()]))
+    others = np.setdiff1d(np.arange(candidates.n), chosen)
+
+    def predicted(rows):
+        cov = geometry_covariance(info, rows)
+        return math.sqrt(float(np.sum(info.position_weight * cov)))
+
+    names = [f"plan {c}, {n}" for c in plans] + [f"random {n}", f"random {factor * n}"]
+    rms, pred, where = {k: [] for k in names}, {k: [] for k in names}, {k: [] for k in names}
+    for trial in range(trials):
+        rng = np.random.default_rng([seed, 7, trial])
+        true = perturb_robot(TABLE_1, spec.layout(), ident.identifiable, rng)
+        draw = rng.permutation(others)
+        held_rows, campaigns = draw[:hold], {}
+        for c, plan in plans.items():
+            planned = Candidates(plan.world_R_ee, plan.world_t_ee, plan.lock, plan.lock_set, "plan")
+            campaigns[f"plan {c}, {n}"] = (plan.rows, commanded_poses(true, TABLE_1, planned, plan.q))
+        for k, size in ((f"random {n}", n), (f"random {factor * n}", factor * n)):
+            rows = draw[hold:hold + size]
+            campaigns[k] = (rows, (candidates.world_R_ee[rows], candidates.world_t_ee[rows]))
+        held = measure(true, spec, candidates.world_R_ee[held_rows], candidates.world_t_ee[held_rows])
+        for k, (rows, (R, t)) in campaigns.items():
+            result = calibrate(Problem(TABLE_1, measure(true, spec, R, t, rng, noise), spec.layout(), noise),
+                               method="position")
+            rms[k].append(accuracy(result.robot, held).position.rms)
+            pred[k].append(predicted(rows))
+            where[k].append(float(np.mean(rank[rows])))
+    print(f"Table 1, position, pool of {pool} (seed {seed}), {trials} trials, {hold} held-out candidates "
+          f"of the same pool measured exactly\n")
+    print("| campaign | held-out RMS, mean of trials | per trial | predicted RMS √tr(WΣ) | "
+          "mean distance rank from the pool's centre |")
+    print("|---|---|---|---|---|")
+    for k in names:
+        print(f"| {k} | {np.mean(rms[k]) * 1e6:.1f} µm | {', '.join(f'{x * 1e6:.1f}' for x in rms[k])} | "
+              f"{np.mean(pred[k]) * 1e6:.1f} µm | {np.mean(where[k]):.2f} |", flush=True)
+    print(f"\n(a random campaign's distance rank is about 0.50; the held-out candidates': "
+          f"{float(np.mean(rank[held_rows])):.2f} in the last trial)")
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--pool", type=int, default=DEFAULT_POOL)
@@ -136,8 +206,12 @@ def main():
     p.add_argument("--montecarlo", action="store_true", help="montecarlo speed-up with 2 workers instead")
     p.add_argument("--trials", type=int, default=200)
     p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--heldout", action="store_true",
+                   help="held-out accuracy of plans against random campaigns instead (--trials 5, --pool 3000)")
     args = p.parse_args()
-    if args.montecarlo:
+    if args.heldout:
+        heldout(args.pool, args.trials, args.seed)
+    elif args.montecarlo:
         montecarlo_speedup(args.trials, args.repeats)
     elif args.timing:
         timing([int(s) for s in args.sizes.split(",")], args.configs, args.seed, args.workers)
