@@ -7,7 +7,7 @@ Spec §3: ``d = (T_k·B_i − A_i)/l_i``, ``d0 = R_0ᵀ d``,
 import numpy as np
 
 from gcal.factors import keys
-from gcal.factors._custom import custom_factor, geometry_columns, pose_arrays, wrap_angle
+from gcal.factors._custom import geometry_columns, pose_geometry_factor, wrap_angle
 from gcal.factors.measurement import Block, Measurement, add_noise, diagonal, fill
 from gcal.lie import base_frame, normalize, skew
 
@@ -81,12 +81,8 @@ def make_encoder_factor(pose_key, geometry_key, angles, measured, layout, noise_
     angles = tuple((int(leg), int(j)) for leg, j in angles)
     meas = np.asarray(measured, dtype=float)[None]
 
-    def evaluate(values):
-        R, t = pose_arrays(values, pose_key)
-        e, H_pose, H_geom = residual_encoders(R, t, values.atVector(geometry_key), layout, angles, meas)
-        return e, (H_pose, H_geom)
-
-    return custom_factor(noise_model, (pose_key, geometry_key), evaluate)
+    return pose_geometry_factor(noise_model, pose_key, geometry_key,
+                                lambda R, t, g: residual_encoders(R, t, g, layout, angles, meas))
 
 
 def encoder_column(leg: int, angle: int) -> str:

@@ -6,7 +6,7 @@ sensor axes) is a parameter of the geometry vector when the layout has it.
 import numpy as np
 
 from gcal.factors import keys
-from gcal.factors._custom import custom_factor, geometry_columns, pose_arrays
+from gcal.factors._custom import geometry_columns, pose_geometry_factor
 from gcal.factors.measurement import Measurement, NoiseKey, add_noise, diagonal, fill
 from gcal.lie import skew
 
@@ -49,12 +49,8 @@ def make_inclinometer_factor(pose_key, geometry_key, alpha_measured, layout, gam
     """Factor on (``Pose3``, geometry) for the two angles ``alpha_measured`` ``(2,)``."""
     a = np.asarray(alpha_measured, dtype=float)[None]
 
-    def evaluate(values):
-        R, _ = pose_arrays(values, pose_key)
-        e, H_pose, H_geom = residual_inclinations(R, values.atVector(geometry_key), layout, gamma_nominal, a)
-        return e, (H_pose, H_geom)
-
-    return custom_factor(noise_model, (pose_key, geometry_key), evaluate)
+    return pose_geometry_factor(noise_model, pose_key, geometry_key,
+                                lambda R, t, g: residual_inclinations(R, g, layout, gamma_nominal, a))
 
 
 class Inclinometers(Measurement):

@@ -8,7 +8,7 @@ The geometry rows are the paper's eq. 8.
 import numpy as np
 
 from gcal.factors import keys
-from gcal.factors._custom import custom_factor, geometry_columns, pose_arrays
+from gcal.factors._custom import geometry_columns, pose_geometry_factor
 from gcal.factors.measurement import Block, Measurement, NoiseKey, diagonal, in_chunks
 
 
@@ -49,12 +49,8 @@ def make_leg_length_factor(pose_key, geometry_key, q, layout, noise_model):
     """Factor on (``Pose3``, geometry ``Vector``) for one configuration's readings ``q`` ``(L,)``."""
     q = np.asarray(q, dtype=float)[None]
 
-    def evaluate(values):
-        R, t = pose_arrays(values, pose_key)
-        e, H_pose, H_geom = residual_leg_readings(R, t, values.atVector(geometry_key), layout, q)
-        return e, (H_pose, H_geom)
-
-    return custom_factor(noise_model, (pose_key, geometry_key), evaluate)
+    return pose_geometry_factor(noise_model, pose_key, geometry_key,
+                                lambda R, t, g: residual_leg_readings(R, t, g, layout, q))
 
 
 class LegReadings(Measurement):

@@ -12,7 +12,7 @@ on the two frames' chart parameters in the geometry vector.
 import numpy as np
 
 from gcal.factors import keys
-from gcal.factors._custom import custom_factor, frame_jacobian, frame_of, pose_arrays
+from gcal.factors._custom import custom_factor, frame_jacobian, frame_of, pose_arrays, pose_geometry_factor
 from gcal.factors.measurement import Measurement, NoiseKey, add_noise, diagonal, fill
 from gcal.factors.position import measured_poses
 from gcal.lie import adjoint, expmap, inverse, logmap, matrix_to_quaternion, quaternion_to_matrix, right_jacobian_inverse
@@ -91,12 +91,8 @@ def make_pose_in_frame_factor(pose_key, geometry_key, instrument_T_measured, lay
     Rm = instrument_T_measured.rotation().matrix()[None]
     tm = np.asarray(instrument_T_measured.translation())[None]
 
-    def evaluate(values):
-        R, t = pose_arrays(values, pose_key)
-        e, H_pose, H_geom = residual_pose_in_frame(R, t, values.atVector(geometry_key), layout, origin, Rm, tm)
-        return e, (H_pose, H_geom)
-
-    return custom_factor(noise_model, (pose_key, geometry_key), evaluate)
+    return pose_geometry_factor(noise_model, pose_key, geometry_key,
+                                lambda R, t, g: residual_pose_in_frame(R, t, g, layout, origin, Rm, tm))
 
 
 class Pose(Measurement):

@@ -12,7 +12,7 @@ vector.
 import numpy as np
 
 from gcal.factors import keys
-from gcal.factors._custom import custom_factor, frame_jacobian, frame_of, pose_arrays
+from gcal.factors._custom import custom_factor, frame_jacobian, frame_of, pose_arrays, pose_geometry_factor
 from gcal.factors.measurement import Measurement, NoiseKey, add_noise, diagonal, fill
 from gcal.lie import skew
 
@@ -82,12 +82,8 @@ def make_position_in_frame_factor(pose_key, geometry_key, instrument_p_measured,
     """Factor on (``Pose3``, geometry): ``instrument_p_measured`` ``(3,)`` m in the instrument frame."""
     p = np.asarray(instrument_p_measured, dtype=float)[None]
 
-    def evaluate(values):
-        R, t = pose_arrays(values, pose_key)
-        e, H_pose, H_geom = residual_position_in_frame(R, t, values.atVector(geometry_key), layout, origin, p)
-        return e, (H_pose, H_geom)
-
-    return custom_factor(noise_model, (pose_key, geometry_key), evaluate)
+    return pose_geometry_factor(noise_model, pose_key, geometry_key,
+                                lambda R, t, g: residual_position_in_frame(R, t, g, layout, origin, p))
 
 
 def measured_poses(world_R_ee, world_t_ee, frames=None):
