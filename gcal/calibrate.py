@@ -25,7 +25,7 @@ from gcal.lm import (ROBUST_KERNELS, STATUSES, Robust, Settings, _block_norms, _
                      _levenberg_marquardt, _whitened, scaled_gradient)
 from gcal.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES
 from gcal.robot import Robot
-from gcal.solve import marginal_information
+from gcal.solve import marginalize
 
 __all__ = ["CalibrationResult", "Fit", "Robust", "Settings", "STATUSES", "ROBUST_KERNELS", "calibrate",
            "goodness_of_fit", "residual_rms", "scaled_gradient"]
@@ -200,31 +200,35 @@ def calibrate(problem: Problem, *, method: str, robust: Robust | None = None, se
 
 def _uncertainty(problem: Problem, lm, free: np.ndarray, ident: Identifiability, robust: Robust | None,
                  noise_scale: str, solver: str):
-    """``(covariance (b, b), Fit, noise scale applied)`` at the end of ``lm`` (see :func:`calibrate`)."""
-    cov = _covariance_at(problem, lm, free, ident, solver)
-    rises = (_linearity(problem, lm.state, lm.blocks, free, lm.weights, cov, robust, solver=solver)
-             if _finite(lm.blocks) and np.all(np.isfinite(cov)) else (math.inf, math.inf))
+    """``(covariance (b, b), Fit, noise scale applied)`` at the end of ``lm`` (see :func:`calibrate`).
+
+    One elimination of the poses at the solution gives both the covariance and
+    the nuisance response the linearity check starts from.
+    """
+    cov, rises = np.full((len(free), len(free)), np.nan), (math.inf, math.inf)
+    if _finite(lm.blocks):
+        marginal = marginalize(problem, lm.blocks, free, weights=lm.weights, solver=solver)
+        cov = _covariance_at(problem, lm, free, ident, marginal.information)
+        if np.all(np.isfinite(cov)):
+            rises = _linearity(problem, lm.state, lm.blocks, free, lm.weights, cov, robust, solver=solver,
+                               at_solution=marginal.response)
     fit = goodness_of_fit(problem, lm.blocks, free, robust, rises, lm.status)
     applied = noise_scale == "estimate" and fit.reduced_chi2 is not None
     return (cov * fit.reduced_chi2 if applied else cov), fit, applied
 
 
-def _covariance_at(problem: Problem, lm, free: np.ndarray, ident: Identifiability, solver: str) -> np.ndarray:
-    """``(b, b)`` covariance of the free parameters at the end of ``lm``; NaN where it does not exist.
+def _covariance_at(problem: Problem, lm, free: np.ndarray, ident: Identifiability, W: np.ndarray) -> np.ndarray:
+    """``(b, b)`` covariance of the free parameters from ``W`` at the end of ``lm``; NaN where it does not exist.
 
     Raises :class:`GcalInputError` when a converged run's free parameters are
     not all determined at the solution (the campaign moved too little).
     """
-    cov = np.full((len(free), len(free)), np.nan)
-    if not _finite(lm.blocks):
-        return cov
-    W = marginal_information(problem, lm.blocks, free, weights=lm.weights, solver=solver)
     d = r_diagonal(W, ident.threshold)
     weak = [problem.layout.names[j] for j, dj in zip(free, d) if dj <= ident.threshold]
     if weak and lm.status == "converged":
         raise GcalInputError(f"the campaign's configurations cannot estimate {', '.join(weak)} at the solution, "
                              "although they could at the nominal robot; add configurations that move the robot more")
-    return cov if weak else _covariance(W)
+    return np.full((len(free), len(free)), np.nan) if weak else _covariance(W)
 
 
 def _downweighted(problem: Problem, lm, robust: Robust | None) -> list:
@@ -270,16 +274,15 @@ def goodness_of_fit(problem: Problem, blocks: list[Block], free: np.ndarray,
     # Each pose's 6 unknowns take their share of the redundancy of its rows by leverage,
     # h = aᵀ(Σ AᵀA)⁻¹a over the configuration's whitened pose rows a.
     info = np.zeros((problem.campaign.n, 6, 6))
-    for b in blocks:
-        A = b.H_pose * _whitened(problem, b, None)[..., None]
-        info[b.rows] += np.einsum("nmi,nmj->nij", A, A)
-    info_inv = np.linalg.pinv(info)
+    whitened = [b.H_pose * _whitened(problem, b, None)[..., None] for b in blocks]
+    for b, A in zip(blocks, whitened):
+        info[b.rows] += A.transpose(0, 2, 1) @ A
+    info_inv = _pose_inverse(info)
     chi2, m, by_type = 0.0, 0, {}                   # type -> (χ², redundancy after the poses)
-    for b in blocks:
+    for b, A in zip(blocks, whitened):
         r = _block_norms(problem, b)
         keep = np.ones(r.shape, bool) if robust is None else r <= 2.0 * robust.threshold
-        A = b.H_pose * _whitened(problem, b, None)[..., None]
-        leverage = np.einsum("nmi,nij,nmj->nm", A, info_inv[b.rows], A)
+        leverage = np.sum((A @ info_inv[b.rows]) * A, axis=-1)
         kind = "lock" if b.kind == "lock" else b.kind
         x, k = float(np.sum(r[keep] ** 2)), int(keep.sum()) * b.error.shape[1]
         chi2, m = chi2 + x, m + k
@@ -318,6 +321,17 @@ def goodness_of_fit(problem: Problem, blocks: list[Block], free: np.ndarray,
                       "configurations, or for a locked joint a second lock set")
     return Fit(chi2=chi2, dof=dof, reduced_chi2=reduced, noise_scale=scale, p_value=float(p), consistent=consistent,
                linear=linear, advice="; ".join(advice))
+
+
+def _pose_inverse(info: np.ndarray) -> np.ndarray:
+    """``(n, 6, 6)`` inverses of the poses' information; the pseudo-inverse where a pose is not determined."""
+    try:
+        inv = np.linalg.inv(info)
+        if np.all(np.isfinite(inv)) and np.allclose(inv @ info, np.eye(6), atol=1e-6):
+            return inv
+    except np.linalg.LinAlgError:
+        pass
+    return np.linalg.pinv(info)
 
 
 def _likely_causes(problem: Problem, blocks: list[Block], robust, by_type: dict) -> list[str]:

@@ -1,14 +1,12 @@
 """Goodness of fit and the linearity check of a calibration: are the residuals and σ what they should be?"""
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
-import gtsam
 import numpy as np
 
-from gcal import keys
-from gcal.graph import Block, Problem, State, Step, gaussian_graph, nuisance_ordering, residual_blocks, retract_state
-from gcal.lm import Robust, _cost_and_weights, _finite
-from gcal.solve import nuisance_response
+from gcal.graph import Block, Problem, State, Step, residual_blocks, retract_state
+from gcal.lm import Robust, _cost_and_weights
+from gcal.solve import held_steps, nuisance_response
 
 CONSISTENT_NOISE_SCALE = (0.5, 2.0)   # a-posteriori noise scale accepted as consistent with the stated noise
 LINEARITY_TOLERANCE = 0.2             # cost rise at ±1σ may differ from ½ by this fraction (see _linearity)
@@ -57,53 +55,57 @@ def _finite_or_none(x):
 
 
 def _linearity(problem: Problem, state: State, blocks: list[Block], free: np.ndarray, weights, cov: np.ndarray,
-               robust: Robust | None, axes: int = 4, solver: str = "schur") -> tuple[float, float]:
+               robust: Robust | None, axes: int = 4, solver: str = "schur", at_solution=None) -> tuple[float, float]:
     """The smallest and largest cost rise ``ΔS`` at ±1σ; ½ for both when the problem is linear.
 
     Along each of the ``axes`` principal axes of the correlation matrix with
     the largest eigenvalues (the least determined combinations), the
     geometry is moved by ±1σ (``Δg = D·√λ·u``, so that ``ΔgᵀC⁻¹Δg = 1``); the
     poses and lock set variables follow their linear response (the
-    conditional least-squares solution given ``Δg``) and then one
-    Gauss-Newton step with the geometry held, so that what is measured is the
-    curvature of the geometry's profile cost, not the poses' own (a pose
-    moved linearly by millimetres is off its leg readings by micrometres).
-    A linear problem gives ``ΔS = ½`` exactly, and so does one with no free parameter.
-    ``solver``: ``"schur"`` (:func:`gcal.solve.nuisance_response`, the poses
-    eliminated in a batch) or ``"gtsam"`` (GTSAM's elimination of the whole graph).
+    conditional least-squares solution given ``Δg``), and the residuals are
+    evaluated there. The poses and lock variables then take one Gauss-Newton
+    step with the geometry held, in the linearization at the solution, and
+    the cost is that of the residuals linearized after it. What is measured
+    is so the curvature of the geometry's profile cost, not the poses' own
+    (a pose moved linearly by millimetres is off its leg readings by
+    micrometres). The step is itself of second order in ``Δg``, so taking
+    its Jacobians at the solution instead of at the moved point changes the
+    rise only at higher order; one elimination of the poses serves all the
+    points (:func:`gcal.solve.held_steps`). A linear problem gives
+    ``ΔS = ½`` exactly, and so does one with no free parameter.
+    ``solver``: ``"schur"`` (the poses eliminated in a batch,
+    :mod:`gcal.schur`) or ``"gtsam"`` (GTSAM's elimination of the whole
+    graph). ``at_solution``: the response of
+    :func:`gcal.solve.nuisance_response` at ``state`` if already computed.
     """
     if not free.size:
         return 0.5, 0.5
     sd = np.sqrt(np.diag(cov))
     lam, U = np.linalg.eigh(cov / np.outer(sd, sd))
-    response = nuisance_response if solver == "schur" else _gtsam_response
-    held = free[:0] if solver == "schur" else free     # GTSAM's graph keeps the geometry's columns
-    at_solution = response(problem, blocks, free, weights=weights)
-    cost0 = _cost_and_weights(problem, blocks, robust)[0]
-    rises = []
+    at_solution = at_solution or nuisance_response(problem, blocks, free, weights=weights, solver=solver)
+    points = []                     # the errors at each point, one array per block; None where not finite
     for j in np.argsort(lam)[::-1][:axes]:
         for sign in (1.0, -1.0):
             dg = sign * sd * math.sqrt(max(lam[j], 0.0)) * U[:, j]
-            moved = retract_state(state, at_solution(dg), free)
-            moved_blocks = residual_blocks(problem, moved)
-            if _finite(moved_blocks):
-                step = response(problem, moved_blocks, held, weights=weights)(np.zeros(held.size))
-                moved_blocks = residual_blocks(problem, retract_state(moved, step, held))
-            rise = _cost_and_weights(problem, moved_blocks, robust)[0] - cost0
-            rises.append(rise if math.isfinite(rise) else math.inf)
+            moved = residual_blocks(problem, retract_state(state, at_solution(dg), free))
+            points.append([b.error for b in moved] if all(np.isfinite(b.error).all() for b in moved) else None)
+    steps = iter(held_steps(problem, blocks, free, [e for e in points if e is not None], weights=weights,
+                            solver=solver))
+    cost0 = _cost_and_weights(problem, blocks, robust)[0]
+    rises = []
+    for errors in points:
+        rise = math.inf if errors is None else _cost_and_weights(problem, _stepped(blocks, errors, next(steps)),
+                                                                 robust)[0] - cost0
+        rises.append(rise if math.isfinite(rise) else math.inf)
     return min(rises), max(rises)
 
 
-def _gtsam_response(problem: Problem, blocks: list[Block], free: np.ndarray, *, weights=None):
-    """:func:`gcal.solve.nuisance_response` by GTSAM: the poses' and lock variables' Gaussian Bayes net given ``G``."""
-    gfg = gaussian_graph(problem, blocks, free, weights=weights)
-    conditionals = gfg.eliminatePartialSequential(nuisance_ordering(problem), gtsam.EliminateQR)[0]
-
-    def given(dg):
-        values = gtsam.VectorValues()
-        values.insert(keys.GEOMETRY, dg)
-        delta = conditionals.optimize(values)
-        n = problem.campaign.n
-        pose = np.asarray(delta.vector([keys.pose(k) for k in range(n)])).reshape(n, 6)
-        return Step(pose, dg, {s: np.asarray(delta.at(keys.lock_set(s))) for s in problem.lock_sets})
-    return given
+def _stepped(blocks: list[Block], errors: list, step: Step) -> list[Block]:
+    """``blocks`` with ``errors`` (one array per block) linearized after ``step`` of the poses and lock variables."""
+    out = []
+    for b, e in zip(blocks, errors):
+        e = e + np.einsum("nmj,nj->nm", b.H_pose, step.pose[b.rows])
+        if b.lock >= 0:
+            e = e + b.H_lock @ step.lock[b.lock]
+        out.append(replace(b, error=e))
+    return out

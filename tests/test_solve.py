@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from gcal import solve
+from gcal import schur
 from gcal.calibrate import Robust, _cost_and_weights, calibrate
 from gcal.fit import _linearity
 from gcal.design import design_identifiability
@@ -142,7 +142,7 @@ def test_configurations_split_across_chunks_give_the_same_step(linearized, monke
     problem, blocks, free, weights = linearized
     whole = solve_step(problem, blocks, free, weights=weights, damping=1e-3, elimination="qr")
     W_whole = marginal_information(problem, blocks, free, weights=weights)
-    monkeypatch.setattr(solve, "CHUNK", 7)
+    monkeypatch.setattr(schur, "CHUNK", 7)
     assert step_difference(solve_step(problem, blocks, free, weights=weights, damping=1e-3, elimination="qr"),
                            whole) < 1e-10
     W = marginal_information(problem, blocks, free, weights=weights)
