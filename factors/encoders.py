@@ -4,12 +4,35 @@ Spec §3: ``d = (T_k·B_i − A_i)/l_i``, ``d0 = R_0ᵀ d``,
 ``θ1 = atan2(−d0_y, d0_z)``, ``θ2 = asin(d0_x)``, so ``d0 = Rx(θ1)·Ry(θ2)·e_z``.
 ``R_0`` is built from ``A1, A2, An`` (``n`` legs), so those parameters enter every angle.
 """
+from functools import lru_cache
+
 import numpy as np
 
 from gcal.factors import keys
 from gcal.factors._custom import geometry_columns, pose_geometry_factor, wrap_angle
 from gcal.factors.measurement import Block, Measurement, add_noise, diagonal, fill
 from gcal.lie import base_frame, normalize, skew
+
+
+@lru_cache(maxsize=8)
+def _groups(mask_bytes: bytes, shape: tuple) -> list:
+    """:meth:`Encoders.groups` of the ``(n, 2L)`` bool mask of measured angles, given as its bytes.
+
+    Cached on the mask's content: the blocks are asked for at every step, and
+    sorting the rows' patterns costs more than the rest of the encoder block.
+    """
+    mask = np.frombuffer(mask_bytes, dtype=bool).reshape(shape)
+    measured = np.flatnonzero(mask.any(axis=1))
+    if not measured.size:
+        return []
+    patterns, first, which = np.unique(mask[measured], axis=0, return_index=True, return_inverse=True)
+    which = which.ravel()
+    out = []
+    for p in np.argsort(first):                    # in order of each group's first configuration
+        rows = measured[which == p]
+        rows.setflags(write=False)                 # shared by every call with this mask
+        out.append((tuple((i // 2 + 1, i % 2 + 1) for i in np.flatnonzero(patterns[p])), rows))
+    return out
 
 
 def predict_ujoint_angles(world_R_ee, world_t_ee, base_p_a, ee_p_b, base_R0, H=None):
@@ -122,14 +145,7 @@ class Encoders(Measurement):
     def groups(self, campaign):
         """``[(angles ((leg, j), …), rows)]``: configurations grouped by which angles they measured."""
         mask = np.isfinite(campaign.measurements[self.field])
-        measured = np.flatnonzero(mask.any(axis=1))
-        if not measured.size:
-            return []
-        # One pass over the distinct patterns, not over the rows (the blocks are asked for at every step).
-        patterns, first, which = np.unique(mask[measured], axis=0, return_index=True, return_inverse=True)
-        which = which.ravel()
-        return [(tuple((i // 2 + 1, i % 2 + 1) for i in np.flatnonzero(patterns[p])), measured[which == p])
-                for p in np.argsort(first)]            # in order of each group's first configuration
+        return _groups(mask.tobytes(), mask.shape)
 
     def blocks(self, problem, state):
         c, R, t = problem.campaign, state.world_R_ee, state.world_t_ee

@@ -33,6 +33,9 @@ from gcal.schur import Columns, Reduced, back_substitute, columns, reduce_poses,
 
 SOLVERS = ("schur", "gtsam")
 ELIMINATIONS = ("cholesky", "qr")
+# |R_jj| of unit-norm columns above which Cholesky of the normal matrix may stand for QR: its pivot R_jj² is then
+# 1e-10 or more, six decades above the rounding ε of the squared system (see marginalize).
+CLEARLY_DETERMINED = 1e-5
 
 _controller = None
 
@@ -156,14 +159,43 @@ def marginalize(problem: Problem, blocks: list[Block], free: np.ndarray, *, weig
                 solver: str = "schur") -> Marginal:
     """:func:`marginal_information` and :func:`nuisance_response` from one elimination (``"schur"``).
 
+    Without lock sets the reduced rows' normal matrix is factored by
+    Cholesky in unit-diagonal scaling, where every free parameter is clearly
+    determined (each ``|R_jj|`` of the unit-norm columns above
+    :data:`CLEARLY_DETERMINED`, six decades above rounding in the squared
+    system); the covariance it gives has the same rounding as QR's
+    (``κ²·ε`` either way). Otherwise, and with lock sets, the rows are
+    reduced by QR, which resolves ``|R_jj|`` down to the rank threshold.
     ``solver="gtsam"``: each by its GTSAM route.
     """
     _check(solver, "qr")
     if solver == "gtsam":
         return Marginal(marginal_information(problem, blocks, free, weights=weights, solver="gtsam"),
                         _gtsam_response(problem, blocks, free, weights=weights))
-    red = reduce_poses(problem, blocks, columns(problem, free), weights, 0.0, "qr")
+    cols = columns(problem, free)
+    if not cols.lock_dims:
+        red = reduce_poses(problem, blocks, cols, weights, 0.0, "cholesky")
+        W = _cholesky_root(red.normal.get(-1))
+        if W is not None:
+            return Marginal(W, _response(red))
+    red = reduce_poses(problem, blocks, cols, weights, 0.0, "qr")
     return Marginal(_information(red), _response(red))
+
+
+def _cholesky_root(M) -> np.ndarray | None:
+    """Upper ``W`` with ``WᵀW`` the ``G`` block of ``M`` (columns ``[G, b]``); None unless clearly full rank."""
+    if M is None or M.shape[0] < 2:
+        return None
+    N = M[:-1, :-1]
+    diag = np.diag(N)
+    if not np.all(diag > 0):
+        return None
+    D = 1.0 / np.sqrt(diag)
+    try:
+        R = np.linalg.cholesky(N * np.outer(D, D)).T
+    except np.linalg.LinAlgError:
+        return None
+    return R / D if np.all(np.abs(np.diag(R)) > CLEARLY_DETERMINED) else None
 
 
 @one_blas_thread

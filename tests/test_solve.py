@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from gcal import schur
+from gcal import schur, solve
 from gcal.calibrate import Robust, _cost_and_weights, calibrate
 from gcal.fit import _linearity
 from gcal.design import design_identifiability
@@ -189,3 +189,28 @@ def test_the_linearity_check_gives_gtsams_cost_rises(name):
              for solver in ("schur", "gtsam")}
     assert np.all(np.isfinite(rises["gtsam"])) and np.all(rises["gtsam"] != 0.5)   # ran, not the ½ of no axes
     assert relative(rises["schur"], rises["gtsam"]) < 1e-8
+
+
+def test_marginalize_gives_the_covariance_and_the_response_of_the_qr_route(linearized):
+    # Without lock sets and with every free parameter clearly determined, Cholesky of the normal matrix stands
+    # for QR: the same information, the same covariance (both carry κ²·ε, κ² up to 1e8 here).
+    problem, blocks, free, weights = linearized
+    marginal = solve.marginalize(problem, blocks, free, weights=weights)
+    W = marginal_information(problem, blocks, free, weights=weights)
+    if not problem.lock_sets:                        # Cholesky's root is square; QR's has the row of b as well
+        assert marginal.information.shape == (len(free), len(free)) and W.shape[0] > len(free)
+    assert relative(marginal.information.T @ marginal.information, W.T @ W) < 1e-10
+    cov = np.linalg.inv(W.T @ W)
+    assert relative(np.linalg.inv(marginal.information.T @ marginal.information), cov) < 1e-7
+    dg = np.sqrt(np.diag(cov))
+    assert step_difference(marginal.response(dg), solve.nuisance_response(problem, blocks, free,
+                                                                          weights=weights)(dg)) < 1e-7
+
+
+def test_marginalize_falls_back_to_qr_where_a_parameter_is_not_clearly_determined():
+    # Every geometry column free: the gauge's columns are undetermined, Cholesky cannot tell by how much.
+    problem, _ = _problem("position")
+    blocks = residual_blocks(problem, initial_state(problem))
+    free = np.arange(problem.layout.size)
+    W = solve.marginalize(problem, blocks, free).information
+    assert np.array_equal(W, marginal_information(problem, blocks, free))
