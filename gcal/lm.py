@@ -239,7 +239,7 @@ def scaled_gradient(problem: Problem, blocks: list[Block], free: np.ndarray, wei
     """
     n = problem.campaign.n
     g_pose, c_pose = np.zeros((n, 6)), np.zeros((n, 6))
-    g_geom, c_geom = np.zeros(len(free)), np.zeros(len(free))
+    g_geom, c_geom = np.zeros(problem.layout.size), np.zeros(problem.layout.size)
     g_lock, c_lock = {}, {}
     rr = 0.0
     for b in blocks:
@@ -249,13 +249,15 @@ def scaled_gradient(problem: Problem, blocks: list[Block], free: np.ndarray, wei
         A = b.H_pose * s[..., None]
         g_pose[b.rows] += np.einsum("nmi,nm->ni", A, r)
         c_pose[b.rows] += np.einsum("nmi,nmi->ni", A, A)
-        A = b.H_geom[..., free] * s[..., None]
-        g_geom += np.einsum("nmj,nm->j", A, r)
-        c_geom += np.einsum("nmj,nmj->j", A, A)
+        if b.geometry:                                 # every column at once: one pass over H_geom
+            H = b.H_geom.reshape(-1, b.H_geom.shape[-1])
+            g_geom += H.T @ (r * s).ravel()
+            c_geom += (H * H).T @ (s * s).ravel()
         if b.H_lock is not None:
             A = b.H_lock * s[..., None]
             g_lock[b.lock] = g_lock.get(b.lock, 0.0) + np.einsum("nmi,nm->i", A, r)
             c_lock[b.lock] = c_lock.get(b.lock, 0.0) + np.einsum("nmi,nmi->i", A, A)
+    g_geom, c_geom = g_geom[free], c_geom[free]
     g = np.concatenate([g_pose.ravel(), g_geom, *g_lock.values()])
     c = np.concatenate([c_pose.ravel(), c_geom, *c_lock.values()])
     if rr == 0.0:

@@ -205,12 +205,16 @@ def reduce_poses(problem: Problem, blocks, cols: Columns, weights, damping, elim
             g = cols.of_group(s)
             parts = [P if ks.size == c else P[ks]]
             if damping > 0:                             # the pose's damping rows: 0 − √λ·K
-                parts.append(np.sqrt(damping) * (Kc if ks.size == c else Kc[ks]))
+                parts.append(Kc if ks.size == c else Kc[ks])
             parts = [(X if not cols.lock_dims else X[..., g]).reshape(-1, len(g)) for X in parts]
             if elimination == "qr":
-                root.setdefault(s, []).append(tsqr(np.vstack(parts)))
+                rows = parts[:1] + [np.sqrt(damping) * X for X in parts[1:]]
+                root.setdefault(s, []).append(tsqr(np.vstack(rows)))
             else:
-                normal[s] = normal.get(s, 0.0) + sum(X.T @ X for X in parts)
+                M = parts[0].T @ parts[0]
+                if damping > 0:
+                    M += damping * (parts[1].T @ parts[1])
+                normal[s] = normal.get(s, 0.0) + M
     root = {s: tsqr(np.vstack(parts)) for s, parts in root.items()}
     return Reduced(cols, K, normal, root)
 
@@ -221,10 +225,12 @@ def back_substitute(red: Reduced, dg, lock, rhs: int = 0) -> Step:
 
     ``rhs``: which column of ``b`` (the others get 0).
     """
-    cols = red.cols
-    x = np.zeros((len(cols.set_of), cols.width))   # [δG, δL of the configuration's set, −1]
-    x[:, :cols.n_free] = dg
-    x[:, cols.width - cols.n_rhs + rhs] = -1.0
+    cols, (n, _, width) = red.cols, red.K.shape
+    x = np.zeros(width)                             # [δG, 0, −1]: the lock columns below, set by set
+    x[:cols.n_free] = dg
+    x[width - cols.n_rhs + rhs] = -1.0
+    pose = -(red.K.reshape(-1, width) @ x).reshape(n, 6)
     for s, d in cols.lock_dims.items():
-        x[cols.set_of == s, cols.n_free:cols.n_free + d] = lock[s]
-    return Step(-np.einsum("nij,nj->ni", red.K, x), dg, lock)
+        rows = cols.set_of == s
+        pose[rows] -= red.K[rows, :, cols.n_free:cols.n_free + d] @ lock[s]
+    return Step(pose, dg, lock)
