@@ -81,6 +81,12 @@ class LegReadings(Measurement):
                          state.world_R_ee, state.world_t_ee, problem.campaign.q)
         return [Block(self.name, np.arange(problem.campaign.n), *legs, problem.noise.q)]
 
+    def errors(self, problem, state):
+        lay = problem.layout
+        e = predict_leg_readings(state.world_R_ee, state.world_t_ee, lay.base_points(state.g),
+                                 lay.platform_points(state.g), lay.offsets(state.g)) - problem.campaign.q
+        return [e]
+
     def factors(self, problem):
         c = problem.campaign
         model = diagonal(np.full(c.q.shape[1], problem.noise.q))

@@ -163,6 +163,15 @@ class Measurement(ABC):
         return [Block(self.name, rows, *self.residual(problem, state, rows), sigma,
                       geometry=self.touches_geometry(problem.layout))]
 
+    def errors(self, problem, state) -> list[np.ndarray]:
+        """The ``error`` of each of :meth:`blocks`, in the same order, without their Jacobians.
+
+        For evaluations that need the cost only. A type whose Jacobians cost
+        much more than its errors (the leg readings: a row of ``H_geom`` per
+        leg) computes them alone; the others take them from :meth:`blocks`.
+        """
+        return [b.error for b in self.blocks(problem, state)]
+
     def residual(self, problem, state, rows: np.ndarray):
         """``(error (n_b, m), H_pose (n_b, m, 6), H_geom (n_b, m, P))`` at the configurations ``rows``.
 

@@ -4,7 +4,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from gcal.graph import Block, Problem, State, Step, residual_blocks, retract_state
+from gcal.graph import Block, Problem, State, Step, residual_errors, retract_state
 from gcal.lm import Robust, _cost_and_weights
 from gcal.solve import held_steps, nuisance_response
 
@@ -87,8 +87,8 @@ def _linearity(problem: Problem, state: State, blocks: list[Block], free: np.nda
     for j in np.argsort(lam)[::-1][:axes]:
         for sign in (1.0, -1.0):
             dg = sign * sd * math.sqrt(max(lam[j], 0.0)) * U[:, j]
-            moved = residual_blocks(problem, retract_state(state, at_solution(dg), free))
-            points.append([b.error for b in moved] if all(np.isfinite(b.error).all() for b in moved) else None)
+            errors = residual_errors(problem, retract_state(state, at_solution(dg), free))
+            points.append(errors if all(np.isfinite(e).all() for e in errors) else None)
     steps = iter(held_steps(problem, blocks, free, [e for e in points if e is not None], weights=weights,
                             solver=solver))
     cost0 = _cost_and_weights(problem, blocks, robust)[0]

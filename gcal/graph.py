@@ -197,6 +197,11 @@ def residual_blocks(problem: Problem, state: State) -> list[Block]:
     return [b for m in REGISTRY for b in m.blocks(problem, state)]
 
 
+def residual_errors(problem: Problem, state: State) -> list[np.ndarray]:
+    """The ``error`` of each of :func:`residual_blocks`, in its order, without the Jacobians."""
+    return [e for m in REGISTRY for e in m.errors(problem, state)]
+
+
 def block_key(block: Block) -> tuple:
     """Identifies a block across evaluations: its kind, lock set and first configuration."""
     return block.kind, block.lock, int(block.rows[0])

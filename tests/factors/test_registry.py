@@ -1,11 +1,13 @@
 """The measurement registry: what each type declares, and that the rest of gcal reads it from there."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from gcal.api import infer_method as api_infer_method
 from gcal.campaign import Campaign, known_columns
 from gcal.factors import registry
-from gcal.graph import Problem, initial_state, residual_blocks
+from gcal.graph import Problem, initial_state, residual_blocks, residual_errors
 from gcal.methods import METHODS, MethodSpec
 from gcal.noise import Noise
 from gcal.robot import TABLE_1
@@ -67,3 +69,20 @@ def test_each_type_declares_its_display(m):
     for name, label, units, scale in m.displays():
         assert label and units in ("µm", "µrad") and scale == 1e6
         assert name in registry.residual_displays()
+
+
+def test_each_types_errors_without_jacobians_equal_its_blocks_errors():
+    # Away from the nominal geometry and the measured poses, so that every residual is non-zero.
+    campaign = mixed_campaign()
+    problem = Problem(TABLE_1, campaign, MethodSpec("inclinometers").layout())
+    state, rng = initial_state(problem), np.random.default_rng(3)
+    state = replace(state, g=state.g + rng.normal(0.0, 1e-3, state.g.shape),
+                    world_t_ee=state.world_t_ee + rng.normal(0.0, 1e-3, state.world_t_ee.shape))
+    for m in registry.REGISTRY:
+        blocks = m.blocks(problem, state)
+        errors = m.errors(problem, state)
+        assert len(errors) == len(blocks), m.name
+        for b, e in zip(blocks, errors):
+            assert e.shape == b.error.shape and np.abs(b.error).max() > 1e-6
+            np.testing.assert_allclose(e, b.error, rtol=1e-14, atol=1e-16, err_msg=m.name)
+    assert len(residual_errors(problem, state)) == len(residual_blocks(problem, state))
