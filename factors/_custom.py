@@ -45,6 +45,11 @@ def geometry_columns(n_rows: int, n: int, size: int):
     return np.zeros((n, n_rows, size))
 
 
+def no_geometry(shape) -> np.ndarray:
+    """The ``H_geom`` of a measurement of the pose alone: read-only zeros of ``shape`` that take no memory."""
+    return np.broadcast_to(np.zeros(()), shape)
+
+
 def wrap_angle(a):
     """Angles to ``(−π, π]``."""
     w = np.pi - np.mod(np.pi - a, 2.0 * np.pi)

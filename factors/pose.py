@@ -12,7 +12,8 @@ on the two frames' chart parameters in the geometry vector.
 import numpy as np
 
 from gcal.factors import keys
-from gcal.factors._custom import custom_factor, frame_jacobian, frame_of, pose_arrays, pose_geometry_factor
+from gcal.factors._custom import (custom_factor, frame_jacobian, frame_of, no_geometry, pose_arrays,
+                                  pose_geometry_factor)
 from gcal.factors.measurement import Measurement, NoiseKey, add_noise, diagonal, fill
 from gcal.factors.position import measured_poses
 from gcal.lie import adjoint, expmap, inverse, logmap, matrix_to_quaternion, quaternion_to_matrix, right_jacobian_inverse
@@ -134,7 +135,7 @@ class Pose(Measurement):
         if lay.frame:   # in the instrument frame: H_geom has the frame's (and target's) columns
             return residual_pose_in_frame(R, t, state.g, lay, problem.frame_origin, *measured)
         e, Hp = residual_pose(R, t, *measured)
-        return e, Hp, np.zeros(e.shape + (lay.size,))
+        return e, Hp, no_geometry(e.shape + (lay.size,))
 
     def touches_geometry(self, layout):
         return bool(layout.frame)    # in F_-1 a pose measures the pose alone

@@ -12,7 +12,8 @@ vector.
 import numpy as np
 
 from gcal.factors import keys
-from gcal.factors._custom import custom_factor, frame_jacobian, frame_of, pose_arrays, pose_geometry_factor
+from gcal.factors._custom import (custom_factor, frame_jacobian, frame_of, no_geometry, pose_arrays,
+                                  pose_geometry_factor)
 from gcal.factors.measurement import Measurement, NoiseKey, add_noise, diagonal, fill
 from gcal.lie import skew
 
@@ -107,7 +108,7 @@ class Position(Measurement):
         if lay.frame:
             return residual_position_in_frame(R, t, state.g, lay, problem.frame_origin, measured)
         e, Hp = residual_position(R, t, measured)
-        return e, Hp, np.zeros(e.shape + (lay.size,))
+        return e, Hp, no_geometry(e.shape + (lay.size,))
 
     def touches_geometry(self, layout):
         return bool(layout.frame)    # in F_-1 a position measures the pose alone

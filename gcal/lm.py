@@ -215,9 +215,10 @@ def _stationary(grad: float, cost: float, blocks: list[Block], settings: Setting
 
 
 def _finite(blocks: list[Block]) -> bool:
-    """Every residual and Jacobian entry finite."""
-    return all(np.all(np.isfinite(b.error)) and np.all(np.isfinite(b.H_pose)) and np.all(np.isfinite(b.H_geom))
-               and (b.H_lock is None or np.all(np.isfinite(b.H_lock))) for b in blocks)
+    """Every residual and Jacobian entry finite (``H_geom`` of a pose-only measurement is zero by definition)."""
+    return all(np.isfinite(b.error).all() and np.isfinite(b.H_pose).all()
+               and (not b.geometry or np.isfinite(b.H_geom).all())
+               and (b.H_lock is None or np.isfinite(b.H_lock).all()) for b in blocks)
 
 
 def _whitened(problem: Problem, b: Block, weights) -> np.ndarray:
