@@ -1,5 +1,6 @@
 """The batched Schur step and marginal information equal GTSAM's elimination of the whole graph."""
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -214,3 +215,21 @@ def test_marginalize_falls_back_to_qr_where_a_parameter_is_not_clearly_determine
     free = np.arange(problem.layout.size)
     W = solve.marginalize(problem, blocks, free).information
     assert np.array_equal(W, marginal_information(problem, blocks, free))
+
+
+def test_held_steps_of_several_errors_equal_one_elimination_each(linearized):
+    # One elimination of the poses for several right-hand sides, lock sets included, by either solver.
+    problem, blocks, free, weights = linearized
+    rng = np.random.default_rng(5)
+    errors = [[b.error * (1.0 + 0.1 * rng.normal(size=b.error.shape)) for b in blocks] for _ in range(3)]
+    together = solve.held_steps(problem, blocks, free, errors, weights=weights)
+    by_gtsam = solve.held_steps(problem, blocks, free, errors, weights=weights, solver="gtsam")
+    for rhs, step, reference in zip(errors, together, by_gtsam):
+        alone = solve.nuisance_response(problem, [replace(b, error=e) for b, e in zip(blocks, rhs)], free[:0],
+                                        weights=weights)(np.zeros(0))
+        assert step.geometry.size == 0
+        assert nuisance_difference(step, alone) < 1e-9 and nuisance_difference(step, reference) < 1e-8
+
+
+def nuisance_difference(a, b):
+    return max([relative(a.pose, b.pose)] + [relative(a.lock[s], b.lock[s]) for s in b.lock])
