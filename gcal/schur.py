@@ -30,7 +30,6 @@ from gcal.graph import Block, Problem, Step, block_key, row_sigmas
 
 CHUNK = 512               # configurations eliminated together: their arrays stay in cache
 _TSQR_ROWS = 4096         # rows per Householder QR in the blocked reduction
-_NARROW = 6               # up to this many columns in A_r, K is solved for directly, not through H_pp⁻¹
 
 
 @dataclass(frozen=True)
@@ -125,6 +124,28 @@ class Reduced:
     root: dict                # group -> R with RᵀR = XᵀX ("qr")
 
 
+def spd_inverse(H: np.ndarray) -> np.ndarray:
+    """Inverses of a stack ``(c, d, d)`` of symmetric positive definite matrices, by Cholesky.
+
+    Vectorised over the stack, entry by entry (``d`` small): twice as fast
+    as ``np.linalg.inv``, which calls LAPACK once per 6×6 matrix. A matrix
+    that is not positive definite gives NaN, not an exception.
+    """
+    d = H.shape[-1]
+    T = np.moveaxis(H, 0, -1).copy()               # (d, d, c): entry (i, j) of every matrix, contiguous
+    L = np.zeros_like(T)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for j in range(d):
+            L[j, j] = np.sqrt(T[j, j] - (L[j, :j] ** 2).sum(axis=0))
+            L[j + 1:, j] = (T[j + 1:, j] - (L[j + 1:, :j] * L[j, :j]).sum(axis=1)) / L[j, j]
+        M = np.zeros_like(T)                        # L⁻¹, lower triangular, row by row
+        for i in range(d):
+            M[i, i] = 1.0 / L[i, i]
+            M[i, :i] = -(L[i, :i, None] * M[:i, :i]).sum(axis=0) * M[i, i]
+    M = np.moveaxis(M, -1, 0)
+    return np.swapaxes(M, 1, 2) @ M                # H⁻¹ = L⁻ᵀ·L⁻¹
+
+
 def tsqr(X: np.ndarray) -> np.ndarray:
     """``R`` with ``RᵀR = XᵀX``: Householder QR of blocks of rows, then of their stacked ``R``s."""
     while X.shape[0] > _TSQR_ROWS:
@@ -191,10 +212,7 @@ def reduce_poses(problem: Problem, blocks, cols: Columns, weights, damping, elim
         _fill_chunk(A_p, A_r, problem, blocks, w, cols, k0, k1)
         A_pT = A_p.transpose(0, 2, 1)
         Kc = K[k0:k1] if back_substitution else K_chunk
-        if cols.width > _NARROW:                        # one inverse of H_pp serves every column
-            np.matmul(np.linalg.inv(A_pT @ A_p + eye), A_pT @ A_r, out=Kc)
-        else:                                          # a few columns: solving is half the cost
-            Kc[:] = np.linalg.solve(A_pT @ A_p + eye, A_pT @ A_r)
+        np.matmul(spd_inverse(A_pT @ A_p + eye), A_pT @ A_r, out=Kc)
         np.matmul(A_p, Kc, out=P)
         np.subtract(A_r, P, out=P)                     # the residual rows of each configuration's best pose
         set_of = cols.set_of[k0:k1]
