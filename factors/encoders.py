@@ -14,6 +14,11 @@ from gcal.factors.measurement import Block, Measurement, add_noise, diagonal, fi
 from gcal.lie import base_frame, normalize, skew
 
 
+def _measured(campaign, angles, rows) -> np.ndarray:
+    """``(len(rows), len(angles))`` measured angles of a group."""
+    return np.stack([campaign.encoders[rows, leg - 1, j - 1] for leg, j in angles], axis=-1)
+
+
 @lru_cache(maxsize=8)
 def _groups(mask_bytes: bytes, shape: tuple) -> list:
     """:meth:`Encoders.groups` of the ``(n, 2L)`` bool mask of measured angles, given as its bytes.
@@ -71,32 +76,35 @@ def ujoint_geometry_jacobian(H, leg, frame_D, layout):
     return H_geom
 
 
-def residual_encoders(world_R_ee, world_t_ee, g, layout, angles, measured):
+def residual_encoders(world_R_ee, world_t_ee, g, layout, angles, measured, jacobians=True):
     """Error ``(n, m)`` = predicted + zero offset − measured, for ``angles`` = [(leg, j), …] (1-based).
 
-    Returns ``(e, H_pose (n, m, 6), H_geom (n, m, P))``.
+    Returns ``(e, H_pose (n, m, 6), H_geom (n, m, P))``; with ``jacobians=False`` only ``e``.
     """
     base, platform = layout.base_points(g), layout.platform_points(g)
     R0, D = base_frame(base)
     n = world_R_ee.shape[0]
     e = np.empty((n, len(angles)))
-    H_pose = np.empty((n, len(angles), 6))
-    H_geom = geometry_columns(len(angles), n, layout.size)
+    if jacobians:
+        H_pose = np.empty((n, len(angles), 6))
+        H_geom = geometry_columns(len(angles), n, layout.size)
     cache = {}
     for row, (leg, j) in enumerate(angles):
         if leg not in cache:
-            H = []
+            H = [] if jacobians else None
             theta = predict_ujoint_angles(world_R_ee, world_t_ee, base[leg - 1], platform[leg - 1], R0, H)
-            cache[leg] = theta, H, ujoint_geometry_jacobian(H, leg - 1, D, layout)
+            cache[leg] = theta, H, ujoint_geometry_jacobian(H, leg - 1, D, layout) if jacobians else None
         theta, H, Hg = cache[leg]
         e[:, row] = theta[:, j - 1] - measured[:, row]
-        H_pose[:, row] = H[0][:, j - 1]
-        H_geom[:, row] = Hg[:, j - 1]
+        if jacobians:
+            H_pose[:, row] = H[0][:, j - 1]
+            H_geom[:, row] = Hg[:, j - 1]
         k = layout.encoder_offset_index(leg, j)
         if k is not None:
             e[:, row] += g[k]
-            H_geom[:, row, k] = 1.0
-    return wrap_angle(e), H_pose, H_geom
+            if jacobians:
+                H_geom[:, row, k] = 1.0
+    return (wrap_angle(e), H_pose, H_geom) if jacobians else wrap_angle(e)
 
 
 def make_encoder_factor(pose_key, geometry_key, angles, measured, layout, noise_model):
@@ -151,10 +159,14 @@ class Encoders(Measurement):
         c, R, t = problem.campaign, state.world_R_ee, state.world_t_ee
         out = []
         for angles, rows in self.groups(c):
-            measured = np.stack([c.encoders[rows, leg - 1, j - 1] for leg, j in angles], axis=-1)
             out.append(Block(self.name, rows, *residual_encoders(R[rows], t[rows], state.g, problem.layout, angles,
-                                                                 measured), problem.noise.angle))
+                                                                 _measured(c, angles, rows)), problem.noise.angle))
         return out
+
+    def errors(self, problem, state):
+        c, R, t = problem.campaign, state.world_R_ee, state.world_t_ee
+        return [residual_encoders(R[rows], t[rows], state.g, problem.layout, angles, _measured(c, angles, rows),
+                                  jacobians=False) for angles, rows in self.groups(c)]
 
     def factors(self, problem):
         c, out = problem.campaign, []
