@@ -136,10 +136,11 @@ class Timing:
     seconds: float           # best wall time over the repeats
     peak_mb: float           # peak resident memory above the resident memory before the call, MB
     value: object            # what the call returned (last repeat)
+    cpu_seconds: float = float("nan")   # best CPU time of this process over the repeats
 
 
 def timed(fn, *, min_seconds: float = 2.0, max_repeats: int = 5, single_above: float = 10.0) -> Timing:
-    """Best wall time of ``fn()`` over repeats, and its peak memory.
+    """Best wall time and best CPU time of ``fn()`` over repeats, and its peak memory.
 
     Repeats until ``min_seconds`` are spent, at least twice (the first call
     pays for fresh memory pages), at most ``max_repeats`` times; a call longer
@@ -160,13 +161,14 @@ def timed(fn, *, min_seconds: float = 2.0, max_repeats: int = 5, single_above: f
         before = _status_kib("VmRSS")
     except OSError:
         before = None
-    best, spent, repeats, value = float("inf"), 0.0, 0, None
+    best, cpu, spent, repeats, value = float("inf"), float("inf"), 0.0, 0, None
     while repeats < max_repeats and (repeats == 0 or spent < min_seconds
                                      or (repeats == 1 and best <= single_above)):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         value = fn()
         elapsed = time.perf_counter() - start
+        cpu = min(cpu, time.process_time() - start_cpu)
         best, spent, repeats = min(best, elapsed), spent + elapsed, repeats + 1
         if repeats == 1 and before is not None:
             peak = (_status_kib("VmHWM") - before) / 1024.0
-    return Timing(best, peak if before is not None else float("nan"), value)
+    return Timing(best, peak if before is not None else float("nan"), value, cpu)

@@ -21,8 +21,11 @@ Each size of each method runs in a fresh Python process (so no size inherits
 another's memory), with BLAS pinned to one thread. Times are the best of 2
 to 5 repeats (until 2 s is spent; one run above 10 s); memory is the peak
 resident memory of the call above the resident set before it (Linux
-``VmHWM``, reset before each call). Every ratio is baseline time / gcal time,
-measured in the same run on the same data. Before timing,
+``VmHWM``, reset before each call). Both the wall time and the process's CPU
+time are recorded; ``--clock cpu`` puts the CPU time in the tables and the
+targets, which other processes sharing the cores inflate far less. Every
+ratio is baseline time / gcal time, measured in the same run on the same
+data. Before timing,
 :func:`check_agreement` runs all routes on exact data and stops if they do
 not agree to 1e-8 m.
 """
@@ -141,10 +144,12 @@ def worker(method, n, routes):
         cal = timed(lambda: calibrate_fn(case))
         row[name] = {"identify_s": ident.seconds, "identify_mb": ident.peak_mb, "rank": ident.value.rank,
                      "calibrate_s": cal.seconds, "calibrate_mb": cal.peak_mb,
+                     "identify_cpu_s": ident.cpu_seconds, "calibrate_cpu_s": cal.cpu_seconds,
                      "iterations": cal.value.iterations, "load": os.getloadavg()[0]}
         estimates[name] = (cal.value.estimate, cal.value.identifiable)
         print(f"  {method:9s} {n:6d} {name:13s} identify {ident.seconds:8.3f} s {ident.peak_mb:7.1f} MB   "
-              f"calibrate {cal.seconds:8.3f} s {cal.peak_mb:7.1f} MB  {cal.value.iterations:3d} it   "
+              f"calibrate {cal.seconds:8.3f} s (CPU {cal.cpu_seconds:.3f} s) {cal.peak_mb:7.1f} MB  "
+              f"{cal.value.iterations:3d} it   "
               f"load {row[name]['load']:.2f}", file=sys.stderr, flush=True)
     if "gcal" in estimates:
         g, free = estimates["gcal"]
@@ -240,11 +245,29 @@ def targets(results):
     return out
 
 
-def report(results, agreement, routes, seconds):
+def on_clock(results, clock):
+    """``results`` with the times of ``clock`` (``"wall"`` or ``"cpu"``) in the ``*_s`` fields the tables read."""
+    if clock == "wall":
+        return results
+    out = []
+    for row in results:
+        row = dict(row)
+        for name in ROUTE_NAMES:
+            if name in row:
+                r = row[name] = dict(row[name])
+                r["identify_s"], r["calibrate_s"] = r["identify_cpu_s"], r["calibrate_cpu_s"]
+        out.append(row)
+    return out
+
+
+def report(results, agreement, routes, seconds, clock="wall"):
     import scipy
+    results = on_clock(results, clock)
+    what = ("wall time" if clock == "wall" else
+            "CPU time of the benchmarking process (what other processes on the cores do not inflate as much)")
     parts = [f"Machine: {platform.machine()}, {platform_cores()} cores, Python {platform.python_version()}, "
              f"numpy {np.__version__}, scipy {scipy.__version__}, gtsam {version('gtsam')}; BLAS one thread; "
-             f"total run {seconds:.0f} s.",
+             f"total run {seconds:.0f} s. Times: best {what} over the repeats.",
              f"1-minute load average after each route and size: {load_range(results)} (this run alone keeps it "
              "near 1; more means other processes shared the 2 cores).", ""]
     if agreement:
@@ -295,6 +318,8 @@ def main(argv=None):
     ap.add_argument("--routes", type=lambda s: tuple(s.split(",")), default=ROUTE_NAMES, help=",".join(ROUTE_NAMES))
     ap.add_argument("--no-check", action="store_true", help="skip the agreement check on exact data")
     ap.add_argument("--json", type=Path, help="also write the raw numbers here")
+    ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                    help="the time the tables and targets use: wall (default) or this process's CPU time")
     ap.add_argument("--worker", nargs=2, metavar=("METHOD", "N"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     unknown = [r for r in args.routes if r not in ROUTE_NAMES] + [m for m in args.methods
@@ -314,7 +339,7 @@ def main(argv=None):
         agreement = []
     results = run(args.methods, sizes, args.routes)
     seconds = time.perf_counter() - start
-    print(report(results, agreement, args.routes, seconds))
+    print(report(results, agreement, args.routes, seconds, args.clock))
     if args.json:
         args.json.write_text(json.dumps({"agreement": agreement, "results": results, "seconds": seconds}, indent=1))
 
