@@ -25,6 +25,7 @@ from gcal.lm import (ROBUST_KERNELS, STATUSES, Robust, Settings, _block_norms, _
                      _levenberg_marquardt, _whitened, scaled_gradient)
 from gcal.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES
 from gcal.robot import Robot
+from gcal.schur import spd_inverse
 from gcal.solve import marginalize
 
 __all__ = ["CalibrationResult", "Fit", "Robust", "Settings", "STATUSES", "ROBUST_KERNELS", "calibrate",
@@ -325,13 +326,11 @@ def goodness_of_fit(problem: Problem, blocks: list[Block], free: np.ndarray,
 
 def _pose_inverse(info: np.ndarray) -> np.ndarray:
     """``(n, 6, 6)`` inverses of the poses' information; the pseudo-inverse where a pose is not determined."""
-    try:
-        inv = np.linalg.inv(info)
-        if np.all(np.isfinite(inv)) and np.allclose(inv @ info, np.eye(6), atol=1e-6):
-            return inv
-    except np.linalg.LinAlgError:
-        pass
-    return np.linalg.pinv(info)
+    inv = spd_inverse(info)
+    bad = ~np.isfinite(inv).all(axis=(1, 2))
+    if bad.any():
+        inv[bad] = np.linalg.pinv(info[bad])
+    return inv
 
 
 def _likely_causes(problem: Problem, blocks: list[Block], robust, by_type: dict) -> list[str]:
