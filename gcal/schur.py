@@ -226,8 +226,8 @@ def reduce_poses(problem: Problem, blocks, cols: Columns, weights, damping, elim
                 parts.append(Kc if ks.size == c else Kc[ks])
             parts = [(X if not cols.lock_dims else X[..., g]).reshape(-1, len(g)) for X in parts]
             if elimination == "qr":
-                rows = parts[:1] + [np.sqrt(damping) * X for X in parts[1:]]
-                root.setdefault(s, []).append(tsqr(np.vstack(rows)))
+                scaled = parts[:1] + [np.sqrt(damping) * X for X in parts[1:]]
+                root.setdefault(s, []).append(tsqr(np.vstack(scaled)))
             else:
                 M = parts[0].T @ parts[0]
                 if damping > 0:
@@ -235,7 +235,6 @@ def reduce_poses(problem: Problem, blocks, cols: Columns, weights, damping, elim
                 normal[s] = normal.get(s, 0.0) + M
     root = {s: tsqr(np.vstack(parts)) for s, parts in root.items()}
     return Reduced(cols, K, normal, root)
-
 
 
 def back_substitute(red: Reduced, dg, lock, rhs: int = 0) -> Step:
