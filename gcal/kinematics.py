@@ -82,34 +82,117 @@ def direct_kinematics(q, robot: Robot, world_R_ee=None, world_t_ee=None, tol=1e-
     Returns ``(world_R_ee, world_t_ee, converged)`` with ``converged`` an
     ``(n,)`` bool array: the max leg residual below ``tol`` metres, or with
     ``L > 6`` the last step below ``tol`` (m and rad).
+
+    A configuration leaves the iteration once it has converged (its pose no
+    longer moves), so the last iterations cost only what is left; from the
+    home pose every configuration has the same first Jacobian, solved once.
+    (This function is more than 60 lines: one loop whose bookkeeping of the
+    configurations still iterating would be harder to follow split up.)
     """
     q = np.atleast_2d(np.asarray(q, dtype=float))
     n = q.shape[0]
-    if world_R_ee is None:
+    if n == 0:
+        return np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros(0, dtype=bool)
+    from_home = world_R_ee is None
+    if from_home:
         R0, t0 = home_pose(robot)
         world_R_ee = np.repeat(R0[None], n, axis=0)
         world_t_ee = np.repeat(t0[None], n, axis=0)
     R, t = np.array(world_R_ee, dtype=float), np.array(world_t_ee, dtype=float)
+    out_R, out_t, converged = np.empty_like(R), np.empty_like(t), np.zeros(n, dtype=bool)
+    redundant = robot.n_legs > 6
+    kernel = _LegKernel(robot)
     target = q + robot.offsets
-    small_step = np.zeros(n, dtype=bool)      # L > 6: the least-squares step has vanished
-    for _ in range(max_iter):
-        e = leg_lengths(R, t, robot) - target
+    rows = np.arange(n)                      # the configurations still iterating, in R, t, target
+    small_step = np.zeros(n, dtype=bool)     # L > 6: the least-squares step has vanished
+    for iteration in range(max_iter + 1):    # the last pass only evaluates
+        d, length = kernel.legs(R, t)
+        e = length - target
+        step = None
+        if redundant:                        # the step also decides convergence
+            step = kernel.step(iteration == 0 and from_home, d, length, R, e)
         done = (np.abs(e).max(axis=1) < tol) | small_step
-        if done.all():
-            break
-        step = -_least_squares_step(leg_jacobian(R, t, robot), e)
-        step[done] = 0.0
-        if robot.n_legs > 6:
+        if iteration == max_iter:
+            done[:] = True
+        if done.any():
+            ok = np.abs(e[done]).max(axis=1) < max(tol, 1e-12)
+            if redundant:
+                ok |= np.abs(step[done]).max(axis=1) < max(tol, 1e-12)
+            out_R[rows[done]], out_t[rows[done]], converged[rows[done]] = R[done], t[done], ok
+            go = ~done
+            if not go.any():
+                break
+            R, t, target, rows, small_step, d, length, e = (a[go] for a in (R, t, target, rows, small_step, d,
+                                                                              length, e))
+            step = None if step is None else step[go]
+        if step is None:
+            step = kernel.step(iteration == 0 and from_home, d, length, R, e)
+        step = -step
+        if redundant:
             small_step |= np.abs(step).max(axis=1) < tol
         # Limit the step so a far start cannot jump across a singularity.
         scale = np.minimum(1.0, 0.2 / np.maximum(np.abs(step).max(axis=1), 1e-300))
-        R, t = retract(R, t, step * scale[:, None])
-    e = leg_lengths(R, t, robot) - target
-    converged = np.abs(e).max(axis=1) < max(tol, 1e-12)
-    if robot.n_legs > 6:
-        step = _least_squares_step(leg_jacobian(R, t, robot), e)
-        converged |= np.abs(step).max(axis=1) < max(tol, 1e-12)
-    return R, t, converged
+        R, t = _retract(R, t, step * scale[:, None])
+    return out_R, out_t, converged
+
+
+def _retract(world_R_ee, world_t_ee, xi):
+    """:func:`retract` with Rodrigues' formula written out: ``Exp(ω) = (1 − bθ²)·I + a·[ω]× + b·ωωᵀ``."""
+    w = xi[:, :3]
+    theta2 = np.einsum("ni,ni->n", w, w)
+    theta = np.sqrt(theta2)
+    small = theta < 1e-10                                               # as gcal.lie.expmap
+    safe = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0 - theta2 / 6.0, np.sin(safe) / safe)
+    b = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
+    E = (b[:, None] * w)[:, :, None] * w[:, None, :]
+    E[:, [0, 1, 2], [0, 1, 2]] += (1.0 - b * theta2)[:, None]
+    aw = a[:, None] * w
+    E[:, 0, 1] -= aw[:, 2]
+    E[:, 0, 2] += aw[:, 1]
+    E[:, 1, 0] += aw[:, 2]
+    E[:, 1, 2] -= aw[:, 0]
+    E[:, 2, 0] -= aw[:, 1]
+    E[:, 2, 1] += aw[:, 0]
+    return world_R_ee @ E, world_t_ee + np.einsum("nij,nj->ni", world_R_ee, xi[:, 3:])
+
+
+class _LegKernel:
+    """The leg vectors and the Gauss-Newton step of :func:`direct_kinematics`, in few numpy passes."""
+
+    def __init__(self, robot: Robot):
+        b = robot.platform                                             # (L, 3) ee_p_b
+        L = len(b)
+        M = np.zeros((3, 3, L, 3))                                     # p[l, i] = Σ_j R[i, j]·b[l, j]
+        for i in range(3):
+            M[i, :, :, i] = b.T
+        self.M, self.robot = M.reshape(9, 3 * L), robot
+
+    def legs(self, R, t):
+        """``d = A − T·B`` ``(n, L, 3)`` and the leg lengths ``‖d‖`` ``(n, L)`` (as :func:`leg_lengths`)."""
+        n = len(R)
+        d = self.robot.base - ((R.reshape(n, 9) @ self.M).reshape(n, -1, 3) + t[:, None, :])
+        return d, np.sqrt(np.einsum("nli,nli->nl", d, d))
+
+    def step(self, at_home, d, length, R, e):
+        """``(n, 6)``: the least-squares step of the leg residuals ``e`` (:func:`solve_legs`).
+
+        ``at_home``: every pose is the home pose, whose Jacobian is computed once.
+        """
+        if at_home:                                                    # one Jacobian, n right-hand sides
+            return solve_legs(self.jacobian(d[:1], length[:1], R[:1]), e.T[None])[0].T
+        return _least_squares_step(self.jacobian(d, length, R), e)
+
+    def jacobian(self, d, length, R):
+        """``dl/dξ`` ``(n, L, 6)`` from :meth:`legs` (as :func:`leg_jacobian`)."""
+        uR = (d / length[..., None]) @ R                               # uᵀR, u the unit leg vector
+        b = self.robot.platform
+        J = np.empty(d.shape[:2] + (6,))
+        J[..., 0] = uR[..., 1] * b[:, 2] - uR[..., 2] * b[:, 1]        # uᵀR[b]× = (Rᵀu × b)ᵀ
+        J[..., 1] = uR[..., 2] * b[:, 0] - uR[..., 0] * b[:, 2]
+        J[..., 2] = uR[..., 0] * b[:, 1] - uR[..., 1] * b[:, 0]
+        J[..., 3:] = -uR
+        return J
 
 
 def solve_legs(J, B):

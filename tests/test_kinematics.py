@@ -7,7 +7,8 @@ import pytest
 from gtsam.utils.numerical_derivative import numericalDerivative11
 
 from gcal.errors import GcalInputError
-from gcal.kinematics import direct_kinematics, home_pose, leg_jacobian, leg_lengths, readings
+from gcal.kinematics import (_retract, direct_kinematics, home_pose, leg_jacobian, leg_lengths, readings, retract,
+                             solve_legs)
 from gcal.lie import base_frame
 from gcal.robot import TABLE_1
 from tests.factors.jacobians import near_home_pose
@@ -100,3 +101,97 @@ def test_home_pose_rejects_legs_too_long_for_their_range():
     short = replace(TABLE_1, leg_length=(0.01, 0.02))     # mid-range below the in-plane distances
     with pytest.raises(GcalInputError, match="paper-table-1"):
         home_pose(short)
+
+
+# --- the batched DKM against the plain iteration, one configuration at a time -------------------------
+
+def reference_dkm(q, robot, R, t, tol=1e-13, max_iter=50):
+    """The DKM's Newton iteration written plainly for one configuration: ``(R, t, converged, iterations)``."""
+    R, t, target = R[None], t[None], (q + robot.offsets)[None]
+    iterations = 0
+    for _ in range(max_iter):
+        e = leg_lengths(R, t, robot) - target
+        if np.abs(e).max() < tol:
+            break
+        step = -solve_legs(leg_jacobian(R, t, robot), e[..., None])[..., 0]
+        R, t = retract(R, t, step * min(1.0, 0.2 / np.abs(step).max()))
+        iterations += 1
+    converged = np.abs(leg_lengths(R, t, robot) - target).max() < max(tol, 1e-12)
+    return R[0], t[0], bool(converged), iterations
+
+
+def assert_as_reference(q, robot, R_start=None, t_start=None, max_iter=50, atol=1e-12, wanders=False):
+    """The batched DKM gives the reference's outcome and pose for each configuration.
+
+    ``wanders``: the configurations that do not converge have no pose to compare (fifty steps that never
+    settle amplify rounding, ~1e-2 m apart at the end); only their outcome is compared.
+    """
+    n = len(q)
+    if R_start is None:
+        R_start, t_start = (np.repeat(a[None], n, axis=0) for a in home_pose(robot))
+        R, t, ok = direct_kinematics(q, robot, max_iter=max_iter)
+    else:
+        R, t, ok = direct_kinematics(q, robot, R_start, t_start, max_iter=max_iter)
+    iterations = []
+    for k in range(n):
+        R_k, t_k, ok_k, it = reference_dkm(q[k], robot, R_start[k], t_start[k], max_iter=max_iter)
+        assert ok[k] == ok_k, f"configuration {k}"
+        if ok_k or not wanders:
+            np.testing.assert_allclose(R[k], R_k, rtol=0, atol=atol, err_msg=f"configuration {k}")
+            np.testing.assert_allclose(t[k], t_k, rtol=0, atol=atol, err_msg=f"configuration {k}")
+        iterations.append(it)
+    return R, t, ok, np.array(iterations)
+
+
+def test_dkm_of_far_poses_takes_many_limited_steps_and_finds_the_pose():
+    rng = np.random.default_rng(7)
+    poses = [near_home_pose(rng, angle=0.35, offset=0.12) for _ in range(12)]
+    R_true, t_true = pose_arrays(poses)
+    R, t, ok, iterations = assert_as_reference(readings(R_true, t_true, TABLE_1), TABLE_1)
+    assert ok.all() and iterations.max() >= 8 and iterations.min() <= 6    # some need twice the usual count
+    np.testing.assert_allclose(t, t_true, rtol=0, atol=1e-10)
+
+
+def test_dkm_stopped_early_leaves_each_configuration_where_the_iteration_was():
+    rng = np.random.default_rng(8)
+    R_true, t_true = pose_arrays([near_home_pose(rng, angle=0.3, offset=0.1) for _ in range(10)])
+    _, _, ok, iterations = assert_as_reference(readings(R_true, t_true, TABLE_1), TABLE_1, max_iter=5)
+    assert ok.any() and not ok.all()                     # some converge within five steps, the others stop there
+    assert (iterations[~ok] == 5).all()
+
+
+def test_dkm_reports_unreachable_readings_and_still_solves_the_others():
+    rng = np.random.default_rng(9)
+    R_true, t_true = pose_arrays([near_home_pose(rng) for _ in range(6)])
+    q = readings(R_true, t_true, TABLE_1)
+    q[2] = -TABLE_1.offsets                              # every leg of length zero: no pose has them
+    q[4, 0] += 0.5                                       # one leg half a metre longer than the pose allows
+    _, t, ok, _ = assert_as_reference(q, TABLE_1, wanders=True)
+    np.testing.assert_array_equal(ok, [True, True, False, True, False, True])
+    np.testing.assert_allclose(t[ok], t_true[ok], rtol=0, atol=1e-10)
+
+
+def test_dkm_from_a_singular_start_falls_back_to_the_pseudo_inverse_as_before():
+    rng = np.random.default_rng(10)
+    R_true, t_true = pose_arrays([near_home_pose(rng) for _ in range(4)])
+    q = readings(R_true, t_true, TABLE_1)
+    R0, t0 = (np.repeat(a[None], 4, axis=0) for a in home_pose(TABLE_1))
+    flat = t0.copy()
+    flat[:2, 2] = 0.0                                    # platform in the base plane: J has zero columns
+    assert np.linalg.matrix_rank(leg_jacobian(R0[:1], flat[:1], TABLE_1)[0]) < 6
+    _, _, ok, _ = assert_as_reference(q, TABLE_1, R0, flat)
+    assert not ok.all() and ok[2:].all()                # not every start in the plane finds its way out
+
+
+def test_dkm_of_no_configuration_is_empty():
+    R, t, ok = direct_kinematics(np.zeros((0, 6)), TABLE_1)
+    assert R.shape == (0, 3, 3) and t.shape == (0, 3) and ok.shape == (0,)
+
+
+@pytest.mark.parametrize("scale", [1.0, 1e-3, 1e-11, 0.0])
+def test_dkm_retraction_written_out_is_retract(scale):
+    rng = np.random.default_rng(11)
+    R, t = pose_arrays([near_home_pose(rng) for _ in range(20)])
+    xi = rng.normal(scale=scale, size=(20, 6))
+    for ours, theirs in zip(_retract(R, t, xi), retract(R, t, xi)):
+        np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-15)
