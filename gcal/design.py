@@ -14,6 +14,7 @@ identify as much as its method can?), never for its gauge, which comes from
 the campaign's own information (:func:`gcal.identify.campaign_identifiability`).
 """
 import math
+import pickle
 from dataclasses import replace
 
 import numpy as np
@@ -155,14 +156,36 @@ def design_identifiability(problem: Problem, *, method: str, order=None, seed: i
     the paper does (legs exact, :func:`gcal.identify.identify_problem`), on
     the rows :func:`saturating_rows` keeps: what the campaign's method
     identifies, whatever the campaign's own configurations are.
+
+    The analysis depends only on the robot, the layout, the noise, which
+    columns each row measures and the lock sets (never on the readings), and
+    its random configurations on ``seed``: it is made once for each of these
+    and kept (:data:`_DESIGNS`), so a Monte Carlo run or a repeated
+    calibration of one robot and method does not simulate it again.
     """
-    template = problem.campaign
-    rows = saturating_rows(template, problem.layout.size)
-    if rows.size < template.n:
-        template = template.subset(rows)
-    design, R, t = simulate_design(problem.robot, template, np.random.default_rng(seed), repeat=repeat)
-    dp = Problem(problem.robot, design, problem.layout, problem.noise)
-    return identify_problem(dp, initial_state(dp, guess=(R, t)), method=method, order=order)
+    key = _design_key(problem, method, order, seed, repeat)
+    if key not in _DESIGNS:
+        if len(_DESIGNS) >= 64:
+            _DESIGNS.clear()
+        template = problem.campaign
+        rows = saturating_rows(template, problem.layout.size)
+        if rows.size < template.n:
+            template = template.subset(rows)
+        design, R, t = simulate_design(problem.robot, template, np.random.default_rng(seed), repeat=repeat)
+        dp = Problem(problem.robot, design, problem.layout, problem.noise)
+        _DESIGNS[key] = identify_problem(dp, initial_state(dp, guess=(R, t)), method=method, order=order)
+    return _DESIGNS[key]
+
+
+_DESIGNS = {}   # design analyses already made, by _design_key
+
+
+def _design_key(problem: Problem, method: str, order, seed: int, repeat: int) -> bytes:
+    """Everything :func:`design_identifiability` depends on, as bytes: which rows measure what, not the values."""
+    c = problem.campaign
+    masks = [(f, v.shape, np.packbits(np.isfinite(v)).tobytes()) for f, v in sorted(c.measurements.items())]
+    return pickle.dumps((problem.robot, problem.layout, problem.noise, c.q.shape, c.lock, c.lock_set.tobytes(), masks,
+                         method, None if order is None else tuple(order), seed, repeat))
 
 
 def _design_of(problem: Problem, n: int, seed: int, *, method: str, order=None) -> Identifiability:

@@ -10,12 +10,14 @@ identifies as much as its method can, and if not what to add.
 from dataclasses import replace
 
 from gcal.design import check_enough_data, reference_identifiability, saturating_rows
-from gcal.graph import Problem, State
+from gcal.graph import Problem, State, initial_state
 from gcal.identify import Identifiability, campaign_identifiability, equations, hold
 
 
 def campaign_gauge(problem: Problem, state: State, *, method: str, order, gauge) -> Identifiability:
     """The campaign's identifiability at the nominal ``state`` (``method``: a label), with ``gauge`` held if given.
+
+    ``state``: :func:`gcal.graph.initial_state` of ``problem`` (its poses are reused, not found again).
 
     ``gauge``: parameter names to hold, checked admissible (:func:`gcal.identify.hold`);
     no check of the method's rank then: the user chose.
@@ -32,8 +34,9 @@ def campaign_gauge(problem: Problem, state: State, *, method: str, order, gauge)
     reference = reference_identifiability(problem, method=method, order=order)
     rows = saturating_rows(problem.campaign, problem.layout.size)
     if rows.size < problem.campaign.n:
-        part = campaign_identifiability(replace(problem, campaign=problem.campaign.subset(rows)), method=method,
-                                        order=order)
+        sub = replace(problem, campaign=problem.campaign.subset(rows))
+        poses = (state.world_R_ee[rows], state.world_t_ee[rows])
+        part = campaign_identifiability(sub, initial_state(sub, poses=poses), method=method, order=order)
         if part.rank >= reference.rank:
             return replace(part, n_configurations=problem.campaign.n, n_equations=equations(problem.campaign))
     ident = campaign_identifiability(problem, state, method=method, order=order)

@@ -127,17 +127,22 @@ def _direct_kinematics(q, robot: Robot, guess=None):
     return R, t, ok
 
 
-def initial_state(problem: Problem, robot: Robot | None = None, guess=None) -> State:
+def initial_state(problem: Problem, robot: Robot | None = None, guess=None, poses=None) -> State:
     """Poses from the measured pose where there is one, else the DKM of ``robot`` (default nominal).
 
     ``guess``: optional ``(world_R_ee, world_t_ee)`` to start the DKM from
-    (a simulation's true poses), instead of the home pose.
+    (a simulation's true poses), instead of the home pose. ``poses``: the
+    ``(world_R_ee, world_t_ee)`` this function already found for these rows
+    (rows of a larger campaign's state): used as they are, no DKM.
     Raises :class:`GcalInputError` naming the rows whose readings the robot cannot reach.
     """
     robot = robot or problem.robot
     c = problem.campaign
     check_reach(robot, c, problem.reach_margin)
-    R, t, ok = _direct_kinematics(c.q, robot, guess)
+    if poses is not None:
+        R, t, ok = np.array(poses[0], dtype=float), np.array(poses[1], dtype=float), np.ones(c.n, dtype=bool)
+    else:
+        R, t, ok = _direct_kinematics(c.q, robot, guess)
     if not ok.all():
         bad = np.flatnonzero(~ok)
         raise GcalInputError(f"configuration {int(bad[0]) + 1}: the direct kinematic model found no pose for these "

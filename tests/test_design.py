@@ -62,3 +62,42 @@ def test_predicted_std_scales_with_the_noise_and_covers_the_identifiable_paramet
     assert list(std) == list(ident.identifiable) and all(0 < s < 1e-2 for s in std.values())
     double = predicted_std(TABLE_1, POSITION, ident, noise=Noise().scaled(2.0))
     assert all(double[n] == pytest.approx(2.0 * std[n], rel=1e-9) for n in std)
+
+
+# --- the design analyses kept -------------------------------------------------------------------------
+
+def _position_problem(n=60, seed=0, robot=TABLE_1):
+    from gcal.graph import Problem
+    from gcal.simulate import simulate_campaign
+    campaign, _, _ = simulate_campaign(robot, POSITION, n, np.random.default_rng(seed), noise=Noise())
+    return Problem(TABLE_1, campaign, POSITION.layout(), Noise())
+
+
+def test_a_kept_design_analysis_is_the_one_made_afresh(monkeypatch):
+    from gcal import design
+    problem = _position_problem()
+    monkeypatch.setattr(design, "_DESIGNS", {})
+    kept = design.design_identifiability(problem, method="position", seed=1)
+    assert design.design_identifiability(problem, method="position", seed=1) is kept
+    monkeypatch.setattr(design, "_DESIGNS", {})
+    fresh = design.design_identifiability(problem, method="position", seed=1)
+    assert fresh is not kept and fresh.rank == kept.rank == 39
+    np.testing.assert_array_equal(fresh.r_diag, kept.r_diag)
+    np.testing.assert_array_equal(fresh.W, kept.W)
+
+
+def test_a_design_is_kept_by_what_the_rows_measure_not_by_their_values(monkeypatch):
+    from dataclasses import replace
+
+    from gcal import design
+    monkeypatch.setattr(design, "_DESIGNS", {})
+    problem = _position_problem()
+    kept = design.design_identifiability(problem, method="position")
+    other_data = _position_problem(seed=5)                  # other configurations, the same columns measured
+    assert design.design_identifiability(other_data, method="position") is kept
+    for changed in (replace(problem, robot=replace(TABLE_1, offsets=TABLE_1.offsets + 1e-3)),
+                    replace(problem, noise=Noise(position=2e-5)),
+                    replace(problem, campaign=problem.campaign.subset(np.arange(59)))):
+        assert design.design_identifiability(changed, method="position") is not kept
+    assert design.design_identifiability(problem, method="position", seed=2) is not kept
+    assert len(design._DESIGNS) == 5                      # one analysis each, the first kept for other_data
