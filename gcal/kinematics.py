@@ -111,13 +111,13 @@ def direct_kinematics(q, robot: Robot, world_R_ee=None, world_t_ee=None, tol=1e-
         step = None
         if redundant:                        # the step also decides convergence
             step = kernel.step(iteration == 0 and from_home, d, length, R, e)
-        done = (np.abs(e).max(axis=1) < tol) | small_step
+        done = (_max_abs(e) < tol) | small_step
         if iteration == max_iter:
             done[:] = True
         if done.any():
-            ok = np.abs(e[done]).max(axis=1) < max(tol, 1e-12)
+            ok = _max_abs(e[done]) < max(tol, 1e-12)
             if redundant:
-                ok |= np.abs(step[done]).max(axis=1) < max(tol, 1e-12)
+                ok |= _max_abs(step[done]) < max(tol, 1e-12)
             out_R[rows[done]], out_t[rows[done]], converged[rows[done]] = R[done], t[done], ok
             go = ~done
             if not go.any():
@@ -129,9 +129,9 @@ def direct_kinematics(q, robot: Robot, world_R_ee=None, world_t_ee=None, tol=1e-
             step = kernel.step(iteration == 0 and from_home, d, length, R, e)
         step = -step
         if redundant:
-            small_step |= np.abs(step).max(axis=1) < tol
+            small_step |= _max_abs(step) < tol
         # Limit the step so a far start cannot jump across a singularity.
-        scale = np.minimum(1.0, 0.2 / np.maximum(np.abs(step).max(axis=1), 1e-300))
+        scale = np.minimum(1.0, 0.2 / np.maximum(_max_abs(step), 1e-300))
         R, t = _retract(R, t, step * scale[:, None])
     return out_R, out_t, converged
 
@@ -145,16 +145,22 @@ def _retract(world_R_ee, world_t_ee, xi):
     safe = np.where(small, 1.0, theta)
     a = np.where(small, 1.0 - theta2 / 6.0, np.sin(safe) / safe)
     b = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
-    E = (b[:, None] * w)[:, :, None] * w[:, None, :]
-    E[:, [0, 1, 2], [0, 1, 2]] += (1.0 - b * theta2)[:, None]
-    aw = a[:, None] * w
-    E[:, 0, 1] -= aw[:, 2]
-    E[:, 0, 2] += aw[:, 1]
-    E[:, 1, 0] += aw[:, 2]
-    E[:, 1, 2] -= aw[:, 0]
-    E[:, 2, 0] -= aw[:, 1]
-    E[:, 2, 1] += aw[:, 0]
+    w0, w1, w2 = w[:, 0], w[:, 1], w[:, 2]
+    c, bw0, bw1 = 1.0 - b * theta2, b * w0, b * w1
+    E = np.empty((len(w), 3, 3))
+    E[:, 0, 0], E[:, 1, 1], E[:, 2, 2] = c + bw0 * w0, c + bw1 * w1, c + b * w2 * w2
+    E[:, 0, 1], E[:, 1, 0] = bw0 * w1 - a * w2, bw0 * w1 + a * w2
+    E[:, 0, 2], E[:, 2, 0] = bw0 * w2 + a * w1, bw0 * w2 - a * w1
+    E[:, 1, 2], E[:, 2, 1] = bw1 * w2 - a * w0, bw1 * w2 + a * w0
     return world_R_ee @ E, world_t_ee + np.einsum("nij,nj->ni", world_R_ee, xi[:, 3:])
+
+
+def _max_abs(e):
+    """``(n,)``: ``max |e|`` of each row of ``e`` ``(n, k)``, column by column (numpy's row reduction is slower)."""
+    m = np.abs(e[:, 0])
+    for j in range(1, e.shape[1]):
+        np.maximum(m, np.abs(e[:, j]), out=m)
+    return m
 
 
 class _LegKernel:
