@@ -76,6 +76,32 @@ def paper_observation_matrix(problem: Problem, state: State) -> np.ndarray:
     return np.vstack(plain)
 
 
+# Configurations whose rows of W are formed and reduced together (their arrays stay in cache).
+OBSERVATION_CHUNK = 1024
+
+
+def observation_root(problem: Problem, state: State) -> np.ndarray:
+    """:func:`paper_observation_matrix` reduced as it is formed: ``(rows, P)`` with the same ``WᵀW``.
+
+    :data:`OBSERVATION_CHUNK` configurations at a time, each chunk's rows
+    replaced by their ``R`` factor (Householder QR, :func:`gcal.solve.tsqr`):
+    an orthogonal row transform of ``W``, which is all :func:`analyse` needs,
+    without the whole campaign's ``W`` in memory. A lock set ties its
+    configurations together through its shared variable: a campaign with
+    lock sets is formed whole.
+    """
+    n = problem.campaign.n
+    if problem.lock_sets or n <= OBSERVATION_CHUNK:
+        return paper_observation_matrix(problem, state)
+    parts = []
+    for k0 in range(0, n, OBSERVATION_CHUNK):
+        rows = np.arange(k0, min(n, k0 + OBSERVATION_CHUNK))
+        sub = replace(problem, campaign=problem.campaign.subset(rows))
+        poses = State(state.world_R_ee[rows], state.world_t_ee[rows], state.g, {}, {})
+        parts.append(tsqr(paper_observation_matrix(sub, poses)))
+    return np.vstack(parts)
+
+
 def exact_leg_elimination(H_pose: np.ndarray, H_geom: np.ndarray):
     """Legs exact: the pose change of each configuration, and what is left for the geometry.
 
@@ -227,7 +253,7 @@ def analyse(W_storage: np.ndarray, names, order, *, method: str, n_configuration
 def identify_problem(problem: Problem, state: State, *, method: str, order=None,
                      threshold: float = DEFAULT_THRESHOLD) -> Identifiability:
     """Identifiability of a campaign at ``state`` (usually the nominal robot and its poses)."""
-    W = paper_observation_matrix(problem, state)
+    W = observation_root(problem, state)
     return analyse(W, problem.layout.names, order or problem.layout.priority_order(), method=method,
                    n_configurations=problem.campaign.n, n_equations=equations(problem.campaign),
                    threshold=threshold)

@@ -4,6 +4,7 @@ Every campaign is simulated noise-free from a fixed seed with about four
 equations per parameter (:func:`gcal.paper.identify_method`).
 """
 import functools
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -263,3 +264,29 @@ def test_a_gauge_that_is_not_admissible_is_refused_naming_the_parameter(gauge, n
     assert ident.non_identifiable == ("yB2", "zB2", "zB6")
     with pytest.raises(GcalInputError, match=named):
         hold(ident, gauge)
+
+
+# --- W formed and reduced a chunk of configurations at a time ------------------------------------------
+
+EIGHT_LEGS = load_robot(Path(__file__).resolve().parent.parent / "robots" / "eight_legs.toml")
+
+
+@pytest.mark.parametrize("robot, spec", [(TABLE_1, MethodSpec("position")),
+                                         (TABLE_1, MethodSpec("encoders", encoders=((1, 1), (4, 2)))),
+                                         (TABLE_1, MethodSpec("pose")), (TABLE_1, MethodSpec("inclinometers")),
+                                         (EIGHT_LEGS, MethodSpec("position", n_legs=8))],
+                         ids=["position", "encoders", "pose", "inclinometers", "eight-legs"])
+def test_identify_in_chunks_is_identify_of_the_whole_w(robot, spec, monkeypatch):
+    identify = sys.modules["gcal.identify"]                              # gcal.identify is also a function
+    campaign, _, _ = simulate_campaign(robot, spec, 230, np.random.default_rng(SEED))
+    problem = Problem(robot, campaign, spec.layout())
+    state = initial_state(problem)
+    whole = identify_problem(problem, state, method=spec.method)
+    monkeypatch.setattr(identify, "OBSERVATION_CHUNK", 40)              # six chunks, the last of 30
+    root = identify.observation_root(problem, state)
+    assert root.shape == (6 * problem.layout.size, problem.layout.size)  # each chunk reduced to its R
+    chunked = identify_problem(problem, state, method=spec.method)
+    assert chunked.identifiable == whole.identifiable and chunked.grouping.keys() == whole.grouping.keys()
+    np.testing.assert_allclose(chunked.r_diag, whole.r_diag, rtol=1e-10, atol=1e-14)
+    assert chunked.condition_number == pytest.approx(whole.condition_number, rel=1e-9)
+    np.testing.assert_allclose(chunked.W.T @ chunked.W, whole.W.T @ whole.W, rtol=0, atol=1e-10)
