@@ -163,14 +163,14 @@ def design_identifiability(problem: Problem, *, method: str, order=None, seed: i
     and kept (:data:`_DESIGNS`), so a Monte Carlo run or a repeated
     calibration of one robot and method does not simulate it again.
     """
-    key = _design_key(problem, method, order, seed, repeat)
+    template = problem.campaign
+    rows = saturating_rows(template, problem.layout.size)
+    if rows.size < template.n:
+        template = template.subset(rows)
+    key = _design_key(problem, template, method, order, seed, repeat)
     if key not in _DESIGNS:
         if len(_DESIGNS) >= 64:
             _DESIGNS.clear()
-        template = problem.campaign
-        rows = saturating_rows(template, problem.layout.size)
-        if rows.size < template.n:
-            template = template.subset(rows)
         design, R, t = simulate_design(problem.robot, template, np.random.default_rng(seed), repeat=repeat)
         dp = Problem(problem.robot, design, problem.layout, problem.noise)
         _DESIGNS[key] = identify_problem(dp, initial_state(dp, guess=(R, t)), method=method, order=order)
@@ -180,9 +180,8 @@ def design_identifiability(problem: Problem, *, method: str, order=None, seed: i
 _DESIGNS = {}   # design analyses already made, by _design_key
 
 
-def _design_key(problem: Problem, method: str, order, seed: int, repeat: int) -> bytes:
-    """Everything :func:`design_identifiability` depends on, as bytes: which rows measure what, not the values."""
-    c = problem.campaign
+def _design_key(problem: Problem, c: Campaign, method: str, order, seed: int, repeat: int) -> bytes:
+    """Everything a design of template ``c`` depends on, as bytes: which rows measure what, not the values."""
     masks = [(f, v.shape, np.packbits(np.isfinite(v)).tobytes()) for f, v in sorted(c.measurements.items())]
     return pickle.dumps((problem.robot, problem.layout, problem.noise, c.q.shape, c.lock, c.lock_set.tobytes(), masks,
                          method, None if order is None else tuple(order), seed, repeat))
@@ -190,8 +189,9 @@ def _design_key(problem: Problem, method: str, order, seed: int, repeat: int) ->
 
 def _design_of(problem: Problem, n: int, seed: int, *, method: str, order=None) -> Identifiability:
     """A design of ``n`` configurations of the campaign's rows, taken in turn (:func:`design_identifiability`)."""
-    sub = replace(problem, campaign=problem.campaign.subset(np.arange(n) % problem.campaign.n))
-    return design_identifiability(sub, method=method, order=order, seed=seed)
+    if n != problem.campaign.n:                         # else the campaign's own rows, in order
+        problem = replace(problem, campaign=problem.campaign.subset(np.arange(n) % problem.campaign.n))
+    return design_identifiability(problem, method=method, order=order, seed=seed)
 
 
 def _equations_per_row(campaign: Campaign) -> float:
