@@ -86,8 +86,6 @@ def direct_kinematics(q, robot: Robot, world_R_ee=None, world_t_ee=None, tol=1e-
     A configuration leaves the iteration once it has converged (its pose no
     longer moves), so the last iterations cost only what is left; from the
     home pose every configuration has the same first Jacobian, solved once.
-    (This function is more than 60 lines: one loop whose bookkeeping of the
-    configurations still iterating would be harder to follow split up.)
     """
     q = np.atleast_2d(np.asarray(q, dtype=float))
     n = q.shape[0]
