@@ -20,7 +20,8 @@ import numpy as np
 from gcal.errors import GcalInputError
 from gcal.graph import (Problem, State, gaussian_graph, initial_state, nuisance_ordering, residual_blocks,
                         retract_state)
-from gcal.solve import marginal_information, one_blas_thread, solve_step, tsqr
+from gcal.schur import tsqr
+from gcal.solve import marginal_information, one_blas_thread, solve_step
 
 # |R_jj| below this (columns of unit norm) means "depends on the columns before it".
 # Analytic Jacobians leave dropped columns near 1e-14 and kept ones above 1e-4.
@@ -84,7 +85,7 @@ def observation_root(problem: Problem, state: State) -> np.ndarray:
     """:func:`paper_observation_matrix` reduced as it is formed: ``(rows, P)`` with the same ``WᵀW``.
 
     :data:`OBSERVATION_CHUNK` configurations at a time, each chunk's rows
-    replaced by their ``R`` factor (Householder QR, :func:`gcal.solve.tsqr`):
+    replaced by their ``R`` factor (Householder QR, :func:`gcal.schur.tsqr`):
     an orthogonal row transform of ``W``, which is all :func:`analyse` needs,
     without the whole campaign's ``W`` in memory. A lock set ties its
     configurations together through its shared variable: a campaign with

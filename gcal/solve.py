@@ -29,7 +29,7 @@ import numpy as np
 from gcal import keys
 from gcal.errors import GcalInputError
 from gcal.graph import Block, Problem, Step, elimination_ordering, gaussian_graph, nuisance_ordering
-from gcal.schur import Columns, Reduced, back_substitute, columns, reduce_poses, tsqr  # noqa: F401 (tsqr: gcal.identify)
+from gcal.schur import Columns, Reduced, back_substitute, columns, reduce_poses
 
 SOLVERS = ("schur", "gtsam")
 ELIMINATIONS = ("cholesky", "qr")
