@@ -11,8 +11,8 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy import stats
 
+from gcal.chi2 import cdf as chi2_cdf, sf as chi2_sf
 from gcal.errors import GcalInputError
 from gcal.factors.registry import BY_NAME
 from gcal.fit import Fit, _covariance, _finite_or_none, _linearity, CONSISTENT_NOISE_SCALE, LINEARITY_TOLERANCE
@@ -303,7 +303,7 @@ def goodness_of_fit(problem: Problem, blocks: list[Block], free: np.ndarray,
                    consistent=False, linear=linear, advice=why)
     reduced = chi2 / dof
     scale = math.sqrt(reduced)
-    p = min(1.0, 2.0 * min(stats.chi2.cdf(chi2, dof), stats.chi2.sf(chi2, dof)))
+    p = min(1.0, 2.0 * min(chi2_cdf(chi2, dof), chi2_sf(chi2, dof)))
     lo, hi = CONSISTENT_NOISE_SCALE
     consistent = lo <= scale <= hi
     advice = []

@@ -10,9 +10,9 @@ freedom (``b`` identifiable parameters).
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
 
 from gcal.calibrate import calibrate
+from gcal.chi2 import quantile as chi2_quantile
 from gcal.errors import GcalInputError
 from gcal.graph import Problem
 from gcal.methods import MethodSpec
@@ -21,11 +21,6 @@ from gcal.parallel import parallel_map
 from gcal.paper import identify_method
 from gcal.robot import Robot
 from gcal.simulate import Workspace, perturb_robot, simulate_campaign
-
-
-def chi2_quantile(p: float, k: float) -> float:
-    """Quantile ``p`` of the χ² law with ``k`` degrees of freedom (exact, scipy.stats)."""
-    return float(stats.chi2.ppf(p, k))
 
 
 def mean_nees_interval(trials: int, dof: int, level: float) -> tuple[float, float]:

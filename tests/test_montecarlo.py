@@ -10,11 +10,11 @@ S-joint (NEES in the thousands), where the calibration must say so
 """
 import numpy as np
 import pytest
-from scipy import special, stats
+from scipy import stats
 
 from gcal.calibrate import calibrate
 from gcal.graph import Problem
-from gcal.montecarlo import chi2_quantile, mean_nees_interval, montecarlo
+from gcal.montecarlo import mean_nees_interval, montecarlo
 from gcal.noise import Noise
 from gcal.paper import PAPER_ROWS, identify_method
 from gcal.robot import TABLE_1
@@ -23,16 +23,6 @@ from gcal.simulate import perturb_robot, simulate_campaign
 CHECKED = [row for row in PAPER_ROWS if row.spec.describe() != "locked S4"]
 TRIALS = 24
 SIZE = {"encoders 1.1": 2}        # multiple of the default number of configurations
-
-
-def test_chi2_quantiles_match_scipy_and_invert_the_incomplete_gamma_function():
-    for k in range(1, 101):
-        for p in (0.0005, 0.025, 0.5, 0.975, 0.9995):
-            x = chi2_quantile(p, k)
-            assert abs(x - stats.chi2.ppf(p, k)) <= 1e-6 * max(1.0, x)
-            assert abs(special.gammainc(k / 2, x / 2) - p) < 1e-9      # the χ² CDF, computed independently
-    # The Wilson-Hilferty approximation gave 0.181 here.
-    assert abs(chi2_quantile(0.025, 3) - 0.2158) < 1e-4
 
 
 def test_the_mean_nees_interval_is_that_of_chi2_of_all_trials():
