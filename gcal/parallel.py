@@ -4,7 +4,8 @@
 returns the results in the order of the items. With ``scheduler=None`` the
 tasks run on ``workers`` local processes: forked where the OS can
 (joblib's ``multiprocessing`` backend, see LOCAL_BACKEND), else joblib's
-default, loky; ``workers=1`` runs them in this process, one after the other.
+default, loky; ``workers=1`` runs them in this process, one after the other
+(without importing joblib).
 (A forked worker copies the parent; from a process that runs threads of its
 own, such as a Dask client, prefer ``scheduler``.) With
 ``scheduler="tcp://HOST:PORT"`` a ``distributed.Client`` connects to that
@@ -22,7 +23,6 @@ import multiprocessing
 import os
 import re
 
-import joblib
 from threadpoolctl import threadpool_limits
 
 from gcal.errors import GcalInputError
@@ -82,9 +82,10 @@ def parallel_map(function, items, *, workers: int | None = 1, scheduler: str | N
     scheduler = check_scheduler(scheduler)
     n_jobs = check_workers(workers)
     items = list(items)
-    tasks = (joblib.delayed(_call)(function, item, common) for item in items)
     if scheduler is None and (n_jobs == 1 or len(items) <= 1):
-        return _collect(joblib.Parallel(n_jobs=1, return_as="generator")(tasks), progress)
+        return _collect((_call(function, item, common) for item in items), progress)
+    import joblib       # here, not at the top: about 0.1 s that a command with one worker need not wait for
+    tasks = (joblib.delayed(_call)(function, item, common) for item in items)
     if scheduler is None and LOCAL_BACKEND == "multiprocessing":
         # This backend returns lists only: tasks go in blocks through one pool, for the progress.
         tasks, out = list(tasks), []
