@@ -17,7 +17,9 @@ never from a generator shared between tasks.
 
 Each task runs with BLAS limited to one thread: the parallelism is across
 tasks, and several BLAS threads per worker on a shared machine only fight
-for the same cores.
+for the same cores. (In this process and in forked workers the limit is set
+once for all the tasks; on loky and Dask workers, which outlive the call,
+once per task.)
 """
 import multiprocessing
 import os
@@ -83,17 +85,21 @@ def parallel_map(function, items, *, workers: int | None = 1, scheduler: str | N
     n_jobs = check_workers(workers)
     items = list(items)
     if scheduler is None and (n_jobs == 1 or len(items) <= 1):
-        return _collect((_call(function, item, common) for item in items), progress)
+        with threadpool_limits(limits=1):
+            return _collect((function(item, **common) for item in items), progress)
     import joblib       # here, not at the top: about 0.1 s that a command with one worker need not wait for
-    tasks = (joblib.delayed(_call)(function, item, common) for item in items)
     if scheduler is None and LOCAL_BACKEND == "multiprocessing":
-        # This backend returns lists only: tasks go in blocks through one pool, for the progress.
-        tasks, out = list(tasks), []
+        # This backend returns lists only: tasks go in blocks through one pool, for the progress. The
+        # workers are forked inside the limit and keep it: one call of threadpool_limits, not one per task
+        # (each costs about 2 ms, against some 50 ms for a Monte-Carlo trial).
+        tasks, out = [joblib.delayed(function)(item, **common) for item in items], []
         block = BLOCK_PER_WORKER * n_jobs
-        with joblib.Parallel(n_jobs=min(n_jobs, len(items)), backend="multiprocessing") as run:
+        with threadpool_limits(limits=1), \
+                joblib.Parallel(n_jobs=min(n_jobs, len(items)), backend="multiprocessing") as run:
             for start in range(0, len(tasks), block):
                 out += _collect(run(tasks[start:start + block]), progress)
         return out
+    tasks = (joblib.delayed(_call)(function, item, common) for item in items)
     if scheduler is None:
         return _collect(joblib.Parallel(n_jobs=min(n_jobs, len(items)), return_as="generator")(tasks), progress)
     client = connect(scheduler)

@@ -1,6 +1,7 @@
 """Parallel runs: the numbers are the same whatever the backend and the number of workers."""
 import numpy as np
 import pytest
+from threadpoolctl import threadpool_info, threadpool_limits
 
 from gcal import parallel
 from gcal.cli import main
@@ -24,6 +25,18 @@ def test_local_workers_give_the_serial_numbers_in_order():
     assert [s[0] for s in serial] == [t[0] for t in two]
     for s, t in zip(serial, two):
         np.testing.assert_array_equal(s[1], t[1])
+
+
+def _blas_threads(task):
+    return sorted({pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"})
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_tasks_run_with_one_blas_thread_and_the_caller_keeps_its_own(workers):
+    with threadpool_limits(limits=2, user_api="blas"):
+        assert _blas_threads(None) == [2]
+        assert parallel.parallel_map(_blas_threads, range(4), workers=workers) == [[1]] * 4
+        assert _blas_threads(None) == [2]
 
 
 def test_montecarlo_with_two_workers_equals_the_serial_run():
