@@ -98,8 +98,9 @@ def montecarlo_speedup(trials: int, repeats: int):
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
     base = [sys.executable, "-m", "gcal", "montecarlo", "--method", "position", "--trials", str(trials)]
     import resource
-    times, cpu, outputs, ceilings = {1: [], 2: []}, {1: [], 2: []}, {}, []
+    times, cpu, outputs, ceilings, loads = {1: [], 2: []}, {1: [], 2: []}, {}, [], []
     for _ in range(repeats):
+        loads.append(os.getloadavg()[0])
         ceilings.append(machine_ceiling())
         for workers in (1, 2):
             before = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -121,7 +122,8 @@ def montecarlo_speedup(trials: int, repeats: int):
         print(f"| {w} | {', '.join(f'{t:.2f} s' for t in times[w])} | {min(times[w]):.2f} s | "
               f"{', '.join(f'{c:.2f} s' for c in cpu[w])} | {used} |")
     print(f"\nwhat the machine allowed at the time (a pure-Python CPU loop, 2 processes against 1): "
-          f"{', '.join(f'{c:.2f}×' for c in ceilings)}")
+          f"{', '.join(f'{c:.2f}×' for c in ceilings)}; 1-minute load average before each pair: "
+          f"{', '.join(f'{x:.2f}' for x in loads)}")
     print(f"speed-up (best against best): {min(times[1]) / min(times[2]):.2f}×; "
           f"median: {np.median(times[1]) / np.median(times[2]):.2f}×; outputs identical: {same}")
 
