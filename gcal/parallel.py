@@ -1,15 +1,14 @@
-"""Many independent tasks at once: local worker processes or a Dask cluster, through one joblib call.
+"""Many independent tasks at once: local worker processes or a Dask cluster.
 
 :func:`parallel_map` runs ``function(item, **common)`` for every item and
 returns the results in the order of the items. With ``scheduler=None`` the
-tasks run on ``workers`` local processes: forked where the OS can
-(joblib's ``multiprocessing`` backend, see LOCAL_BACKEND), else joblib's
-default, loky; ``workers=1`` runs them in this process, one after the other
-(without importing joblib).
-(A forked worker copies the parent; from a process that runs threads of its
-own, such as a Dask client, prefer ``scheduler``.) With
+tasks run on ``workers`` local processes: forked where the OS can (a
+``multiprocessing`` pool fed one task at a time, see LOCAL_BACKEND), else
+through joblib's default pool, loky; ``workers=1`` runs them in this process,
+one after the other. (A forked worker copies the parent; from a process that
+runs threads of its own, such as a Dask client, prefer ``scheduler``.) With
 ``scheduler="tcp://HOST:PORT"`` a ``distributed.Client`` connects to that
-Dask scheduler and the same joblib call runs on its workers
+Dask scheduler and a joblib call runs the tasks on its workers
 (``joblib.parallel_config(backend="dask")``). The results do not depend on
 the backend or the number of workers as long as each task draws its random
 numbers from its own seeded generator (``np.random.default_rng([seed, task])``),
@@ -31,11 +30,11 @@ from gcal.errors import GcalInputError
 
 _SCHEDULER = re.compile(r"^tcp://[^\s/:]+:\d{1,5}$")
 CONNECT_TIMEOUT = "10s"   # how long to wait for a Dask scheduler before giving up
-# Local workers are forked where the OS can (joblib's multiprocessing backend): a forked worker
-# starts in milliseconds with gcal already imported, where a fresh interpreter (loky, joblib's
-# default) needs 1-2 s to import gtsam; the tasks are pure functions of their arguments.
-LOCAL_BACKEND = "multiprocessing" if "fork" in multiprocessing.get_all_start_methods() else "loky"
-BLOCK_PER_WORKER = 16     # multiprocessing backend: tasks per worker between two progress reports
+# Local workers are forked where the OS can: a forked worker starts in milliseconds with gcal already
+# imported, where a fresh interpreter (loky, joblib's default) needs 1-2 s to import gtsam; the tasks
+# are pure functions of their arguments. The fork pool is multiprocessing's own, fed one task at a time
+# (Pool.imap): no worker waits for another at the end of a block of tasks, and the progress is per task.
+LOCAL_BACKEND = "fork" if "fork" in multiprocessing.get_all_start_methods() else "loky"
 
 
 def available_cores() -> int:
@@ -84,21 +83,13 @@ def parallel_map(function, items, *, workers: int | None = 1, scheduler: str | N
     scheduler = check_scheduler(scheduler)
     n_jobs = check_workers(workers)
     items = list(items)
-    if scheduler is None and (n_jobs == 1 or len(items) <= 1):
+    # Inside a worker (a daemonic process, which may not start processes of its own): one after the other.
+    if scheduler is None and (n_jobs == 1 or len(items) <= 1 or multiprocessing.current_process().daemon):
         with threadpool_limits(limits=1):
             return _collect((function(item, **common) for item in items), progress)
-    import joblib       # here, not at the top: about 0.1 s that a command with one worker need not wait for
-    if scheduler is None and LOCAL_BACKEND == "multiprocessing":
-        # This backend returns lists only: tasks go in blocks through one pool, for the progress. The
-        # workers are forked inside the limit and keep it: one call of threadpool_limits, not one per task
-        # (each costs about 2 ms, against some 50 ms for a Monte-Carlo trial).
-        tasks, out = [joblib.delayed(function)(item, **common) for item in items], []
-        block = BLOCK_PER_WORKER * n_jobs
-        with threadpool_limits(limits=1), \
-                joblib.Parallel(n_jobs=min(n_jobs, len(items)), backend="multiprocessing") as run:
-            for start in range(0, len(tasks), block):
-                out += _collect(run(tasks[start:start + block]), progress)
-        return out
+    if scheduler is None and LOCAL_BACKEND == "fork":
+        return _forked(function, items, common, min(n_jobs, len(items)), progress)
+    import joblib       # here, not at the top: about 0.1 s that a local run need not wait for
     tasks = (joblib.delayed(_call)(function, item, common) for item in items)
     if scheduler is None:
         return _collect(joblib.Parallel(n_jobs=min(n_jobs, len(items)), return_as="generator")(tasks), progress)
@@ -108,6 +99,31 @@ def parallel_map(function, items, *, workers: int | None = 1, scheduler: str | N
             return _collect(joblib.Parallel(return_as="generator")(tasks), progress)
     finally:
         client.close()
+
+
+_TASK = None      # in a forked worker: (function, common) of the parallel_map that forked it
+
+
+def _set_task(function, common):
+    global _TASK
+    _TASK = function, common
+
+
+def _run_task(item):
+    function, common = _TASK
+    return function(item, **common)
+
+
+def _forked(function, items, common, processes: int, progress) -> list:
+    """The results of ``function(item, **common)`` in item order, from ``processes`` forked workers.
+
+    ``function`` and ``common`` reach the workers through the fork (not
+    pickled per task); the workers inherit this process's limit of one BLAS
+    thread, set once around the pool's life.
+    """
+    with threadpool_limits(limits=1), \
+            multiprocessing.get_context("fork").Pool(processes, _set_task, (function, common)) as pool:
+        return _collect(pool.imap(_run_task, items), progress)
 
 
 def connect(scheduler: str):

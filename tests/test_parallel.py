@@ -39,6 +39,24 @@ def test_tasks_run_with_one_blas_thread_and_the_caller_keeps_its_own(workers):
         assert _blas_threads(None) == [2]
 
 
+def _nested(task, *, seed):
+    return parallel.parallel_map(_draw, [task, task + 1], workers=2, seed=seed, size=5)
+
+
+def _bad(task):
+    if task == 3:
+        raise GcalInputError(f"task {task} is bad")
+    return task
+
+
+def test_a_parallel_map_inside_a_worker_runs_in_that_worker_and_a_task_error_reaches_the_caller():
+    serial = parallel.parallel_map(_nested, range(3), workers=1, seed=4)
+    two = parallel.parallel_map(_nested, range(3), workers=2, seed=4)
+    assert [[r[0] for r in s] for s in serial] == [[r[0] for r in t] for t in two]
+    with pytest.raises(GcalInputError, match="task 3 is bad"):
+        parallel.parallel_map(_bad, range(6), workers=2)
+
+
 def test_montecarlo_with_two_workers_equals_the_serial_run():
     spec = MethodSpec("position")
     a = montecarlo(TABLE_1, spec, 6, seed=2, workers=1)
