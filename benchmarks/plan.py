@@ -16,6 +16,7 @@ Markdown tables on stdout.
 """
 import argparse
 import math
+import os
 import time
 from pathlib import Path
 
@@ -90,42 +91,51 @@ def machine_ceiling(seconds: float = 3.0) -> float:
     return 2 * one / (time.perf_counter() - start)
 
 
+def _machine_busy() -> float | None:
+    """CPU seconds all processes of the machine have used since boot (Linux ``/proc/stat``), or None."""
+    try:
+        with open("/proc/stat") as f:
+            ticks = [int(x) for x in f.readline().split()[1:8]]
+    except OSError:
+        return None
+    return (sum(ticks) - ticks[3] - ticks[4]) / os.sysconf("SC_CLK_TCK")      # all but idle and iowait
+
+
 def montecarlo_speedup(trials: int, repeats: int):
-    """Wall time of the whole ``gcal montecarlo`` command with 1 and 2 workers, alternated; outputs compared."""
-    import os
+    """Wall time of the whole ``gcal montecarlo`` command with 1 and 2 workers, alternated; outputs compared.
+
+    Per pair it prints what could spoil the ratio: the 1-minute load average and the "ceiling" (a
+    pure-Python loop, 2 processes against 1) just before, and the CPU that other processes used
+    during each run (the machine's busy time from /proc/stat less the command's own CPU).
+    """
+    import resource
     import subprocess
     import sys
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
     base = [sys.executable, "-m", "gcal", "montecarlo", "--method", "position", "--trials", str(trials)]
-    import resource
-    times, cpu, outputs, ceilings, loads = {1: [], 2: []}, {1: [], 2: []}, {}, [], []
-    for _ in range(repeats):
-        loads.append(os.getloadavg()[0])
-        ceilings.append(machine_ceiling())
+    times, cpu, others, outputs = {1: [], 2: []}, {1: [], 2: []}, {1: [], 2: []}, {}
+    print(f"gcal montecarlo --method position --trials {trials}, {repeats} pairs, 1 then 2 workers\n")
+    print("| pair | load average | ceiling | wall, 1 / 2 workers | speed-up | CPU of the command, 1 / 2 | "
+          "CPU of other processes meanwhile, 1 / 2 |")
+    print("|---|---|---|---|---|---|---|")
+    for pair in range(repeats):
+        load, ceiling = os.getloadavg()[0], machine_ceiling()
         for workers in (1, 2):
-            before = resource.getrusage(resource.RUSAGE_CHILDREN)
+            before, busy = resource.getrusage(resource.RUSAGE_CHILDREN), _machine_busy()
             start = time.perf_counter()
             out = subprocess.run(base + ["--workers", str(workers)], env=env, check=True, capture_output=True,
                                  text=True).stdout
             times[workers].append(time.perf_counter() - start)
-            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            after, busy_after = resource.getrusage(resource.RUSAGE_CHILDREN), _machine_busy()
             cpu[workers].append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
-            outputs.setdefault(workers, out)
-            if out != outputs[workers]:
+            others[workers].append(busy_after - busy - cpu[workers][-1] if busy is not None else float("nan"))
+            if outputs.setdefault(workers, out) != out:
                 raise SystemExit("montecarlo output changed between repeats")
-    same = outputs[1] == outputs[2]
-    print(f"gcal montecarlo --method position --trials {trials}, {repeats} runs each, alternated\n")
-    print("| workers | wall times | best | CPU times (all processes) | cores used (CPU / wall) |")
-    print("|---|---|---|---|---|")
-    for w in (1, 2):
-        used = ", ".join(f"{c / t:.2f}" for c, t in zip(cpu[w], times[w]))
-        print(f"| {w} | {', '.join(f'{t:.2f} s' for t in times[w])} | {min(times[w]):.2f} s | "
-              f"{', '.join(f'{c:.2f} s' for c in cpu[w])} | {used} |")
-    print(f"\nwhat the machine allowed at the time (a pure-Python CPU loop, 2 processes against 1): "
-          f"{', '.join(f'{c:.2f}×' for c in ceilings)}; 1-minute load average before each pair: "
-          f"{', '.join(f'{x:.2f}' for x in loads)}")
-    print(f"speed-up (best against best): {min(times[1]) / min(times[2]):.2f}×; "
-          f"median: {np.median(times[1]) / np.median(times[2]):.2f}×; outputs identical: {same}")
+        print(f"| {pair + 1} | {load:.2f} | {ceiling:.2f}× | {times[1][-1]:.2f} / {times[2][-1]:.2f} s | "
+              f"{times[1][-1] / times[2][-1]:.2f}× | {cpu[1][-1]:.2f} / {cpu[2][-1]:.2f} s | "
+              f"{others[1][-1]:.2f} / {others[2][-1]:.2f} s |", flush=True)
+    print(f"\nspeed-up (best against best): {min(times[1]) / min(times[2]):.2f}×; "
+          f"median: {np.median(times[1]) / np.median(times[2]):.2f}×; outputs identical: {outputs[1] == outputs[2]}")
 
 
 def heldout(pool: int, trials: int, seed: int, n: int = 30, factor: int = 3):
