@@ -1,6 +1,6 @@
 """U-joint encoder factor, §4.5: absolute angles ``θ1, θ2`` of chosen U-joints.
 
-Spec §3: ``d = (T_k·B_i − A_i)/l_i``, ``d0 = R_0ᵀ d``,
+The angles (docs/model.md, "Measurement equations"): ``d = (T_k·B_i − A_i)/l_i``, ``d0 = R_0ᵀ d``,
 ``θ1 = atan2(−d0_y, d0_z)``, ``θ2 = asin(d0_x)``, so ``d0 = Rx(θ1)·Ry(θ2)·e_z``.
 ``R_0`` is built from ``A1, A2, An`` (``n`` legs), so those parameters enter every angle.
 """
