@@ -167,8 +167,9 @@ class Measurement(ABC):
         """The ``error`` of each of :meth:`blocks`, in the same order, without their Jacobians.
 
         For evaluations that need the cost only. A type whose Jacobians cost
-        much more than its errors (the leg readings: a row of ``H_geom`` per
-        leg) computes them alone; the others take them from :meth:`blocks`.
+        much more than its errors (the leg readings and the encoder angles: a
+        dense row of ``H_geom`` each) computes them alone; the others take them
+        from :meth:`blocks`.
         """
         return [b.error for b in self.blocks(problem, state)]
 
