@@ -130,27 +130,8 @@ def direct_kinematics(q, robot: Robot, world_R_ee=None, world_t_ee=None, tol=1e-
             small_step |= _max_abs(step) < tol
         # Limit the step so a far start cannot jump across a singularity.
         scale = np.minimum(1.0, 0.2 / np.maximum(_max_abs(step), 1e-300))
-        R, t = _retract(R, t, step * scale[:, None])
+        R, t = retract(R, t, step * scale[:, None])
     return out_R, out_t, converged
-
-
-def _retract(world_R_ee, world_t_ee, xi):
-    """:func:`retract` with Rodrigues' formula written out: ``Exp(ω) = (1 − bθ²)·I + a·[ω]× + b·ωωᵀ``."""
-    w = xi[:, :3]
-    theta2 = np.einsum("ni,ni->n", w, w)
-    theta = np.sqrt(theta2)
-    small = theta < 1e-10                                               # as gcal.lie.expmap
-    safe = np.where(small, 1.0, theta)
-    a = np.where(small, 1.0 - theta2 / 6.0, np.sin(safe) / safe)
-    b = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
-    w0, w1, w2 = w[:, 0], w[:, 1], w[:, 2]
-    c, bw0, bw1 = 1.0 - b * theta2, b * w0, b * w1
-    E = np.empty((len(w), 3, 3))
-    E[:, 0, 0], E[:, 1, 1], E[:, 2, 2] = c + bw0 * w0, c + bw1 * w1, c + b * w2 * w2
-    E[:, 0, 1], E[:, 1, 0] = bw0 * w1 - a * w2, bw0 * w1 + a * w2
-    E[:, 0, 2], E[:, 2, 0] = bw0 * w2 + a * w1, bw0 * w2 - a * w1
-    E[:, 1, 2], E[:, 2, 1] = bw1 * w2 - a * w0, bw1 * w2 + a * w0
-    return world_R_ee @ E, world_t_ee + np.einsum("nij,nj->ni", world_R_ee, xi[:, 3:])
 
 
 def _max_abs(e):
@@ -162,7 +143,11 @@ def _max_abs(e):
 
 
 class _LegKernel:
-    """The leg vectors and the Gauss-Newton step of :func:`direct_kinematics`, in few numpy passes."""
+    """The leg vectors and the Gauss-Newton step of :func:`direct_kinematics`, in few numpy passes.
+
+    Equal to :func:`leg_lengths` and :func:`leg_jacobian` up to rounding. Those keep their own form: the
+    rank gaps of the paper's table (dropped columns at rounding level) are reported with its rounding.
+    """
 
     def __init__(self, robot: Robot):
         b = robot.platform                                             # (L, 3) ee_p_b

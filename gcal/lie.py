@@ -25,15 +25,26 @@ def skew(w):
 
 
 def expmap(w):
-    """Rodrigues' formula, ``(..., 3) -> (..., 3, 3)``."""
+    """Rodrigues' formula, ``(..., 3) -> (..., 3, 3)``: ``Exp(ω) = (1 − bθ²)·I + a·[ω]× + b·ωωᵀ``.
+
+    Written out entry by entry (no skew matrices, no batched products): the
+    LM's retraction and the DKM's Newton steps call it for every pose.
+    """
     w = np.asarray(w, dtype=float)
-    theta = np.linalg.norm(w, axis=-1)[..., None, None]
-    K = skew(w)
+    theta2 = np.einsum("...i,...i->...", w, w)
+    theta = np.sqrt(theta2)
     small = theta < _SMALL
     safe = np.where(small, 1.0, theta)
-    a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(safe) / safe)
-    b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
-    return np.eye(3) + a * K + b * (K @ K)
+    a = np.where(small, 1.0 - theta2 / 6.0, np.sin(safe) / safe)
+    b = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
+    w0, w1, w2 = w[..., 0], w[..., 1], w[..., 2]
+    c, bw0, bw1 = 1.0 - b * theta2, b * w0, b * w1
+    E = np.empty(w.shape[:-1] + (3, 3))
+    E[..., 0, 0], E[..., 1, 1], E[..., 2, 2] = c + bw0 * w0, c + bw1 * w1, c + b * w2 * w2
+    E[..., 0, 1], E[..., 1, 0] = bw0 * w1 - a * w2, bw0 * w1 + a * w2
+    E[..., 0, 2], E[..., 2, 0] = bw0 * w2 + a * w1, bw0 * w2 - a * w1
+    E[..., 1, 2], E[..., 2, 1] = bw1 * w2 - a * w0, bw1 * w2 + a * w0
+    return E
 
 
 def logmap(R):

@@ -22,6 +22,7 @@ hands these to GTSAM. The poses are back-substituted in a batch,
 ``ξ_k = −K_k·[δG; δL; −1]`` (:func:`back_substitute`).
 """
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -45,8 +46,9 @@ class Columns:
     set_of: np.ndarray        # (n,) lock set of each configuration, -1 outside
     n_rhs: int = 1            # columns of b
 
-    @property
+    @cached_property
     def runs(self):
+        """``free`` as runs of consecutive columns (:func:`_runs`), for the whitening of every block and chunk."""
         return _runs(self.free)
 
     @property

@@ -7,7 +7,7 @@ import pytest
 from gtsam.utils.numerical_derivative import numericalDerivative11
 
 from gcal.errors import GcalInputError
-from gcal.kinematics import (_retract, direct_kinematics, home_pose, leg_jacobian, leg_lengths, readings, retract,
+from gcal.kinematics import (direct_kinematics, home_pose, leg_jacobian, leg_lengths, readings, retract,
                              solve_legs)
 from gcal.lie import base_frame
 from gcal.robot import TABLE_1
@@ -189,9 +189,11 @@ def test_dkm_of_no_configuration_is_empty():
 
 
 @pytest.mark.parametrize("scale", [1.0, 1e-3, 1e-11, 0.0])
-def test_dkm_retraction_written_out_is_retract(scale):
+def test_retract_with_rodrigues_written_out_is_gtsams_rotation_and_the_rotated_translation(scale):
     rng = np.random.default_rng(11)
     R, t = pose_arrays([near_home_pose(rng) for _ in range(20)])
     xi = rng.normal(scale=scale, size=(20, 6))
-    for ours, theirs in zip(_retract(R, t, xi), retract(R, t, xi)):
+    reference = (np.stack([R[k] @ gtsam.Rot3.Expmap(xi[k, :3]).matrix() for k in range(20)]),
+                 t + np.einsum("nij,nj->ni", R, xi[:, 3:]))
+    for ours, theirs in zip(retract(R, t, xi), reference):
         np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-15)
