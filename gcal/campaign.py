@@ -35,11 +35,6 @@ def q_columns(n_legs: int = N_LEGS) -> tuple[str, ...]:
     return BY_NAME["q"].csv_columns(n_legs)
 
 
-def encoder_columns(n_legs: int = N_LEGS) -> tuple[str, ...]:
-    """``theta1_1 theta2_1 … theta2_n``, in the order of :attr:`Campaign.encoders` flattened."""
-    return BY_NAME["encoder"].csv_columns(n_legs)
-
-
 def parse_lock_label(label: str, n_legs: int = N_LEGS) -> tuple[str, int]:
     """``"U3"`` → ``("U", 3)``. Raises :class:`GcalInputError` for a label naming no joint of ``n_legs`` legs."""
     text = label.strip()

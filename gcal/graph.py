@@ -78,10 +78,6 @@ class Problem:
     def lock_sets(self):
         return self.campaign.lock_sets()
 
-    def encoder_groups(self):
-        """``[(angles ((leg, j), …), rows)]``: configurations grouped by which angles they measured."""
-        return BY_NAME["encoder"].groups(self.campaign)
-
 
 @dataclass
 class State:
