@@ -14,14 +14,14 @@ import numpy as np
 from gcal.factors._custom import wrap_angle
 from gcal.factors.encoders import predict_ujoint_angles, residual_encoders
 from gcal.factors.position import residual_position
-from gcal.graph import Problem
-from gcal.lie import base_frame
-from gcal.methods import MethodSpec
-from gcal.noise import Noise
-from gcal.paper import identify_method
-from gcal.parameters import platform_slice
-from gcal.robot import TABLE_1
-from gcal.simulate import perturb_robot, simulate_campaign
+from gcal.estimation.graph import Problem
+from gcal.model.lie import base_frame
+from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
+from gcal.analysis.paper import identify_method
+from gcal.model.parameters import platform_slice
+from gcal.model.robot import TABLE_1
+from gcal.simulation.simulator import perturb_robot, simulate_campaign
 
 SPECS = {
     "position": MethodSpec("position"),

@@ -19,12 +19,12 @@ HERE = Path(__file__).resolve().parents[1]
 _CHILD = """
 import json, time
 import numpy as np
-from gcal.calibrate import calibrate
-from gcal.graph import Problem
-from gcal.methods import MethodSpec
-from gcal.noise import Noise
-from gcal.robot import TABLE_1
-from gcal.simulate import perturb_robot, simulate_campaign
+from gcal.estimation.calibration import calibrate
+from gcal.estimation.graph import Problem
+from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
+from gcal.model.robot import TABLE_1
+from gcal.simulation.simulator import perturb_robot, simulate_campaign
 spec = MethodSpec("position")
 rng = np.random.default_rng(0)
 names = [n for n in spec.layout().names if n not in ("yB2", "zB2", "zB6")]

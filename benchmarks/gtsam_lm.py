@@ -10,14 +10,14 @@ import time
 import gtsam
 import numpy as np
 
-from gcal import keys
-from gcal.calibrate import calibrate
-from gcal.graph import Problem, build_graph, initial_state
-from gcal.methods import MethodSpec
-from gcal.noise import Noise
-from gcal.paper import identify_method
-from gcal.robot import TABLE_1
-from gcal.simulate import perturb_robot, simulate_campaign
+from gcal.factors import keys
+from gcal.estimation.calibration import calibrate
+from gcal.estimation.graph import Problem, build_graph, initial_state
+from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
+from gcal.analysis.paper import identify_method
+from gcal.model.robot import TABLE_1
+from gcal.simulation.simulator import perturb_robot, simulate_campaign
 
 
 def gauge_factor(held, nominal):

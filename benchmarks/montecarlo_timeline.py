@@ -28,7 +28,7 @@ def main():
     start = time.perf_counter()
     import gcal.api  # noqa: F401  (what the command imports before its first trial)
     import gcal.cli
-    import gcal.montecarlo as montecarlo
+    import gcal.planning.monte_carlo as montecarlo
     imported = time.perf_counter() - start
     tmp = tempfile.TemporaryDirectory()
     log = os.path.join(tmp.name, "trials.txt")

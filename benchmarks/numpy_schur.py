@@ -3,7 +3,7 @@
 - Unknowns and residuals: those of gcal (every pose and the identifiable
   geometry; whitened leg readings and measured quantity, noisy legs), from the
   factors' vectorised residual functions, poses retracted as gcal does
-  (:func:`gcal.kinematics.retract`), starting at the nominal DKM poses.
+  (:func:`gcal.model.kinematics.retract`), starting at the nominal DKM poses.
 - Step: Levenberg-Marquardt with gcal's damping ``λ·I`` on every variable,
   solved by normal equations and a batched Schur complement: per
   configuration ``H_pp = A_pᵀA_p + λI`` (6×6), ``K = H_pp⁻¹[H_pG | h_p]``;
@@ -25,7 +25,7 @@ import numpy as np
 from benchmarks import paper_analytic
 from benchmarks.common import Case, measurement_residual, measurement_sigma
 from gcal.factors.leg_length import residual_leg_readings
-from gcal.kinematics import retract
+from gcal.model.kinematics import retract
 
 RELATIVE_TOLERANCE = 1e-10
 STEP_TOLERANCE = 1e-13

@@ -1,14 +1,14 @@
 """Baseline 3, the paper's estimator written as well as numpy allows: legs exact, analytic derivatives.
 
 - Poses: the direct kinematic model of every configuration, all at once
-  (:func:`gcal.kinematics.direct_kinematics`, Newton on the six leg
+  (:func:`gcal.model.kinematics.direct_kinematics`, Newton on the six leg
   equations), warm-started from the last accepted poses.
 - Observation matrix: analytic, by the implicit-function theorem on the leg
   equations (the legs are exact, so the pose is a function of the geometry):
   ``W_k = H_G^m − H_T^m·(H_T^legs)⁻¹·H_G^legs``, one batched 6×6 inverse,
   from the factors' vectorised residual functions.
 - Identify: ``W`` of all parameters at the nominal DKM poses, QR in the
-  priority order (:func:`gcal.identify.analyse`, gcal's threshold).
+  priority order (:func:`gcal.estimation.identifiability.analyse`, gcal's threshold).
 - Calibrate: identify, then Levenberg-Marquardt over the identifiable
   parameters only (the others held at nominal), on the whitened measurement
   residual with ``J = W/σ``: the normal equations ``(JᵀJ + λ·diag(JᵀJ))·δ = −Jᵀr``
@@ -26,8 +26,8 @@ import numpy as np
 
 from benchmarks.common import Case, measurement_error, measurement_residual, measurement_sigma, predict
 from gcal.factors.leg_length import residual_leg_readings
-from gcal.identify import DEFAULT_THRESHOLD, Identifiability, analyse
-from gcal.kinematics import direct_kinematics
+from gcal.estimation.identifiability import DEFAULT_THRESHOLD, Identifiability, analyse
+from gcal.model.kinematics import direct_kinematics
 
 DKM_TOL = 1e-13
 RELATIVE_TOLERANCE = 1e-10

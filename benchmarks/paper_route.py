@@ -5,15 +5,15 @@
   configuration: :func:`dkm_per_configuration` is a plain loop over the
   configurations, one small Newton solve each (the paper's way). Each solve
   starts from the configuration's last pose (warm start), and the tolerance is
-  that of :func:`gcal.kinematics.direct_kinematics` (1e-13 m on every leg).
+  that of :func:`gcal.model.kinematics.direct_kinematics` (1e-13 m on every leg).
   ``batched=True`` solves all configurations at once with
-  :func:`gcal.kinematics.direct_kinematics` instead, a stronger baseline than
+  :func:`gcal.model.kinematics.direct_kinematics` instead, a stronger baseline than
   the paper's, reported beside it.
 - Observation matrix ``W``: forward finite differences with ε = 1e-6: perturb
   one parameter, re-solve the DKM of every configuration, take the change of
   the measured quantity (position, or encoder angle), divide by ε.
 - Identify: ``W`` of all parameters at the nominal robot, QR in the priority
-  order (:func:`gcal.identify.analyse`). Forward differences leave the
+  order (:func:`gcal.estimation.identifiability.analyse`). Forward differences leave the
   dependent columns at ``|R_jj|`` ≈ 1e-7…1e-6 (the ε-sized curvature term),
   not at rounding level, so the rank threshold is :data:`FD_THRESHOLD` instead
   of gcal's 1e-8; the kept columns stay above 1e-3.
@@ -34,9 +34,9 @@ from scipy.optimize import least_squares
 
 from benchmarks.common import GTOL_LM, TOLERANCES, Case, measurement_error, predict
 from gcal.factors._custom import wrap_angle
-from gcal.identify import Identifiability, analyse
-from gcal.kinematics import direct_kinematics, home_pose
-from gcal.lie import expmap
+from gcal.estimation.identifiability import Identifiability, analyse
+from gcal.model.kinematics import direct_kinematics, home_pose
+from gcal.model.lie import expmap
 
 EPS = 1e-6
 FD_THRESHOLD = 1e-5
@@ -46,7 +46,7 @@ DKM_TOL = 1e-13
 def _dkm_one(length, base, platform, R, t, tol=DKM_TOL, max_iter=50):
     """Newton on the leg equations ``‖A_i − R·B_i − t‖ = length_i`` of one pose: ``(R, t, converged)``.
 
-    The same iteration as :func:`gcal.kinematics.direct_kinematics`, for one pose.
+    The same iteration as :func:`gcal.model.kinematics.direct_kinematics`, for one pose.
     """
     for _ in range(max_iter):
         v = base - platform @ R.T - t                    # A_i − T·B_i, (6, 3)
@@ -75,7 +75,7 @@ def dkm_per_configuration(case: Case, g, world_R_ee, world_t_ee):
 
 
 def dkm_batched(case: Case, g, world_R_ee, world_t_ee):
-    """DKM of all configurations in one vectorised Newton (:func:`gcal.kinematics.direct_kinematics`)."""
+    """DKM of all configurations in one vectorised Newton (:func:`gcal.model.kinematics.direct_kinematics`)."""
     robot = case.problem.robot.with_vector(case.layout, g)
     R, t, ok = direct_kinematics(case.problem.campaign.q, robot, world_R_ee, world_t_ee, tol=DKM_TOL)
     if not ok.all():

@@ -17,13 +17,13 @@ import time
 import numpy as np
 
 from benchmarks.common import make_case
-from gcal.gauge import campaign_gauge
-from gcal.graph import Problem, initial_state
-from gcal.identify import identify_problem
-from gcal.methods import MethodSpec
-from gcal.noise import Noise
-from gcal.robot import TABLE_1
-from gcal.simulate import simulate_campaign
+from gcal.estimation.gauge import campaign_gauge
+from gcal.estimation.graph import Problem, initial_state
+from gcal.estimation.identifiability import identify_problem
+from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
+from gcal.model.robot import TABLE_1
+from gcal.simulation.simulator import simulate_campaign
 
 
 def problem_of(method: str, n: int):

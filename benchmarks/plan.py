@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from gcal.methods import MethodSpec
-from gcal.plan import DEFAULT_POOL, make_plan
-from gcal.robot import TABLE_1, load_robot
+from gcal.io.methods import MethodSpec
+from gcal.planning.plan import DEFAULT_POOL, make_plan
+from gcal.model.robot import TABLE_1, load_robot
 
 ROOT = Path(__file__).resolve().parent.parent
 METHODS = {"position": MethodSpec("position"), "encoders 1.1": MethodSpec("encoders", encoders=((1, 1),)),
@@ -153,13 +153,13 @@ def heldout(pool: int, trials: int, seed: int, n: int = 30, factor: int = 3):
     ``J_xᵀJ_x`` over workspace poses, docs/planning.md) and where the poses lie:
     the mean rank (0…1) of their distance from the pool's centre.
     """
-    from gcal.accuracy import accuracy
-    from gcal.calibrate import calibrate
-    from gcal.graph import Problem
-    from gcal.noise import Noise
-    from gcal.design import identify_method
-    from gcal.plan import Candidates, candidate_information, commanded_poses, geometry_covariance, sample_candidates
-    from gcal.simulate import measure, perturb_robot
+    from gcal.analysis.accuracy import accuracy
+    from gcal.estimation.calibration import calibrate
+    from gcal.estimation.graph import Problem
+    from gcal.io.noise import Noise
+    from gcal.analysis.design import identify_method
+    from gcal.planning.plan import Candidates, candidate_information, commanded_poses, geometry_covariance, sample_candidates
+    from gcal.simulation.simulator import measure, perturb_robot
     spec, noise, hold = METHODS["position"], Noise(), 300
     candidates = sample_candidates(TABLE_1, spec, pool, np.random.default_rng(seed))
     ident = identify_method(TABLE_1, spec)

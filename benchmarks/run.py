@@ -67,9 +67,9 @@ ROUTE_NAMES = ("gcal", "gcal-gtsam", "numpy-schur", "analytic", "scipy", "paper-
 def _routes():
     """``{name: (identify, calibrate)}``, imported in the worker only."""
     from benchmarks import numpy_schur, paper_analytic, paper_route, scipy_sparse
-    from gcal.calibrate import calibrate
-    from gcal.graph import initial_state
-    from gcal.identify import identify_problem
+    from gcal.estimation.calibration import calibrate
+    from gcal.estimation.graph import initial_state
+    from gcal.estimation.identifiability import identify_problem
 
     def gcal_identify(case):
         p = case.problem

@@ -3,7 +3,7 @@
 - Unknowns: the identifiable geometry parameters and every pose together,
   ``x = [g_free, ξ_1 … ξ_n]``, the poses in the chart
   ``T_k(ξ) = (R_k⁰·Exp(ω), t_k⁰ + R_k⁰·v)`` about the DKM poses of the nominal
-  robot (the same start as gcal's :func:`gcal.graph.initial_state`).
+  robot (the same start as gcal's :func:`gcal.estimation.graph.initial_state`).
 - Residuals: whitened leg readings (σ_q) and the whitened measured quantity
   (position σ_position, or encoder angle σ_angle), vectorised numpy. They and
   their analytic Jacobians come from the factors' vectorised functions
@@ -26,7 +26,7 @@
   every size and lands within 2e-9 m of gcal's estimate.
 - Identify: at the nominal poses, the analytic Jacobians with the legs exact:
   ``W_k = H_G − H_T·(H_T^legs)⁻¹·H_G^legs`` (one batched ``numpy.linalg.solve``),
-  QR in the priority order (:func:`gcal.identify.analyse`).
+  QR in the priority order (:func:`gcal.estimation.identifiability.analyse`).
 - Covariance: the geometry block of ``(JᵀJ)⁻¹`` at the solution, by the same
   per-configuration elimination of the poses.
 """
@@ -38,9 +38,9 @@ from scipy.sparse import csr_matrix
 
 from benchmarks.common import TOLERANCES, Case, measurement_residual, measurement_sigma
 from gcal.factors.leg_length import residual_leg_readings
-from gcal.identify import DEFAULT_THRESHOLD, Identifiability, analyse
-from gcal.kinematics import direct_kinematics, retract
-from gcal.lie import expmap, right_jacobian
+from gcal.estimation.identifiability import DEFAULT_THRESHOLD, Identifiability, analyse
+from gcal.model.kinematics import direct_kinematics, retract
+from gcal.model.lie import expmap, right_jacobian
 
 LSMR_OPTIONS = {"atol": 1e-14, "btol": 1e-14, "maxiter": 10_000, "regularize": False}
 

@@ -2,7 +2,7 @@
 import gtsam
 import numpy as np
 
-from gcal.lie import Frames, chart
+from gcal.model.lie import Frames, chart
 
 
 def pose_arrays(values: gtsam.Values, key: int):

@@ -11,7 +11,7 @@ import numpy as np
 from gcal.factors import keys
 from gcal.factors._custom import geometry_columns, pose_geometry_factor, wrap_angle
 from gcal.factors.measurement import Block, Measurement, add_noise, diagonal, fill
-from gcal.lie import base_frame, normalize, skew
+from gcal.model.lie import base_frame, normalize, skew
 
 
 def _measured(campaign, angles, rows) -> np.ndarray:
@@ -190,7 +190,7 @@ class Encoders(Measurement):
         """Angles plus ``robot.encoder_offsets``, wrapped to ``(−π, π]``.
 
         With noise the angles are drawn in the order of ``spec.encoders`` (a
-        :class:`gcal.methods.MethodSpec`), else leg by leg.
+        :class:`gcal.io.methods.MethodSpec`), else leg by leg.
         """
         n_legs = which.shape[1] // 2
         out = np.full(which.shape, np.nan)

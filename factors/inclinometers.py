@@ -8,7 +8,7 @@ import numpy as np
 from gcal.factors import keys
 from gcal.factors._custom import geometry_columns, pose_geometry_factor
 from gcal.factors.measurement import Measurement, NoiseKey, add_noise, diagonal, fill
-from gcal.lie import skew
+from gcal.model.lie import skew
 
 
 def predict_inclinations(world_R_ee, gamma, H=None):

@@ -57,7 +57,7 @@ class LegReadings(Measurement):
     """The prismatic readings ``q1 … q6``: on every configuration, and what ties each pose to the geometry.
 
     ``Campaign.q`` holds them (not ``measurements``); simulation computes them
-    with :func:`gcal.kinematics.readings`.
+    with :func:`gcal.model.kinematics.readings`.
     """
 
     def csv_columns(self, n_legs):

@@ -17,7 +17,7 @@ from gcal.factors import keys
 from gcal.factors._custom import custom_factor, pose_arrays, wrap_angle
 from gcal.factors.measurement import Block, Measurement, NoiseKey, diagonal
 from gcal.factors.encoders import predict_ujoint_angles, ujoint_geometry_jacobian
-from gcal.lie import base_frame, logmap, right_jacobian_inverse, rot_x, rot_y
+from gcal.model.lie import base_frame, logmap, right_jacobian_inverse, rot_x, rot_y
 
 
 def residual_locked_ujoint(world_R_ee, world_t_ee, g, layout, leg, set_theta):

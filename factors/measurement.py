@@ -7,7 +7,7 @@ needs (CSV columns and their bounds, rows, noise keys, method ids, labels,
 simulation). :mod:`gcal.factors.registry` lists them.
 
 The methods take the calibration problem and state by duck typing (this
-layer may not import :mod:`gcal.graph`): ``problem`` has ``campaign``,
+layer may not import :mod:`gcal.estimation.graph`): ``problem`` has ``campaign``,
 ``layout``, ``noise``, ``robot``, ``frame_origin`` and ``lock_sets``;
 ``state`` has ``world_R_ee (n, 3, 3)``, ``world_t_ee (n, 3)``, ``g (P,)``,
 ``lock_theta`` and ``lock_R``.
@@ -193,7 +193,7 @@ class Measurement(ABC):
     # --- simulation ------------------------------------------------------------------------------------
 
     def fills(self, spec) -> bool:
-        """True when method ``spec`` (a :class:`gcal.methods.MethodSpec`) measures this type's columns."""
+        """True when method ``spec`` (a :class:`gcal.io.methods.MethodSpec`) measures this type's columns."""
         return spec.method in {m for m, _ in self.methods}
 
     def spec_mask(self, spec, n: int, n_legs: int) -> np.ndarray:

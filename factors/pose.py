@@ -6,7 +6,7 @@ pose known, the leg factors' residuals are eq. 8.
 
 Measured by an instrument in its own frame, the pose is that of a target
 frame on the platform, ``M = instrument_T_base · T_k · ee_T_target`` (see
-:mod:`gcal.frame`), and the error ``[Log(R_mᵀ·R_M), t_M − t_m]`` also depends
+:mod:`gcal.estimation.frame`), and the error ``[Log(R_mᵀ·R_M), t_M − t_m]`` also depends
 on the two frames' chart parameters in the geometry vector.
 """
 import numpy as np
@@ -16,7 +16,7 @@ from gcal.factors._custom import (custom_factor, frame_jacobian, frame_of, no_ge
                                   pose_geometry_factor)
 from gcal.factors.measurement import Measurement, NoiseKey, add_noise, diagonal, fill
 from gcal.factors.position import measured_poses
-from gcal.lie import adjoint, expmap, inverse, logmap, matrix_to_quaternion, quaternion_to_matrix, right_jacobian_inverse
+from gcal.model.lie import adjoint, expmap, inverse, logmap, matrix_to_quaternion, quaternion_to_matrix, right_jacobian_inverse
 
 
 def predict_pose_error(world_R_ee, world_t_ee, world_R_measured, world_t_measured, H=None):
@@ -64,7 +64,7 @@ def predict_instrument_pose_error(instrument_R_base, instrument_t_base, world_R_
 def residual_pose_in_frame(world_R_ee, world_t_ee, g, layout, origin, instrument_R_measured, instrument_t_measured):
     """Error ``(n, 6)`` of target poses measured in the instrument frame, ``H_pose (n, 6, 6)``, ``H_geom (n, 6, P)``.
 
-    ``origin``: the :class:`gcal.lie.Frames` of the charts; the frames
+    ``origin``: the :class:`gcal.model.lie.Frames` of the charts; the frames
     are ``origin`` moved by ``g[layout.frame_slice]`` and ``g[layout.target_slice]``.
     """
     (R_I, t_I, C_I), (R_T, t_T, C_T) = frame_of(layout, g, origin)

@@ -3,7 +3,7 @@
 The measured point is the origin of ``F_E`` (a laser-tracker reflector). In
 the paper's convention it is measured in ``F_-1`` and the factor does not
 touch the geometry. Measured by an instrument in its own frame, the point is
-``instrument_T_base · T_k · t_T`` (see :mod:`gcal.frame`), with ``t_T`` the
+``instrument_T_base · T_k · t_T`` (see :mod:`gcal.estimation.frame`), with ``t_T`` the
 origin of the measured target frame in ``F_E`` (0 unless a campaign's full
 poses estimate a target frame: then its positions are of that target too),
 and the factor also depends on the frames' chart parameters in the geometry
@@ -15,7 +15,7 @@ from gcal.factors import keys
 from gcal.factors._custom import (custom_factor, frame_jacobian, frame_of, no_geometry, pose_arrays,
                                   pose_geometry_factor)
 from gcal.factors.measurement import Measurement, NoiseKey, add_noise, diagonal, fill
-from gcal.lie import skew
+from gcal.model.lie import skew
 
 
 def predict_position(world_R_ee, world_t_ee, H=None):
@@ -58,7 +58,7 @@ def predict_instrument_position(instrument_R_base, instrument_t_base, world_R_ee
 def residual_position_in_frame(world_R_ee, world_t_ee, g, layout, origin, instrument_p_measured):
     """Error ``(n, 3)`` of positions measured in the instrument frame, with ``H_pose`` and ``H_geom (n, 3, P)``.
 
-    ``origin``: the :class:`gcal.lie.Frames` of the charts; the frames
+    ``origin``: the :class:`gcal.model.lie.Frames` of the charts; the frames
     are ``origin`` moved by ``g[layout.frame_slice]`` and ``g[layout.target_slice]``.
     """
     (R_I, t_I, C_I), (R_T, t_T, C_T) = frame_of(layout, g, origin)

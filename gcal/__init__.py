@@ -11,14 +11,11 @@ The public API (:mod:`gcal.api`; README, "Python API")::
 
 The names below load on first use, so that ``import gcal`` (and the ``gcal``
 command's start-up, where Ctrl-C must be one clean line) does not wait for
-numpy and GTSAM. ``gcal.calibrate``, ``gcal.identify``, ``gcal.simulate`` and
-``gcal.export`` are the API's functions even after the modules of the same
-name are imported; reach those modules with ``from gcal.calibrate import …``
-or :func:`importlib.import_module`.
+numpy and GTSAM. The modules are laid out by layer (``gcal.model``, ``gcal.io``,
+``gcal.estimation``, ``gcal.simulation``, ``gcal.analysis``, ``gcal.planning``,
+``gcal.report``, ``gcal.cli``), and no module shares a name with an API function.
 """
 import importlib
-import sys
-import types
 from importlib.metadata import PackageNotFoundError, version as _version
 
 try:
@@ -27,26 +24,14 @@ except PackageNotFoundError:
     __version__ = "unknown (not installed)"
 
 _API = {
-    **dict.fromkeys(("TABLE_1", "Robot", "load_robot", "save_robot"), "gcal.robot"),
+    **dict.fromkeys(("TABLE_1", "Robot", "load_robot", "save_robot"), "gcal.model.robot"),
     **dict.fromkeys(("load_campaign", "method_spec", "infer_method", "identify", "calibrate", "setup_calibration",
                      "Calibration", "simulate", "simulate_plan", "read_plan", "Simulation", "forward_kinematics",
                      "inverse_kinematics", "export"), "gcal.api"),
-    "Campaign": "gcal.campaign", "Noise": "gcal.noise", "MethodSpec": "gcal.methods", "METHODS": "gcal.methods",
-    "GcalInputError": "gcal.errors", "make_plan": "gcal.plan",
+    "Campaign": "gcal.io.campaign", "Noise": "gcal.io.noise", "MethodSpec": "gcal.io.methods", "METHODS": "gcal.io.methods",
+    "GcalInputError": "gcal.errors", "make_plan": "gcal.planning.plan",
 }
 __all__ = list(_API) + ["__version__"]
-
-
-class _Package(types.ModuleType):
-    """The type of the ``gcal`` module: an API function keeps its name when a submodule of that name loads."""
-
-    def __setattr__(self, name, value):
-        if name in _API and isinstance(value, types.ModuleType):
-            return      # the import system binding gcal.calibrate (the module) onto gcal: keep the function
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package
 
 
 def __getattr__(name):

@@ -18,23 +18,24 @@ from pathlib import Path
 
 import numpy as np
 
-from gcal.accuracy import Accuracy, accuracy, holdout_split, registered_accuracy
+from gcal.analysis.accuracy import Accuracy, accuracy, holdout_split, registered_accuracy
+from gcal.analysis.design import SIMULATED_REFERENCE
 from gcal.arguments import as_noise, as_robot, load_campaign, method_spec
-from gcal.calibrate import CalibrationResult, Robust, Settings, calibrate as _calibrate
-from gcal.campaign import Campaign
+from gcal.estimation.calibration import CalibrationResult, Robust, Settings, calibrate as _calibrate
+from gcal.io.campaign import Campaign
 from gcal.errors import GcalInputError
-from gcal.export import export_text
+from gcal.io.controllers import export_text
 from gcal.factors import registry
-from gcal.frame import registration
-from gcal.gauge import campaign_gauge
-from gcal.graph import REACH_MARGIN, Problem, check_reach, initial_state
-from gcal.identify import Identifiability
-from gcal.kinematics import direct_kinematics, readings
-from gcal.methods import METHODS, MethodSpec
-from gcal.paper import frame_layout, identify_method
-from gcal.parameters import Layout
-from gcal.robot import Robot
-from gcal.solve import SOLVERS
+from gcal.estimation.frame import registration
+from gcal.estimation.gauge import campaign_gauge
+from gcal.estimation.graph import REACH_MARGIN, Problem, check_reach, initial_state
+from gcal.estimation.identifiability import Identifiability
+from gcal.model.kinematics import direct_kinematics, readings
+from gcal.io.methods import METHODS, MethodSpec
+from gcal.analysis.paper import frame_layout, identify_method
+from gcal.model.parameters import Layout
+from gcal.model.robot import Robot
+from gcal.estimation.solve import SOLVERS
 from gcal.synthetic import Simulation, read_plan, simulate, simulate_plan, true_frames
 
 __all__ = ["load_campaign", "method_spec", "method_layout", "infer_method", "check_method", "calibration_frame",
@@ -65,7 +66,7 @@ def infer_method(campaign: Campaign) -> str:
 
 
 def check_method(method: str | None, campaign: Campaign) -> None:
-    """Refuse a method name (one of :data:`gcal.methods.METHODS`) whose columns the campaign lacks."""
+    """Refuse a method name (one of :data:`gcal.io.methods.METHODS`) whose columns the campaign lacks."""
     if method is None:
         return
     if method not in METHODS:
@@ -137,7 +138,7 @@ def holdout_rows(campaign: Campaign, fraction: float, seed: int = 0) -> np.ndarr
 class Calibration:
     """A calibration and, with held-out rows, the positioning accuracy before and after."""
 
-    result: CalibrationResult    # estimate, σ, status, fit (gcal.calibrate.CalibrationResult)
+    result: CalibrationResult    # estimate, σ, status, fit (gcal.estimation.calibration.CalibrationResult)
     problem: Problem             # the training rows as estimated (frame charts at the estimate's origin)
     campaign: Campaign           # every row, the held-out ones included
     held_out: np.ndarray         # (h,) row indices of ``campaign`` held out of the fit
@@ -194,8 +195,8 @@ class CalibrationSetup:
     def run(self, progress=None) -> Calibration:
         """Estimate the geometry; ``progress``: optional callable ``(iteration, cost)`` after each step."""
         result = _calibrate(self.problem, method=self.method, robust=self.robust, settings=self.settings,
-                            order=self.order, gauge=self.gauge, noise_scale=self.noise_scale, solver=self.solver,
-                            progress=progress)
+                            order=self.order, gauge=self.gauge, reference=SIMULATED_REFERENCE,
+                            noise_scale=self.noise_scale, solver=self.solver, progress=progress)
         problem = replace(self.problem, frame_origin=result.frame_origin)
         before = after = None
         if self.held_out.size:
@@ -273,7 +274,7 @@ def identify(source, robot=None, *, n_configs: int | None = None, seed: int = 0,
     ``"estimate"`` (default: the base frame, the paper's convention); or a campaign
     (a :class:`Campaign` or a :class:`pathlib.Path` to its CSV), whose own
     marginal information is analysed at the nominal robot as :func:`calibrate`
-    does (:func:`gcal.gauge.campaign_gauge`; ``gauge``: names to hold, checked
+    does (:func:`gcal.estimation.gauge.campaign_gauge`; ``gauge``: names to hold, checked
     admissible), its method read from its columns and ``frame`` as in :func:`calibrate`.
     ``encoder_offsets``: also the encoders' zero offsets (method encoders, or a campaign with encoder angles).
     ``order``: the priority order, every parameter name once (default: the paper's).
@@ -293,7 +294,8 @@ def identify(source, robot=None, *, n_configs: int | None = None, seed: int = 0,
     problem = Problem(robot, campaign, calibration_layout(campaign, frame, encoder_offsets))
     if problem.layout.frame:
         problem = replace(problem, frame_origin=registration(robot, campaign, target=problem.layout.target))
-    return campaign_gauge(problem, initial_state(problem), method=infer_method(campaign), order=order, gauge=gauge)
+    return campaign_gauge(problem, initial_state(problem), method=infer_method(campaign), order=order, gauge=gauge,
+                          reference=SIMULATED_REFERENCE)
 
 
 # --- kinematics and export --------------------------------------------------------------------------
@@ -335,6 +337,6 @@ def export(robot, format: str, units: str = "mm", source: dict | None = None) ->
     """The text of a controller file: ``format`` ``"linuxcnc"`` (genhexkins HAL lines) or ``"json"``.
 
     ``units``: ``"mm"`` or ``"m"``, the machine's linear unit. ``source``:
-    provenance written into the file (:func:`gcal.export.source_of`).
+    provenance written into the file (:func:`gcal.io.controllers.source_of`).
     """
     return export_text(as_robot(robot), format, units, source)

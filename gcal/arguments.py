@@ -4,11 +4,11 @@ A robot as a :class:`Robot` or its file, a campaign as a :class:`Campaign`
 or its CSV, noise as a :class:`Noise` or its ``--noise`` text, a method as a
 :class:`MethodSpec` or its description (``"locked U1,S4"``).
 """
-from gcal.campaign import Campaign, read_campaign
+from gcal.io.campaign import Campaign, read_campaign
 from gcal.errors import GcalInputError
-from gcal.methods import MethodSpec
-from gcal.noise import Noise
-from gcal.robot import Robot, load_robot
+from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
+from gcal.model.robot import Robot, load_robot
 
 
 def load_campaign(path, n_legs: int = 6) -> Campaign:

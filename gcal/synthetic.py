@@ -1,22 +1,22 @@
 """Synthetic campaigns for the public API: a perturbed robot measured by a method (``gcal simulate``).
 
 Poses are ``world_R_ee`` ``(n, 3, 3)`` and ``world_t_ee`` ``(n, 3)`` (m), the
-end-effector frame in ``F_-1``; the readings follow :func:`gcal.simulate.measure`.
+end-effector frame in ``F_-1``; the readings follow :func:`gcal.simulation.simulator.measure`.
 """
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from gcal.arguments import as_noise, as_robot, method_spec
-from gcal.campaign import Campaign
+from gcal.io.campaign import Campaign
 from gcal.errors import GcalInputError
-from gcal.frame import pose_from_spec, transform_toml
-from gcal.lie import Frames, identity
-from gcal.methods import MethodSpec
-from gcal.paper import identify_method
-from gcal.plan import commanded_poses, read_targets
-from gcal.robot import Robot
-from gcal.simulate import measure, perturb_robot, simulate_campaign
+from gcal.estimation.frame import pose_from_spec, transform_toml
+from gcal.model.lie import Frames, identity
+from gcal.io.methods import MethodSpec
+from gcal.analysis.paper import identify_method
+from gcal.planning.plan import commanded_poses, read_targets
+from gcal.model.robot import Robot
+from gcal.simulation.simulator import measure, perturb_robot, simulate_campaign
 
 SIMULATE_CHUNK = 5000   # configurations per progress step of simulate()
 
@@ -53,7 +53,7 @@ class Simulation:
 
 
 def _transform(value, flag):
-    """``(R, t)`` from ``"x,y,z,rx,ry,rz"`` (m, degrees; :func:`gcal.frame.pose_from_spec`) or an ``(R, t)`` pair."""
+    """``(R, t)`` from ``"x,y,z,rx,ry,rz"`` (m, degrees; :func:`gcal.estimation.frame.pose_from_spec`) or an ``(R, t)`` pair."""
     if value is None or isinstance(value, str):
         return None if value is None else pose_from_spec(value, flag)
     R, t = (np.asarray(x, dtype=float) for x in value)

@@ -1,7 +1,7 @@
 """Shared code of the scenarios: options, the identifiability and calibration printouts, the |R_jj| plot.
 
 A section scenario calls ``run_section(MethodSpec(...), __doc__, __file__)``: it
-finds the paper's row for the method (:data:`gcal.paper.PAPER_ROWS`), analyses
+finds the paper's row for the method (:data:`gcal.analysis.paper.PAPER_ROWS`), analyses
 a noise-free campaign of the nominal robot as the paper does (about four
 equations per parameter), calibrates the nominal robot from a noisy campaign
 measured on a perturbed copy of it, and saves the |R_jj| plot.
@@ -17,17 +17,17 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from gcal.calibrate import CalibrationResult, calibrate
+from gcal.estimation.calibration import CalibrationResult, calibrate
 from gcal.errors import GcalInputError
-from gcal.graph import Problem
-from gcal.identify import Identifiability
-from gcal.methods import MethodSpec
-from gcal.noise import Noise
-from gcal.paper import INCLINOMETER_GAUGE, PAPER_ROWS, PaperRow, expected_non_identifiable, identify_method
-from gcal.parameters import FRAME_NAMES
-from gcal.plots import plot_r_diagonal
-from gcal.robot import TABLE_1, Robot, load_robot
-from gcal.simulate import Workspace, perturb_robot, simulate_campaign
+from gcal.estimation.graph import Problem
+from gcal.estimation.identifiability import Identifiability
+from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
+from gcal.analysis.paper import INCLINOMETER_GAUGE, PAPER_ROWS, PaperRow, expected_non_identifiable, identify_method
+from gcal.model.parameters import FRAME_NAMES
+from gcal.report.plots import plot_r_diagonal
+from gcal.model.robot import TABLE_1, Robot, load_robot
+from gcal.simulation.simulator import Workspace, perturb_robot, simulate_campaign
 
 DEFAULT_OUT = Path(__file__).parent / "out"
 WIDTH = 100                # printout line width

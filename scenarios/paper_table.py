@@ -19,8 +19,8 @@ import math
 from _common import figure_path, load, paper_rows_identified, parse_args, plot_title, save, spec_check
 from matplotlib.figure import Figure
 
-from gcal.plots import plot_r_diagonal
-from gcal.simulate import Workspace
+from gcal.report.plots import plot_r_diagonal
+from gcal.simulation.simulator import Workspace
 
 COLUMNS = 2
 

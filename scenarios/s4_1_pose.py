@@ -16,7 +16,7 @@ Run: python scenarios/s4_1_pose.py [--robot FILE] [--out DIR] [--seed N]
 """
 from _common import run_section
 
-from gcal.methods import MethodSpec
+from gcal.io.methods import MethodSpec
 
 if __name__ == "__main__":
     run_section(MethodSpec("pose"), __doc__, __file__)

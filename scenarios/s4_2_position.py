@@ -17,7 +17,7 @@ Run: python scenarios/s4_2_position.py [--robot FILE] [--out DIR] [--seed N]
 """
 from _common import run_section
 
-from gcal.methods import MethodSpec
+from gcal.io.methods import MethodSpec
 
 if __name__ == "__main__":
     run_section(MethodSpec("position"), __doc__, __file__)

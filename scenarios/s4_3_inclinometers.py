@@ -18,7 +18,7 @@ Run: python scenarios/s4_3_inclinometers.py [--robot FILE] [--out DIR] [--seed N
 """
 from _common import run_section
 
-from gcal.methods import MethodSpec
+from gcal.io.methods import MethodSpec
 
 if __name__ == "__main__":
     run_section(MethodSpec("inclinometers"), __doc__, __file__)

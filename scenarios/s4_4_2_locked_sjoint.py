@@ -20,7 +20,7 @@ Run: python scenarios/s4_4_2_locked_sjoint.py [--robot FILE] [--out DIR] [--seed
 """
 from _common import run_section
 
-from gcal.methods import MethodSpec
+from gcal.io.methods import MethodSpec
 
 if __name__ == "__main__":
     run_section(MethodSpec("locked", locked=("S4",)), __doc__, __file__)

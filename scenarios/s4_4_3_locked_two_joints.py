@@ -21,7 +21,7 @@ Run: python scenarios/s4_4_3_locked_two_joints.py [--robot FILE] [--out DIR] [--
 """
 from _common import run_section
 
-from gcal.methods import MethodSpec
+from gcal.io.methods import MethodSpec
 
 if __name__ == "__main__":
     run_section(MethodSpec("locked", locked=("U1", "S4")), __doc__, __file__)

@@ -18,7 +18,7 @@ Run: python scenarios/s4_5_encoders_one_angle.py [--robot FILE] [--out DIR] [--s
 """
 from _common import run_section
 
-from gcal.methods import MethodSpec
+from gcal.io.methods import MethodSpec
 
 if __name__ == "__main__":
     run_section(MethodSpec("encoders", encoders=((1, 1),)), __doc__, __file__)

@@ -18,7 +18,7 @@ Run: python scenarios/s4_5_encoders_six_angles.py [--robot FILE] [--out DIR] [--
 """
 from _common import run_section
 
-from gcal.methods import MethodSpec
+from gcal.io.methods import MethodSpec
 
 ANGLES = ((1, 1), (1, 2), (3, 1), (3, 2), (5, 1), (5, 2))
 

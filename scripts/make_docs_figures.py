@@ -16,15 +16,15 @@ matplotlib.use("Agg")
 
 import numpy as np
 
-from gcal.accuracy import accuracy, holdout_split
-from gcal.calibrate import calibrate
-from gcal.graph import Problem
-from gcal.methods import MethodSpec
-from gcal.noise import Noise
-from gcal.paper import PAPER_ROWS, identify_method, paper_analysis
-from gcal.report import DPI, calibration_figures, condition_figure, r_diagonal_figure
-from gcal.robot import TABLE_1
-from gcal.simulate import perturb_robot, simulate_campaign
+from gcal.analysis.accuracy import accuracy, holdout_split
+from gcal.estimation.calibration import calibrate
+from gcal.estimation.graph import Problem
+from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
+from gcal.analysis.paper import PAPER_ROWS, identify_method, paper_analysis
+from gcal.report.paper_report import DPI, calibration_figures, condition_figure, r_diagonal_figure
+from gcal.model.robot import TABLE_1
+from gcal.simulation.simulator import perturb_robot, simulate_campaign
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 SEED = 0

@@ -12,9 +12,9 @@ nonlinear and `calibrate` reports its linearized σ as not to be trusted
 import argparse
 import time
 
-from gcal.montecarlo import montecarlo
-from gcal.paper import PAPER_ROWS
-from gcal.robot import TABLE_1
+from gcal.planning.monte_carlo import montecarlo
+from gcal.analysis.paper import PAPER_ROWS
+from gcal.model.robot import TABLE_1
 
 
 def main():

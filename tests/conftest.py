@@ -32,8 +32,8 @@ import pytest
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from gcal.methods import MethodSpec
-from gcal.robot import TABLE_1
+from gcal.io.methods import MethodSpec
+from gcal.model.robot import TABLE_1
 
 ROOT = Path(__file__).resolve().parent.parent       # the repository: robots/, docs/, scenarios/
 # One specification per method, with the options the planner tests use.
@@ -52,14 +52,14 @@ def table_1():
 
 @lru_cache(maxsize=None)
 def _identifiable_on_table_1(spec) -> tuple[str, ...]:
-    from gcal.design import identify_method
+    from gcal.analysis.design import identify_method
     return tuple(identify_method(TABLE_1, spec).identifiable)
 
 
 def identifiable(spec, robot=TABLE_1) -> tuple[str, ...]:
     """The identifiable parameters of ``spec`` on ``robot`` (default campaign size, seed 0); once per method
     on Table 1."""
-    from gcal.design import identify_method
+    from gcal.analysis.design import identify_method
     if robot is TABLE_1:
         return _identifiable_on_table_1(spec)
     return tuple(identify_method(robot, spec).identifiable)
@@ -67,9 +67,9 @@ def identifiable(spec, robot=TABLE_1) -> tuple[str, ...]:
 
 def simulated_campaign(spec, n: int, seed: int, robot=TABLE_1, noise=None, workspace=None):
     """``(truth, campaign)``: ``robot`` perturbed on the identifiable parameters and ``n`` configurations of
-    ``spec`` measured on it with ``noise`` (default :class:`gcal.noise.Noise`), all from ``seed``."""
-    from gcal.noise import Noise
-    from gcal.simulate import Workspace, perturb_robot, simulate_campaign
+    ``spec`` measured on it with ``noise`` (default :class:`gcal.io.noise.Noise`), all from ``seed``."""
+    from gcal.io.noise import Noise
+    from gcal.simulation.simulator import Workspace, perturb_robot, simulate_campaign
     rng = np.random.default_rng(seed)
     truth = perturb_robot(robot, spec.layout(), identifiable(spec, robot), rng)
     campaign, _, _ = simulate_campaign(truth, spec, n, rng, noise=noise or Noise(), workspace=workspace or Workspace())
@@ -79,11 +79,11 @@ def simulated_campaign(spec, n: int, seed: int, robot=TABLE_1, noise=None, works
 @lru_cache(maxsize=None)
 def consistent_fit(method="position", locked=(), n=150, seed=5, stated=1.0):
     """A calibration of a simulated campaign with the noise it was simulated with × ``stated``: ``(result, problem)``."""
-    from gcal.calibrate import calibrate
-    from gcal.design import identify_method
-    from gcal.graph import Problem
-    from gcal.noise import Noise
-    from gcal.simulate import perturb_robot, simulate_campaign
+    from gcal.estimation.calibration import calibrate
+    from gcal.analysis.design import identify_method
+    from gcal.estimation.graph import Problem
+    from gcal.io.noise import Noise
+    from gcal.simulation.simulator import perturb_robot, simulate_campaign
     spec = MethodSpec(method, locked=locked) if locked else MethodSpec(method)
     rng = np.random.default_rng(seed)
     ident = identify_method(TABLE_1, spec)
@@ -99,12 +99,12 @@ def small_calibration():
 
     Returns ``(result, problem, before, after, held_out, truth)``.
     """
-    from gcal.accuracy import accuracy, holdout_split
-    from gcal.calibrate import Robust, calibrate
-    from gcal.design import identify_method
-    from gcal.graph import Problem
-    from gcal.noise import Noise
-    from gcal.simulate import perturb_robot, simulate_campaign
+    from gcal.analysis.accuracy import accuracy, holdout_split
+    from gcal.estimation.calibration import Robust, calibrate
+    from gcal.analysis.design import identify_method
+    from gcal.estimation.graph import Problem
+    from gcal.io.noise import Noise
+    from gcal.simulation.simulator import perturb_robot, simulate_campaign
     spec = MethodSpec("position")
     rng = np.random.default_rng(0)
     ident = identify_method(TABLE_1, spec)
@@ -122,11 +122,11 @@ def small_calibration():
 
 def plan_information(robot, spec, size, seed=0, noise=None):
     """``(candidates, information)``: ``size`` candidates sampled with ``seed`` and their
-    :class:`gcal.plan_information.Information` on the parameters ``spec`` identifies."""
-    from gcal.design import identify_method
-    from gcal.noise import Noise
-    from gcal.plan_candidates import sample_candidates
-    from gcal.plan_information import candidate_information
+    :class:`gcal.planning.information.Information` on the parameters ``spec`` identifies."""
+    from gcal.analysis.design import identify_method
+    from gcal.io.noise import Noise
+    from gcal.planning.candidates import sample_candidates
+    from gcal.planning.information import candidate_information
     candidates = sample_candidates(robot, spec, size, np.random.default_rng(seed))
     ident = identify_method(robot, spec, seed=seed)
     return candidates, candidate_information(robot, spec, candidates, ident.identifiable, noise or Noise())
@@ -137,9 +137,9 @@ def plan_information(robot, spec, size, seed=0, noise=None):
 
 @pytest.fixture(scope="session")
 def small_paper_analysis():
-    """:func:`gcal.paper.paper_analysis` of Table 1 with short condition curves (3 sizes up to 2× the default),
+    """:func:`gcal.analysis.paper.paper_analysis` of Table 1 with short condition curves (3 sizes up to 2× the default),
     and the progress steps it reported: ``(data, steps)``."""
-    from gcal.paper import paper_analysis
+    from gcal.analysis.paper import paper_analysis
     steps = []
     data = paper_analysis(TABLE_1, seed=0, progress=steps.append, n_points=3, max_multiple=2.0)
     return data, steps

@@ -4,12 +4,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gcal.accuracy import ErrorStats, accuracy, holdout_split, registered_accuracy
+from gcal.analysis.accuracy import ErrorStats, accuracy, holdout_split, registered_accuracy
 from gcal.errors import GcalInputError
-from gcal.lie import Frames, expmap
-from gcal.methods import MethodSpec
-from gcal.noise import Noise
-from gcal.robot import TABLE_1
+from gcal.model.lie import Frames, expmap
+from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
+from gcal.model.robot import TABLE_1
 from tests.conftest import simulated_campaign
 
 POSITION, POSE = MethodSpec("position"), MethodSpec("pose")

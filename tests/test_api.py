@@ -10,14 +10,14 @@ import pytest
 
 import gcal
 from gcal.api import calibration_layout, holdout_rows, infer_method, method_spec
-from gcal.campaign import Campaign, campaign_csv
+from gcal.io.campaign import Campaign, campaign_csv
 from gcal.cli import main
 from gcal.errors import GcalInputError
-from gcal.graph import Problem
-from gcal.methods import MethodSpec
-from gcal.paper import PAPER_ROWS
-from gcal.parameters import Layout
-from gcal.robot import TABLE_1
+from gcal.estimation.graph import Problem
+from gcal.io.methods import MethodSpec
+from gcal.analysis.paper import PAPER_ROWS
+from gcal.model.parameters import Layout
+from gcal.model.robot import TABLE_1
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -37,20 +37,20 @@ def test_import_gcal_loads_neither_numpy_nor_gtsam():
 
 def test_the_command_line_loads_the_api_only_when_a_command_runs():
     """``gcal --help`` and the Ctrl-C guard of the start-up do not wait for scipy.stats (about 2 s)."""
-    code = "import sys, gcal.cli; print('gcal.api' in sys.modules, 'gcal.calibrate' in sys.modules)"
+    code = "import sys, gcal.cli; print('gcal.api' in sys.modules, 'gcal.estimation.calibration' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["False", "False"]
 
 
-def test_the_api_functions_keep_their_names_when_the_modules_of_those_names_load():
+def test_no_module_shares_a_name_with_an_api_function():
+    """``gcal.<name>`` is always the API's function: no module, at any depth, is named like one."""
+    modules = {p.stem for p in (ROOT / "gcal").rglob("*.py")} | {p.name for p in (ROOT / "gcal").iterdir() if p.is_dir()}
+    functions = {name for name in gcal.__all__ if callable(getattr(gcal, name, None))}
+    assert "calibrate" in functions and "identify" in functions          # the check has something to check
+    assert modules & functions == set()
     for name in ("calibrate", "identify", "simulate", "export"):
-        module = importlib.import_module(f"gcal.{name}")
-        assert callable(getattr(gcal, name)) and getattr(gcal, name) is getattr(gcal.api, name)
-        assert getattr(gcal, name) is not module
-    from gcal import calibrate, plan
-    assert calibrate is gcal.api.calibrate
-    assert plan.__name__ == "gcal.plan"           # a module name that is no API function stays the module
+        assert getattr(gcal, name) is getattr(gcal.api, name)
     with pytest.raises(AttributeError):
         gcal.no_such_name
 
@@ -220,7 +220,7 @@ def test_export_is_the_command_s_file(tmp_path, capsys):
     robot.write_text(TABLE_1.to_toml())
     out = tmp_path / "hexapod.hal"
     assert main(["export", str(robot), "--format", "linuxcnc", "--out", str(out)]) == 0
-    from gcal.export import source_of
+    from gcal.io.controllers import source_of
     assert out.read_text() == gcal.export(gcal.load_robot(robot), "linuxcnc", "mm", source_of(robot))
 
 

@@ -15,12 +15,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcal.campaign import read_campaign, write_campaign
+from gcal.io.campaign import read_campaign, write_campaign
 from gcal.cli import main
-from gcal.methods import MethodSpec
-from gcal.noise import Noise
-from gcal.robot import TABLE_1, load_robot
-from gcal.simulate import simulate_campaign
+from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
+from gcal.model.robot import TABLE_1, load_robot
+from gcal.simulation.simulator import simulate_campaign
 
 ROOT = Path(__file__).resolve().parent.parent
 GOOD_ROBOT = TABLE_1.to_toml()

@@ -1,7 +1,7 @@
 """Calibration: exact recovery, honest σ, robust kernels, held-out accuracy, bad campaigns.
 
 The truth is the nominal Table 1 robot plus 1 mm / 1 mrad on its identifiable
-parameters (:func:`gcal.simulate.perturb_robot`), so that the gauge (the
+parameters (:func:`gcal.simulation.simulator.perturb_robot`), so that the gauge (the
 non-identifiable parameters, held at nominal) is the truth's too.
 """
 import functools
@@ -14,22 +14,25 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gcal.accuracy import accuracy, holdout_split
-from gcal.calibrate import Robust, Settings, calibrate, scaled_gradient
+from gcal.analysis.accuracy import accuracy, holdout_split
+from gcal.analysis.design import SIMULATED_REFERENCE
+from gcal.estimation.calibration import Robust, Settings, calibrate as calibrate_alone, scaled_gradient
 from gcal.errors import GcalInputError
 from gcal.factors.encoders import predict_ujoint_angles
 from gcal.factors.locked_joint import predict_sjoint_rotation
-from gcal.graph import Problem
-from gcal.lie import base_frame
-from gcal.lie import logmap
-from gcal.methods import MethodSpec
-from gcal.noise import Noise
-from gcal.paper import PAPER_ROWS, identify_method
-from gcal.robot import TABLE_1
-from gcal.simulate import perturb_robot, sample_locked_sjoint, sample_locked_ujoint, simulate_campaign
+from gcal.estimation.graph import Problem
+from gcal.model.lie import base_frame
+from gcal.model.lie import logmap
+from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
+from gcal.analysis.paper import PAPER_ROWS, identify_method
+from gcal.model.robot import TABLE_1
+from gcal.simulation.simulator import perturb_robot, sample_locked_sjoint, sample_locked_ujoint, simulate_campaign
 
-# The module, not the function: gcal.calibrate is the public API's calibrate (gcal/__init__.py).
-calibrate_module = importlib.import_module("gcal.calibrate")
+# The module of the calibration (gcal.calibrate is the public API function).
+calibrate_module = importlib.import_module("gcal.estimation.calibration")
+# As the API calls it: with the simulated reference that says whether a campaign has enough configurations.
+calibrate = functools.partial(calibrate_alone, reference=SIMULATED_REFERENCE)
 ROWS = {row.slug: row for row in PAPER_ROWS}
 every_row = pytest.mark.parametrize("slug", ROWS)
 POSITION = MethodSpec("position")
@@ -280,7 +283,7 @@ def test_a_nan_at_the_start_gives_the_non_finite_status_after_zero_iterations(mo
 
 def test_an_admissible_gauge_of_the_users_gives_the_same_fit_with_its_parameters_held():
     """The paper's inclinometer gauge (eqs. 16-17) instead of QR's choice: another chart of the same minimum."""
-    from gcal.paper import INCLINOMETER_GAUGE
+    from gcal.analysis.paper import INCLINOMETER_GAUGE
     spec = MethodSpec("inclinometers")
     problem, _, _ = simulated(spec, 60, seed=5, noise=Noise())
     ours = calibrate(problem, method=spec.describe())
@@ -309,8 +312,8 @@ def test_a_campaign_at_a_few_poses_is_judged_by_its_own_information():
     method's 39 parameters; the campaign's own information has 15 (three
     equations per distinct pose), and calibrate says what to add.
     """
-    from gcal.design import design_identifiability
-    from gcal.identify import campaign_identifiability
+    from gcal.analysis.design import design_identifiability
+    from gcal.estimation.identifiability import campaign_identifiability
     problem, _, _ = simulated(POSITION, 5, seed=6, noise=None)
     problem = replace(problem, campaign=problem.campaign.subset(np.arange(60) % 5))
     assert design_identifiability(problem, method="position").rank == 39

@@ -4,7 +4,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gcal.campaign import Campaign, read_campaign, write_campaign
+from gcal.io.campaign import Campaign, read_campaign, write_campaign
 from gcal.errors import GcalInputError
 
 

@@ -1,4 +1,4 @@
-"""The χ² law of gcal.chi2: the same numbers as scipy.stats.chi2, and a start-up without scipy.stats."""
+"""The χ² law of gcal.estimation.chi2: the same numbers as scipy.stats.chi2, and a start-up without scipy.stats."""
 import subprocess
 import sys
 from pathlib import Path
@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 from scipy import special, stats
 
-from gcal import chi2
+from gcal.estimation import chi2
 
 ROOT = Path(__file__).resolve().parents[1]
 DOFS = [0.5, 1, 2, 3, 5, 7.5, 10, 30, 100, 1000, 6000]
@@ -37,7 +37,7 @@ def test_quantile_inverts_the_incomplete_gamma_function_and_the_upper_tail_keeps
 
 
 def test_the_montecarlo_command_does_not_import_scipy_stats():
-    code = "import sys, gcal.cli, gcal.montecarlo, gcal.calibrate; print('scipy.stats' in sys.modules)"
+    code = "import sys, gcal.cli, gcal.planning.monte_carlo, gcal.estimation.calibration; print('scipy.stats' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["False"]

@@ -7,14 +7,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gcal.campaign import campaign_csv, read_campaign
+from gcal.io.campaign import campaign_csv, read_campaign
 from gcal.cli import main
-from gcal.methods import MethodSpec
-from gcal.noise import Noise
-from gcal.paper import PAPER_ROWS
-from gcal.parameters import Layout
-from gcal.robot import TABLE_1, load_robot
-from gcal.simulate import Workspace, perturb_robot, simulate_campaign
+from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
+from gcal.analysis.paper import PAPER_ROWS
+from gcal.model.parameters import Layout
+from gcal.model.robot import TABLE_1, load_robot
+from gcal.simulation.simulator import Workspace, perturb_robot, simulate_campaign
 from tests.conftest import ROOT, assert_one_line_error, identifiable, run_cli as run
 
 
@@ -206,7 +206,7 @@ def tracker_campaign(tmp_path_factory):
 
 def test_a_tracker_campaign_is_calibrated_in_the_robots_own_frame(tracker_campaign, tmp_path, capsys):
     import tomllib
-    from gcal.lie import logmap
+    from gcal.model.lie import logmap
     truth_file = tracker_campaign.with_suffix(".truth.toml")
     truth, true_frame = load_robot(truth_file), tomllib.loads(truth_file.read_text())["measurement_frame"]
     result, robot_out = tmp_path / "result.json", tmp_path / "cal.toml"
@@ -351,7 +351,7 @@ def test_an_untrusted_calibration_exits_3_writes_its_json_and_no_robot_file(tmp_
 
 
 def test_a_nan_during_the_fit_exits_3_with_the_non_finite_status(tmp_path, capsys, monkeypatch):
-    calibrate_module = importlib.import_module("gcal.calibrate")   # the module; gcal.calibrate is the API
+    calibrate_module = importlib.import_module("gcal.estimation.calibration")
     data = _simulated_csv(tmp_path / "camp.csv", MethodSpec("position"), 100, 9)
     real, calls = calibrate_module.residual_blocks, []
 

@@ -4,12 +4,12 @@ import math
 import numpy as np
 import pytest
 
-from gcal.design import _minimum_configurations, condition_curve, frame_layout, identify_method, predicted_std
+from gcal.analysis.design import _minimum_configurations, condition_curve, frame_layout, identify_method, predicted_std
 from gcal.errors import GcalInputError
-from gcal.methods import MethodSpec
-from gcal.noise import Noise
-from gcal.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES
-from gcal.robot import TABLE_1
+from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
+from gcal.model.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES
+from gcal.model.robot import TABLE_1
 
 POSITION = MethodSpec("position")
 
@@ -67,14 +67,14 @@ def test_predicted_std_scales_with_the_noise_and_covers_the_identifiable_paramet
 # --- the design analyses kept -------------------------------------------------------------------------
 
 def _position_problem(n=60, seed=0, robot=TABLE_1):
-    from gcal.graph import Problem
-    from gcal.simulate import simulate_campaign
+    from gcal.estimation.graph import Problem
+    from gcal.simulation.simulator import simulate_campaign
     campaign, _, _ = simulate_campaign(robot, POSITION, n, np.random.default_rng(seed), noise=Noise())
     return Problem(TABLE_1, campaign, POSITION.layout(), Noise())
 
 
 def test_a_kept_design_analysis_is_the_one_made_afresh(monkeypatch):
-    from gcal import design
+    from gcal.analysis import design
     problem = _position_problem()
     monkeypatch.setattr(design, "_DESIGNS", {})
     kept = design.design_identifiability(problem, method="position", seed=1)
@@ -89,7 +89,7 @@ def test_a_kept_design_analysis_is_the_one_made_afresh(monkeypatch):
 def test_a_design_is_kept_by_what_the_rows_measure_not_by_their_values(monkeypatch):
     from dataclasses import replace
 
-    from gcal import design
+    from gcal.analysis import design
     monkeypatch.setattr(design, "_DESIGNS", {})
     problem = _position_problem()
     kept = design.design_identifiability(problem, method="position")

@@ -17,22 +17,22 @@ import gtsam
 import numpy as np
 import pytest
 
-from gcal import keys
-from gcal.calibrate import calibrate
-from gcal.campaign import Campaign, read_campaign, write_campaign
+from gcal.factors import keys
+from gcal.estimation.calibration import calibrate
+from gcal.io.campaign import Campaign, read_campaign, write_campaign
 from gcal.cli import main
 from gcal.factors.encoders import make_encoder_factor
 from gcal.factors.leg_length import make_leg_length_factor, residual_leg_readings
 from gcal.factors.locked_joint import make_locked_sjoint_factor, make_locked_ujoint_factor
-from gcal.graph import Problem, initial_state
-from gcal.identify import analyse, exact_leg_elimination, geometry_jacobian, identify_problem
-from gcal.kinematics import direct_kinematics, home_pose, leg_jacobian, leg_lengths, readings
-from gcal.methods import MethodSpec
-from gcal.noise import Noise
-from gcal.paper import INCLINOMETER_GAUGE, identify_method
-from gcal.parameters import Layout, frame_names
-from gcal.robot import Robot, load_robot
-from gcal.simulate import perturb_robot, sample_poses, simulate_campaign
+from gcal.estimation.graph import Problem, initial_state
+from gcal.estimation.identifiability import analyse, exact_leg_elimination, geometry_jacobian, identify_problem
+from gcal.model.kinematics import direct_kinematics, home_pose, leg_jacobian, leg_lengths, readings
+from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
+from gcal.analysis.paper import INCLINOMETER_GAUGE, identify_method
+from gcal.model.parameters import Layout, frame_names
+from gcal.model.robot import Robot, load_robot
+from gcal.simulation.simulator import perturb_robot, sample_poses, simulate_campaign
 from tests.factors.jacobians import assert_jacobians_match_numerical, unit_noise
 
 ROBOT_FILE = Path(__file__).resolve().parent.parent / "robots" / "eight_legs.toml"

@@ -2,8 +2,8 @@
 import pytest
 
 from gcal.errors import GcalInputError
-from gcal.methods import MethodSpec
-from gcal.noise import Noise
+from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
 
 
 def test_bad_input_is_a_value_error_library_users_can_catch():

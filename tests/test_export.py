@@ -29,16 +29,16 @@ import gtsam
 import numpy as np
 import pytest
 
-from gcal.calibrate import calibrate
+from gcal.estimation.calibration import calibrate
 from gcal.cli import main
-from gcal.export import abc_from_rotation, genhexkins_pose, rotation_from_abc
-from gcal.graph import Problem
-from gcal.kinematics import home_pose, leg_lengths, readings
-from gcal.methods import MethodSpec
-from gcal.noise import Noise
-from gcal.paper import identify_method
-from gcal.robot import TABLE_1, save_robot
-from gcal.simulate import perturb_robot, simulate_campaign
+from gcal.io.controllers import abc_from_rotation, genhexkins_pose, rotation_from_abc
+from gcal.estimation.graph import Problem
+from gcal.model.kinematics import home_pose, leg_lengths, readings
+from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
+from gcal.analysis.paper import identify_method
+from gcal.model.robot import TABLE_1, save_robot
+from gcal.simulation.simulator import perturb_robot, simulate_campaign
 
 TOL = 1e-9          # in the exported unit
 LINUXCNC_USER = "gcalci"

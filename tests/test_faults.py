@@ -5,10 +5,10 @@ SIGKILL at 20 seeded random moments, over the complete outputs of a previous
 run on another campaign. Half of the kills fall anywhere in the run; the
 other half are aimed at the commit, a random delay after its first hidden
 temporary appears. After each kill, and where a committed journal was left, after
-the recovery that every gcal commit starts with (:func:`gcal.io_util.recover`), the outputs must be
+the recovery that every gcal commit starts with (:func:`gcal.io.files.recover`), the outputs must be
 exactly those of one complete run: the old campaign's or the new one's. A
 kill may leave only hidden (dot) names behind, and a complete run removes
-them. The guarantee is stated in :mod:`gcal.io_util`.
+them. The guarantee is stated in :mod:`gcal.io.files`.
 """
 import os
 import re
@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from gcal.cli import main
-from gcal.io_util import recover
+from gcal.io.files import recover
 
 ROOT = Path(__file__).resolve().parent.parent
 KILLS = 20
@@ -136,7 +136,7 @@ def test_sigkill_at_random_moments_leaves_all_old_or_all_new(campaigns, tmp_path
 _STEP_KILLER = """
 import os, shutil, signal, sys
 from pathlib import Path
-import gcal.io_util as io_util
+import gcal.io.files as io_util
 
 work, kill_at = Path(sys.argv[1]), int(sys.argv[2])
 calls = [0]
@@ -210,7 +210,7 @@ def test_a_kill_at_every_step_of_a_commit_is_rolled_back_or_forward(tmp_path):
 _COMMITTER = """
 import sys
 from pathlib import Path
-from gcal.io_util import OutputUnit
+from gcal.io.files import OutputUnit
 
 work, tag = Path(sys.argv[1]), sys.argv[2].encode()
 for k in range(15):

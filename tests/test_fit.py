@@ -4,15 +4,15 @@ import math
 import numpy as np
 import pytest
 
-from gcal.calibrate import calibrate
-from gcal.fit import _linearity
-from gcal.graph import Problem, residual_blocks, retract_state
-from gcal.lm import _cost_and_weights
-from gcal.methods import MethodSpec
-from gcal.noise import Noise
-from gcal.robot import TABLE_1
-from gcal.simulate import perturb_robot, simulate_campaign
-from gcal.solve import nuisance_response
+from gcal.estimation.calibration import calibrate
+from gcal.estimation.fit import _linearity
+from gcal.estimation.graph import Problem, residual_blocks, retract_state
+from gcal.estimation.lm import _cost_and_weights
+from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
+from gcal.model.robot import TABLE_1
+from gcal.simulation.simulator import perturb_robot, simulate_campaign
+from gcal.estimation.solve import nuisance_response
 
 
 def _calibrated(spec, n, seed):

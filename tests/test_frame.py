@@ -6,22 +6,22 @@ import numpy as np
 import pytest
 from gtsam.utils.numerical_derivative import numericalDerivative11
 
-from gcal.accuracy import accuracy, registered_accuracy
-from gcal.calibrate import calibrate
-from gcal.campaign import Campaign
+from gcal.analysis.accuracy import accuracy, registered_accuracy
+from gcal.estimation.calibration import calibrate
+from gcal.io.campaign import Campaign
 from gcal.errors import GcalInputError
-from gcal.frame import pose_from_spec, register_points, register_poses, registration
-from gcal.graph import Problem
-from gcal.lie import Frames, chart
-from gcal.lie import right_jacobian
-from gcal.lie import base_frame
-from gcal.lie import expmap, logmap
-from gcal.methods import MethodSpec
-from gcal.noise import Noise
-from gcal.paper import frame_layout, identify_method
-from gcal.parameters import BASE_FRAME_NAMES, Layout
-from gcal.robot import TABLE_1
-from gcal.simulate import measure, perturb_robot, sample_poses, simulate_campaign
+from gcal.estimation.frame import pose_from_spec, register_points, register_poses, registration
+from gcal.estimation.graph import Problem
+from gcal.model.lie import Frames, chart
+from gcal.model.lie import right_jacobian
+from gcal.model.lie import base_frame
+from gcal.model.lie import expmap, logmap
+from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
+from gcal.analysis.paper import frame_layout, identify_method
+from gcal.model.parameters import BASE_FRAME_NAMES, Layout
+from gcal.model.robot import TABLE_1
+from gcal.simulation.simulator import measure, perturb_robot, sample_poses, simulate_campaign
 
 TRACKER = Frames(*pose_from_spec("2,0,0.5,0,0,30"))                 # 2 m and 30° from the base
 TARGET = pose_from_spec("0.03,-0.02,0.05,10,-5,20", "--target-frame")   # a 6-DoF target a few cm off F_E

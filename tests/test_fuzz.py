@@ -13,12 +13,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from gcal.campaign import Campaign, campaign_csv, read_campaign
+from gcal.io.campaign import Campaign, campaign_csv, read_campaign
 from gcal.cli import parse_args
 from gcal.errors import GcalInputError
-from gcal.methods import MethodSpec
-from gcal.robot import TABLE_1, Robot, load_robot
-from gcal.simulate import simulate_campaign
+from gcal.io.methods import MethodSpec
+from gcal.model.robot import TABLE_1, Robot, load_robot
+from gcal.simulation.simulator import simulate_campaign
 
 FUZZ = settings(derandomize=True, database=None, deadline=None, max_examples=250,
                 suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])

@@ -1,15 +1,15 @@
-"""The gauge of a calibration (gcal.gauge): from the campaign's own information, the saturating rows first."""
+"""The gauge of a calibration (gcal.estimation.gauge): from the campaign's own information, the saturating rows first."""
 import numpy as np
 import pytest
 
-from gcal.graph import Problem, initial_state
-from gcal.design import saturating_rows
-from gcal.gauge import campaign_gauge
-from gcal.identify import campaign_identifiability
-from gcal.methods import MethodSpec
-from gcal.noise import Noise
-from gcal.robot import TABLE_1
-from gcal.simulate import perturb_robot, simulate_campaign
+from gcal.estimation.graph import Problem, initial_state
+from gcal.estimation.gauge import saturating_rows
+from gcal.estimation.gauge import campaign_gauge
+from gcal.estimation.identifiability import campaign_identifiability
+from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
+from gcal.model.robot import TABLE_1
+from gcal.simulation.simulator import perturb_robot, simulate_campaign
 from tests.conftest import assert_one_line_error
 
 

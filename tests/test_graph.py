@@ -2,15 +2,15 @@
 import numpy as np
 import pytest
 
-from gcal.campaign import Campaign
-from gcal.frame import pose_from_spec
-from gcal.graph import Problem, build_graph, gaussian_graph, initial_state, residual_blocks
-from gcal.lie import Frames
-from gcal.methods import MethodSpec
-from gcal.noise import Noise
-from gcal.parameters import Layout
-from gcal.robot import TABLE_1
-from gcal.simulate import measure, perturb_robot, sample_locked_sjoint, sample_locked_ujoint, sample_poses
+from gcal.io.campaign import Campaign
+from gcal.estimation.frame import pose_from_spec
+from gcal.estimation.graph import Problem, build_graph, gaussian_graph, initial_state, residual_blocks
+from gcal.model.lie import Frames
+from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
+from gcal.model.parameters import Layout
+from gcal.model.robot import TABLE_1
+from gcal.simulation.simulator import measure, perturb_robot, sample_locked_sjoint, sample_locked_ujoint, sample_poses
 
 
 @pytest.fixture(scope="module")
@@ -46,7 +46,7 @@ def test_batched_linearization_equals_the_custom_factor_graph(every_kind_of_row)
 
 
 def test_batched_cost_equals_the_graph_error(every_kind_of_row):
-    from gcal.calibrate import _cost_and_weights
+    from gcal.estimation.calibration import _cost_and_weights
     problem = every_kind_of_row
     state = initial_state(problem)
     cost, _ = _cost_and_weights(problem, residual_blocks(problem, state), None)
@@ -87,7 +87,7 @@ def test_in_a_tracker_frame_the_batched_linearization_equals_the_custom_factor_g
 
 
 def test_in_a_tracker_frame_the_batched_cost_equals_the_graph_error(measured_in_a_tracker_frame):
-    from gcal.calibrate import _cost_and_weights
+    from gcal.estimation.calibration import _cost_and_weights
     problem, state = measured_in_a_tracker_frame
     cost, _ = _cost_and_weights(problem, residual_blocks(problem, state), None)
     assert cost == pytest.approx(build_graph(problem).error(state.values()), rel=1e-10)

@@ -1,7 +1,7 @@
 """Identifiability (§3, §4): the paper's table on Table 1 and on a second hexapod, eq. 8, and the rank gap.
 
 Every campaign is simulated noise-free from a fixed seed with about four
-equations per parameter (:func:`gcal.paper.identify_method`).
+equations per parameter (:func:`gcal.analysis.paper.identify_method`).
 """
 import functools
 import sys
@@ -10,14 +10,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcal.graph import Problem, initial_state
-from gcal.identify import analyse, identify_problem, paper_observation_matrix
-from gcal.kinematics import direct_kinematics, leg_lengths
-from gcal.methods import MethodSpec
-from gcal.paper import INCLINOMETER_GAUGE, PAPER_ROWS, expected_non_identifiable, identify_method
-from gcal.parameters import FRAME_NAMES, N_LEGS, base_slice, offset_index, platform_slice
-from gcal.robot import TABLE_1, load_robot
-from gcal.simulate import sample_poses, simulate_campaign
+from gcal.estimation.graph import Problem, initial_state
+from gcal.estimation.identifiability import analyse, identify_problem, paper_observation_matrix
+from gcal.model.kinematics import direct_kinematics, leg_lengths
+from gcal.io.methods import MethodSpec
+from gcal.analysis.paper import INCLINOMETER_GAUGE, PAPER_ROWS, expected_non_identifiable, identify_method
+from gcal.model.parameters import FRAME_NAMES, N_LEGS, base_slice, offset_index, platform_slice
+from gcal.model.robot import TABLE_1, load_robot
+from gcal.simulation.simulator import sample_poses, simulate_campaign
 
 SECOND_HEXAPOD = Path(__file__).parent.parent / "robots" / "second_hexapod.toml"
 ROBOTS = {"table-1": TABLE_1, "second-hexapod": load_robot(SECOND_HEXAPOD)}
@@ -183,8 +183,8 @@ def test_a_user_order_names_other_parameters_but_keeps_the_rank():
 @functools.cache
 def _noisy_campaign_at_nominal(slug):
     """A noisy campaign of a perturbed Table 1 (1 mm, 1 mrad on every parameter), as a Problem on the nominal."""
-    from gcal.noise import Noise
-    from gcal.simulate import perturb_robot
+    from gcal.io.noise import Noise
+    from gcal.simulation.simulator import perturb_robot
     spec = ROWS[slug].spec
     rng = np.random.default_rng(SEED + 1)
     truth = perturb_robot(TABLE_1, spec.layout(), spec.layout().names, rng)
@@ -200,7 +200,7 @@ def test_the_campaigns_marginal_information_and_the_papers_w_give_the_same_sets(
     routes, and on a noisy campaign of a perturbed robot linearized at the
     nominal one, where the paper's ``W`` at the DKM poses is not used.
     """
-    from gcal.identify import campaign_identifiability
+    from gcal.estimation.identifiability import campaign_identifiability
     row = ROWS[slug]
     spec = row.spec
     campaign, _, _ = simulate_campaign(TABLE_1, spec, spec.default_configurations(), np.random.default_rng(SEED))
@@ -222,9 +222,9 @@ def test_a_lock_set_is_re_solved_to_be_exactly_locked_before_the_analysis(locked
     Analysed there, the rank comes out higher than the 29 of §4.4.4; with
     the set's poses re-solved the lock holds to 1e-10 rad and the rank is 29.
     """
-    from gcal.identify import campaign_identifiability, locked_consistently
-    from gcal.graph import residual_blocks
-    from gcal.solve import marginal_information
+    from gcal.estimation.identifiability import campaign_identifiability, locked_consistently
+    from gcal.estimation.graph import residual_blocks
+    from gcal.estimation.solve import marginal_information
     problem = _noisy_campaign_at_nominal(next(s for s, r in ROWS.items() if r.spec.locked == locked))
     names, order = problem.layout.names, problem.layout.priority_order()
     at_dkm = initial_state(problem)
@@ -238,7 +238,7 @@ def test_a_lock_set_is_re_solved_to_be_exactly_locked_before_the_analysis(locked
 
 
 def test_the_papers_inclinometer_gauge_is_admissible_and_held():
-    from gcal.identify import campaign_identifiability, hold
+    from gcal.estimation.identifiability import campaign_identifiability, hold
     spec = MethodSpec("inclinometers")
     ident = campaign_identifiability(_noisy_campaign_at_nominal(next(s for s, r in ROWS.items() if r.spec == spec)),
                                      method=spec.describe())
@@ -257,7 +257,7 @@ def test_the_papers_inclinometer_gauge_is_admissible_and_held():
 ])
 def test_a_gauge_that_is_not_admissible_is_refused_naming_the_parameter(gauge, named):
     from gcal.errors import GcalInputError
-    from gcal.identify import campaign_identifiability, hold
+    from gcal.estimation.identifiability import campaign_identifiability, hold
     spec = MethodSpec("position")
     ident = campaign_identifiability(_noisy_campaign_at_nominal(next(s for s, r in ROWS.items() if r.spec == spec)),
                                      method=spec.describe())
@@ -277,7 +277,7 @@ EIGHT_LEGS = load_robot(Path(__file__).resolve().parent.parent / "robots" / "eig
                                          (EIGHT_LEGS, MethodSpec("position", n_legs=8))],
                          ids=["position", "encoders", "pose", "inclinometers", "eight-legs"])
 def test_identify_in_chunks_is_identify_of_the_whole_w(robot, spec, monkeypatch):
-    identify = sys.modules["gcal.identify"]                              # gcal.identify is also a function
+    identify = sys.modules["gcal.estimation.identifiability"]
     campaign, _, _ = simulate_campaign(robot, spec, 230, np.random.default_rng(SEED))
     problem = Problem(robot, campaign, spec.layout())
     state = initial_state(problem)

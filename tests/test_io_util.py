@@ -5,7 +5,7 @@ import os
 import pytest
 
 from gcal.errors import GcalInputError
-from gcal.io_util import OutputUnit, atomic_write_text, recover
+from gcal.io.files import OutputUnit, atomic_write_text, recover
 
 
 def _visible(d):

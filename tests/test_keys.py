@@ -1,7 +1,7 @@
 """GTSAM keys of the calibration graph: one letter per kind of variable, the index carried through."""
 import gtsam
 
-from gcal import keys
+from gcal.factors import keys
 
 
 def test_each_kind_of_variable_has_its_letter_and_index():

@@ -7,10 +7,10 @@ import pytest
 from gtsam.utils.numerical_derivative import numericalDerivative11
 
 from gcal.errors import GcalInputError
-from gcal.kinematics import (direct_kinematics, home_pose, leg_jacobian, leg_lengths, readings, retract,
+from gcal.model.kinematics import (direct_kinematics, home_pose, leg_jacobian, leg_lengths, readings, retract,
                              solve_legs)
-from gcal.lie import base_frame
-from gcal.robot import TABLE_1
+from gcal.model.lie import base_frame
+from gcal.model.robot import TABLE_1
 from tests.factors.jacobians import near_home_pose
 
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from gtsam.utils.numerical_derivative import numericalDerivative11
 
-from gcal.lie import (expmap, logmap, matrix_to_quaternion, normalize, quaternion_to_matrix, right_jacobian_inverse,
+from gcal.model.lie import (expmap, logmap, matrix_to_quaternion, normalize, quaternion_to_matrix, right_jacobian_inverse,
                       rot_x, rot_y, skew)
 
 # Rotation angles across the small-angle branches (1e-10, 1e-6, 1e-5) up to near π.

@@ -2,13 +2,13 @@
 import numpy as np
 import pytest
 
-from gcal.campaign import Campaign
-from gcal.graph import Problem, gaussian_graph, initial_state, residual_blocks
-from gcal.lm import Robust, _cost_and_weights, scaled_gradient
-from gcal.methods import MethodSpec
-from gcal.noise import Noise
-from gcal.robot import TABLE_1
-from gcal.simulate import measure, perturb_robot, sample_locked_ujoint, sample_poses
+from gcal.io.campaign import Campaign
+from gcal.estimation.graph import Problem, gaussian_graph, initial_state, residual_blocks
+from gcal.estimation.lm import Robust, _cost_and_weights, scaled_gradient
+from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
+from gcal.model.robot import TABLE_1
+from gcal.simulation.simulator import measure, perturb_robot, sample_locked_ujoint, sample_poses
 
 
 def _problem():

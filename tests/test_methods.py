@@ -4,8 +4,8 @@ import math
 import pytest
 
 from gcal.errors import GcalInputError
-from gcal.methods import METHODS, MethodSpec
-from gcal.parameters import Layout
+from gcal.io.methods import METHODS, MethodSpec
+from gcal.model.parameters import Layout
 
 
 @pytest.mark.parametrize("method", ["pose", "position", "inclinometers"])

@@ -1,14 +1,14 @@
 """Mixed campaigns: every row's columns decide its factors (docs/files.md)."""
 import numpy as np
 
-from gcal.calibrate import calibrate
-from gcal.campaign import Campaign, campaign_csv, read_campaign
-from gcal.graph import Problem
-from gcal.methods import MethodSpec
-from gcal.noise import Noise
-from gcal.parameters import FRAME_NAMES, GEOMETRY_NAMES, Layout
-from gcal.robot import TABLE_1
-from gcal.simulate import measure, perturb_robot, sample_locked_ujoint, sample_poses
+from gcal.estimation.calibration import calibrate
+from gcal.io.campaign import Campaign, campaign_csv, read_campaign
+from gcal.estimation.graph import Problem
+from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
+from gcal.model.parameters import FRAME_NAMES, GEOMETRY_NAMES, Layout
+from gcal.model.robot import TABLE_1
+from gcal.simulation.simulator import measure, perturb_robot, sample_locked_ujoint, sample_poses
 
 
 def test_a_few_full_poses_with_many_positions_identify_everything(tmp_path):

@@ -1,4 +1,4 @@
-"""The Monte-Carlo check of the reported σ (gcal.montecarlo): exact χ² intervals, and the check per method.
+"""The Monte-Carlo check of the reported σ (gcal.planning.monte_carlo): exact χ² intervals, and the check per method.
 
 Each paper method is run with few trials; the mean NEES must lie inside its
 exact 99.9 % interval, and the same trials with the reported σ 15 % too small
@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from gcal.calibrate import calibrate
-from gcal.graph import Problem
-from gcal.montecarlo import mean_nees_interval, montecarlo
-from gcal.noise import Noise
-from gcal.paper import PAPER_ROWS, identify_method
-from gcal.robot import TABLE_1
-from gcal.simulate import perturb_robot, simulate_campaign
+from gcal.estimation.calibration import calibrate
+from gcal.estimation.graph import Problem
+from gcal.planning.monte_carlo import mean_nees_interval, montecarlo
+from gcal.io.noise import Noise
+from gcal.analysis.paper import PAPER_ROWS, identify_method
+from gcal.model.robot import TABLE_1
+from gcal.simulation.simulator import perturb_robot, simulate_campaign
 
 CHECKED = [row for row in PAPER_ROWS if row.spec.describe() != "locked S4"]
 TRIALS = 24

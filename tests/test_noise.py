@@ -5,7 +5,7 @@ from dataclasses import fields
 import pytest
 
 from gcal.errors import GcalInputError
-from gcal.noise import MAX_SIGMA, MIN_SIGMA, Noise
+from gcal.io.noise import MAX_SIGMA, MIN_SIGMA, Noise
 
 
 def test_noise_parse_sets_given_keys_and_keeps_defaults():

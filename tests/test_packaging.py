@@ -8,7 +8,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 # What the factors may import from gcal: its lowest layers only, so that no cycle can form.
-FACTOR_IMPORTS = {"gcal.lie", "gcal.parameters", "gcal.errors"}
+FACTOR_IMPORTS = {"gcal.model.lie", "gcal.model.parameters", "gcal.errors"}
 
 
 def _run(code, cwd):
@@ -42,11 +42,6 @@ def test_factors_use_only_the_lowest_layers(path):
     assert used <= FACTOR_IMPORTS, f"{path.name} imports {sorted(used - FACTOR_IMPORTS)}"
 
 
-def _module_name(path: Path) -> str:
-    package = {"factors": "gcal.factors", "cli": "gcal.cli"}.get(path.parent.name, "gcal")
-    return package + ("" if path.stem == "__init__" else "." + path.stem)
-
-
 def test_no_import_cycle_between_modules():
     """The module-level imports of gcal and gcal.factors form a graph without cycles."""
     files = list((ROOT / "gcal").rglob("*.py")) + list((ROOT / "factors").glob("*.py"))
@@ -58,7 +53,7 @@ def test_no_import_cycle_between_modules():
                 top.add(node.module)
             elif isinstance(node, ast.Import):
                 top.update(a.name for a in node.names if a.name.startswith("gcal"))
-        graph[_module_name(f)] = {m for m in top if m != "gcal"}
+        graph[_module_of(f)] = {m for m in top if m != "gcal"}
     state = {}
 
     def visit(m, path):
@@ -97,3 +92,60 @@ def test_modules_and_functions_stay_small(path):
             length = node.end_lineno - node.lineno + 1
             reason = "Longer than 60 lines" in " ".join((ast.get_docstring(node) or "").split())
             assert length <= 60 or reason, f"{path.name}: {node.name} has {length} lines and no reason"
+
+
+# The layers of docs/architecture.md, lowest first. A module may import its own layer and the layers below it,
+# never one above (imports inside functions count too: a lazy import is still a dependency).
+LAYERS = (
+    ("errors", ("gcal.errors",)),
+    ("model", ("gcal.model",)),
+    ("factors", ("gcal.factors",)),
+    ("io", ("gcal.io",)),
+    ("estimation", ("gcal.estimation",)),
+    ("simulation", ("gcal.simulation",)),
+    ("analysis", ("gcal.analysis",)),
+    ("planning", ("gcal.planning",)),
+    ("report", ("gcal.report",)),
+    ("api", ("gcal.api", "gcal.arguments", "gcal.synthetic")),
+    ("cli", ("gcal.cli", "gcal.__main__")),
+)
+
+
+# Imports that climb a layer today, each to be removed by the change that gives the module its place:
+# the robot's file reading and its measurement types' unknowns move out of the model layer with the leg types.
+CLIMBING = {"gcal.model.robot": {"gcal.factors.registry", "gcal.io.files"}}
+
+
+def _layer(module: str) -> int | None:
+    for rank, (_, prefixes) in enumerate(LAYERS):
+        if any(module == p or module.startswith(p + ".") for p in prefixes):
+            return rank
+    return None
+
+
+def _module_of(path: Path) -> str:
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    parts = ("gcal",) + parts if parts[0] == "factors" else parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def test_every_module_has_a_layer():
+    missing = [_module_of(p) for p in _sources() if _module_of(p) != "gcal" and _layer(_module_of(p)) is None]
+    assert not missing, f"modules in no layer of docs/architecture.md: {missing}"
+
+
+@pytest.mark.parametrize("path", _sources(), ids=lambda p: str(p.relative_to(ROOT)))
+def test_a_module_imports_only_its_layer_and_those_below(path):
+    me = _module_of(path)
+    if me == "gcal":
+        return
+    above = sorted(m for m in _gcal_imports(path) if m != "gcal" and (_layer(m) or 0) > _layer(me))
+    assert set(above) == CLIMBING.get(me, set()) or not above, f"{me} ({LAYERS[_layer(me)][0]}) imports from layers above it: {above}"
+
+
+def test_the_layer_check_sees_a_violation(tmp_path):
+    """The check above can fail: a model module importing the estimation layer is caught."""
+    bad = tmp_path / "bad.py"
+    bad.write_text("from gcal.estimation.graph import Problem\n")
+    assert _layer("gcal.model.robot") < _layer(next(iter(_gcal_imports(bad))))
+

@@ -1,8 +1,8 @@
 """The paper's table (§4): its rows, the sets docs/model.md states, and the analysis that checks them."""
 import json
 
-from gcal.paper import INCLINOMETER_GAUGE, PAPER_ROWS, _set_check, expected_non_identifiable
-from gcal.parameters import FRAME_NAMES
+from gcal.analysis.paper import INCLINOMETER_GAUGE, PAPER_ROWS, _set_check, expected_non_identifiable
+from gcal.model.parameters import FRAME_NAMES
 
 
 def test_the_rows_are_the_papers_table():

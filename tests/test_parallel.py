@@ -3,13 +3,13 @@ import numpy as np
 import pytest
 from threadpoolctl import threadpool_info, threadpool_limits
 
-from gcal import parallel
+from gcal.planning import parallel
 from gcal.cli import main
 from gcal.errors import GcalInputError
-from gcal.methods import MethodSpec
-from gcal.montecarlo import montecarlo
-from gcal.plan import candidate_information, sample_candidates
-from gcal.robot import TABLE_1
+from gcal.io.methods import MethodSpec
+from gcal.planning.monte_carlo import montecarlo
+from gcal.planning.plan import candidate_information, sample_candidates
+from gcal.model.robot import TABLE_1
 
 
 def _draw(task, *, seed, size):

@@ -2,7 +2,7 @@
 import pytest
 
 from gcal.errors import GcalInputError
-from gcal.parameters import (BASE_FRAME_NAMES, FRAME_NAMES, GEOMETRY_NAMES, INSTRUMENT_FRAME_NAMES,
+from gcal.model.parameters import (BASE_FRAME_NAMES, FRAME_NAMES, GEOMETRY_NAMES, INSTRUMENT_FRAME_NAMES,
                              TARGET_FRAME_NAMES, Layout, base_slice, is_angle, offset_index, platform_slice)
 
 

@@ -4,7 +4,7 @@ import os
 import pytest
 
 from gcal.errors import GcalInputError
-from gcal.paths import _check_location, _is_temp_of, _resolve, _temp_name, read_input
+from gcal.io.paths import _check_location, _is_temp_of, _resolve, _temp_name, read_input
 
 
 def test_read_input_returns_the_bytes_of_a_regular_file(tmp_path):

@@ -4,15 +4,15 @@ import json
 import numpy as np
 import pytest
 
-from gcal import plan as P
-from gcal.accuracy import accuracy
-from gcal.calibrate import calibrate
-from gcal.campaign import read_campaign
-from gcal.graph import Problem
-from gcal.noise import Noise
-from gcal.paper import identify_method
-from gcal.robot import TABLE_1, load_robot
-from gcal.simulate import measure, perturb_robot, sample_poses
+from gcal.planning import plan as P
+from gcal.analysis.accuracy import accuracy
+from gcal.estimation.calibration import calibrate
+from gcal.io.campaign import read_campaign
+from gcal.estimation.graph import Problem
+from gcal.io.noise import Noise
+from gcal.analysis.paper import identify_method
+from gcal.model.robot import TABLE_1, load_robot
+from gcal.simulation.simulator import measure, perturb_robot, sample_poses
 from tests.conftest import PLAN_SPECS as SPECS, assert_one_line_error as one_line_error, run_cli as run
 
 
@@ -115,7 +115,7 @@ def _write(path, header, rows):
 
 def _good_rows(n=40):
     R, t = sample_poses(TABLE_1, n, np.random.default_rng(8))
-    from gcal.lie import matrix_to_quaternion
+    from gcal.model.lie import matrix_to_quaternion
     return np.hstack([t, matrix_to_quaternion(R)])
 
 
@@ -137,8 +137,8 @@ def test_candidates_file_errors_name_file_row_and_column(tmp_path, capsys, mutat
 
 
 def test_candidates_file_q_must_match_the_nominal_robot(tmp_path, capsys):
-    from gcal.kinematics import readings
-    from gcal.lie import quaternion_to_matrix
+    from gcal.model.kinematics import readings
+    from gcal.model.lie import quaternion_to_matrix
     rows = _good_rows()
     q = readings(quaternion_to_matrix(rows[:, 3:]), rows[:, :3], TABLE_1)
     q[5, 2] += 1e-4

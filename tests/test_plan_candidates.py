@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from gcal import plan as P
+from gcal.planning import plan as P
 from gcal.errors import GcalInputError
-from gcal.kinematics import readings
-from gcal.robot import TABLE_1
+from gcal.model.kinematics import readings
+from gcal.model.robot import TABLE_1
 from tests.conftest import PLAN_SPECS as SPECS
 
 

@@ -2,16 +2,16 @@
 import numpy as np
 import pytest
 
-from gcal import plan as P
-from gcal.calibrate import calibrate
-from gcal.design import frame_layout, identify_method
-from gcal.graph import Problem
-from gcal.lie import Frames, expmap
-from gcal.noise import Noise
-from gcal.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES
-from gcal.plan_information import CRITERIA, indices_of, parameter_scale
-from gcal.robot import TABLE_1
-from gcal.simulate import measure
+from gcal.planning import plan as P
+from gcal.estimation.calibration import calibrate
+from gcal.analysis.design import frame_layout, identify_method
+from gcal.estimation.graph import Problem
+from gcal.model.lie import Frames, expmap
+from gcal.io.noise import Noise
+from gcal.model.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES
+from gcal.planning.information import CRITERIA, indices_of, parameter_scale
+from gcal.model.robot import TABLE_1
+from gcal.simulation.simulator import measure
 from tests.conftest import PLAN_SPECS as SPECS
 
 

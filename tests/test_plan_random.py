@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from gcal import plan as P
-from gcal.plan_random import sigma_curves
-from gcal.robot import TABLE_1, load_robot
+from gcal.planning import plan as P
+from gcal.planning.random_campaigns import sigma_curves
+from gcal.model.robot import TABLE_1, load_robot
 from tests.conftest import PLAN_SPECS as SPECS, ROOT
 
 SECOND = load_robot(ROOT / "robots" / "second_hexapod.toml")

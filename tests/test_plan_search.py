@@ -4,9 +4,9 @@ import math
 import numpy as np
 import pytest
 
-from gcal import plan as P
+from gcal.planning import plan as P
 from gcal.errors import GcalInputError
-from gcal.robot import TABLE_1
+from gcal.model.robot import TABLE_1
 from tests.conftest import PLAN_SPECS as SPECS, plan_information as _info
 
 

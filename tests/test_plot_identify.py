@@ -8,11 +8,11 @@ matplotlib.use("Agg")
 import numpy as np
 import pytest
 
-from gcal import plots
-from gcal.design import identify_method
-from gcal.methods import MethodSpec
-from gcal.report import r_diagonal_figure
-from gcal.robot import TABLE_1
+from gcal.report import plots
+from gcal.analysis.design import identify_method
+from gcal.io.methods import MethodSpec
+from gcal.report.paper_report import r_diagonal_figure
+from gcal.model.robot import TABLE_1
 from tests.conftest import axes, check_labelled, labels_overlap
 
 SPEC = MethodSpec("position")

@@ -9,9 +9,9 @@ matplotlib.use("Agg")
 import numpy as np
 import pytest
 
-from gcal.plan import make_plan
-from gcal.plot_plan import draw_planned_poses, draw_sigma_curves, write_plots
-from gcal.robot import TABLE_1
+from gcal.planning.plan import make_plan
+from gcal.report.plan_plots import draw_planned_poses, draw_sigma_curves, write_plots
+from gcal.model.robot import TABLE_1
 from tests.conftest import PLAN_SPECS, axes, check_labelled
 
 
@@ -38,10 +38,3 @@ def test_planned_poses_are_coloured_in_visiting_order(plan):
     points = draw_planned_poses(ax, plan, plan.curves["pool_t"])
     assert np.array_equal(points.get_array(), np.arange(len(plan.rows)))
     assert "20 planned configurations" in ax.get_title() and ax.get_zlabel() == "z (m)"
-
-
-def test_the_figures_stay_importable_from_gcal_plan():
-    from gcal import plan as P
-    assert P.write_plots is write_plots and P.draw_sigma_curves is draw_sigma_curves
-    with pytest.raises(AttributeError, match="no attribute 'draw_nothing'"):
-        P.draw_nothing

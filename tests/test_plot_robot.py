@@ -5,9 +5,9 @@ matplotlib.use("Agg")
 
 import numpy as np
 
-from gcal import plots
-from gcal.plot_robot import _magnification
-from gcal.robot import TABLE_1
+from gcal.report import plots
+from gcal.report.robot_plots import _magnification
+from gcal.model.robot import TABLE_1
 from tests.conftest import axes, check_labelled, small_calibration
 
 

@@ -1,5 +1,5 @@
 """What every figure shares: tick sizes that keep labels apart, numbers without needless exponents."""
-from gcal.plot_style import _colour, _num, _tick_font
+from gcal.report.style import _colour, _num, _tick_font
 
 
 def test_tick_labels_get_smaller_as_there_are_more():

@@ -1,4 +1,4 @@
-"""Every calibration plot of gcal.plots draws something, with a title naming method and robot, and labelled axes."""
+"""Every calibration plot of gcal.report.plots draws something, with a title naming method and robot, and labelled axes."""
 import matplotlib
 
 matplotlib.use("Agg")
@@ -6,8 +6,8 @@ matplotlib.use("Agg")
 import pytest
 from matplotlib.figure import Figure
 
-from gcal import plots
-from gcal.robot import TABLE_1
+from gcal.report import plots
+from gcal.model.robot import TABLE_1
 from tests.conftest import axes, check_labelled, labels_overlap, small_calibration
 
 

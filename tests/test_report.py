@@ -7,9 +7,9 @@ matplotlib.use("Agg")
 
 import pytest
 
-from gcal.paper import PAPER_ROWS
-from gcal.report import paper_page, paper_report
-from gcal.robot import TABLE_1
+from gcal.analysis.paper import PAPER_ROWS
+from gcal.report.paper_report import paper_page, paper_report
+from gcal.model.robot import TABLE_1
 from tests.conftest import check_self_contained
 
 

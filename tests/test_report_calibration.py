@@ -9,10 +9,10 @@ matplotlib.use("Agg")
 
 import numpy as np
 
-from gcal import plots
+from gcal.report import plots
 from gcal.cli import main
-from gcal.report import _verdict_html, calibration_report, correlated_pairs
-from gcal.robot import TABLE_1, save_robot
+from gcal.report.paper_report import _verdict_html, calibration_report, correlated_pairs
+from gcal.model.robot import TABLE_1, save_robot
 from tests.conftest import PNG_MAGIC, check_self_contained, small_calibration
 
 

@@ -6,7 +6,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-from gcal.report_html import _esc, _figure, _fmt, _img, _page, _png
+from gcal.report.html import _esc, _figure, _fmt, _img, _page, _png
 from tests.conftest import PNG_MAGIC
 
 

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from gcal import plots
-from gcal.residuals import leverages, residual_samples
+from gcal.report import plots
+from gcal.estimation.residuals import leverages, residual_samples
 from tests.conftest import consistent_fit, small_calibration
 
 

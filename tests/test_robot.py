@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from gcal.errors import GcalInputError
-from gcal.parameters import Layout
-from gcal.robot import TABLE_1, load_robot, save_robot
+from gcal.model.parameters import Layout
+from gcal.model.robot import TABLE_1, load_robot, save_robot
 
 
 def assert_same_robot(a, b):

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from gcal.paper import PAPER_ROWS
+from gcal.analysis.paper import PAPER_ROWS
 
 ROOT = Path(__file__).parent.parent
 SCENARIOS = ROOT / "scenarios"

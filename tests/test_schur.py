@@ -1,7 +1,7 @@
 """The batched elimination's own pieces: the stacked 6×6 inverses and the blocked QR."""
 import numpy as np
 
-from gcal.schur import spd_inverse, tsqr
+from gcal.estimation.schur import spd_inverse, tsqr
 
 
 def test_spd_inverse_equals_lapacks_on_a_stack_of_poorly_scaled_matrices():

@@ -1,23 +1,23 @@
-"""Tests of gcal.simulate: sampled workspace, locked-joint sets, perturbed robots, measurements."""
+"""Tests of gcal.simulation.simulator: sampled workspace, locked-joint sets, perturbed robots, measurements."""
 import math
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from gcal import kinematics
-from gcal.campaign import read_campaign, write_campaign
+from gcal.model import kinematics
+from gcal.io.campaign import read_campaign, write_campaign
 from gcal.errors import GcalInputError
 from gcal.factors.encoders import predict_ujoint_angles
 from gcal.factors.inclinometers import predict_inclinations
 from gcal.factors.locked_joint import predict_sjoint_rotation
-from gcal.lie import base_frame
-from gcal.lie import logmap
-from gcal.methods import MethodSpec
-from gcal.noise import Noise
-from gcal.parameters import GEOMETRY_NAMES, Layout
-from gcal.robot import TABLE_1
-from gcal.simulate import (Workspace, measure, perturb_robot, sample_locked_sjoint, sample_locked_ujoint,
+from gcal.model.lie import base_frame
+from gcal.model.lie import logmap
+from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
+from gcal.model.parameters import GEOMETRY_NAMES, Layout
+from gcal.model.robot import TABLE_1
+from gcal.simulation.simulator import (Workspace, measure, perturb_robot, sample_locked_sjoint, sample_locked_ujoint,
                            sample_poses, simulate_campaign)
 
 R0, _ = base_frame(TABLE_1.base)

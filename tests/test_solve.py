@@ -5,23 +5,25 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gcal import schur, solve
-from gcal.calibrate import Robust, _cost_and_weights, calibrate
-from gcal.fit import _linearity
-from gcal.design import design_identifiability
-from gcal.campaign import Campaign
+from gcal.estimation import schur
+
+from gcal.estimation import solve
+from gcal.estimation.calibration import Robust, _cost_and_weights, calibrate
+from gcal.estimation.fit import _linearity
+from gcal.analysis.design import design_identifiability
+from gcal.io.campaign import Campaign
 from gcal.cli import main
-from gcal.frame import registration
-from gcal.graph import Problem, initial_state, residual_blocks
-from gcal.lie import Frames, identity
-from gcal.methods import MethodSpec
-from gcal.noise import Noise
-from gcal.paper import frame_layout
-from gcal.parameters import Layout
-from gcal.robot import TABLE_1
-from gcal.simulate import (measure, perturb_robot, sample_locked_sjoint, sample_locked_ujoint, sample_poses,
+from gcal.estimation.frame import registration
+from gcal.estimation.graph import Problem, initial_state, residual_blocks
+from gcal.model.lie import Frames, identity
+from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
+from gcal.analysis.paper import frame_layout
+from gcal.model.parameters import Layout
+from gcal.model.robot import TABLE_1
+from gcal.simulation.simulator import (measure, perturb_robot, sample_locked_sjoint, sample_locked_ujoint, sample_poses,
                            simulate_campaign)
-from gcal.solve import marginal_information, solve_step
+from gcal.estimation.solve import marginal_information, solve_step
 
 SPECS = {
     "pose": MethodSpec("pose"),

@@ -3,7 +3,7 @@
 Every command works in the same order: parse and check every option, read
 and check every input file, check every output location (writable, and not
 an input or another output), and only then compute. Outputs are collected in
-one :class:`gcal.io_util.OutputUnit` and committed together before the long
+one :class:`gcal.io.files.OutputUnit` and committed together before the long
 tables are printed, so a closed stdout (``| head``) loses nothing.
 Bad input is one line on stderr and exit status 2, with nothing written;
 Ctrl-C is one line and status 130.
@@ -118,7 +118,7 @@ def _load_libraries(args) -> None:
     initialised, so the signal is handled as at start-up rather than caught.
     """
     import importlib
-    names = ["gcal.api"] + (["gcal.report", "gcal.plots"] if getattr(args, "plots", None) or args.command == "paper"
+    names = ["gcal.api"] + (["gcal.report.paper_report", "gcal.report.plots"] if getattr(args, "plots", None) or args.command == "paper"
                             else [])
     import threading
     handled = (signal.getsignal(signal.SIGINT) is signal.default_int_handler

@@ -6,9 +6,9 @@ from pathlib import Path
 from gcal.cli.common import check_memory, json_text, progress_bar
 from gcal.cli.printing import print_calibration
 from gcal.errors import GcalInputError
-from gcal.io_util import OutputUnit
-from gcal.noise import Noise
-from gcal.robot import load_robot
+from gcal.io.files import OutputUnit
+from gcal.io.noise import Noise
+from gcal.model.robot import load_robot
 
 
 def cmd_calibrate(args):
@@ -18,7 +18,7 @@ def cmd_calibrate(args):
     to be trusted.
     """
     from gcal.api import load_campaign, setup_calibration
-    from gcal.report import CALIBRATION_FILES
+    from gcal.report.paper_report import CALIBRATION_FILES
     # 1. options and inputs (the layout and the held-out rows are decided by gcal.api)
     if args.report and not args.plots:
         raise GcalInputError("--report needs --plots DIR to write the report into")
@@ -64,7 +64,7 @@ def cmd_calibrate(args):
 
 def _add_report(unit, args, fit, noise):
     """The figures (and with ``--report`` the HTML page) into ``--plots``, as part of the output unit."""
-    from gcal.report import calibration_report, provenance_of
+    from gcal.report.paper_report import calibration_report, provenance_of
     provenance = provenance_of({"campaign": args.data, "robot": args.robot}, noise, args.argv)
     held_out = fit.campaign.subset(fit.held_out) if fit.held_out.size else None
     unit.add_dir("--plots", lambda directory: calibration_report(
@@ -75,7 +75,7 @@ def _add_report(unit, args, fit, noise):
 def cmd_export(args):
     """``gcal export``: a robot file for a motion controller (LinuxCNC genhexkins, or JSON)."""
     from gcal.api import export
-    from gcal.export import source_of
+    from gcal.io.controllers import source_of
     robot_path = Path(args.robot)
     robot = load_robot(robot_path)
     unit = OutputUnit(inputs={"ROBOT.toml (the robot file being exported)": args.robot})

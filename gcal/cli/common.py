@@ -6,8 +6,8 @@ import sys
 from pathlib import Path
 
 from gcal.errors import GcalInputError
-from gcal.io_util import read_input
-from gcal.methods import MethodSpec
+from gcal.io.files import read_input
+from gcal.io.methods import MethodSpec
 
 FRAME_CHOICES = ("estimate", "base")
 MAX_TRIALS = 100_000    # montecarlo --trials

@@ -5,10 +5,10 @@ import time
 from gcal.cli.common import check_configurations, json_text, progress_bar, read_order, spec_of
 from gcal.cli.printing import print_identifiability, print_paper_table, print_plan
 from gcal.errors import GcalInputError
-from gcal.io_util import OutputUnit
-from gcal.noise import Noise
-from gcal.parallel import check_scheduler, check_workers
-from gcal.robot import load_robot
+from gcal.io.files import OutputUnit
+from gcal.io.noise import Noise
+from gcal.planning.parallel import check_scheduler, check_workers
+from gcal.model.robot import load_robot
 
 
 def cmd_identify(args):
@@ -32,13 +32,14 @@ def cmd_identify(args):
     return 0
 
 
-PLAN_FILES = ("sigma_vs_configurations.png", "planned_poses.png")   # what gcal.plan.write_plots writes
+PLAN_FILES = ("sigma_vs_configurations.png", "planned_poses.png")   # what gcal.report.plan_plots.write_plots writes
 
 
 def cmd_plan(args):
     """``gcal plan``: choose the configurations to measure (optimal experiment design, docs/planning.md)."""
     from gcal.api import method_layout
-    from gcal.plan import CRITERIA, make_plan, plan_csv, read_targets, write_plots
+    from gcal.planning.plan import CRITERIA, make_plan, plan_csv, read_targets
+    from gcal.report.plan_plots import write_plots
     robot = load_robot(args.robot)
     spec = spec_of(args, robot.n_legs)
     if args.frame == "estimate":
@@ -81,8 +82,8 @@ def cmd_plan(args):
 
 def cmd_paper(args):
     """``gcal paper``: every row of the paper's table, as one HTML report with plots."""
-    from gcal.paper import PAPER_ROWS, paper_analysis
-    from gcal.report import paper_page
+    from gcal.analysis.paper import PAPER_ROWS, paper_analysis
+    from gcal.report.paper_report import paper_page
     robot = load_robot(args.robot)
     unit = OutputUnit(inputs={"--robot": args.robot})
     unit.expect_file("--out", args.out)

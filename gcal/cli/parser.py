@@ -3,12 +3,12 @@ import argparse
 import sys
 
 from gcal import __version__
-from gcal.campaign import MAX_CONFIGURATIONS
+from gcal.io.campaign import MAX_CONFIGURATIONS
 from gcal.cli.common import FRAME_CHOICES, MAX_ROBOT_ERROR, MAX_SEED, MAX_TRIALS, spec_of
 from gcal.errors import GcalInputError
-from gcal.graph import REACH_MARGIN
-from gcal.methods import METHODS
-from gcal.noise import Noise
+from gcal.estimation.graph import REACH_MARGIN
+from gcal.io.methods import METHODS
+from gcal.io.noise import Noise
 
 
 class _Parser(argparse.ArgumentParser):

@@ -5,7 +5,7 @@ from dataclasses import fields
 
 import numpy as np
 
-from gcal.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES, is_angle
+from gcal.model.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES, is_angle
 
 
 def _fmt_list(names, width=100):
@@ -58,7 +58,7 @@ def _units() -> dict:
 
 def _print_frame(label, frame, out):
     """Rotation (as a rotation vector, degrees), translation (m) and their σ."""
-    from gcal.lie import logmap
+    from gcal.model.lie import logmap
     w = np.degrees(logmap(frame.rotation))
     s = frame.std
     print(f"{label:<13}rotation vector [{w[0]:.4f}, {w[1]:.4f}, {w[2]:.4f}]° (σ "
@@ -138,7 +138,7 @@ def print_fit(result, out=None):
 
 def print_plan(plan, out=None):
     """The ``gcal plan`` table: criterion, the plan against random configurations, each predicted σ."""
-    from gcal.plan import CRITERIA, RANDOM_DRAWS
+    from gcal.planning.plan import CRITERIA, RANDOM_DRAWS
     out = out or sys.stdout
     n = len(plan.rows)
     print(f"method        {plan.method}", file=out)

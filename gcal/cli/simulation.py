@@ -1,12 +1,12 @@
 """Commands on synthetic data: ``simulate`` (a campaign measured on a perturbed robot) and ``montecarlo``."""
-from gcal.campaign import campaign_csv
+from gcal.io.campaign import campaign_csv
 from gcal.cli.common import check_configurations, json_text, progress_bar, spec_of, truth_path
 from gcal.cli.printing import noise_text, print_montecarlo
 from gcal.errors import GcalInputError
-from gcal.io_util import OutputUnit
-from gcal.noise import Noise
-from gcal.parallel import check_scheduler, check_workers
-from gcal.robot import load_robot
+from gcal.io.files import OutputUnit
+from gcal.io.noise import Noise
+from gcal.planning.parallel import check_scheduler, check_workers
+from gcal.model.robot import load_robot
 
 
 def cmd_simulate(args):
@@ -69,8 +69,8 @@ def _simulate_plan(args, spec, robot, noise):
 
 def cmd_montecarlo(args):
     """``gcal montecarlo``: repeat simulate and calibrate, and compare the spread with the reported σ."""
-    from gcal.montecarlo import montecarlo
-    from gcal.paper import identify_method
+    from gcal.planning.monte_carlo import montecarlo
+    from gcal.analysis.paper import identify_method
     robot = load_robot(args.robot)
     spec = spec_of(args, robot.n_legs)
     noise = Noise.parse(args.noise)

@@ -9,8 +9,8 @@ import gtsam
 import numpy as np
 from gtsam.utils.numerical_derivative import numericalDerivative11
 
-from gcal.kinematics import home_pose
-from gcal.robot import TABLE_1
+from gcal.model.kinematics import home_pose
+from gcal.model.robot import TABLE_1
 
 DELTA = 1e-6   # numerical derivative step
 ATOL = 1e-7    # absolute tolerance on every Jacobian entry

@@ -4,21 +4,21 @@ import functools
 import numpy as np
 import pytest
 
-from gcal import keys
-from gcal.calibrate import calibrate
-from gcal.campaign import read_campaign, write_campaign
+from gcal.factors import keys
+from gcal.estimation.calibration import calibrate
+from gcal.io.campaign import read_campaign, write_campaign
 from gcal.errors import GcalInputError
 from gcal.factors.ball_bar import (BASE_PIVOT, MEASUREMENT, PLATFORM_PIVOT, make_ball_bar_factor, predict_bar_length,
                                    residual_bar_length)
 from gcal.factors.registry import BY_NAME
-from gcal.graph import Problem
-from gcal.identify import identify_problem
-from gcal.graph import initial_state
-from gcal.methods import METHODS, MethodSpec
-from gcal.noise import Noise
-from gcal.parameters import FRAME_NAMES
-from gcal.robot import TABLE_1, load_robot
-from gcal.simulate import perturb_robot, simulate_campaign
+from gcal.estimation.graph import Problem
+from gcal.estimation.identifiability import identify_problem
+from gcal.estimation.graph import initial_state
+from gcal.io.methods import METHODS, MethodSpec
+from gcal.io.noise import Noise
+from gcal.model.parameters import FRAME_NAMES
+from gcal.model.robot import TABLE_1, load_robot
+from gcal.simulation.simulator import perturb_robot, simulate_campaign
 from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_linearization_consistent,
                                      near_home_pose, perturbed_geometry, unit_noise, values_from)
 

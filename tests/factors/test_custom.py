@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from gcal.factors._custom import custom_factor, frame_jacobian, frame_of, wrap_angle
-from gcal.lie import Frames
-from gcal.parameters import Layout
+from gcal.model.lie import Frames
+from gcal.model.parameters import Layout
 
 PI = np.pi
 

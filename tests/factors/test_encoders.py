@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from gcal import keys
+from gcal.factors import keys
 from gcal.factors.encoders import make_encoder_factor, predict_ujoint_angles, residual_encoders
-from gcal.parameters import Layout
+from gcal.model.parameters import Layout
 from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_linearization_consistent,
                                      near_home_pose, perturbed_geometry, pose_with_ujoint_angles,
                                      spec_base_frame, unit_noise, values_from)

@@ -3,9 +3,9 @@ import gtsam
 import numpy as np
 import pytest
 
-from gcal import keys
+from gcal.factors import keys
 from gcal.factors.inclinometers import make_inclinometer_factor, predict_inclinations, residual_inclinations
-from gcal.parameters import Layout
+from gcal.model.parameters import Layout
 from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_linearization_consistent,
                                      near_home_pose, perturbed_geometry, unit_noise, values_from)
 

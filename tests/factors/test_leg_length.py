@@ -3,11 +3,11 @@ import gtsam
 import numpy as np
 import pytest
 
-from gcal import keys
+from gcal.factors import keys
 from gcal.factors.leg_length import make_leg_length_factor, predict_leg_readings, residual_leg_readings
-from gcal.kinematics import home_pose, leg_jacobian
-from gcal.parameters import Layout
-from gcal.robot import TABLE_1
+from gcal.model.kinematics import home_pose, leg_jacobian
+from gcal.model.parameters import Layout
+from gcal.model.robot import TABLE_1
 from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_linearization_consistent,
                                      near_home_pose, perturbed_geometry, unit_noise, values_from)
 

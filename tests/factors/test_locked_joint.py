@@ -5,8 +5,8 @@ import pytest
 
 from gcal.factors.locked_joint import (make_locked_sjoint_factor, make_locked_ujoint_factor, predict_sjoint_rotation,
                                   residual_locked_sjoint, residual_locked_ujoint)
-from gcal import keys
-from gcal.parameters import Layout
+from gcal.factors import keys
+from gcal.model.parameters import Layout
 from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_linearization_consistent,
                                      near_home_pose, perturbed_geometry, pose_with_ujoint_angles,
                                      spec_base_frame, unit_noise, values_from)

@@ -5,10 +5,10 @@ import pytest
 
 from gcal.factors.position import (make_position_factor, make_position_in_frame_factor, predict_instrument_position,
                               predict_position, residual_position, residual_position_in_frame)
-from gcal import keys
-from gcal.lie import Frames
-from gcal.parameters import Layout
-from gcal.robot import TABLE_1
+from gcal.factors import keys
+from gcal.model.lie import Frames
+from gcal.model.parameters import Layout
+from gcal.model.robot import TABLE_1
 from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_linearization_consistent,
                                      near_home_pose, perturbed_geometry, unit_noise, values_from)
 

@@ -5,13 +5,13 @@ import numpy as np
 import pytest
 
 from gcal.api import infer_method as api_infer_method
-from gcal.campaign import Campaign, known_columns
+from gcal.io.campaign import Campaign, known_columns
 from gcal.factors import registry
-from gcal.graph import Problem, initial_state, residual_blocks, residual_errors
-from gcal.methods import METHODS, MethodSpec
-from gcal.noise import Noise
-from gcal.robot import TABLE_1
-from gcal.simulate import measure, sample_poses
+from gcal.estimation.graph import Problem, initial_state, residual_blocks, residual_errors
+from gcal.io.methods import METHODS, MethodSpec
+from gcal.io.noise import Noise
+from gcal.model.robot import TABLE_1
+from gcal.simulation.simulator import measure, sample_poses
 
 
 def mixed_campaign():

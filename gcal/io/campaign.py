@@ -1,0 +1,327 @@
+"""A measurement campaign: one row per configuration (docs/files.md), and its CSV file.
+
+Every configuration has its leg readings (one per leg); the other columns say what else
+was measured there, so one campaign may mix measurement types. Which columns
+exist, their bounds and units come from the measurement registry
+(:mod:`gcal.factors.registry`). Missing measurements are NaN in the arrays
+(an empty cell in the CSV).
+"""
+import csv
+import io
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gcal.io.csv_table import all_or_none, check_columns, check_rows, numbers, read_table, show_cell, unit_quaternions
+from gcal.errors import GcalInputError
+from gcal.factors.encoders import encoder_column
+from gcal.factors.registry import BY_NAME, REGISTRY, with_field
+from gcal.io.files import atomic_write_text
+from gcal.model.parameters import MAX_LEGS, MIN_LEGS, N_LEGS
+
+Q_COLUMNS = BY_NAME["q"].csv_columns(N_LEGS)
+POSITION_COLUMNS = BY_NAME["position"].columns
+ORIENTATION_COLUMNS = BY_NAME["pose"].columns
+ALPHA_COLUMNS = BY_NAME["angle"].columns
+LOCK_COLUMNS = BY_NAME["lock"].columns
+ENCODER_COLUMNS = BY_NAME["encoder"].csv_columns(N_LEGS)
+__all__ = ["Campaign", "encoder_column", "parse_lock_label", "read_campaign", "write_campaign", "validate_locks"]
+
+
+def q_columns(n_legs: int = N_LEGS) -> tuple[str, ...]:
+    """``q1 … qn``: the leg reading columns of a robot with ``n_legs`` legs."""
+    return BY_NAME["q"].csv_columns(n_legs)
+
+
+def parse_lock_label(label: str, n_legs: int = N_LEGS) -> tuple[str, int]:
+    """``"U3"`` → ``("U", 3)``. Raises :class:`GcalInputError` for a label naming no joint of ``n_legs`` legs."""
+    text = label.strip()
+    if re.fullmatch(r"[USus][0-9]{1,3}", text) and 1 <= int(text[1:]) <= n_legs:
+        return text[0].upper(), int(text[1:])
+    shown = label if len(label) <= 40 else label[:37] + "..."
+    raise GcalInputError(f"lock label {shown!r} names no joint; expected U1…U{n_legs} or S1…S{n_legs}")
+
+
+def _field_shape(m, n: int, n_legs: int) -> tuple[int, int]:
+    return n, len(m.csv_columns(n_legs))
+
+
+@dataclass(frozen=True, init=False)
+class Campaign:
+    """Measurements of ``n`` configurations of a robot with ``L`` legs. Metres and radians; NaN = not measured.
+
+    ``Campaign(q, position=…, alpha=…, …)``: any registered field may be given
+    by name (``position (n, 3)``, ``orientation (n, 4)``, ``alpha (n, 2)``,
+    ``encoders (n, n_legs, 2)``, …); the others are all NaN.
+    """
+
+    q: np.ndarray                 # (n, L) prismatic readings q_i
+    measurements: dict            # field name (Measurement.field) -> (n, k) values of its CSV columns
+    lock: tuple[str, ...]         # (n,) "U3"/"S5" for rows of a lock set, "" otherwise
+    lock_set: np.ndarray          # (n,) lock set id, -1 outside lock sets
+    extra: dict                   # other CSV columns, carried along: name -> list of str
+
+    def __init__(self, q, measurements=None, lock=None, lock_set=None, extra=None, **fields):
+        q = np.array(q, dtype=float)
+        if q.ndim != 2 or not MIN_LEGS <= q.shape[1] <= MAX_LEGS:
+            raise GcalInputError(f"campaign 'q' must have shape (n, L) with {MIN_LEGS} <= L <= {MAX_LEGS} legs, "
+                                 f"got {q.shape}")
+        n, n_legs = q.shape
+        known = {m.field: m for m in with_field()}
+        unknown = sorted(set(fields) - set(known))
+        if unknown:
+            raise GcalInputError(f"campaign has no measurement {', '.join(map(repr, unknown))}; "
+                                 f"expected {', '.join(known)}")
+        given = dict(measurements or {}) | fields
+        values = {}
+        for name, m in known.items():
+            shape = _field_shape(m, n, n_legs)
+            value = np.array(given[name], dtype=float) if name in given else np.full(shape, np.nan)
+            if name == "encoders" and value.shape == (n, n_legs, 2):
+                value = value.reshape(shape)
+            if value.shape != shape:
+                raise GcalInputError(f"campaign {name!r} must have shape {shape}, got {value.shape}")
+            values[name] = value
+        lock = ("",) * n if lock is None else tuple(lock)
+        if len(lock) != n:
+            raise GcalInputError(f"campaign 'lock' must have {n} entries, got {len(lock)}")
+        lock_set = np.full(n, -1) if lock_set is None else np.array(lock_set, dtype=int).reshape(n)
+        for attr, value in (("q", q), ("measurements", values), ("lock", lock), ("lock_set", lock_set),
+                            ("extra", dict(extra or {}))):
+            object.__setattr__(self, attr, value)
+
+    @classmethod
+    def empty(cls, q: np.ndarray) -> "Campaign":
+        """Leg readings only; add measurements with :func:`dataclasses.replace` (e.g. ``position=…``)."""
+        return cls(q=q)
+
+    @classmethod
+    def concatenate(cls, parts) -> "Campaign":
+        """The rows of several campaigns, in order (lock set ids are kept as they are)."""
+        parts = list(parts)
+        names = [k for k in parts[0].extra if all(k in p.extra for p in parts)]
+        return cls(q=np.concatenate([p.q for p in parts]),
+                   measurements={f: np.concatenate([p.measurements[f] for p in parts]) for f in parts[0].measurements},
+                   lock=sum((p.lock for p in parts), ()), lock_set=np.concatenate([p.lock_set for p in parts]),
+                   extra={k: sum((list(p.extra[k]) for p in parts), []) for k in names})
+
+    @property
+    def n(self) -> int:
+        return self.q.shape[0]
+
+    @property
+    def n_legs(self) -> int:
+        return self.q.shape[1]
+
+    @property
+    def position(self) -> np.ndarray:
+        """(n, 3) measured F_E origin in F_-1."""
+        return self.measurements["position"]
+
+    @property
+    def orientation(self) -> np.ndarray:
+        """(n, 4) measured F_E orientation, quaternion (w, x, y, z)."""
+        return self.measurements["orientation"]
+
+    @property
+    def alpha(self) -> np.ndarray:
+        """(n, 2) inclinometer angles."""
+        return self.measurements["alpha"]
+
+    @property
+    def encoders(self) -> np.ndarray:
+        """(n, n_legs, 2) U-joint angles θ1, θ2 of each leg (a view of ``measurements["encoders"]``)."""
+        return self.measurements["encoders"].reshape(self.n, self.n_legs, 2)
+
+    @property
+    def has_position(self) -> np.ndarray:
+        """(n,) rows with a measured position (with or without orientation)."""
+        return np.all(np.isfinite(self.position), axis=1)
+
+    @property
+    def has_pose(self) -> np.ndarray:
+        """(n,) rows with a full measured pose (position and orientation)."""
+        return self.has_position & np.all(np.isfinite(self.orientation), axis=1)
+
+    @property
+    def has_alpha(self) -> np.ndarray:
+        return np.all(np.isfinite(self.alpha), axis=1)
+
+    @property
+    def encoder_mask(self) -> np.ndarray:
+        """(n, n_legs, 2) which encoder angles were measured."""
+        return np.isfinite(self.encoders)
+
+    def lock_sets(self) -> dict[int, tuple[str, int, np.ndarray]]:
+        """``{set id: (joint kind "U"/"S", leg 1-based, row indices)}``."""
+        return lock_sets_of(self.lock, self.lock_set, self.n_legs)
+
+    def subset(self, rows) -> "Campaign":
+        rows = np.asarray(rows)
+        return Campaign(q=self.q[rows], measurements={f: v[rows] for f, v in self.measurements.items()},
+                        lock=tuple(self.lock[i] for i in rows), lock_set=self.lock_set[rows],
+                        extra={k: [v[i] for i in rows] for k, v in self.extra.items()})
+
+    def measurement_counts(self) -> dict[str, int]:
+        """Number of scalar equations per measurement type (the leg readings as ``q``).
+
+        A full pose counts its three position equations under ``position``, its
+        three orientation ones under ``orientation``; a lock set of ``m`` rows
+        ``d·(m − 1)``.
+        """
+        counts = {}
+        for m in REGISTRY:
+            for name, value in m.counts(self).items():
+                counts[name] = counts.get(name, 0) + value
+        return counts
+
+
+def lock_sets_of(lock, lock_set, n_legs: int) -> dict[int, tuple[str, int, np.ndarray]]:
+    """``{set id: (joint kind "U"/"S", leg 1-based, row indices)}`` of the labels ``lock`` and ids ``lock_set``."""
+    sets = {}
+    for s in np.unique(lock_set[lock_set >= 0]):
+        rows = np.flatnonzero(lock_set == s)
+        kind, leg = parse_lock_label(lock[rows[0]], n_legs)
+        sets[int(s)] = (kind, leg, rows)
+    return sets
+
+
+def validate_locks(campaign: Campaign, where: str) -> None:
+    """Lock columns given together, labels naming joints, one joint and at least two rows per set."""
+    for i, (label, s) in enumerate(zip(campaign.lock, campaign.lock_set)):
+        if (label == "") != (s < 0):
+            raise GcalInputError(f"{where} row {i + 1}: 'lock' and 'lock_set' must be given together")
+        if label:
+            parse_lock_label(label, campaign.n_legs)
+    for s in np.unique(campaign.lock_set[campaign.lock_set >= 0]):
+        rows = np.flatnonzero(campaign.lock_set == s)
+        labels = {campaign.lock[r].upper() for r in rows}
+        if len(labels) > 1:
+            raise GcalInputError(f"{where}: lock set {s} mixes joints {', '.join(sorted(labels))}")
+        if len(rows) < 2:
+            raise GcalInputError(f"{where}: lock set {s} ({campaign.lock[rows[0]]}) has one row; "
+                                 "a lock set needs at least two configurations")
+
+
+MAX_CONFIGURATIONS = 1_000_000   # rows of a campaign file (and --configs): about 1 GB of arrays at most
+MAX_FILE_BYTES = 2**30            # 1 GiB: a million configurations with every column take about 300 MB
+MAX_LOCK_SET = 2**31 - 1
+_LOOKS_KNOWN = re.compile(r"(q\d+|theta\d+_\d+|alpha\d+|p[xyz]|q[wxyz]|lock|lock_set)", re.IGNORECASE)
+
+
+def known_columns(n_legs: int = N_LEGS) -> dict[str, object]:
+    """``{CSV column: the registered Measurement it belongs to}`` for a robot with ``n_legs`` legs."""
+    return {c: m for m in REGISTRY for c in m.csv_columns(n_legs)}
+
+
+def read_campaign(path: str | Path, n_legs: int = N_LEGS) -> Campaign:
+    """Read a campaign CSV (columns in docs/files.md) of a robot with ``n_legs`` legs.
+
+    Bad files raise one :class:`GcalInputError`. The message names the file,
+    the row (1 = first configuration, after the header), the column and the
+    value. A UTF-8 byte-order mark is accepted.
+    """
+    path = Path(path)
+    where = f"campaign file {path}"
+    header, rows = read_table(path, where, MAX_FILE_BYTES, MAX_CONFIGURATIONS)
+    known = known_columns(n_legs)
+    check_columns(header, BY_NAME["q"].csv_columns(n_legs), where, f"leg readings q1…q{n_legs} are required")
+    _check_header(header, known, where, n_legs)
+    col = check_rows(header, rows, where)
+    q = numbers(rows, col, BY_NAME["q"].csv_columns(n_legs), where, lambda c: known[c].column_bound(c),
+                lambda c: known[c].units, required="leg readings are required on every row")
+    measurements = _read_measurements(rows, col, where, n_legs)
+    lock, lock_set = _read_locks(rows, col, where, n_legs)
+    extra = {h: [r[col[h]] for r in rows] for h in header if h not in known}
+    campaign = Campaign(q=q, measurements=measurements, lock=lock, lock_set=lock_set, extra=extra)
+    validate_locks(campaign, where)
+    return campaign
+
+
+def _check_header(header, known, where: str, n_legs: int) -> None:
+    """No empty header, and no column that looks like a measurement but names none of this robot."""
+    lower = {c.lower() for c in known}
+    for j, h in enumerate(header):
+        if h == "":
+            raise GcalInputError(f"{where}: column {j + 1} has an empty header")
+        if h not in known and (_LOOKS_KNOWN.fullmatch(h) or h.lower() in lower):
+            hints = ", ".join(m.column_hint(n_legs) for m in sorted(REGISTRY, key=lambda m: m.column_rank))
+            raise GcalInputError(f"{where}: column {h!r} names no measurement of this robot (legs 1…{n_legs}: "
+                                 f"{hints}; names are exact and lower case)")
+
+
+def _read_measurements(rows, col, where: str, n_legs: int) -> dict:
+    """The registered fields' columns, each all given or all empty on a row; orientations unit, with a position."""
+    values = {}
+    for m in with_field():
+        names = m.csv_columns(n_legs)
+        values[m.field] = numbers(rows, col, names, where, m.column_bound, lambda c, u=m.units: u)
+    for m in with_field():
+        if m.field != "encoders":                # encoder angles may be given one by one
+            all_or_none(values[m.field], m.csv_columns(n_legs), where)
+    position, orientation = values["position"], values["orientation"]
+    lonely = np.isfinite(orientation).all(axis=1) & ~np.isfinite(position).all(axis=1)
+    if lonely.any():
+        raise GcalInputError(f"{where} row {int(np.flatnonzero(lonely)[0]) + 1}: an orientation needs px, py, pz too")
+    unit_quaternions(orientation, ORIENTATION_COLUMNS, where)
+    return values
+
+
+def _read_locks(rows, col, where: str, n_legs: int) -> tuple[tuple[str, ...], np.ndarray]:
+    """The ``lock`` labels and ``lock_set`` ids (``""`` and -1 outside lock sets)."""
+    n = len(rows)
+    lock = tuple(r[col["lock"]].strip() if "lock" in col else "" for r in rows)
+    lock_set = np.full(n, -1)
+    if ("lock" in col) != ("lock_set" in col):
+        raise GcalInputError(f"{where}: columns 'lock' and 'lock_set' must be given together")
+    if "lock_set" in col:
+        for i, r in enumerate(rows):
+            cell = r[col["lock_set"]].strip()
+            if cell == "":
+                continue
+            if not re.fullmatch(r"[0-9]{1,10}", cell) or int(cell) > MAX_LOCK_SET:
+                raise GcalInputError(f"{where} row {i + 1}: 'lock_set' must be an integer in 0…{MAX_LOCK_SET}, "
+                                     f"got {show_cell(cell)}")
+            lock_set[i] = int(cell)
+        for i, label in enumerate(lock):
+            if label:
+                try:
+                    parse_lock_label(label, n_legs)
+                except GcalInputError as exc:
+                    raise GcalInputError(f"{where} row {i + 1}: {exc}") from None
+    return lock, lock_set
+
+
+def campaign_csv(campaign: Campaign) -> str:
+    """The campaign as CSV text; only the columns it uses are written (in the registry's column order)."""
+    n_legs = campaign.n_legs
+    columns = {c: ("extra", c) for c in campaign.extra}
+    columns |= {c: ("q", j) for j, c in enumerate(BY_NAME["q"].csv_columns(n_legs))}
+    for m in sorted(REGISTRY, key=lambda m: m.column_rank):
+        if m.name == "lock":
+            if (campaign.lock_set >= 0).any():
+                columns |= {c: ("lock", c) for c in LOCK_COLUMNS}
+        elif m.field is not None:
+            used = np.isfinite(campaign.measurements[m.field]).any(axis=0)
+            columns |= {c: (m.field, j) for j, c in enumerate(m.csv_columns(n_legs)) if used[j]}
+
+    def cell(k, where, j):
+        if where == "extra":
+            return campaign.extra[j][k]
+        if where == "lock":
+            return campaign.lock[k] if j == "lock" else ("" if campaign.lock_set[k] < 0 else str(campaign.lock_set[k]))
+        x = campaign.q[k, j] if where == "q" else campaign.measurements[where][k, j]
+        return "" if not np.isfinite(x) else repr(float(x))
+
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(list(columns))
+    for k in range(campaign.n):
+        writer.writerow([cell(k, *columns[c]) for c in columns])
+    return out.getvalue()
+
+
+def write_campaign(campaign: Campaign, path: str | Path) -> None:
+    atomic_write_text(path, campaign_csv(campaign), flag="campaign file")

@@ -1,0 +1,106 @@
+"""The measurement methods of §4 (docs/model.md) and what each one adds to a configuration.
+
+The method ids come from the measurement registry (:mod:`gcal.factors.registry`):
+each measurement type declares the methods it serves.
+"""
+import math
+from dataclasses import dataclass
+
+from gcal.io.campaign import parse_lock_label
+from gcal.errors import GcalInputError
+from gcal.factors import registry
+from gcal.model.parameters import N_LEGS, Layout, check_leg_count
+
+METHODS = registry.methods()
+PAPER_SECTION = registry.paper_sections()
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """A measurement method with its options.
+
+    ``locked``: the locked joints, one lock set each, e.g. ``("U1", "S4")``.
+    ``encoders``: measured U-joint angles ``((leg, j), …)``, 1-based, ``j`` in 1, 2.
+    ``encoder_offsets``: also estimate the encoders' zero offsets (off by default).
+    ``n_legs``: legs of the robot the method measures (joints and angles name legs 1…n_legs).
+    """
+
+    method: str
+    locked: tuple[str, ...] = ()
+    encoders: tuple[tuple[int, int], ...] = ()
+    encoder_offsets: bool = False
+    n_legs: int = N_LEGS
+
+    def __post_init__(self):
+        object.__setattr__(self, "n_legs", check_leg_count(self.n_legs))
+        if self.method not in METHODS:
+            raise GcalInputError(f"unknown method {self.method!r}; expected one of {', '.join(METHODS)}")
+        if self.method == "locked":
+            if not self.locked:
+                raise GcalInputError("method 'locked' needs at least one locked joint (--locked U1,S4)")
+            for label in self.locked:
+                parse_lock_label(label, self.n_legs)
+            object.__setattr__(self, "locked", tuple(label.strip().upper() for label in self.locked))
+        if self.method == "encoders":
+            if not self.encoders:
+                raise GcalInputError("method 'encoders' needs at least one angle (--encoders 1.1)")
+            for leg, j in self.encoders:
+                if not (1 <= leg <= self.n_legs and j in (1, 2)):
+                    raise GcalInputError(f"encoder {leg}.{j} names no U-joint angle; expected i.j with i in "
+                                         f"1…{self.n_legs}, j in 1, 2")
+            if len(set(self.encoders)) != len(self.encoders):
+                raise GcalInputError("an encoder angle is listed twice")
+
+    @classmethod
+    def from_options(cls, method: str, locked: str | None = None, encoders: str | None = None,
+                     encoder_offsets: bool = False, n_legs: int = N_LEGS) -> "MethodSpec":
+        """Parse the CLI's ``--locked U1,S4`` and ``--encoders 1.1,3.2``, with per-method defaults."""
+        if encoder_offsets and method != "encoders":
+            raise GcalInputError(f"--encoder-offsets is only for method 'encoders', not {method!r}")
+        if locked and method != "locked":
+            raise GcalInputError(f"--locked is only for method 'locked', not {method!r}")
+        if encoders and method != "encoders":
+            raise GcalInputError(f"--encoders is only for method 'encoders', not {method!r}")
+        if method == "locked":
+            labels = tuple(s for s in (locked or "U1,S4").split(",") if s.strip())
+            return cls(method, locked=labels, n_legs=n_legs)
+        if method == "encoders":
+            pairs = []
+            for item in (encoders or "1.1").split(","):
+                leg, sep, j = item.strip().partition(".")
+                if not sep or not leg.isdigit() or not j.isdigit():
+                    raise GcalInputError(f"--encoders: {item.strip()!r} is not i.j (angle j of U-joint i)")
+                pairs.append((int(leg), int(j)))
+            return cls(method, encoders=tuple(pairs), encoder_offsets=encoder_offsets, n_legs=n_legs)
+        return cls(method, n_legs=n_legs)
+
+    def layout(self) -> Layout:
+        offsets = tuple(f"t{j}off{leg}" for leg, j in self.encoders) if self.encoder_offsets else ()
+        measured = tuple(name for m in registry.serving(self.method) for name in m.layout_names())
+        return Layout(gamma=self.method == "inclinometers", encoder_offsets=offsets, measured=measured,
+                      n_legs=self.n_legs)
+
+    def check_robot(self, robot) -> None:
+        """:class:`GcalInputError` unless the method is for ``robot``'s number of legs."""
+        if robot.n_legs != self.n_legs:
+            raise GcalInputError(f"method {self.describe()} is set up for {self.n_legs} legs, robot "
+                                 f"{robot.name!r} has {robot.n_legs}")
+
+    @property
+    def equations_per_configuration(self) -> float:
+        """Independent equations one configuration adds (legs exact, paper convention)."""
+        return registry.serving(self.method)[0].equations_per_configuration(self)
+
+    def default_configurations(self) -> int:
+        """About four times as many equations as parameters, as the paper does."""
+        n = math.ceil(4 * self.layout().size / self.equations_per_configuration)
+        if self.method == "locked":
+            n += len(self.locked)   # each lock set spends one configuration on its shared unknown
+        return n
+
+    def describe(self) -> str:
+        if self.method == "locked":
+            return f"locked {','.join(self.locked)}"
+        if self.method == "encoders":
+            return "encoders " + ",".join(f"{leg}.{j}" for leg, j in self.encoders)
+        return self.method
