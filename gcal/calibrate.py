@@ -72,8 +72,14 @@ class CalibrationResult:
 
     @property
     def trusted(self) -> bool:
-        """Converged, and the residuals agree with the stated noise."""
-        return self.converged and self.fit.consistent
+        """Converged, the residuals agree with the stated noise, and the base stayed where the robot file has it."""
+        return self.converged and self.fit.consistent and self.frame_advice is None
+
+    @property
+    def frame_advice(self) -> str | None:
+        """Why the measurements look like they are in another frame than the base (:mod:`gcal.base_motion`), or None."""
+        from gcal.base_motion import frame_advice
+        return frame_advice(self)
 
     @property
     def correlation(self) -> np.ndarray:

@@ -56,7 +56,8 @@ def cmd_calibrate(args):
             print(f"wrote {path}")
     if result.trusted:
         return 0
-    why = "; ".join(x for x in (None if result.converged else result.message, result.fit.advice) if x)
+    why = "; ".join(x for x in (None if result.converged else result.message, result.frame_advice,
+                                   result.fit.advice) if x)
     kept = (f"; {args.robot_out} not written (--force writes it)" if args.robot_out and not args.force else "")
     print(f"gcal: the calibration is not to be trusted: {why}{kept}", file=sys.stderr)
     return 3
