@@ -27,7 +27,7 @@ def draw_sigma_curves(ax, curves: dict, plan: Plan):
 
 
 def draw_planned_poses(ax, plan: Plan, pool_t: np.ndarray | None = None):
-    """The planned platform origins in F_-1 (3-D axes), in visiting order, over the base joints."""
+    """The planned platform origins in F_-1 (3-D axes) over the base joints, coloured by visiting order (colour bar)."""
     base = plan.robot.base
     ring = np.vstack([base, base[:1]])
     ax.plot(ring[:, 0], ring[:, 1], ring[:, 2], "k-", lw=1, label="base joints")
@@ -36,12 +36,16 @@ def draw_planned_poses(ax, plan: Plan, pool_t: np.ndarray | None = None):
         ax.scatter(shown[:, 0], shown[:, 1], shown[:, 2], s=1, color="0.75", label="candidates")
     t = plan.world_t_ee
     ax.plot(t[:, 0], t[:, 1], t[:, 2], "-", color="C0", lw=0.8)
-    points = ax.scatter(t[:, 0], t[:, 1], t[:, 2], c=np.arange(len(t)), cmap="viridis", s=18, label="planned")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_zlabel("z (m)")
+    points = ax.scatter(t[:, 0], t[:, 1], t[:, 2], c=np.arange(1, len(t) + 1), cmap="viridis", s=18,
+                        label="planned")
+    ax.set_xlabel("x (m, base frame)")
+    ax.set_ylabel("y (m, base frame)")
+    ax.set_zlabel("z (m, base frame)")
     ax.set_title(f"{len(t)} planned configurations ({plan.criterion}), colour = visiting order")
     ax.legend(loc="upper left")
+    from matplotlib.ticker import MaxNLocator
+    bar = ax.figure.colorbar(points, ax=ax, shrink=0.6, pad=0.12, label="visiting order (1 = measured first)")
+    bar.ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     return points
 
 

@@ -61,7 +61,7 @@ def test_a_planned_campaign_calibrates_within_4_sigma_and_more_accurately_than_a
 def test_plan_cli_writes_the_plan_file_json_and_plots_and_simulate_measures_exactly_there(tmp_path, capsys):
     out, js, plots = tmp_path / "plan.csv", tmp_path / "plan.json", tmp_path / "plots"
     code, text, err = run(capsys, "plan", "--method", "position", "--configs", "24", "--pool", "600", "--criterion",
-                          "max-std", "--workers", "1", "--out", out, "--json", js, "--plots", plots)
+                          "max-std", "--workers", "1", "--frame", "base", "--out", out, "--json", js, "--plots", plots)
     assert code == 0, err
     assert "equivalent" in text and "largest σ" in text
     header = out.read_text().splitlines()[0].split(",")
@@ -207,3 +207,63 @@ def test_plan_cli_frame_estimate_says_so_and_is_for_positions_and_poses_only(tmp
                            "--out", tmp_path / "x.csv")
         one_line_error(code, err, "--frame base", method)
     assert not (tmp_path / "x.csv").exists()
+
+
+def test_plan_and_calibrate_share_one_default_frame(tmp_path, capsys):
+    """Without --frame, plan predicts for the frame calibrate estimates by default: an instrument frame
+    for positions and poses, the base frame for the other methods."""
+    for method, frame in (("position", "estimate"), ("inclinometers", "base")):
+        js = tmp_path / f"{method}.json"
+        code, _, err = run(capsys, "plan", "--method", method, "--configs", "24", "--pool", "300", "--workers", "1",
+                           "--out", tmp_path / f"{method}.csv", "--json", js)
+        assert code == 0, err
+        assert json.loads(js.read_text())["frame"] == frame
+    from gcal.api import calibration_frame
+    campaign = read_campaign(_simulated(tmp_path, capsys))
+    assert calibration_frame(None, campaign) is True      # calibrate's default for positions: estimate
+
+
+def _simulated(tmp_path, capsys):
+    out = tmp_path / "campaign.csv"
+    assert run(capsys, "simulate", "--method", "position", "--configs", "20", "--out", out)[0] == 0
+    return out
+
+
+def test_plan_workspace_bounds_the_candidates(tmp_path, capsys):
+    from gcal.kinematics import home_pose
+    from gcal.lie import logmap
+    (tmp_path / "ws.toml").write_text("x = 0.05\ny = 0.04\nz = 0.03\nrot = 5\n")
+    R0, t0 = home_pose(TABLE_1)
+    for workspace in ("x=±0.05,y=0.04,z=±0.03,rot=5", str(tmp_path / "ws.toml")):
+        out, js = tmp_path / "plan.csv", tmp_path / "plan.json"
+        code, _, err = run(capsys, "plan", "--method", "position", "--configs", "20", "--pool", "300", "--workers",
+                           "1", "--workspace", workspace, "--out", out, "--json", js)
+        assert code == 0, err
+        assert "±50 mm x, ±40 mm y, ±30 mm z, ±5° roll/pitch/yaw" in json.loads(js.read_text())["candidates"]
+        planned, _, _ = P.read_targets(out, TABLE_1, SPECS["position"], need_q=True, what="plan")
+        shift = np.abs(planned.world_t_ee - t0)
+        # The plan file's numbers are written with 17 significant digits: exact to rounding.
+        assert np.all(shift <= np.array([0.05, 0.04, 0.03]) + 1e-12)
+        # Each of roll, pitch, yaw within 5°: the rotation angle from home within √3 · 5°.
+        angles = np.linalg.norm(logmap(np.swapaxes(planned.world_R_ee, 1, 2) @ R0), axis=1)
+        assert np.all(angles <= np.radians(5) * np.sqrt(3) + 1e-12)
+
+
+@pytest.mark.parametrize("value, words", [
+    ("x=abc", ["--workspace", "x", "non-negative"]),
+    ("x=-0.1", ["--workspace", "x", "non-negative"]),
+    ("rot=95", ["--workspace", "rot", "90"]),
+    ("w=0.1", ["--workspace", "unknown key", "'w'"]),
+    ("x=0.1,x=0.2", ["--workspace", "twice"]),
+    ("x", ["--workspace", "key=value"]),
+    ("condition=1", ["--workspace", "condition"]),
+    ("missing.toml", ["--workspace", "missing.toml", "no such file"]),
+    ("BAD", ["--workspace", "bad.toml", "unknown key"]),
+])
+def test_bad_workspace_exits_2_naming_the_flag(tmp_path, capsys, value, words):
+    (tmp_path / "bad.toml").write_text("x = 0.1\nspeed = 3\n")
+    value = str(tmp_path / "bad.toml") if value == "BAD" else value
+    out = tmp_path / "p.csv"
+    code, _, err = run(capsys, "plan", "--method", "position", "--configs", "20", "--workspace", value, "--out", out)
+    one_line_error(code, err, *words)
+    assert not out.exists()

@@ -36,8 +36,11 @@ def test_sigma_curves_draw_plan_and_random_in_micrometres(plan):
 def test_planned_poses_are_coloured_in_visiting_order(plan):
     ax = axes(projection="3d")
     points = draw_planned_poses(ax, plan, plan.curves["pool_t"])
-    assert np.array_equal(points.get_array(), np.arange(len(plan.rows)))
-    assert "20 planned configurations" in ax.get_title() and ax.get_zlabel() == "z (m)"
+    assert np.array_equal(points.get_array(), np.arange(1, len(plan.rows) + 1))
+    assert "20 planned configurations" in ax.get_title() and ax.get_zlabel() == "z (m, base frame)"
+    bar = points.colorbar                      # the colour bar explains the colours, and is labelled
+    assert bar is not None and bar.ax.get_ylabel() == "visiting order (1 = measured first)"
+    assert bar.vmin == 1 and bar.vmax == len(plan.rows)
 
 
 def test_the_figures_stay_importable_from_gcal_plan():

@@ -9,6 +9,7 @@ from gcal.io_util import OutputUnit
 from gcal.noise import Noise
 from gcal.parallel import check_scheduler, check_workers
 from gcal.robot import load_robot
+from gcal.workspace import parse_workspace
 
 
 def cmd_identify(args):
@@ -41,8 +42,12 @@ def cmd_plan(args):
     from gcal.plan import CRITERIA, make_plan, plan_csv, read_targets, write_plots
     robot = load_robot(args.robot)
     spec = spec_of(args, robot.n_legs)
-    if args.frame == "estimate":
+    frame = args.frame or ("estimate" if spec.method in ("position", "pose") else "base")   # as calibrate's
+    if frame == "estimate":
         method_layout(spec, frame=True)      # position and pose only
+    if args.workspace is not None and args.candidates is not None:
+        raise GcalInputError("--workspace and --candidates exclude each other (the candidates are the workspace)")
+    workspace = parse_workspace(args.workspace)
     noise = Noise.parse(args.noise)
     if args.criterion not in CRITERIA:
         raise GcalInputError(f"--criterion must be one of {', '.join(CRITERIA)}, got {args.criterion!r}")
@@ -57,13 +62,15 @@ def cmd_plan(args):
     candidates = None
     if args.candidates is not None:
         candidates, _, _ = read_targets(args.candidates, robot, spec, need_q=False, what="candidates file")
-    unit = OutputUnit(inputs={"--robot": args.robot, "--candidates": args.candidates})
+    unit = OutputUnit(inputs={"--robot": args.robot, "--candidates": args.candidates,
+                              "--workspace": args.workspace if str(args.workspace).endswith(".toml") else None})
     unit.expect_file("--out", args.out)
     unit.expect_file("--json", args.json)
     unit.expect_dir("--plots", args.plots, allowed=lambda name: name in PLAN_FILES)
     kwargs = {} if pool is None else {"pool_size": pool}
     plan = make_plan(robot, spec, args.configs, candidates=candidates, criterion=args.criterion, noise=noise,
-                     seed=args.seed, workers=workers, scheduler=scheduler, frame=args.frame, **kwargs)
+                     seed=args.seed, workers=workers, scheduler=scheduler, frame=frame, workspace=workspace,
+                     **kwargs)
     unit.add_text("--out", plan_csv(plan))
     if args.json:
         unit.add_text("--json", json_text(plan.to_json()))

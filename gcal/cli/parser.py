@@ -232,10 +232,15 @@ def _add_plan(sub):
                    help="d, a, e, o2, o4, o5, max-std or i, defined in docs/planning.md (default d)")
     q.add_argument("--noise", help=NOISE_HELP)
     q.add_argument("--seed", type=int, default=0, help="seed of the candidates and the search (default 0)")
-    q.add_argument("--frame", choices=FRAME_CHOICES, default="base",
-                   help="the calibration the prediction is for: base: positions and poses measured in the base "
-                        "frame, the paper's convention; estimate (methods position and pose): in an instrument's "
-                        "own frame, estimated as calibrate --frame estimate does (default base)")
+    q.add_argument("--frame", choices=FRAME_CHOICES,
+                   help="the calibration the prediction is for: estimate (methods position and pose): positions "
+                        "and poses in an instrument's own frame, estimated with the geometry; base: in the base "
+                        "frame, the paper's convention (default: as calibrate, estimate for methods position and "
+                        "pose, else base)")
+    q.add_argument("--workspace", metavar="x=H,y=H,z=H,rot=DEG | FILE.toml",
+                   help="where candidates are sampled, as half-ranges about the home pose: x, y, z in m and rot "
+                        "(roll, pitch and yaw) in degrees, a key left out keeps its default; or a TOML file with "
+                        "those keys (default x=0.15,y=0.15,z=0.12,rot=20)")
     _parallel_options(q)
     q.add_argument("--out", required=True, help="plan CSV to write (required)")
     q.add_argument("--json", help="also write the prediction as JSON to this file (default: none)")
