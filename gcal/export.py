@@ -3,8 +3,9 @@
 Two formats:
 
 - ``linuxcnc``: HAL ``setp`` lines for LinuxCNC's ``genhexkins`` kinematics,
-  with the ``[JOINT_N]`` INI values that carry the leg offsets, as comments to
-  paste into the machine's INI file.
+  with the INI values of the home (``[TRAJ] HOME``) and of each joint
+  (``HOME_OFFSET``, ``HOME``, ``MIN_LIMIT``, ``MAX_LIMIT``) as ``#ini`` lines
+  to paste into the machine's INI file.
 - ``json``: a flat, versioned file for any other controller.
 
 How gcal's model maps onto ``genhexkins`` (read from its source,
@@ -27,7 +28,10 @@ sample configuration):
   ``HOME_OFFSET = qoff_i``; the sample configuration likewise sets
   ``HOME_OFFSET`` to the strut length at its home pose.
 - ``leg_length`` ``[min, max]`` bounds every strut length, so it is the
-  joints' ``MIN_LIMIT`` and ``MAX_LIMIT``.
+  joints' ``MIN_LIMIT`` and ``MAX_LIMIT``. ``HOME`` of ``[JOINT_N]``, where
+  the joint goes after its switch, must lie inside them: it is the strut
+  length at gcal's home pose, and ``[TRAJ] HOME`` is that pose, so the
+  forward kinematics starts from the pose the joints are at.
 """
 import hashlib
 import json
@@ -94,12 +98,34 @@ def source_of(path: str | Path | None) -> dict | None:
     return {"file": path.name, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
 
 
+def linuxcnc_home(robot: Robot, units: str = "mm"):
+    """``(joint positions (L,), pose (X, Y, Z, A, B, C))`` of the home: gcal's home pose and its strut lengths.
+
+    The home pose is :func:`gcal.kinematics.home_pose` (platform centroid above
+    the base centroid, level, the mean leg mid-stroke); the joint positions are
+    the strut lengths there, in machine units. Raises :class:`GcalInputError`
+    when a strut at that pose lies outside ``leg_length``.
+    """
+    from gcal.kinematics import home_pose, leg_lengths
+    scale = _scale(units)
+    R, t = home_pose(robot)
+    joints = leg_lengths(R[None], t[None], robot)[0] * scale
+    lo, hi = (v * scale for v in robot.leg_length)
+    outside = np.flatnonzero((joints < lo) | (joints > hi))
+    if outside.size:
+        i = int(outside[0])
+        raise GcalInputError(f"robot {robot.name!r}: at the home pose leg {i + 1} is {joints[i]:.6g} {units} long, "
+                             f"outside leg_length [{lo:g}, {hi:g}] {units}; LinuxCNC needs a home inside the limits")
+    return joints, genhexkins_pose(R, t, units)
+
+
 def linuxcnc_hal(robot: Robot, units: str = "mm", source: dict | None = None) -> str:
-    """HAL text for ``genhexkins`` (and the INI values of the offsets and limits, as comments).
+    """HAL text for ``genhexkins``, with the INI values of the joints and the home as ``#ini`` comment lines.
 
     ``units``: the machine's linear unit, ``mm`` or ``m`` (``[TRAJ]LINEAR_UNITS``).
     ``source``: :func:`source_of` the robot file, named in the header.
-    Raises :class:`GcalInputError` for a robot that is not a hexapod.
+    Raises :class:`GcalInputError` for a robot that is not a hexapod, or one
+    whose home pose has a strut outside ``leg_length``.
     """
     scale = _scale(units)
     n = robot.n_legs
@@ -108,6 +134,8 @@ def linuxcnc_hal(robot: Robot, units: str = "mm", source: dict | None = None) ->
                              "(--format json writes any number of legs)")
     from_file = f"{source['file']} (sha256 {source['sha256']})" if source else f"robot {robot.name!r}"
     lo, hi = (v * scale for v in robot.leg_length)
+    home_joints, home = linuxcnc_home(robot, units)
+    switch = np.asarray(robot.offsets, dtype=float) * scale
     lines = [
         f"# LinuxCNC genhexkins geometry of {robot.name}, exported by gcal {__version__} on "
         f"{datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}",
@@ -121,11 +149,14 @@ def linuxcnc_hal(robot: Robot, units: str = "mm", source: dict | None = None) ->
         "# (both shift the z of every joint).",
         "#",
         "# Joint positions: genhexkins makes joint N the strut length |X + R*platform.N - base.N|. gcal's leg",
-        "# equation is l_i = q_i + qoff_i (q_i the leg sensor reading), so the offsets qoff_i go where",
-        "# LinuxCNC fixes each joint's zero: HOME_OFFSET, the joint position (strut length) assigned at",
-        "# the home switch. The values below assume readings q_i counted from the home switch (q_i = 0",
-        "# there). If your readings were joint positions of a configuration with HOME_OFFSET h_i, use",
-        "# HOME_OFFSET = h_i + qoff_i instead. leg_length bounds every strut: MIN_LIMIT and MAX_LIMIT.",
+        "# equation is l_i = q_i + qoff_i (q_i the leg sensor reading), so the offset qoff_i is the strut",
+        "# length where the reading is zero. The lines starting with #ini are INI values: paste them, without",
+        "# the leading #ini, into the machine's INI file. They assume the readings are counted from the home",
+        "# switches (q_i = 0 there): the switch of joint N is then at the strut length qoff, which the home",
+        "# offset of [JOINT_N] assigns. If the readings at your switches are not zero, add them to the home",
+        "# offsets. After the switch, each joint moves to its home: the strut length at gcal's home pose",
+        "# (platform above the base centre, level, the mean strut mid-stroke), which [TRAJ] gives as X Y Z A B C.",
+        "# The joint limits are the robot file's leg_length, which bounds every strut.",
         "# gcal models no screw-lead correction, so it is switched off.",
         "",
         "setp genhexkins.screw-lead 0",
@@ -137,12 +168,19 @@ def linuxcnc_hal(robot: Robot, units: str = "mm", source: dict | None = None) ->
             for axis, v in zip("xyz", point):
                 lines.append(f"setp genhexkins.{label}.{i}.{axis} {_num(v * scale)}")
         lines.append("")
-    lines += ["# --- INI values: paste into the [JOINT_N] sections of the machine's INI file (remove '# ') ---"]
+    outside = [i for i in range(n) if not lo <= switch[i] <= hi]
+    if outside:
+        lines += [f"# Note: the home switch of joint {', '.join(map(str, outside))} lies outside the joint limits "
+                  "(a switch beyond the soft limits;", "# LinuxCNC accepts it because the joint then moves to its "
+                  "home, inside the limits)."]
+    lines += ["# --- INI values (lines starting with #ini) ---",
+              "#ini [TRAJ]", "#ini HOME = " + " ".join(_num(v + 0.0) for v in home)]
     for i in range(n):
-        lines += [f"# [JOINT_{i}]",
-                  f"# HOME_OFFSET = {_num(robot.offsets[i] * scale)}",
-                  f"# MIN_LIMIT = {_num(lo)}",
-                  f"# MAX_LIMIT = {_num(hi)}"]
+        lines += [f"#ini [JOINT_{i}]",
+                  f"#ini HOME_OFFSET = {_num(switch[i])}",
+                  f"#ini HOME = {_num(home_joints[i])}",
+                  f"#ini MIN_LIMIT = {_num(lo)}",
+                  f"#ini MAX_LIMIT = {_num(hi)}"]
     lines += ["# --- end of INI values ---", ""]
     return "\n".join(lines)
 

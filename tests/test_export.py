@@ -5,10 +5,11 @@ The pure-Python tests read the exported files the way a controller does (the
 inverse kinematics, ``joint_N = ‖t + R·platform_N − base_N‖`` with
 ``R = Rz(C)·Ry(B)·Rx(A)``, written here from GTSAM's ``Rot3.Ypr``.
 
-``test_real_genhexkins_reproduces_the_leg_readings`` starts LinuxCNC's own
-motion stack headless (``linuxcnc`` with a Python script as its display) on
-a configuration built from the exported file, homes it, commands poses by
-MDI and reads back ``joint.N.pos-cmd`` (strut length) and
+``test_real_genhexkins_homes_on_the_exported_values_and_makes_five_moves``
+starts LinuxCNC's own motion stack headless (``linuxcnc`` with a Python
+script as its display) on a configuration built from the exported file (its
+HAL lines and every ``#ini`` value: home pose, home offsets, homes, limits),
+homes all joints, commands five poses by MDI and reads back ``joint.N.pos-cmd`` (strut length) and
 ``joint.N.motor-pos-cmd`` (joint position less the home offset: the leg
 reading). It fails in CI (``CI=true``) when LinuxCNC is missing and is
 skipped elsewhere. ``rtapi_app`` refuses to run as root, so as root the
@@ -41,6 +42,7 @@ from gcal.robot import TABLE_1, save_robot
 from gcal.simulate import perturb_robot, simulate_campaign
 
 TOL = 1e-9          # in the exported unit
+HOME_TOL = 1e-4     # mm: genhexkins' iterative forward kinematics at homing (see the LinuxCNC test)
 LINUXCNC_USER = "gcalci"
 
 
@@ -92,15 +94,17 @@ def read_hal(text):
 
 
 def ini_values(text):
-    """The INI block of an exported HAL file: ``{section: {key: value}}``."""
-    block = text.split("--- INI values")[1].split("--- end of INI values")[0]
+    """The ``#ini`` lines of an exported HAL file, as a controller's INI reader sees them: ``{section: {key: value}}``."""
     sections, current = {}, None
-    for line in block.splitlines()[1:]:
-        line = line.removeprefix("# ").strip()
+    for line in text.splitlines():
+        if not line.startswith("#ini "):
+            continue
+        line = line.removeprefix("#ini ").strip()
         if line.startswith("["):
             current = sections.setdefault(line.strip("[]"), {})
-        elif "=" in line:
+        else:
             key, value = (s.strip() for s in line.split("=", 1))
+            assert key not in current, f"{key} twice"
             current[key] = value
     return sections
 
@@ -183,6 +187,48 @@ def test_bad_export_input_is_one_line_status_2_and_writes_nothing(tmp_path, caps
     assert (tmp_path / "robot.toml").read_text() == robot_text
 
 
+@pytest.mark.parametrize("units, scale", [("mm", 1e3), ("m", 1.0)])
+def test_linuxcnc_ini_values_home_inside_the_limits_at_the_exported_home_pose(tmp_path, units, scale):
+    robot = calibrated_robot()
+    text = _export(tmp_path, "linuxcnc", units).read_text()
+    base, platform, home_offset, limits = read_hal(text)
+    ini = ini_values(text)
+    assert set(ini) == {"TRAJ"} | {f"JOINT_{i}" for i in range(6)}
+    assert all(set(ini[f"JOINT_{i}"]) == {"HOME_OFFSET", "HOME", "MIN_LIMIT", "MAX_LIMIT"} for i in range(6))
+    home = np.array([float(ini[f"JOINT_{i}"]["HOME"]) for i in range(6)])
+    assert np.all((limits[:, 0] <= home) & (home <= limits[:, 1]))
+    np.testing.assert_allclose(home_offset, robot.offsets * scale, rtol=1e-15)     # the switch: q = 0
+    # [TRAJ] HOME is the pose whose strut lengths are the joints' HOME, by genhexkins' own inverse kinematics.
+    pose = [float(v) for v in ini["TRAJ"]["HOME"].split()]
+    np.testing.assert_allclose(genhexkins_joints(base, platform, pose), home, rtol=0, atol=TOL)
+    R, t = home_pose(robot)
+    np.testing.assert_allclose(pose[:3], t * scale, rtol=0, atol=TOL)
+    np.testing.assert_allclose(rotation_from_abc(*pose[3:]), R, rtol=0, atol=1e-15)
+
+
+def test_linuxcnc_comment_lines_never_read_as_values(tmp_path):
+    """Only ``#ini`` lines hold INI values: no other comment line has the form ``KEY = …``."""
+    text = _export(tmp_path, "linuxcnc", "mm").read_text()
+    for line in text.splitlines():
+        if line.startswith("#") and not line.startswith("#ini "):
+            assert not re.search(r"\b[A-Z_]{2,}\s*=", line), line
+    values = [line for line in text.splitlines() if re.search(r"\bHOME_OFFSET\s*=", line)]
+    assert len(values) == 6 and all(line.startswith("#ini HOME_OFFSET = ") for line in values)
+
+
+def test_a_robot_whose_home_pose_leaves_the_stroke_is_refused(tmp_path, capsys):
+    from dataclasses import replace
+    # A 1 µm stroke: at the home pose the mean strut is mid-stroke, but the calibrated struts differ by more.
+    robot = replace(calibrated_robot(), leg_length=(0.95, 0.950001))
+    robot_file = tmp_path / "short.toml"
+    save_robot(robot, robot_file)
+    out = tmp_path / "short.hal"
+    code = main(["export", str(robot_file), "--format", "linuxcnc", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and "home pose" in err and "leg_length" in err and len(err.strip().splitlines()) == 1, err
+    assert not out.exists()
+
+
 # --- LinuxCNC itself ------------------------------------------------------------------------------
 
 CORE_HAL = """\
@@ -226,6 +272,8 @@ try:
     c.mode(linuxcnc.MODE_MANUAL); c.wait_complete()
     c.home(-1); c.wait_complete()
     out["homed"] = wait(lambda: all(s.homed[:6]) and s.inpos, 20)
+    out["home"] = {"position": list(s.position[:6]),
+                   "pos_cmd": [hal.get_value(f"joint.{i}.pos-cmd") for i in range(6)]}
     c.mode(linuxcnc.MODE_MDI); c.wait_complete()
     for pose in json.load(open("poses.json")):
         c.mdi("G90 G0 " + " ".join(f"{k}{v!r}" for k, v in zip("XYZABC", pose)))
@@ -240,8 +288,13 @@ json.dump(out, open("result.json", "w"))
 '''
 
 
-def linuxcnc_ini(hal_text, home_pose_units, home_joints):
-    """An INI file for the exported machine: its HAL file, its INI values, homing in place (sim loop-back)."""
+def linuxcnc_ini(hal_text):
+    """An INI file for the exported machine: its HAL file and every ``#ini`` value of it, homing in place (sim loop-back).
+
+    Only what a machine adds of its own is written here (velocities, the
+    homing search, the sim's loop-back); the home pose, the joints' home
+    offsets, homes and limits are the exported file's, as a user pastes them.
+    """
     ini = ini_values(hal_text)
     lines = ["[EMC]", "VERSION = 1.1", "MACHINE = gcal-genhexkins-check",
              "[DISPLAY]", "DISPLAY = ./driver.py",
@@ -250,15 +303,15 @@ def linuxcnc_ini(hal_text, home_pose_units, home_joints):
              "[EMCMOT]", "EMCMOT = motmod", "COMM_TIMEOUT = 1.0", "SERVO_PERIOD = 1000000",
              "[HAL]", "HALFILE = core.hal", "HALFILE = robot.hal",
              "[TRAJ]", "COORDINATES = X Y Z A B C", "LINEAR_UNITS = mm", "ANGULAR_UNITS = degree",
-             "HOME = " + " ".join(repr(float(v)) for v in home_pose_units),
-             "MAX_LINEAR_VELOCITY = 2000", "MAX_LINEAR_ACCELERATION = 20000", "MAX_ANGULAR_VELOCITY = 2000",
-             "[EMCIO]", "EMCIO = io", "CYCLE_TIME = 0.100", "TOOL_TABLE = tool.tbl",
-             "[KINS]", "KINEMATICS = genhexkins", "JOINTS = 6"]
+             "MAX_LINEAR_VELOCITY = 2000", "MAX_LINEAR_ACCELERATION = 20000", "MAX_ANGULAR_VELOCITY = 2000"]
+    lines += [f"{k} = {v}" for k, v in ini["TRAJ"].items()]
+    lines += ["[EMCIO]", "EMCIO = io", "CYCLE_TIME = 0.100", "TOOL_TABLE = tool.tbl",
+              "[KINS]", "KINEMATICS = genhexkins", "JOINTS = 6"]
     for i in range(6):
-        # HOME_SEARCH_VEL = 0: the joint is at its home switch where it stands (motor at 0, i.e. q = 0);
-        # it then moves to HOME, the strut length of the home pose, which [TRAJ]HOME names.
+        # HOME_SEARCH_VEL = 0: the joint is at its home switch where it stands (the sim's motor at 0, q = 0);
+        # it takes the exported HOME_OFFSET there and then moves to the exported HOME.
         lines += [f"[JOINT_{i}]", "TYPE = LINEAR", "MAX_VELOCITY = 2000", "MAX_ACCELERATION = 20000",
-                  "HOME_SEARCH_VEL = 0", "HOME_SEQUENCE = 0", f"HOME = {float(home_joints[i])!r}"]
+                  "HOME_SEARCH_VEL = 0", "HOME_SEQUENCE = 0"]
         lines += [f"{k} = {v}" for k, v in ini[f"JOINT_{i}"].items()]
     for axis in "XYZABC":
         lines += [f"[AXIS_{axis}]", "MIN_LIMIT = -100000", "MAX_LIMIT = 100000", "MAX_VELOCITY = 2000",
@@ -282,7 +335,7 @@ def _linuxcnc_runner():
     return ["runuser", "-u", LINUXCNC_USER, "--"], None
 
 
-def run_linuxcnc(hal_text, poses_units, home_pose_units, home_joints):
+def run_linuxcnc(hal_text, poses_units):
     """Run the exported machine in LinuxCNC; the driver's result dict."""
     prefix, why = _linuxcnc_runner()
     if prefix is None:
@@ -293,7 +346,7 @@ def run_linuxcnc(hal_text, poses_units, home_pose_units, home_joints):
     try:
         (work / "robot.hal").write_text(hal_text)
         (work / "core.hal").write_text(CORE_HAL)
-        (work / "check.ini").write_text(linuxcnc_ini(hal_text, home_pose_units, home_joints))
+        (work / "check.ini").write_text(linuxcnc_ini(hal_text))
         (work / "driver.py").write_text(DRIVER)
         (work / "driver.py").chmod(0o755)
         (work / "tool.tbl").write_text("")
@@ -320,18 +373,25 @@ def run_linuxcnc(hal_text, poses_units, home_pose_units, home_joints):
         shutil.rmtree(work, ignore_errors=True)
 
 
-def test_real_genhexkins_reproduces_the_leg_readings(tmp_path):
+def test_real_genhexkins_homes_on_the_exported_values_and_makes_five_moves(tmp_path):
     robot = calibrated_robot()
     hal_text = _export(tmp_path, "linuxcnc", "mm").read_text()
-    poses = sample_poses()
+    ini = ini_values(hal_text)
+    home_mm = [float(v) for v in ini["TRAJ"]["HOME"].split()]
+    poses = sample_poses()[1:]                        # five moves away from the home pose
     poses_mm = [(*(1e3 * np.array(p[:3])), *p[3:]) for p in poses]
-    R0, t0 = _gcal_pose(poses[0])
-    out = run_linuxcnc(hal_text, poses_mm[1:], poses_mm[0], leg_lengths(R0, t0, robot)[0] * 1e3)
+    out = run_linuxcnc(hal_text, poses_mm)
     assert "exception" not in out, out
     assert out["homed"] and not out["errors"], out
-    assert len(out["rows"]) == len(poses) - 1
+    # Homed: genhexkins' forward kinematics puts the platform at [TRAJ] HOME and every joint at its exported
+    # HOME. Its forward kinematics is an iteration that stops at its own convergence criterion (here about
+    # 1e-5 mm off), not at rounding: HOME_TOL = 1e-4 mm, far below a machine's resolution.
+    np.testing.assert_allclose(out["home"]["position"], home_mm, rtol=0, atol=HOME_TOL)
+    np.testing.assert_allclose(out["home"]["pos_cmd"], [float(ini[f"JOINT_{i}"]["HOME"]) for i in range(6)],
+                               rtol=0, atol=HOME_TOL)
+    assert len(out["rows"]) == len(poses) == 5
     worst = 0.0
-    for pose, pose_mm, row in zip(poses[1:], poses_mm[1:], out["rows"]):
+    for pose, pose_mm, row in zip(poses, poses_mm, out["rows"]):
         assert row["done"], row
         np.testing.assert_allclose(row["position"], pose_mm, rtol=0, atol=1e-9)   # the move is complete
         R, t = _gcal_pose(pose)
@@ -347,7 +407,7 @@ def test_missing_linuxcnc_fails_in_ci_and_skips_elsewhere(monkeypatch):
     monkeypatch.setattr(shutil, "which", lambda name: None)
     monkeypatch.setenv("CI", "true")
     with pytest.raises(pytest.fail.Exception, match="CI must test against LinuxCNC"):
-        run_linuxcnc("", [], (0,) * 6, np.zeros(6))
+        run_linuxcnc("", [])
     monkeypatch.delenv("CI")
     with pytest.raises(pytest.skip.Exception, match="not installed"):
-        run_linuxcnc("", [], (0,) * 6, np.zeros(6))
+        run_linuxcnc("", [])

@@ -262,7 +262,8 @@ def _add_export(sub):
     q = sub.add_parser("export", help="write a robot file for a motion controller (LinuxCNC genhexkins, or JSON)")
     q.add_argument("robot", metavar="ROBOT.toml", help="robot TOML file to export, e.g. the --robot-out of calibrate")
     q.add_argument("--format", required=True, choices=("linuxcnc", "json"),
-                   help="linuxcnc: HAL setp lines for genhexkins, with the INI values of the offsets as comments; "
+                   help="linuxcnc: HAL setp lines for genhexkins, with the INI values of the home and the joints as #ini "
+                        "comment lines; "
                         "json: a flat, versioned file (required)")
     q.add_argument("--units", choices=("mm", "m"), default="mm",
                    help="length unit of the exported numbers, the machine's linear unit (default mm)")
