@@ -119,6 +119,29 @@ def linuxcnc_home(robot: Robot, units: str = "mm"):
     return joints, genhexkins_pose(R, t, units)
 
 
+def _ini_lines(robot: Robot, units: str) -> list[str]:
+    """The ``#ini`` lines of :func:`linuxcnc_hal`: ``[TRAJ] HOME`` and per joint its home offset, home and limits."""
+    scale = _scale(units)
+    lo, hi = (v * scale for v in robot.leg_length)
+    home_joints, home = linuxcnc_home(robot, units)
+    switch = np.asarray(robot.offsets, dtype=float) * scale
+    lines = []
+    outside = [i for i in range(robot.n_legs) if not lo <= switch[i] <= hi]
+    if outside:
+        lines += [f"# Note: the home switch of joint {', '.join(map(str, outside))} lies outside the joint limits "
+                  "(a switch beyond the soft limits;", "# LinuxCNC accepts it because the joint then moves to its "
+                  "home, inside the limits)."]
+    lines += ["# --- INI values (lines starting with #ini) ---",
+              "#ini [TRAJ]", "#ini HOME = " + " ".join(_num(v + 0.0) for v in home)]
+    for i in range(robot.n_legs):
+        lines += [f"#ini [JOINT_{i}]",
+                  f"#ini HOME_OFFSET = {_num(switch[i])}",
+                  f"#ini HOME = {_num(home_joints[i])}",
+                  f"#ini MIN_LIMIT = {_num(lo)}",
+                  f"#ini MAX_LIMIT = {_num(hi)}"]
+    return lines
+
+
 def linuxcnc_hal(robot: Robot, units: str = "mm", source: dict | None = None) -> str:
     """HAL text for ``genhexkins``, with the INI values of the joints and the home as ``#ini`` comment lines.
 
@@ -133,9 +156,7 @@ def linuxcnc_hal(robot: Robot, units: str = "mm", source: dict | None = None) ->
         raise GcalInputError(f"genhexkins drives exactly {GENHEXKINS_LEGS} struts; robot {robot.name!r} has {n} legs "
                              "(--format json writes any number of legs)")
     from_file = f"{source['file']} (sha256 {source['sha256']})" if source else f"robot {robot.name!r}"
-    lo, hi = (v * scale for v in robot.leg_length)
-    home_joints, home = linuxcnc_home(robot, units)
-    switch = np.asarray(robot.offsets, dtype=float) * scale
+    linuxcnc_home(robot, units)          # a robot LinuxCNC cannot home is refused before anything is written
     lines = [
         f"# LinuxCNC genhexkins geometry of {robot.name}, exported by gcal {__version__} on "
         f"{datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}",
@@ -168,19 +189,7 @@ def linuxcnc_hal(robot: Robot, units: str = "mm", source: dict | None = None) ->
             for axis, v in zip("xyz", point):
                 lines.append(f"setp genhexkins.{label}.{i}.{axis} {_num(v * scale)}")
         lines.append("")
-    outside = [i for i in range(n) if not lo <= switch[i] <= hi]
-    if outside:
-        lines += [f"# Note: the home switch of joint {', '.join(map(str, outside))} lies outside the joint limits "
-                  "(a switch beyond the soft limits;", "# LinuxCNC accepts it because the joint then moves to its "
-                  "home, inside the limits)."]
-    lines += ["# --- INI values (lines starting with #ini) ---",
-              "#ini [TRAJ]", "#ini HOME = " + " ".join(_num(v + 0.0) for v in home)]
-    for i in range(n):
-        lines += [f"#ini [JOINT_{i}]",
-                  f"#ini HOME_OFFSET = {_num(switch[i])}",
-                  f"#ini HOME = {_num(home_joints[i])}",
-                  f"#ini MIN_LIMIT = {_num(lo)}",
-                  f"#ini MAX_LIMIT = {_num(hi)}"]
+    lines += _ini_lines(robot, units)
     lines += ["# --- end of INI values ---", ""]
     return "\n".join(lines)
 

@@ -16,7 +16,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.colors import LogNorm
 
-from gcal.parameters import Layout, is_angle
+from gcal.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES, Layout, is_angle
 # Re-exported: the figures' public names stay importable from gcal.plots.
 from gcal.plot_identify import (R_FLOOR, plot_condition_vs_configurations, plot_predicted_std,  # noqa: F401
                                 plot_r_diagonal)
@@ -36,19 +36,26 @@ def layout_of(names) -> Layout:
     return layout
 
 
-def plot_estimates(ax: Axes, result, truth=None) -> Axes:
-    """Estimate − nominal per parameter with ±1σ error bars, in mm (mrad for angles).
+def plot_estimates(ax: Axes, result, truth=None, angles: bool = False, frame: str = "") -> Axes:
+    """Estimate − nominal per parameter with ±1σ error bars: the lengths in mm, or with ``angles`` the angles in mrad.
 
-    Held (non-identifiable) parameters are marked at 0. ``truth``: optional
-    :class:`gcal.robot.Robot` whose deviation from nominal is drawn too
-    (simulated campaigns).
+    One unit per axis: :func:`estimate_panels` says which panels a result
+    needs. The instrument and target frames' chart coordinates are not drawn
+    (the report gives those frames as poses). Held (non-identifiable)
+    parameters are marked at 0. ``truth``: optional :class:`gcal.robot.Robot`
+    whose deviation from nominal is drawn too (simulated campaigns).
+    ``frame``: words for the frame the base coordinates are shown in, for the
+    title (empty: the robot file's).
     """
     names = list(result.names)
-    scale = np.array([1e3] * len(names))   # m -> mm, rad -> mrad
-    dev = (result.estimate - result.nominal_vector) * scale
-    std = result.std * scale
-    free = np.asarray(result.identifiable, dtype=bool)
-    x = np.arange(len(names))
+    picked = np.array([_panel_of(n) == ("angle" if angles else "length") for n in names])
+    if not picked.any():
+        raise ValueError(f"the result has no {'angle' if angles else 'length'} parameter to draw")
+    dev = ((result.estimate - result.nominal_vector) * 1e3)[picked]   # m -> mm, rad -> mrad
+    std = (result.std * 1e3)[picked]
+    free = np.asarray(result.identifiable, dtype=bool)[picked]
+    shown = [n for n, k in zip(names, picked) if k]
+    x = np.arange(len(shown))
     ax.axhline(0.0, color="0.6", linewidth=0.8)
     ax.errorbar(x[free], dev[free], yerr=std[free], fmt="o", markersize=3.5, capsize=2.5, color=IDENTIFIABLE_COLOUR,
                 label="estimate − nominal ± 1σ")
@@ -56,21 +63,34 @@ def plot_estimates(ax: Axes, result, truth=None) -> Axes:
         ax.plot(x[~free], np.zeros((~free).sum()), marker="x", markersize=7, linestyle="none",
                 color=NON_IDENTIFIABLE_COLOUR, label="held at nominal (non-identifiable)")
     if truth is not None:
-        true_dev = (truth.vector(layout_of(result.names)) - result.nominal_vector) * scale
+        true_dev = ((truth.vector(layout_of(result.names)) - result.nominal_vector) * 1e3)[picked]
         ax.plot(x, true_dev, marker="_", markersize=10, markeredgewidth=1.5, linestyle="none", color="black",
-                label="truth − nominal")
+                label="truth − nominal" + (" (robot file's frame)" if frame else ""))
     ax.set_xticks(x)
-    ax.set_xticklabels(names, rotation=90, fontsize=_tick_font(len(names)))
+    ax.set_xticklabels(shown, rotation=90, fontsize=_tick_font(len(names)))
     for label, k in zip(ax.get_xticklabels(), free):
         label.set_color(IDENTIFIABLE_COLOUR if k else NON_IDENTIFIABLE_COLOUR)
-    ax.set_xlim(-0.7, len(names) - 0.3)
-    angles = [n for n in names if is_angle(n)]
-    ax.set_ylabel("estimate − nominal (mm" + ("; mrad for " + ", ".join(angles) if angles else "") + ")")
-    ax.set_xlabel("parameter (storage order)")
-    ax.set_title(f"Calibrated parameters against nominal — {_what(result)}")
+    ax.set_xlim(-0.7, len(shown) - 0.3)
+    ax.set_ylabel("estimate − nominal (mrad)" if angles else "estimate − nominal (mm)")
+    ax.set_xlabel("angle parameter" if angles else "length parameter (storage order)")
+    ax.set_title(("Calibrated angles" if angles else "Calibrated lengths") + f" against nominal — {_what(result)}"
+                 + (f"\nbase joints shown in {frame}" if frame else ""), fontsize=10)
     ax.grid(axis="y", alpha=0.3)
     ax.legend(fontsize=8, loc="best")
     return ax
+
+
+def _panel_of(name: str) -> str | None:
+    """``"length"``, ``"angle"``, or None for a frame's chart coordinate (not drawn)."""
+    if name in INSTRUMENT_FRAME_NAMES or name in TARGET_FRAME_NAMES:
+        return None
+    return "angle" if is_angle(name) else "length"
+
+
+def estimate_panels(result) -> list[bool]:
+    """The ``angles`` arguments of the :func:`plot_estimates` panels ``result`` needs: lengths, and angles if any."""
+    kinds = {_panel_of(n) for n in result.names}
+    return [False] + ([True] if "angle" in kinds else [])
 
 
 def plot_correlation(ax: Axes, result) -> Axes:
@@ -184,14 +204,14 @@ def plot_accuracy(ax: Axes, before, after, method: str, robot_name: str) -> Axes
     ``before``/``after``: :class:`gcal.accuracy.Accuracy` or None (at least
     one). A log scale is used when the values span more than 30×.
     """
-    models = [(label, a) for label, a in (("nominal (before)", before), ("calibrated (after)", after))
+    models = [(label, a) for label, a in ((before_label(before), before), ("calibrated (after)", after))
               if a is not None]
     if not models:
         raise ValueError("plot_accuracy needs 'before' or 'after', got neither")
     stats = ("mean", "RMS", "max")
     x = np.arange(len(stats))
     width = 0.8 / len(models)
-    colours = {"nominal (before)": "tab:orange", "calibrated (after)": "tab:green"}
+    colours = {models[0][0]: "tab:orange", "calibrated (after)": "tab:green"}
     all_values = []
     for i, (label, a) in enumerate(models):
         values = 1e6 * np.array([a.position.mean, a.position.rms, a.position.max])
@@ -216,16 +236,23 @@ def plot_accuracy(ax: Axes, before, after, method: str, robot_name: str) -> Axes
     return ax
 
 
-def plot_error_maps(axes, positions: np.ndarray, before, after, method: str, robot_name: str):
+def before_label(before) -> str:
+    """The name of the model before calibration: ``registered nominal`` when it was registered to the measurements."""
+    return "registered nominal (before)" if before is not None and before.registered else "nominal (before)"
+
+
+def plot_error_maps(axes, positions: np.ndarray, before, after, method: str, robot_name: str,
+                    frame: str = "base frame F_-1"):
     """Held-out configurations in x–y coloured by position error (µm), one panel per model.
 
     ``axes``: two Axes (before, after) of one figure; ``positions``:
-    ``(n, 3)`` world positions of the held-out configurations (m), in the
-    order of the accuracies' ``position_errors``. The panels share one
-    logarithmic colour scale and one colour bar. Returns the colour bar.
+    ``(n, 3)`` positions of the held-out configurations (m) in ``frame`` (the
+    axis labels name it), in the order of the accuracies' ``position_errors``.
+    The panels share one logarithmic colour scale and one colour bar. Returns
+    the colour bar.
     """
     axes = list(axes)
-    models = [("before (nominal)", before), ("after (calibrated)", after)]
+    models = [(f"before: {before_label(before).removesuffix(' (before)')}", before), ("after: calibrated", after)]
     if len(axes) != 2:
         raise ValueError(f"axes must be two Axes (before, after), got {len(axes)}")
     if before is None or after is None:
@@ -242,8 +269,8 @@ def plot_error_maps(axes, positions: np.ndarray, before, after, method: str, rob
         sc = ax.scatter(1e3 * p[:, 0], 1e3 * p[:, 1], c=e, norm=norm, cmap="viridis", s=28, edgecolors="k",
                         linewidths=0.3)
         ax.set_aspect("equal", adjustable="box")
-        ax.set_xlabel("x (mm, world frame)")
-        ax.set_ylabel("y (mm, world frame)")
+        ax.set_xlabel(f"x (mm, {frame})")
+        ax.set_ylabel(f"y (mm, {frame})")
         ax.set_title(f"{label}: RMS {_num(1e6 * a.position.rms)} µm\n{method}, {robot_name}", fontsize=10)
         ax.grid(alpha=0.3)
     return axes[0].figure.colorbar(sc, ax=axes, label="position error (µm, log scale)", shrink=0.9)

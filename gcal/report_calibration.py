@@ -15,8 +15,9 @@ from gcal import __version__, plots
 from gcal.factors.registry import noise_keys
 from gcal.graph import Problem
 from gcal.noise import Noise
-from gcal.parameters import is_angle
+from gcal.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES, is_angle
 from gcal.report_html import _esc, _figure, _img, _page, _png
+from gcal.report_frames import displayed, frame_name, gauge_html, poses_html
 from gcal.robot import Robot
 
 
@@ -29,13 +30,31 @@ def _held_out_positions(before, held_out_campaign):
     return before.predicted_positions
 
 
+def _in_base_frame(result, positions):
+    """Measured positions ``(n, 3)`` carried into the base frame by the estimated instrument frame (if any)."""
+    frames = result.frames
+    if frames is None:
+        return positions
+    return (positions - frames.instrument_t_base) @ frames.instrument_R_base     # Rᵀ(p − t), row by row
+
+
 def calibration_figures(result, problem: Problem, before=None, after=None, held_out_campaign=None,
-                        truth: Robot | None = None) -> dict:
-    """``{file stem: Figure}`` of one calibration (what :func:`calibration_report` writes)."""
+                        truth: Robot | None = None, report_frame=None) -> dict:
+    """``{file stem: Figure}`` of one calibration (what :func:`calibration_report` writes).
+
+    ``report_frame``: base joints whose best-fit frame the estimates and the
+    robot drawing are shown in (:func:`gcal.report_frames.parse_report_frame`; None: the robot's).
+    """
     method, name = result.method, result.nominal.name
+    shown = displayed(result, report_frame)
     figs = {}
-    fig = _figure(12.5, 4.8)
-    plots.plot_estimates(fig.add_subplot(), result, truth=truth)
+    panels = plots.estimate_panels(result)
+    fig = _figure(12.5 + 2.0 * (len(panels) - 1), 5.2)
+    for i, angles in enumerate(panels):
+        ax = fig.add_subplot(1, len(panels), i + 1) if len(panels) == 1 else fig.add_subplot(
+            fig.add_gridspec(1, len(panels), width_ratios=[4, 1])[i])
+        plots.plot_estimates(ax, shown, truth=truth, angles=angles,
+                             frame="" if report_frame is None else frame_name(report_frame, result.nominal.n_legs))
     figs["estimates"] = fig
 
     n = int(result.rank)
@@ -62,12 +81,13 @@ def calibration_figures(result, problem: Problem, before=None, after=None, held_
         fig = _figure(11.0, 5.0)
         axes = fig.subplots(1, 2, sharex=True, sharey=True)
         fig.get_layout_engine().set(h_pad=0.15, hspace=0.0)
-        plots.plot_error_maps(axes, _held_out_positions(before, held_out_campaign), before, after, method, name)
+        plots.plot_error_maps(axes, _in_base_frame(result, _held_out_positions(before, held_out_campaign)), before,
+                              after, method, name)
         figs["error_map"] = fig
 
     q = (held_out_campaign if held_out_campaign is not None else problem.campaign).q[0]
     fig = _figure(7.5, 7.0)
-    plots.plot_robot_3d(fig.add_subplot(projection="3d"), result.nominal, result.robot, q, method)
+    plots.plot_robot_3d(fig.add_subplot(projection="3d"), result.nominal, shown.robot, q, method)
     figs["robot_3d"] = fig
     return figs
 
@@ -152,9 +172,9 @@ def _verdict_html(result, problem: Problem, after, samples: dict) -> str:
             f"<li><b>χ² consistency</b>: χ² = {fit.chi2:.1f} for {fit.dof} degrees of freedom, reduced χ² "
             f"{fit.reduced_chi2:.3f}, noise scale {fit.noise_scale:.3f} (√ reduced χ²), p = {fit.p_value:.3g}: "
             + ("<span class='ok'>consistent with the stated noise</span>" if fit.consistent else
-               "<span class='bad'>not consistent with the stated noise</span>")
-            + ("" if fit.linear else "; the linearized σ cannot be trusted")
-            + (f". {_esc(fit.advice)}" if fit.advice else "") + "</li>")
+               "<span class='bad'>not consistent with the stated noise</span>") + ".</li>")
+        if fit.advice:
+            items.append(f"<li><b>Advice</b>: {_esc(fit.advice)}.</li>")
         if getattr(result, "noise_scale_applied", False):    # bridge until CalibrationResult.fit lands
             items.append(f"<li>The reported σ are multiplied by the noise scale {fit.noise_scale:.3f} "
                          "(<code>--noise-scale estimate</code>).</li>")
@@ -176,17 +196,32 @@ def _verdict_html(result, problem: Problem, after, samples: dict) -> str:
                "not describe remain, or the stated position noise is too small") + ".</li>")
     else:
         items.append("<li><b>Held-out accuracy</b>: no configurations were held out (<code>--holdout</code>).</li>")
-    if trusted is None:
-        head, cls = ("converged; χ² not checked" if result.converged else "not converged"), "note"
-    else:
-        head, cls = ("to be trusted", "ok") if trusted else ("not to be trusted", "bad")
+    head, cls = verdict_line(result, trusted)
     return (f'<div class="verdict"><p class="{cls}"><b>Verdict: {_esc(head)}</b></p><ul>{"".join(items)}</ul>'
             "</div>")
 
 
+def verdict_line(result, trusted) -> tuple[str, str]:
+    """``(the one verdict, its CSS class)``: whether the calibrated robot, and then its σ, can be used."""
+    fit = getattr(result, "fit", None)
+    if trusted is None:
+        return ("converged; χ² not checked" if result.converged else "not converged"), "note"
+    if not result.converged:
+        return f"not to be trusted: the solver did not converge ({result.status})", "bad"
+    advice = getattr(result, "frame_advice", None)
+    if advice:
+        return f"not to be trusted: {advice}", "bad"
+    if not trusted:
+        return "not to be trusted: the residuals disagree with the stated noise", "bad"
+    if fit is not None and not fit.linear:
+        return ("the calibrated robot is to be trusted, its σ is not: the cost is not quadratic at the scale "
+                "of σ"), "note"
+    return "to be trusted: converged, and the residuals agree with the stated noise", "ok"
+
+
 def _accuracy_rows(before, after) -> str:
     rows = []
-    for label, a in (("nominal (before)", before), ("calibrated (after)", after)):
+    for label, a in ((plots.before_label(before), before), ("calibrated (after)", after)):
         if a is None:
             continue
         orient = ("—" if a.orientation is None else
@@ -203,26 +238,9 @@ CALIBRATION_FILES = ("estimates.png", "correlation.png", "residuals.png", "accur
                      "robot_3d.png", "report.html")   # what calibration_report may write
 
 
-def _fit_html(result) -> str:
-    """Goodness of fit and linearity of one calibration, in words (one paragraph)."""
-    fit = result.fit
-    if fit.reduced_chi2 is None:
-        return f"<p><b>Goodness of fit:</b> {_esc(fit.advice)}</p>"
-    verdict = "agree" if fit.consistent else "<b>disagree</b>"
-    scaled = (f" σ is scaled by the noise scale {fit.noise_scale:.3g} (--noise-scale estimate)."
-              if result.noise_scale_applied else "")
-    linear = ("The linearized σ can be trusted (the cost rises by about ½ at ±1σ)." if fit.linear else
-              "<b>The linearized σ cannot be trusted</b>: the cost is not quadratic at the scale of σ.")
-    advice = f"<br>{_esc(fit.advice)}" if fit.advice else ""
-    return (f"<p><b>Goodness of fit:</b> χ² {fit.chi2:.1f} for {fit.dof} degrees of freedom (reduced "
-            f"{fit.reduced_chi2:.3g}, noise scale {fit.noise_scale:.3g}, two-sided "
-            f"{f'p = {fit.p_value:.2g}' if fit.p_value >= 1e-16 else 'p < 1e-16'}): the "
-            f"residuals {verdict} with the stated noise.{scaled} {linear}{advice}</p>")
-
-
 def calibration_report(out_dir, result, problem: Problem, before=None, after=None, held_out_campaign=None,
                        write_html: bool = True, truth: Robot | None = None,
-                       provenance: dict | None = None) -> list[Path]:
+                       provenance: dict | None = None, report_frame=None) -> list[Path]:
     """Write the figures of one calibration as PNG into ``out_dir`` and, if ``write_html``, ``report.html``.
 
     ``before``/``after``: :class:`gcal.accuracy.Accuracy` of the nominal and
@@ -230,14 +248,16 @@ def calibration_report(out_dir, result, problem: Problem, before=None, after=Non
     ``held_out_campaign``: those configurations, for the error map and the
     3-D drawing (else the first calibration configuration is drawn);
     ``truth``: the true robot of a simulated campaign, drawn on the estimates;
-    ``provenance``: :func:`provenance_of` the inputs (else the page says none were named).
+    ``provenance``: :func:`provenance_of` the inputs (else the page says none were named);
+    ``report_frame``: the base joints whose best-fit frame the estimates are shown in
+    (:func:`gcal.report_frames.parse_report_frame`; None: the robot file's frame).
     Returns the paths written, the HTML last. Files are written in place;
     to replace an old report as a whole, write through
     :class:`gcal.io_util.OutputUnit` (as ``gcal calibrate --plots`` does).
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    figs = calibration_figures(result, problem, before, after, held_out_campaign, truth)
+    figs = calibration_figures(result, problem, before, after, held_out_campaign, truth, report_frame)
     written, pngs = [], {}
     for stem, fig in figs.items():
         png = _png(fig)
@@ -248,7 +268,8 @@ def calibration_report(out_dir, result, problem: Problem, before=None, after=Non
     if not write_html:
         return written
     p = out_dir / "report.html"
-    p.write_text(calibration_page(result, problem, pngs, before, after, truth, provenance), encoding="utf-8")
+    p.write_text(calibration_page(result, problem, pngs, before, after, truth, provenance, report_frame),
+                 encoding="utf-8")
     written.append(p)
     return written
 
@@ -260,6 +281,8 @@ def _parameters_html(result, truth: Robot | None) -> str:
         true_vector = truth.vector(plots.layout_of(result.names))
     params = []
     for j, pname in enumerate(result.names):
+        if pname in INSTRUMENT_FRAME_NAMES or pname in TARGET_FRAME_NAMES:
+            continue            # chart coordinates about the start registration: the frames are shown as poses
         small = "µrad" if is_angle(pname) else "µm"
         held = not result.identifiable[j]
         true_cell = ("" if true_vector is None else
@@ -300,8 +323,9 @@ def _pairs_html(result) -> str:
 
 
 def calibration_page(result, problem: Problem, pngs: dict, before=None, after=None, truth: Robot | None = None,
-                     provenance: dict | None = None) -> str:
+                     provenance: dict | None = None, report_frame=None) -> str:
     """The ``report.html`` of :func:`calibration_report`: ``pngs`` ``{file stem: PNG bytes}`` embedded in order."""
+    shown = displayed(result, report_frame)
     method, name = result.method, result.nominal.name
     captions = {"estimates": "Estimate ± σ against nominal", "correlation": "Correlation of the estimates",
                 "residuals": "Standardised residuals per measurement type",
@@ -323,16 +347,18 @@ def calibration_page(result, problem: Problem, pngs: dict, before=None, after=No
 Rank {result.rank} of {len(result.names)}; {problem.campaign.n} configurations; final cost
 {result.cost:.4g} (½Σ of squared whitened residuals).</p>
 {_verdict_html(result, problem, after, samples)}
-{_fit_html(result)}
 <p class="note">Contents: <a href="#provenance">inputs</a> · <a href="#parameters">parameters</a> ·
 <a href="#correlated">correlated pairs</a> · <a href="#residuals">residuals</a> ·
 <a href="#accuracy">accuracy</a> · {contents}</p>
 <h2 id="provenance">Inputs and versions</h2>
 {_provenance_html(prov)}
 <h2 id="parameters">Parameters</h2>
+{gauge_html(result, report_frame)}
 <p class="note">Nominal and estimate in m (rad for gamma and encoder offsets); deviation and σ in µm (µrad).
-Non-identifiable parameters are held at their nominal values (the paper's convention).</p>
-{_parameters_html(result, truth)}
+Non-identifiable parameters are held at their nominal values (the paper's convention). Base coordinates are shown
+in {_esc(frame_name(report_frame, result.nominal.n_legs))}.</p>
+{_parameters_html(shown, truth)}
+{poses_html(result)}
 <h2 id="correlated">Estimates correlated beyond ±{CORRELATION_LIMIT:g}</h2>
 {pairs_html}
 <h2 id="residuals">Residual RMS per measurement type</h2>

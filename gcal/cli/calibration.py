@@ -19,10 +19,14 @@ def cmd_calibrate(args):
     """
     from gcal.api import load_campaign, setup_calibration
     from gcal.report import CALIBRATION_FILES
+    from gcal.report_frames import parse_report_frame
     # 1. options and inputs (the layout and the held-out rows are decided by gcal.api)
     if args.report and not args.plots:
         raise GcalInputError("--report needs --plots DIR to write the report into")
+    if args.report_frame is not None and not args.plots:
+        raise GcalInputError("--report-frame needs --plots DIR, the figures it is for")
     robot = load_robot(args.robot)
+    report_frame = parse_report_frame(args.report_frame, robot.n_legs)
     campaign = load_campaign(args.data, robot.n_legs)
     noise = Noise.parse(args.noise)
     setup = setup_calibration(campaign, robot, noise=noise, method=args.method, frame=args.frame,
@@ -46,7 +50,7 @@ def cmd_calibrate(args):
     if args.robot_out and (result.trusted or args.force):    # an untrusted robot is not written (exit 3)
         unit.add_text("--robot-out", result.robot.to_toml())
     if args.plots:
-        _add_report(unit, args, fit, noise)
+        _add_report(unit, args, fit, noise, report_frame)
     unit.commit()
     print_calibration(result, fit.before, fit.after)
     if args.plots:
@@ -63,14 +67,14 @@ def cmd_calibrate(args):
     return 3
 
 
-def _add_report(unit, args, fit, noise):
+def _add_report(unit, args, fit, noise, report_frame=None):
     """The figures (and with ``--report`` the HTML page) into ``--plots``, as part of the output unit."""
     from gcal.report import calibration_report, provenance_of
     provenance = provenance_of({"campaign": args.data, "robot": args.robot}, noise, args.argv)
     held_out = fit.campaign.subset(fit.held_out) if fit.held_out.size else None
     unit.add_dir("--plots", lambda directory: calibration_report(
         directory, fit.result, fit.problem, fit.before, fit.after, held_out_campaign=held_out,
-        write_html=args.report, provenance=provenance))
+        write_html=args.report, provenance=provenance, report_frame=report_frame))
 
 
 def cmd_export(args):

@@ -194,6 +194,11 @@ def _add_calibrate(sub):
     q.add_argument("--plots", help="directory to write the figures into, PNG (default: none)")
     q.add_argument("--report", action="store_true",
                    help="also write DIR/report.html, one self-contained page (needs --plots; default off)")
+    q.add_argument("--report-frame", metavar="robot|best-fit-base|best-fit:A1,A3,A5",
+                   help="the frame the figures and the report show the base joints in: the robot file's, or the "
+                        "best-fit frame of all (or the named) base joints, so that the joints that define the "
+                        "robot's frame do not look like large corrections; the robot file written is in the "
+                        "robot's own frame either way (needs --plots; default robot)")
     q.add_argument("--solver", choices=("schur", "gtsam"), default="schur",
                    help="linear solver of each step: schur, the poses eliminated in a batch and the reduced system "
                         "solved by GTSAM; gtsam, GTSAM's elimination of the whole graph (default schur)")
