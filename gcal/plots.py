@@ -73,8 +73,9 @@ def plot_estimates(ax: Axes, result, truth=None, angles: bool = False, frame: st
     ax.set_xlim(-0.7, len(shown) - 0.3)
     ax.set_ylabel("estimate − nominal (mrad)" if angles else "estimate − nominal (mm)")
     ax.set_xlabel("angle parameter" if angles else "length parameter (storage order)")
-    ax.set_title(("Calibrated angles" if angles else "Calibrated lengths") + f" against nominal — {_what(result)}"
-                 + (f"\nbase joints shown in {frame}" if frame else ""), fontsize=10)
+    ax.set_title(f"Calibrated angles\n{_what(result)}" if angles else
+                 f"Calibrated lengths against nominal — {_what(result)}"
+                 + (f"\nbase joints shown in {frame}" if frame else ""), fontsize=9 if angles else 10)
     ax.grid(axis="y", alpha=0.3)
     ax.legend(fontsize=8, loc="best")
     return ax

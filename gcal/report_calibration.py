@@ -49,10 +49,9 @@ def calibration_figures(result, problem: Problem, before=None, after=None, held_
     shown = displayed(result, report_frame)
     figs = {}
     panels = plots.estimate_panels(result)
-    fig = _figure(12.5 + 2.0 * (len(panels) - 1), 5.2)
-    for i, angles in enumerate(panels):
-        ax = fig.add_subplot(1, len(panels), i + 1) if len(panels) == 1 else fig.add_subplot(
-            fig.add_gridspec(1, len(panels), width_ratios=[4, 1])[i])
+    fig = _figure(12.5 + 3.0 * (len(panels) - 1), 5.2)
+    axes = np.atleast_1d(fig.subplots(1, len(panels), width_ratios=[4, 1][:len(panels)]))
+    for ax, angles in zip(axes, panels):
         plots.plot_estimates(ax, shown, truth=truth, angles=angles,
                              frame="" if report_frame is None else frame_name(report_frame, result.nominal.n_legs))
     figs["estimates"] = fig

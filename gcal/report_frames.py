@@ -27,6 +27,9 @@ from gcal.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES
 ROBOT_FRAME = "robot"
 BEST_FIT_BASE = "best-fit-base"
 _STEP = 1e-7          # m or rad: central differences, error ~ step² × curvature (1/m) ≪ any σ shown
+# A σ below this (m or rad) is zero: the rounding of a central difference of metre-sized values,
+# eps · 1 m / _STEP ≈ 2e-9 of each input's σ, leaves about 1e-12 where the true σ is 0.
+_ZERO = 1e-9
 
 
 def parse_report_frame(text: str | None, n_legs: int, flag: str = "--report-frame"):
@@ -88,7 +91,8 @@ def _full_covariance(result) -> np.ndarray:
 def _propagate(f, x, C):
     """σ of ``f(x)`` for ``x ~ N(x̂, C)`` to first order: central differences of ``f``."""
     J = np.column_stack([(f(x + _STEP * e) - f(x - _STEP * e)) / (2 * _STEP) for e in np.eye(len(x))])
-    return np.sqrt(np.maximum(np.diag(J @ C @ J.T), 0.0))
+    std = np.sqrt(np.maximum(np.diag(J @ C @ J.T), 0.0))
+    return np.where(std < _ZERO, 0.0, std)
 
 
 def displayed(result, joints):
