@@ -2,6 +2,7 @@
 import importlib
 import json
 import math
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -239,12 +240,19 @@ def test_a_tracker_campaign_is_calibrated_in_the_robots_own_frame(tracker_campai
     assert acc["after"]["position"]["rms"] < acc["before"]["position"]["rms"] / 20
 
 
-def test_base_frame_calibration_of_a_tracker_campaign_is_what_happened_before(tracker_campaign, tmp_path, capsys):
-    result = tmp_path / "result.json"
-    code, _, _ = run(capsys, "calibrate", "--data", tracker_campaign, "--frame", "base", "--holdout", "0.2",
-                     "--out", result)
+def test_base_frame_calibration_of_a_tracker_campaign_is_not_to_be_trusted(tracker_campaign, tmp_path, capsys):
+    """The base joints take up the tracker's pose and the fit agrees with the noise; the base's motion gives it
+    away: exit 3, the result written for diagnosis, no robot file."""
+    result, robot_out = tmp_path / "result.json", tmp_path / "robot.toml"
+    code, _, err = run(capsys, "calibrate", "--data", tracker_campaign, "--frame", "base", "--holdout", "0.2",
+                       "--out", result, "--robot-out", robot_out)
     data = json.loads(result.read_text())
-    assert code == 0 and "measurement_frame" not in data and data["accuracy"]["before"]["label"] == "nominal"
+    found = re.search(r"another frame \(the base would move ([\d.]+) m and turn ([\d.]+)°\): use --frame estimate", err)
+    assert code == 3 and found, err
+    # |(2, 0, 0.5)| = 2.06 m and 30°, give or take the joint errors' millimetres
+    assert abs(float(found.group(1)) - 2.06) < 0.01 and abs(float(found.group(2)) - 30) < 0.2
+    assert data["fit"]["consistent"] and not robot_out.exists()
+    assert "measurement_frame" not in data and data["accuracy"]["before"]["label"] == "nominal"
     assert data["accuracy"]["before"]["position"]["rms"] > 1.0          # metres: the tracker's offset
 
 
