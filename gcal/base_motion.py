@@ -59,8 +59,8 @@ def frame_advice(result) -> str | None:
     without an estimated instrument frame is checked (with one, the frame
     takes up the motion).
     """
-    if result.measurement_frame is not None:
-        return None
+    if result.measurement_frame is not None or not np.all(np.isfinite(result.robot.base)):
+        return None         # a frame takes up the motion; a non-finite estimate is judged by its status
     motion = base_motion(result.nominal, result.robot)
     if motion.largest <= MAX_BASE_MOTION * motion.span:
         return None

@@ -116,6 +116,7 @@ class CalibrationResult:
             "message": self.message,
             "iterations": self.iterations,
             "fit": self.fit.to_json(),
+            "frame_advice": self.frame_advice,
             "noise_scale_applied": self.noise_scale_applied,
             "parameters": {n: {"nominal": float(self.nominal_vector[j]), "estimate": float(self.estimate[j]),
                                "std": _finite_or_none(self.std[j]), "identifiable": bool(self.identifiable[j])}

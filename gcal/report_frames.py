@@ -200,18 +200,22 @@ def gauge_html(result, joints) -> str:
     base = np.asarray(result.nominal.base)
     baseline = float(np.linalg.norm(base[1] - base[0]))
     name, change = largest_base_change(result)
-    best = displayed(result, tuple(range(n)))
-    best_name, best_change = largest_base_change(best)
-    shown = frame_name(joints, n)
+    best_name, best_change = largest_base_change(displayed(result, tuple(range(n))))
     held = [nm for nm, k in zip(result.names, result.identifiable) if not k and nm[1:2] == "A"]
-    held_text = (f"Here {', '.join(held)} are held at nominal, so the base frame is that of the nominal file and "
-                 "the instrument frame takes the rigid motion." if held else
-                 "Here the measurements define the base frame, so every base coordinate is estimated.")
+    if not held:
+        how = ("Here the measured positions define the base frame, so every base coordinate is estimated, "
+               "relative to the instrument's axes.")
+    else:
+        why = ("the instrument frame takes the robot's rigid motion" if result.measurement_frame is not None
+               else "the measurements cannot fix the base frame")
+        how = (f"Here {', '.join(held)} are held at nominal ({why}), so the base frame is the one those joints "
+               f"define. A small error in the direction from A1 to A2 ({1e3 * baseline:.0f} mm apart) tilts it, "
+               "and every joint far from them then shows a correction that is mostly the tilt, not an error of "
+               f"the joint (B1, B2 and B{n} define the platform's frame in the same way).")
     return (f"<p><b>Frames and the gauge.</b> Base coordinates are relative to the frame the robot file "
-            f"defines: A1 at the origin, A2 on the x axis, A{n} in the xy plane. {held_text} A small error in the "
-            f"direction from A1 to A2 ({1e3 * baseline:.0f} mm apart) tilts that frame, and every joint far from "
-            "them then shows a correction that is mostly the tilt, not an error of the joint. In the robot's frame "
-            f"the largest base correction is {name} {1e3 * change:.3g} mm; in the best-fit frame of all base joints "
+            f"defines: A1 at the origin, A2 on the x axis, A{n} in the xy plane. {how} In the robot's frame the "
+            f"largest base correction is {name} {1e3 * change:.3g} mm; in the best-fit frame of all base joints "
             f"(the rigid motion that best carries the calibrated joints onto the nominal ones) it is {best_name} "
-            f"{1e3 * best_change:.3g} mm. The parameters and the figures below are shown in {shown} "
-            "(<code>--report-frame</code>); the robot file written is in the robot's own frame either way.</p>")
+            f"{1e3 * best_change:.3g} mm. The parameters and the figures below are shown in "
+            f"{frame_name(joints, n)} (<code>--report-frame</code>); the robot file written is in the robot's own "
+            "frame either way.</p>")

@@ -252,6 +252,7 @@ def test_base_frame_calibration_of_a_tracker_campaign_is_not_to_be_trusted(track
     # |(2, 0, 0.5)| = 2.06 m and 30°, give or take the joint errors' millimetres
     assert abs(float(found.group(1)) - 2.06) < 0.01 and abs(float(found.group(2)) - 30) < 0.2
     assert data["fit"]["consistent"] and not robot_out.exists()
+    assert data["frame_advice"] in err and data["frame_advice"].startswith("the measurements look like")
     assert "measurement_frame" not in data and data["accuracy"]["before"]["label"] == "nominal"
     assert data["accuracy"]["before"]["position"]["rms"] > 1.0          # metres: the tracker's offset
 
