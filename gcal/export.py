@@ -98,13 +98,14 @@ def source_of(path: str | Path | None) -> dict | None:
     return {"file": path.name, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
 
 
-def linuxcnc_home(robot: Robot, units: str = "mm"):
+def linuxcnc_home(robot: Robot, units: str = "mm", where: str | None = None):
     """``(joint positions (L,), pose (X, Y, Z, A, B, C))`` of the home: gcal's home pose and its strut lengths.
 
     The home pose is :func:`gcal.kinematics.home_pose` (platform centroid above
     the base centroid, level, the mean leg mid-stroke); the joint positions are
     the strut lengths there, in machine units. Raises :class:`GcalInputError`
-    when a strut at that pose lies outside ``leg_length``.
+    when a strut at that pose lies outside ``leg_length`` (``where``: the
+    robot file, for the message).
     """
     from gcal.kinematics import home_pose, leg_lengths
     scale = _scale(units)
@@ -114,16 +115,17 @@ def linuxcnc_home(robot: Robot, units: str = "mm"):
     outside = np.flatnonzero((joints < lo) | (joints > hi))
     if outside.size:
         i = int(outside[0])
-        raise GcalInputError(f"robot {robot.name!r}: at the home pose leg {i + 1} is {joints[i]:.6g} {units} long, "
+        where = where or f"robot {robot.name!r}"
+        raise GcalInputError(f"{where}: at the home pose leg {i + 1} is {joints[i]:.6g} {units} long, "
                              f"outside leg_length [{lo:g}, {hi:g}] {units}; LinuxCNC needs a home inside the limits")
     return joints, genhexkins_pose(R, t, units)
 
 
-def _ini_lines(robot: Robot, units: str) -> list[str]:
+def _ini_lines(robot: Robot, units: str, where: str | None = None) -> list[str]:
     """The ``#ini`` lines of :func:`linuxcnc_hal`: ``[TRAJ] HOME`` and per joint its home offset, home and limits."""
     scale = _scale(units)
     lo, hi = (v * scale for v in robot.leg_length)
-    home_joints, home = linuxcnc_home(robot, units)
+    home_joints, home = linuxcnc_home(robot, units, where)
     switch = np.asarray(robot.offsets, dtype=float) * scale
     lines = []
     outside = [i for i in range(robot.n_legs) if not lo <= switch[i] <= hi]
@@ -156,7 +158,8 @@ def linuxcnc_hal(robot: Robot, units: str = "mm", source: dict | None = None) ->
         raise GcalInputError(f"genhexkins drives exactly {GENHEXKINS_LEGS} struts; robot {robot.name!r} has {n} legs "
                              "(--format json writes any number of legs)")
     from_file = f"{source['file']} (sha256 {source['sha256']})" if source else f"robot {robot.name!r}"
-    linuxcnc_home(robot, units)          # a robot LinuxCNC cannot home is refused before anything is written
+    where = f"robot file {source['file']}" if source else None
+    ini = _ini_lines(robot, units, where)   # a robot LinuxCNC cannot home is refused before anything is written
     lines = [
         f"# LinuxCNC genhexkins geometry of {robot.name}, exported by gcal {__version__} on "
         f"{datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}",
@@ -189,7 +192,7 @@ def linuxcnc_hal(robot: Robot, units: str = "mm", source: dict | None = None) ->
             for axis, v in zip("xyz", point):
                 lines.append(f"setp genhexkins.{label}.{i}.{axis} {_num(v * scale)}")
         lines.append("")
-    lines += _ini_lines(robot, units)
+    lines += ini
     lines += ["# --- end of INI values ---", ""]
     return "\n".join(lines)
 

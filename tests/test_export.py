@@ -225,7 +225,8 @@ def test_a_robot_whose_home_pose_leaves_the_stroke_is_refused(tmp_path, capsys):
     out = tmp_path / "short.hal"
     code = main(["export", str(robot_file), "--format", "linuxcnc", "--out", str(out)])
     err = capsys.readouterr().err
-    assert code == 2 and "home pose" in err and "leg_length" in err and len(err.strip().splitlines()) == 1, err
+    assert code == 2 and "short.toml" in err and "home pose" in err and "leg_length" in err, err
+    assert len(err.strip().splitlines()) == 1
     assert not out.exists()
 
 
