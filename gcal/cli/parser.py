@@ -194,6 +194,11 @@ def _add_calibrate(sub):
     q.add_argument("--plots", help="directory to write the figures into, PNG (default: none)")
     q.add_argument("--report", action="store_true",
                    help="also write DIR/report.html, one self-contained page (needs --plots; default off)")
+    q.add_argument("--report-frame", metavar="robot|best-fit-base|best-fit:A1,A3,A5",
+                   help="the frame the figures and the report show the base joints in: the robot file's, or the "
+                        "best-fit frame of all (or the named) base joints, so that the joints that define the "
+                        "robot's frame do not look like large corrections; the robot file written is in the "
+                        "robot's own frame either way (needs --plots; default robot)")
     q.add_argument("--solver", choices=("schur", "gtsam"), default="schur",
                    help="linear solver of each step: schur, the poses eliminated in a batch and the reduced system "
                         "solved by GTSAM; gtsam, GTSAM's elimination of the whole graph (default schur)")
@@ -232,10 +237,15 @@ def _add_plan(sub):
                    help="d, a, e, o2, o4, o5, max-std or i, defined in docs/planning.md (default d)")
     q.add_argument("--noise", help=NOISE_HELP)
     q.add_argument("--seed", type=int, default=0, help="seed of the candidates and the search (default 0)")
-    q.add_argument("--frame", choices=FRAME_CHOICES, default="base",
-                   help="the calibration the prediction is for: base: positions and poses measured in the base "
-                        "frame, the paper's convention; estimate (methods position and pose): in an instrument's "
-                        "own frame, estimated as calibrate --frame estimate does (default base)")
+    q.add_argument("--frame", choices=FRAME_CHOICES,
+                   help="the calibration the prediction is for: estimate (methods position and pose): positions "
+                        "and poses in an instrument's own frame, estimated with the geometry; base: in the base "
+                        "frame, the paper's convention (default: as calibrate, estimate for methods position and "
+                        "pose, else base)")
+    q.add_argument("--workspace", metavar="x=H,y=H,z=H,rot=DEG | FILE.toml",
+                   help="where candidates are sampled, as half-ranges about the home pose: x, y, z in m and rot "
+                        "(roll, pitch and yaw) in degrees, a key left out keeps its default; or a TOML file with "
+                        "those keys (default x=0.15,y=0.15,z=0.12,rot=20)")
     _parallel_options(q)
     q.add_argument("--out", required=True, help="plan CSV to write (required)")
     q.add_argument("--json", help="also write the prediction as JSON to this file (default: none)")
@@ -257,7 +267,8 @@ def _add_export(sub):
     q = sub.add_parser("export", help="write a robot file for a motion controller (LinuxCNC genhexkins, or JSON)")
     q.add_argument("robot", metavar="ROBOT.toml", help="robot TOML file to export, e.g. the --robot-out of calibrate")
     q.add_argument("--format", required=True, choices=("linuxcnc", "json"),
-                   help="linuxcnc: HAL setp lines for genhexkins, with the INI values of the offsets as comments; "
+                   help="linuxcnc: HAL setp lines for genhexkins, with the INI values of the home and the joints as #ini "
+                        "comment lines; "
                         "json: a flat, versioned file (required)")
     q.add_argument("--units", choices=("mm", "m"), default="mm",
                    help="length unit of the exported numbers, the machine's linear unit (default mm)")

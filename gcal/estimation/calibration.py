@@ -72,8 +72,14 @@ class CalibrationResult:
 
     @property
     def trusted(self) -> bool:
-        """Converged, and the residuals agree with the stated noise."""
-        return self.converged and self.fit.consistent
+        """Converged, the residuals agree with the stated noise, and the base stayed where the robot file has it."""
+        return self.converged and self.fit.consistent and self.frame_advice is None
+
+    @property
+    def frame_advice(self) -> str | None:
+        """Why the measurements look like they are in another frame than the base (:mod:`gcal.estimation.base_motion`), or None."""
+        from gcal.estimation.base_motion import frame_advice
+        return frame_advice(self)
 
     @property
     def correlation(self) -> np.ndarray:
@@ -110,6 +116,7 @@ class CalibrationResult:
             "message": self.message,
             "iterations": self.iterations,
             "fit": self.fit.to_json(),
+            "frame_advice": self.frame_advice,
             "noise_scale_applied": self.noise_scale_applied,
             "parameters": {n: {"nominal": float(self.nominal_vector[j]), "estimate": float(self.estimate[j]),
                                "std": _finite_or_none(self.std[j]), "identifiable": bool(self.identifiable[j])}
