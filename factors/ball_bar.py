@@ -74,9 +74,10 @@ class BallBar(Measurement):
                                    problem.campaign.measurements[self.field][rows])
 
     def factors(self, problem):
-        c, model = problem.campaign, diagonal([problem.noise.ballbar])
+        c = problem.campaign
+        rows = np.flatnonzero(self.row_mask(c))
         return [make_ball_bar_factor(keys.pose(k), keys.GEOMETRY, c.measurements[self.field][k, 0], problem.layout,
-                                     model) for k in np.flatnonzero(self.row_mask(c))]
+                                     diagonal(s)) for k, s in zip(rows, self.factor_sigmas(problem, rows))]
 
     def nominal_parameters(self, base, platform):
         return dict(zip(BASE_PIVOT + PLATFORM_PIVOT, np.r_[np.mean(base, axis=0), np.mean(platform, axis=0)]))

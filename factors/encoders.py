@@ -14,6 +14,11 @@ from gcal.factors.measurement import Block, Measurement, add_noise, diagonal, fi
 from gcal.lie import base_frame, normalize, skew
 
 
+def _sigma_names(angles) -> tuple[str, ...]:
+    """The campaign's σ column of each angle ``(leg, j)``: ``sigma_theta<j>_<leg>``."""
+    return tuple("sigma_" + encoder_column(leg, j) for leg, j in angles)
+
+
 def _measured(campaign, angles, rows) -> np.ndarray:
     """``(len(rows), len(angles))`` measured angles of a group."""
     return np.stack([campaign.encoders[rows, leg - 1, j - 1] for leg, j in angles], axis=-1)
@@ -160,7 +165,8 @@ class Encoders(Measurement):
         out = []
         for angles, rows in self.groups(c):
             out.append(Block(self.name, rows, *residual_encoders(R[rows], t[rows], state.g, problem.layout, angles,
-                                                                 _measured(c, angles, rows)), problem.noise.angle))
+                                                                 _measured(c, angles, rows)), problem.noise.angle,
+                             sigmas=self.block_sigmas(problem, rows, _sigma_names(angles))))
         return out
 
     def errors(self, problem, state):
@@ -171,10 +177,10 @@ class Encoders(Measurement):
     def factors(self, problem):
         c, out = problem.campaign, []
         for angles, rows in self.groups(c):
-            model = diagonal(np.full(len(angles), problem.noise.angle))
-            for k in rows:
+            for k, sigmas in zip(rows, self.factor_sigmas(problem, rows, _sigma_names(angles))):
                 measured = [c.encoders[k, leg - 1, j - 1] for leg, j in angles]
-                out.append(make_encoder_factor(keys.pose(k), keys.GEOMETRY, angles, measured, problem.layout, model))
+                out.append(make_encoder_factor(keys.pose(k), keys.GEOMETRY, angles, measured, problem.layout,
+                                               diagonal(sigmas)))
         return out
 
     def noise_key(self):

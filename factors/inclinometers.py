@@ -61,9 +61,10 @@ class Inclinometers(Measurement):
                                      problem.campaign.alpha[rows])
 
     def factors(self, problem):
-        c, model = problem.campaign, diagonal(np.full(2, problem.noise.angle))
+        c = problem.campaign
+        rows = np.flatnonzero(self.row_mask(c))
         return [make_inclinometer_factor(keys.pose(k), keys.GEOMETRY, c.alpha[k], problem.layout, problem.robot.gamma,
-                                         model) for k in np.flatnonzero(self.row_mask(c))]
+                                         diagonal(s)) for k, s in zip(rows, self.factor_sigmas(problem, rows))]
 
     def simulate(self, robot, world_R_ee, world_t_ee, which, rng=None, noise=None, frames=None, spec=None):
         out = np.full(which.shape, np.nan)

@@ -79,7 +79,8 @@ class LegReadings(Measurement):
         lay, g = problem.layout, state.g
         legs = in_chunks(lambda R, t, q: residual_leg_readings(R, t, g, lay, q),
                          state.world_R_ee, state.world_t_ee, problem.campaign.q)
-        return [Block(self.name, np.arange(problem.campaign.n), *legs, problem.noise.q)]
+        rows = np.arange(problem.campaign.n)
+        return [Block(self.name, rows, *legs, problem.noise.q, sigmas=self.block_sigmas(problem, rows))]
 
     def errors(self, problem, state):
         lay = problem.layout
@@ -89,8 +90,9 @@ class LegReadings(Measurement):
 
     def factors(self, problem):
         c = problem.campaign
-        model = diagonal(np.full(c.q.shape[1], problem.noise.q))
-        return [make_leg_length_factor(keys.pose(k), keys.GEOMETRY, c.q[k], problem.layout, model) for k in range(c.n)]
+        sigmas = self.factor_sigmas(problem, np.arange(c.n))
+        return [make_leg_length_factor(keys.pose(k), keys.GEOMETRY, c.q[k], problem.layout, diagonal(sigmas[k]))
+                for k in range(c.n)]
 
     def fills(self, spec):
         return True

@@ -110,6 +110,9 @@ class LockedJoint(Measurement):
     def row_mask(self, campaign):
         return campaign.lock_set >= 0
 
+    def sigma_columns(self, n_legs):
+        return ()               # a lock is no reading: its σ is --noise lock
+
     def equations_per_configuration(self, spec):
         return sum(lock_dimension(label[0]) for label in spec.locked) / len(spec.locked)
 

@@ -51,6 +51,7 @@ class Block:
     lock: int = -1             # lock set id (kind "lock"), else -1
     H_lock: np.ndarray | None = None   # (n_b, m, d) for kind "lock"
     geometry: bool = True      # False: H_geom is zero (a measurement of the pose alone)
+    sigmas: np.ndarray | None = None   # (n_b, m) σ of each residual from the campaign's σ columns; None: all from noise
 
 
 @dataclass(frozen=True)
@@ -122,6 +123,34 @@ class Measurement(ABC):
         """``(m,)`` standard deviation of each residual row."""
         return np.full(m, getattr(noise, self.noise_key()))
 
+    def sigma_columns(self, n_legs: int) -> tuple[str, ...]:
+        """The campaign's σ column of each residual row (most types: ``sigma_`` and the value's column)."""
+        return tuple("sigma_" + c for c in self.csv_columns(n_legs))
+
+    def block_sigmas(self, problem, rows: np.ndarray, columns=None) -> np.ndarray | None:
+        """``(n_b, m)`` σ of the residuals at ``rows``: the campaign's σ columns where given, else the noise's.
+
+        ``columns``: the σ column of each residual row (default :meth:`sigma_columns`).
+        None when the campaign gives none of them: every row then has :meth:`row_sigmas`.
+        """
+        c = problem.campaign
+        names = self.sigma_columns(c.n_legs) if columns is None else tuple(columns)
+        if not any(name in c.sigmas for name in names):
+            return None
+        out = np.tile(self.row_sigmas(problem.noise, len(names)), (len(rows), 1))
+        for j, name in enumerate(names):
+            if name in c.sigmas:
+                given = c.sigmas[name][rows]
+                out[:, j] = np.where(np.isfinite(given), given, out[:, j])
+        return out
+
+    def factor_sigmas(self, problem, rows: np.ndarray, columns=None) -> np.ndarray:
+        """``(n_b, m)`` σ of the factors at ``rows``, as :meth:`block_sigmas` but never None."""
+        c = problem.campaign
+        m = len(self.sigma_columns(c.n_legs) if columns is None else columns)
+        given = self.block_sigmas(problem, rows, columns)
+        return np.tile(self.row_sigmas(problem.noise, m), (len(rows), 1)) if given is None else given
+
     def summary(self, block: Block):
         """``[(name, (n_b, m') error)]`` for the residual RMS summary: by default the whole block."""
         return [(self.name, block.error)]
@@ -161,7 +190,7 @@ class Measurement(ABC):
         key = self.noise_key()
         sigma = getattr(problem.noise, key) if key else np.nan
         return [Block(self.name, rows, *self.residual(problem, state, rows), sigma,
-                      geometry=self.touches_geometry(problem.layout))]
+                      geometry=self.touches_geometry(problem.layout), sigmas=self.block_sigmas(problem, rows))]
 
     def errors(self, problem, state) -> list[np.ndarray]:
         """The ``error`` of each of :meth:`blocks`, in the same order, without their Jacobians.

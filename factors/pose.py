@@ -15,7 +15,7 @@ from gcal.factors import keys
 from gcal.factors._custom import (custom_factor, frame_jacobian, frame_of, no_geometry, pose_arrays,
                                   pose_geometry_factor)
 from gcal.factors.measurement import Measurement, NoiseKey, add_noise, diagonal, fill
-from gcal.factors.position import measured_poses
+from gcal.factors.position import MEASUREMENT as POSITION, measured_poses
 from gcal.lie import adjoint, expmap, inverse, logmap, matrix_to_quaternion, quaternion_to_matrix, right_jacobian_inverse
 
 
@@ -122,6 +122,9 @@ class Pose(Measurement):
     def row_sigmas(self, noise, m):
         return np.r_[np.full(3, noise.orientation), np.full(3, noise.position)]
 
+    def sigma_columns(self, n_legs):
+        return ("sigma_orientation",) * 3 + POSITION.sigma_columns(n_legs)   # one σ about every axis; the position's
+
     def summary(self, block):
         return [("orientation", block.error[:, :3]), ("position", block.error[:, 3:])]
 
@@ -143,10 +146,10 @@ class Pose(Measurement):
     def factors(self, problem):
         import gtsam
         c, lay = problem.campaign, problem.layout
-        model = diagonal(self.row_sigmas(problem.noise, 6))
         out = []
-        for k in np.flatnonzero(self.row_mask(c)):
-            T = gtsam.Pose3(gtsam.Rot3(quaternion_to_matrix(c.orientation[k])), c.position[k])
+        rows = np.flatnonzero(self.row_mask(c))
+        for k, sigmas in zip(rows, self.factor_sigmas(problem, rows)):
+            T, model = gtsam.Pose3(gtsam.Rot3(quaternion_to_matrix(c.orientation[k])), c.position[k]), diagonal(sigmas)
             out.append(make_pose_in_frame_factor(keys.pose(k), keys.GEOMETRY, T, lay, problem.frame_origin, model)
                        if lay.frame else make_pose_factor(keys.pose(k), T, model))
         return out

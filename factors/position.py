@@ -115,11 +115,12 @@ class Position(Measurement):
 
     def factors(self, problem):
         c, lay = problem.campaign, problem.layout
-        model = diagonal(np.full(3, problem.noise.position))
+        rows = np.flatnonzero(self.row_mask(c))
+        models = [diagonal(s) for s in self.factor_sigmas(problem, rows)]
         if lay.frame:
             return [make_position_in_frame_factor(keys.pose(k), keys.GEOMETRY, c.position[k], lay,
-                                                  problem.frame_origin, model) for k in np.flatnonzero(self.row_mask(c))]
-        return [make_position_factor(keys.pose(k), c.position[k], model) for k in np.flatnonzero(self.row_mask(c))]
+                                                  problem.frame_origin, model) for k, model in zip(rows, models)]
+        return [make_position_factor(keys.pose(k), c.position[k], model) for k, model in zip(rows, models)]
 
     def fills(self, spec):
         return spec.method in ("pose", "position")   # a full pose is a position and an orientation

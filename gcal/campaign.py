@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gcal.campaign_sigmas import check_sigma_arrays, is_sigma_column, read_sigmas, sigma_columns
 from gcal.csv_table import all_or_none, check_columns, check_rows, numbers, read_table, show_cell, unit_quaternions
 from gcal.errors import GcalInputError
 from gcal.factors.encoders import encoder_column
@@ -54,7 +55,8 @@ class Campaign:
 
     ``Campaign(q, position=…, alpha=…, …)``: any registered field may be given
     by name (``position (n, 3)``, ``orientation (n, 4)``, ``alpha (n, 2)``,
-    ``encoders (n, n_legs, 2)``, …); the others are all NaN.
+    ``encoders (n, n_legs, 2)``, …); the others are all NaN. ``sigmas``: the
+    σ of single readings, ``{σ column: (n,)}`` (:mod:`gcal.campaign_sigmas`).
     """
 
     q: np.ndarray                 # (n, L) prismatic readings q_i
@@ -62,8 +64,9 @@ class Campaign:
     lock: tuple[str, ...]         # (n,) "U3"/"S5" for rows of a lock set, "" otherwise
     lock_set: np.ndarray          # (n,) lock set id, -1 outside lock sets
     extra: dict                   # other CSV columns, carried along: name -> list of str
+    sigmas: dict                  # σ column (e.g. "sigma_px") -> (n,) σ of that reading, m or rad; NaN: --noise
 
-    def __init__(self, q, measurements=None, lock=None, lock_set=None, extra=None, **fields):
+    def __init__(self, q, measurements=None, lock=None, lock_set=None, extra=None, sigmas=None, **fields):
         q = np.array(q, dtype=float)
         if q.ndim != 2 or not MIN_LEGS <= q.shape[1] <= MAX_LEGS:
             raise GcalInputError(f"campaign 'q' must have shape (n, L) with {MIN_LEGS} <= L <= {MAX_LEGS} legs, "
@@ -89,7 +92,7 @@ class Campaign:
             raise GcalInputError(f"campaign 'lock' must have {n} entries, got {len(lock)}")
         lock_set = np.full(n, -1) if lock_set is None else np.array(lock_set, dtype=int).reshape(n)
         for attr, value in (("q", q), ("measurements", values), ("lock", lock), ("lock_set", lock_set),
-                            ("extra", dict(extra or {}))):
+                            ("extra", dict(extra or {})), ("sigmas", check_sigma_arrays(sigmas, n))):
             object.__setattr__(self, attr, value)
 
     @classmethod
@@ -102,10 +105,12 @@ class Campaign:
         """The rows of several campaigns, in order (lock set ids are kept as they are)."""
         parts = list(parts)
         names = [k for k in parts[0].extra if all(k in p.extra for p in parts)]
+        sigmas = {s for p in parts for s in p.sigmas}     # a part without a σ column has the --noise value there
         return cls(q=np.concatenate([p.q for p in parts]),
                    measurements={f: np.concatenate([p.measurements[f] for p in parts]) for f in parts[0].measurements},
                    lock=sum((p.lock for p in parts), ()), lock_set=np.concatenate([p.lock_set for p in parts]),
-                   extra={k: sum((list(p.extra[k]) for p in parts), []) for k in names})
+                   extra={k: sum((list(p.extra[k]) for p in parts), []) for k in names},
+                   sigmas={s: np.concatenate([p.sigmas.get(s, np.full(p.n, np.nan)) for p in parts]) for s in sigmas})
 
     @property
     def n(self) -> int:
@@ -162,7 +167,8 @@ class Campaign:
         rows = np.asarray(rows)
         return Campaign(q=self.q[rows], measurements={f: v[rows] for f, v in self.measurements.items()},
                         lock=tuple(self.lock[i] for i in rows), lock_set=self.lock_set[rows],
-                        extra={k: [v[i] for i in rows] for k, v in self.extra.items()})
+                        extra={k: [v[i] for i in rows] for k, v in self.extra.items()},
+                        sigmas={k: v[rows] for k, v in self.sigmas.items()})
 
     def measurement_counts(self) -> dict[str, int]:
         """Number of scalar equations per measurement type (the leg readings as ``q``).
@@ -234,8 +240,9 @@ def read_campaign(path: str | Path, n_legs: int = N_LEGS) -> Campaign:
                 lambda c: known[c].units, required="leg readings are required on every row")
     measurements = _read_measurements(rows, col, where, n_legs)
     lock, lock_set = _read_locks(rows, col, where, n_legs)
-    extra = {h: [r[col[h]] for r in rows] for h in header if h not in known}
-    campaign = Campaign(q=q, measurements=measurements, lock=lock, lock_set=lock_set, extra=extra)
+    sigmas = read_sigmas(header, rows, col, where, n_legs)
+    extra = {h: [r[col[h]] for r in rows] for h in header if h not in known and h not in sigmas}
+    campaign = Campaign(q=q, measurements=measurements, lock=lock, lock_set=lock_set, extra=extra, sigmas=sigmas)
     validate_locks(campaign, where)
     return campaign
 
@@ -250,6 +257,9 @@ def _check_header(header, known, where: str, n_legs: int) -> None:
             hints = ", ".join(m.column_hint(n_legs) for m in sorted(REGISTRY, key=lambda m: m.column_rank))
             raise GcalInputError(f"{where}: column {h!r} names no measurement of this robot (legs 1…{n_legs}: "
                                  f"{hints}; names are exact and lower case)")
+        if is_sigma_column(h) and h not in sigma_columns(n_legs):
+            raise GcalInputError(f"{where}: column {h!r} is the σ of no reading of this robot (sigma_ and a "
+                                 "reading's column, e.g. sigma_px, or sigma_orientation; names are exact and lower case)")
 
 
 def _read_measurements(rows, col, where: str, n_legs: int) -> dict:
@@ -306,10 +316,14 @@ def campaign_csv(campaign: Campaign) -> str:
         elif m.field is not None:
             used = np.isfinite(campaign.measurements[m.field]).any(axis=0)
             columns |= {c: (m.field, j) for j, c in enumerate(m.csv_columns(n_legs)) if used[j]}
+    columns |= {c: ("sigma", c) for c in sigma_columns(n_legs) if c in campaign.sigmas}
 
     def cell(k, where, j):
         if where == "extra":
             return campaign.extra[j][k]
+        if where == "sigma":
+            s = campaign.sigmas[j][k]
+            return "" if not np.isfinite(s) else repr(float(s))
         if where == "lock":
             return campaign.lock[k] if j == "lock" else ("" if campaign.lock_set[k] < 0 else str(campaign.lock_set[k]))
         x = campaign.q[k, j] if where == "q" else campaign.measurements[where][k, j]

@@ -209,8 +209,10 @@ def block_key(block: Block) -> tuple:
 
 
 def row_sigmas(block: Block, noise: Noise) -> np.ndarray:
-    """``(m,)`` standard deviation of each row of a block, from ``noise``."""
-    return BY_NAME[block.kind].row_sigmas(noise, block.error.shape[1])
+    """``(n_b, m)`` standard deviation of each residual of a block: the campaign's σ columns, else ``noise``."""
+    if block.sigmas is not None:
+        return block.sigmas
+    return np.broadcast_to(BY_NAME[block.kind].row_sigmas(noise, block.error.shape[1]), block.error.shape[:2])
 
 
 def gaussian_graph(problem: Problem, blocks: list[Block], free: np.ndarray, weights=None,
@@ -258,7 +260,7 @@ def _row_scales(problem: Problem, blocks: list[Block], weights) -> list[np.ndarr
     """Per block, ``(n_b, m)`` whitening factors: 1/σ, times √w with robust weights."""
     scales = []
     for b in blocks:
-        scale = np.broadcast_to(1.0 / row_sigmas(b, problem.noise), b.error.shape).copy()
+        scale = 1.0 / row_sigmas(b, problem.noise)
         if weights is not None and block_key(b) in weights:
             scale *= np.sqrt(weights[block_key(b)])[:, None]
         scales.append(scale)

@@ -82,7 +82,7 @@ def _chunk_information(item, *, robot, spec, layout, free, scale, noise, frame_o
     for b in blocks:
         if not np.array_equal(b.rows, np.arange(n)):
             raise ValueError("_chunk_information: every measurement must be taken at every configuration of a chunk")
-        w = (1.0 / row_sigmas(b, noise))[None, :, None]
+        w = (1.0 / row_sigmas(b, noise))[..., None]
         pose.append(b.H_pose * w)
         geom.append(b.H_geom[..., free] * w * scale)
         lock_rows.append(b.H_lock * w if b.kind == "lock" else np.zeros(b.error.shape + (d,)))

@@ -96,13 +96,13 @@ def leverages(result, noise) -> list[np.ndarray]:
     for bi, b in enumerate(result.blocks):
         sig = row_sigmas(b, noise)
         e = b.error / sig
-        A = b.H_pose / sig[None, :, None]
-        G = b.H_geom[:, :, free] / sig[None, :, None]
+        A = b.H_pose / sig[..., None]
+        G = b.H_geom[:, :, free] / sig[..., None]
         for j, k in enumerate(b.rows):
             B = np.zeros((e.shape[1], n_global))
             B[:, :free.size] = G[j]
             if b.kind == "lock":
-                B[:, lock_cols[b.lock]] = b.H_lock[j] / sig[:, None]
+                B[:, lock_cols[b.lock]] = b.H_lock[j] / sig[j][:, None]
             per_config.setdefault(int(k), []).append((bi, j, e[j], A[j], B))
     S = np.zeros((n_global, n_global))
     projected = {}

@@ -99,7 +99,7 @@ def _runs(free):
 
 def _whiten_into(A_p, A_r, problem: Problem, b: Block, cols: Columns, sl: slice, weight):
     """Rows ``sl`` of block ``b``, whitened by σ and √w, into ``A_p (n_b, m, 6)`` and ``A_r (n_b, m, width)``."""
-    scale = 1.0 / row_sigmas(b, problem.noise)
+    scale = 1.0 / row_sigmas(b, problem.noise)[sl]
     scale = scale if weight is None else np.sqrt(weight[sl])[:, None] * scale
     scale = scale[..., None]
     np.multiply(b.H_pose[sl], scale, out=A_p)

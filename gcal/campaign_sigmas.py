@@ -1,0 +1,72 @@
+"""Per-measurement standard deviations of a campaign: its optional ``sigma_*`` columns (docs/files.md).
+
+Every residual row of a measurement type has one σ column, named by
+:meth:`gcal.factors.measurement.Measurement.sigma_columns`: ``sigma_`` and
+the reading's column (``sigma_q3``, ``sigma_px``, ``sigma_alpha1``,
+``sigma_theta2_4``, ``sigma_ballbar``), and for an orientation one
+``sigma_orientation`` (rad, about each axis). A filled cell weights that
+reading by its own σ; an empty cell, or an absent column, leaves it the
+``--noise`` value of its type.
+"""
+import numpy as np
+
+from gcal.csv_table import numbers
+from gcal.errors import GcalInputError
+from gcal.factors.registry import by_column_rank
+from gcal.noise import MAX_SIGMA, MIN_SIGMA
+
+# A σ column that does not repeat a reading's name: the reading whose cell must be filled beside it.
+_READING_OF = {"sigma_orientation": "qw"}
+
+
+def sigma_columns(n_legs: int) -> dict[str, str]:
+    """``{σ column: the reading column it belongs to}`` for a robot with ``n_legs`` legs, in CSV column order."""
+    out = {}
+    for m in by_column_rank():
+        for name in m.sigma_columns(n_legs):
+            out.setdefault(name, _READING_OF.get(name, name[len("sigma_"):]))
+    return out
+
+
+def check_sigma_arrays(sigmas, n: int) -> dict:
+    """``{name: (n,) float array}`` from a mapping of σ columns; raises :class:`GcalInputError` on a bad shape."""
+    out = {}
+    for name, value in dict(sigmas or {}).items():
+        value = np.array(value, dtype=float).reshape(-1)
+        if value.shape != (n,):
+            raise GcalInputError(f"campaign σ column {name!r} must have {n} entries, got {value.shape[0]}")
+        out[name] = value
+    return out
+
+
+def read_sigmas(header, rows, col: dict, where: str, n_legs: int) -> dict:
+    """The σ columns of the header, ``{name: (n,) m or rad}`` (NaN for an empty cell).
+
+    Each cell must lie in [:data:`gcal.noise.MIN_SIGMA`, :data:`gcal.noise.MAX_SIGMA`] and sit beside a
+    filled reading: a σ of something not measured on that row is refused, naming the row and column.
+    """
+    known = sigma_columns(n_legs)
+    names = [h for h in header if h in known]
+    if not names:
+        return {}
+    values = numbers(rows, col, names, where, lambda c: MAX_SIGMA, lambda c: "m or rad")
+    out = {}
+    for j, name in enumerate(names):
+        given = np.isfinite(values[:, j])
+        reading = known[name]
+        empty = given & np.array([reading not in col or r[col[reading]].strip() == "" for r in rows])
+        if empty.any():
+            raise GcalInputError(f"{where} row {int(np.flatnonzero(empty)[0]) + 1} column {name!r}: a σ for "
+                                 f"{reading!r}, which is empty on that row")
+        small = given & ~(values[:, j] >= MIN_SIGMA)
+        if small.any():
+            k = int(np.flatnonzero(small)[0])
+            raise GcalInputError(f"{where} row {k + 1} column {name!r}: a standard deviation must be at least "
+                                 f"{MIN_SIGMA:g}, got {values[k, j]!r}")
+        out[name] = values[:, j]
+    return out
+
+
+def is_sigma_column(name: str) -> bool:
+    """True for a name that claims to be a σ column (``sigma_…``, any case)."""
+    return name.lower().startswith("sigma_")
