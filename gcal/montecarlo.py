@@ -5,13 +5,16 @@ identifiable parameters), simulates a noisy campaign, calibrates, and
 records the estimation error with the predicted covariance. Honest
 uncertainty means the RMS error matches the predicted σ and the normalised
 estimation error squared (NEES) follows a χ² law with ``b`` degrees of
-freedom (``b`` identifiable parameters).
+freedom (``b`` identifiable parameters). With ``sigmas`` every trial's
+reading has a σ of its own (the campaign's σ columns, row by row), drawn so
+and weighted so (:mod:`gcal.row_noise`).
 """
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from gcal.calibrate import calibrate
+from gcal.campaign_sigmas import check_sigma_arrays
 from gcal.chi2 import quantile as chi2_quantile
 from gcal.errors import GcalInputError
 from gcal.graph import Problem
@@ -20,7 +23,8 @@ from gcal.noise import Noise
 from gcal.parallel import parallel_map
 from gcal.paper import identify_method
 from gcal.robot import Robot
-from gcal.simulate import Workspace, perturb_robot, simulate_campaign
+from gcal.row_noise import rescale_noise
+from gcal.simulate import Workspace, measure, perturb_robot, simulate_campaign
 
 
 def mean_nees_interval(trials: int, dof: int, level: float) -> tuple[float, float]:
@@ -75,13 +79,18 @@ class MonteCarloResult:
 
 
 def _trial(trial: int, *, robot: Robot, spec: MethodSpec, design, free, n: int, seed: int, noise: Noise,
-           length_error: float, angle_error: float, workspace: Workspace):
+           length_error: float, angle_error: float, workspace: Workspace, sigmas=None, weighted: bool = True):
     """One trial: ``(error (b,), reported σ (b,), NEES)``, from its own generator ``default_rng([seed, trial])``."""
     layout = spec.layout()
     rng = np.random.default_rng([seed, trial])
     true = perturb_robot(robot, layout, design.identifiable, rng, length_sigma=length_error,
                          angle_sigma=angle_error)
-    campaign, _, _ = simulate_campaign(true, spec, n, rng, noise=noise, workspace=workspace)
+    campaign, R, t = simulate_campaign(true, spec, n, rng, noise=noise, workspace=workspace)
+    if sigmas:
+        locked = (campaign.lock, campaign.lock_set) if (campaign.lock_set >= 0).any() else (None, None)
+        campaign = rescale_noise(measure(true, spec, R, t, lock=locked[0], lock_set=locked[1]), campaign, noise,
+                                 sigmas)
+        campaign = campaign if weighted else replace(campaign, sigmas={})
     result = calibrate(Problem(robot, campaign, layout, noise), method=spec.describe(), design=design)
     e = (result.estimate - true.vector(layout))[free]
     return e, result.std[free], float(e @ np.linalg.solve(result.covariance, e))
@@ -90,8 +99,12 @@ def _trial(trial: int, *, robot: Robot, spec: MethodSpec, design, free, n: int, 
 def montecarlo(robot: Robot, spec: MethodSpec, trials: int, *, n_configs: int | None = None, seed: int = 0,
                noise: Noise = Noise(), length_error: float = 1e-3, angle_error: float = 1e-3,
                workspace: Workspace = Workspace(), progress=None, workers: int | None = 1,
-               scheduler: str | None = None) -> MonteCarloResult:
+               scheduler: str | None = None, sigmas: dict | None = None, weighted: bool = True) -> MonteCarloResult:
     """Repeat simulate → calibrate ``trials`` times; ``progress()`` is called after each trial.
+
+    ``sigmas``: ``{σ column: (n,)}`` as a campaign's :attr:`gcal.campaign.Campaign.sigmas`, the σ of each
+    reading of the ``n`` configurations of every trial (default: ``noise`` for all). ``weighted=False``
+    draws the readings so but fits them with ``noise`` for all, as if the σ columns were dropped.
 
     The trials run through :func:`gcal.parallel.parallel_map` on ``workers``
     local processes (``None``: all cores) or on the Dask ``scheduler``; each
@@ -101,11 +114,13 @@ def montecarlo(robot: Robot, spec: MethodSpec, trials: int, *, n_configs: int | 
         raise GcalInputError(f"--trials must be at least 2, got {trials}")
     layout = spec.layout()
     n = spec.default_configurations() if n_configs is None else n_configs
+    sigmas = check_sigma_arrays(sigmas, n)
     design = identify_method(robot, spec, n, seed=seed, workspace=workspace)
     free = np.array(sorted(layout.names.index(p) for p in design.identifiable))
     outcomes = parallel_map(_trial, range(trials), workers=workers, scheduler=scheduler, progress=progress,
                             robot=robot, spec=spec, design=design, free=free, n=n, seed=seed, noise=noise,
-                            length_error=length_error, angle_error=angle_error, workspace=workspace)
+                            length_error=length_error, angle_error=angle_error, workspace=workspace, sigmas=sigmas,
+                            weighted=weighted)
     errors = np.array([o[0] for o in outcomes])
     stds = np.array([o[1] for o in outcomes])
     nees = [o[2] for o in outcomes]
