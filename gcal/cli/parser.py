@@ -4,6 +4,7 @@ import sys
 
 from gcal import __version__
 from gcal.campaign import MAX_CONFIGURATIONS
+from gcal.cli.importing import add_import
 from gcal.cli.common import FRAME_CHOICES, MAX_ROBOT_ERROR, MAX_SEED, MAX_TRIALS, spec_of
 from gcal.errors import GcalInputError
 from gcal.graph import REACH_MARGIN
@@ -273,8 +274,9 @@ def build_parser():
     sub = p.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
     for add in (_add_identify, _add_simulate, _add_calibrate, _add_montecarlo, _add_plan, _add_paper, _add_export):
         add(sub)
+    add_import(sub, _Parser, _Formatter, _command)     # sets its own help formats and examples
     # Every --help ends with an example; the top level also gives the exit codes.
-    for parser in (p, *sub.choices.values()):
+    for parser in (p, *(q for name, q in sub.choices.items() if name != "import")):
         parser.formatter_class = _Formatter
         parser.epilog = EXAMPLES[None if parser is p else parser.prog.split()[-1]]
     return p

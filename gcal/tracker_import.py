@@ -1,0 +1,147 @@
+"""A gcal campaign from laser-tracker exports and the controller's readings file (``gcal import tracker``).
+
+The exports (:mod:`gcal.tracker_exports`) give one point per configuration
+in the tracker's frame, in their units, often with each point's expanded
+uncertainty ``U(95)``; the readings file gives the leg readings ``q1 … qn``
+(m) of each configuration, with a ``config`` id and/or a ``time`` stamp.
+:mod:`gcal.tracker_pairing` pairs them; the campaign gets ``px py pz`` (m),
+``qw qx qy qz`` for a 6-dof probe, ``sigma_px sigma_py sigma_pz = U(95)/k``
+and, carried along, ``config``, ``target``, ``tracker_time`` and what the
+instrument recorded of the air (``temperature_c``, ``pressure_mbar``,
+``humidity_percent``).
+"""
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcal.campaign import Campaign, MAX_CONFIGURATIONS, MAX_FILE_BYTES, known_columns
+from gcal.campaign_sigmas import is_sigma_column, read_sigmas
+from gcal.csv_table import check_columns, check_rows, numbers, read_table
+from gcal.errors import GcalInputError
+from gcal.noise import MAX_SIGMA, MIN_SIGMA
+from gcal.parameters import MAX_LEGS, MIN_LEGS
+from gcal.tracker_exports import PointTable
+from gcal.tracker_pairing import DEFAULT_ID_PATTERN, Controller, Points, compile_pattern, pair
+from gcal.tracker_units import AMBIENT, parse_time
+
+DEFAULT_COVERAGE = 2.0      # k of U(95) = k·σ: Leica's convention for a normal distribution
+DEFAULT_TIME_TOLERANCE = 1.0   # s
+CARRIED = ("target", "tracker_time") + tuple(AMBIENT)   # the columns the import adds besides config
+
+
+@dataclass(frozen=True)
+class Readings:
+    """The controller's readings file: leg readings and what rides along."""
+
+    source: str                       # "readings file NAME"
+    q: np.ndarray                     # (m, n_legs) m
+    config: tuple[str, ...] | None    # the 'config' cells
+    time: np.ndarray | None           # (m,) s of the 'time' column
+    extra: dict                       # every other column, name -> list of str (with 'config' and 'time')
+    sigmas: dict                      # its sigma_q<i> columns, if any
+
+
+@dataclass(frozen=True)
+class ImportSummary:
+    """What the import did, for the command's report."""
+
+    join: str                 # "id", "order" or "time"
+    n_points: int
+    n_deleted: int            # points the exports mark deleted, left out
+    coverage_factor: float
+    sigma_range: tuple[float, float] | None   # smallest and largest σ of a coordinate, m
+
+
+def read_readings(path) -> Readings:
+    """The readings file: a CSV with ``q1 … qn`` (m, n ≥ 6) on every row, optional ``config`` and ``time``."""
+    where = f"readings file {path}"
+    header, rows = read_table(path, where, MAX_FILE_BYTES, MAX_CONFIGURATIONS)
+    legs = sorted(int(h[1:]) for h in header if re.fullmatch(r"q[1-9][0-9]*", h))
+    n_legs = legs[-1] if legs else 0
+    if not MIN_LEGS <= n_legs <= MAX_LEGS:
+        raise GcalInputError(f"{where}: leg readings q1…qn with {MIN_LEGS} to {MAX_LEGS} legs are required, "
+                             f"found {n_legs} q columns")
+    names = tuple(f"q{i}" for i in range(1, n_legs + 1))
+    check_columns(header, names, where, f"leg readings q1…q{n_legs} are required")
+    col = check_rows(header, rows, where)
+    known = known_columns(n_legs)
+    for h in header:
+        if (h in known and h not in names) or h in CARRIED:
+            raise GcalInputError(f"{where}: column {h!r} is written by the import from the tracker's points; "
+                                 "the readings file holds the controller's readings")
+        if is_sigma_column(h) and not re.fullmatch(r"sigma_q[1-9][0-9]*", h):
+            raise GcalInputError(f"{where}: column {h!r}; the readings file may give only sigma_q<i>")
+    q = numbers(rows, col, names, where, lambda c: 1e4, lambda c: "m", required="leg readings are required on every row")
+    sigmas = read_sigmas(header, rows, col, where, n_legs)
+    config = tuple(r[col["config"]] for r in rows) if "config" in col else None
+    time = None
+    if "time" in col:
+        time = np.array([parse_time(r[col["time"]], f"{where} row {i + 1} column 'time'")[0]
+                         for i, r in enumerate(rows)])
+    extra = {h: [r[col[h]] for r in rows] for h in header if h not in known and h not in sigmas}
+    return Readings(where, q, config, time, extra, sigmas)
+
+
+def merge_points(tables: list[PointTable]) -> Points:
+    """The points of every export in the order given, for pairing."""
+    return Points(where=tuple(f"{t.source} row {r}" for t in tables for r in t.row),
+                  name=tuple(n for t in tables for n in t.name),
+                  time=np.concatenate([t.time for t in tables]))
+
+
+def _sigmas(u95: np.ndarray, k: float, where: tuple[str, ...]) -> dict:
+    """``sigma_px sigma_py sigma_pz`` = U(95)/k, each within gcal's limits of a standard deviation."""
+    if not np.isfinite(u95).any():
+        return {}
+    sigma = u95 / k
+    bad = np.isfinite(sigma) & ~((sigma >= MIN_SIGMA) & (sigma <= MAX_SIGMA))
+    if bad.any():
+        i, j = (int(v) for v in np.argwhere(bad)[0])
+        raise GcalInputError(f"{where[i]}: the {'xyz'[j]} uncertainty gives σ = U(95)/k = {sigma[i, j]:g} m, "
+                             f"outside {MIN_SIGMA:g} … {MAX_SIGMA:g} m")
+    return {f"sigma_p{a}": sigma[:, j] for j, a in enumerate("xyz")}
+
+
+def import_tracker(tables: list[PointTable], readings: Readings, *, join: str = "auto",
+                   id_pattern: str = DEFAULT_ID_PATTERN, time_tolerance: float = DEFAULT_TIME_TOLERANCE,
+                   coverage_factor: float = DEFAULT_COVERAGE) -> tuple[Campaign, ImportSummary]:
+    """The campaign of ``readings`` (in their order) with the point paired to each, and what was done.
+
+    ``coverage_factor``: ``k`` in ``U(95) = k·σ`` of the exports' uncertainties.
+    Raises :class:`GcalInputError` on any ambiguity of the pairing (:mod:`gcal.tracker_pairing`).
+    """
+    if not (np.isfinite(coverage_factor) and 0 < coverage_factor <= 10):
+        raise GcalInputError(f"--coverage-factor must be in (0, 10], got {coverage_factor!r}")
+    points = merge_points(tables)
+    some_u = [t.source for t in tables if np.isfinite(t.u95).any()]
+    if some_u and len(some_u) < len(tables):
+        bare = next(t.source for t in tables if not np.isfinite(t.u95).any())
+        raise GcalInputError(f"{bare}: no uncertainty columns, while {some_u[0]} has them; give every export "
+                             "the same columns")
+    controller = Controller(readings.source, readings.config, readings.time)
+    used, point = pair(points, controller, join, compile_pattern(id_pattern), time_tolerance)
+    position = np.concatenate([t.position for t in tables])[point]
+    quaternion = np.concatenate([t.quaternion for t in tables])[point]
+    u95 = np.concatenate([t.u95 for t in tables])[point]
+    sigmas = readings.sigmas | _sigmas(u95, coverage_factor, tuple(points.where[k] for k in point))
+    extra = dict(readings.extra)
+    extra.setdefault("config", [str(i + 1) for i in range(readings.q.shape[0])])
+    extra["target"] = [points.name[k] for k in point]
+    stamps = [s for t in tables for s in t.time_text]
+    if any(stamps):
+        extra["tracker_time"] = [stamps[k] for k in point]
+    for key in AMBIENT:
+        values = np.concatenate([t.ambient.get(key, np.full(t.n, np.nan)) for t in tables])[point]
+        if np.isfinite(values).any():
+            extra[key] = ["" if not np.isfinite(v) else repr(float(v)) for v in values]
+    fields = {"position": position}
+    if np.isfinite(quaternion).any():
+        fields["orientation"] = quaternion
+    campaign = Campaign(q=readings.q, extra=extra, sigmas=sigmas, **fields)
+    given = [sigmas[f"sigma_p{a}"] for a in "xyz" if f"sigma_p{a}" in sigmas]
+    values = np.concatenate(given) if given else np.empty(0)
+    values = values[np.isfinite(values)]
+    summary = ImportSummary(used, len(points.name), sum(len(t.deleted) for t in tables), coverage_factor,
+                            (float(values.min()), float(values.max())) if values.size else None)
+    return campaign, summary

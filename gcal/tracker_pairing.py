@@ -1,0 +1,158 @@
+"""Which tracker point belongs to which configuration: by id in the point name, by row order, or by time.
+
+Each function returns, for every reading (controller row) in order, the
+index of its point, and refuses with one :class:`GcalInputError` naming the
+files and rows anything that would pair rows silently wrong: a point or a
+reading left without its partner, two points for one configuration, a time
+gap over the tolerance, or two readings close enough to a point to be
+mistaken for each other.
+"""
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcal.errors import GcalInputError
+
+JOINS = ("auto", "id", "order", "time")
+DEFAULT_ID_PATTERN = r"P(\d+)"
+
+
+@dataclass(frozen=True)
+class Points:
+    """The points of every export, in order: what pairing needs to know of them."""
+
+    where: tuple[str, ...]    # (n,) "points file NAME row R", for messages
+    name: tuple[str, ...]     # (n,) target names
+    time: np.ndarray          # (n,) s, NaN when absent
+
+
+@dataclass(frozen=True)
+class Controller:
+    """The controller's readings file, as pairing sees it."""
+
+    source: str                      # "readings file NAME"
+    config: tuple[str, ...] | None   # (m,) the 'config' cells, None without the column
+    time: np.ndarray | None          # (m,) s, None without a 'time' column
+
+    @property
+    def n(self) -> int:
+        return len(self.config) if self.config is not None else len(self.time)
+
+
+def compile_pattern(text: str) -> re.Pattern:
+    """The ``--id-pattern`` regular expression; its first group must be the configuration number."""
+    try:
+        pattern = re.compile(text, re.IGNORECASE)
+    except re.error as exc:
+        raise GcalInputError(f"--id-pattern {text[:40]!r}: not a regular expression ({exc})") from None
+    if pattern.groups < 1:
+        raise GcalInputError(f"--id-pattern {text[:40]!r}: needs a group around the number, e.g. P(\\d+)")
+    return pattern
+
+
+def _point_id(name: str, pattern: re.Pattern) -> int | None:
+    found = pattern.search(name)
+    if not found or not found.group(1) or not found.group(1).isdigit():
+        return None
+    return int(found.group(1))
+
+
+def ids_available(points: Points, controller: Controller, pattern: re.Pattern) -> bool:
+    """True when every point name carries an id and the readings have a ``config`` column."""
+    return controller.config is not None and all(_point_id(n, pattern) is not None for n in points.name)
+
+
+def by_id(points: Points, controller: Controller, pattern: re.Pattern) -> np.ndarray:
+    """Pair the point whose name holds ``P017`` with the reading whose ``config`` is ``17`` (or ``P017``)."""
+    if controller.config is None:
+        raise GcalInputError(f"{controller.source}: no 'config' column; pairing by id needs one")
+    point_of = {}
+    for k, name in enumerate(points.name):
+        i = _point_id(name, pattern)
+        if i is None:
+            raise GcalInputError(f"{points.where[k]}: target {name!r} holds no configuration id "
+                                 f"(--id-pattern {pattern.pattern})")
+        if i in point_of:
+            raise GcalInputError(f"{points.where[point_of[i]]} and {points.where[k]}: two points for "
+                                 f"configuration {i}, one expected")
+        point_of[i] = k
+    reading_of = {}
+    for r, cell in enumerate(controller.config):
+        text = cell.strip()
+        i = int(text) if text.isdigit() else _point_id(text, pattern)
+        if i is None:
+            raise GcalInputError(f"{controller.source} row {r + 1} column 'config': {text[:40]!r} is not a "
+                                 "configuration id (a number, or as --id-pattern)")
+        if i in reading_of:
+            raise GcalInputError(f"{controller.source} rows {reading_of[i] + 1} and {r + 1}: configuration {i} twice")
+        reading_of[i] = r
+    for i, k in point_of.items():
+        if i not in reading_of:
+            raise GcalInputError(f"{points.where[k]}: target {points.name[k]!r} is configuration {i}, which "
+                                 f"{controller.source} does not have")
+    for i, r in reading_of.items():
+        if i not in point_of:
+            raise GcalInputError(f"{controller.source} row {r + 1}: configuration {i} has no point in the exports")
+    return np.array([point_of[i] for i in sorted(reading_of, key=reading_of.get)])
+
+
+def by_order(points: Points, controller: Controller) -> np.ndarray:
+    """The k-th point with the k-th reading; as many of each."""
+    n, m = len(points.name), controller.n
+    if n != m:
+        lonely = (points.where[m] if n > m else f"{controller.source} row {n + 1}")
+        raise GcalInputError(f"{n} points in the exports, {m} rows in {controller.source}: "
+                             f"pairing by row order needs as many of each; {lonely} is left unpaired")
+    return np.arange(n)
+
+
+def by_time(points: Points, controller: Controller, tolerance: float) -> np.ndarray:
+    """Each point with the reading nearest in time, within ``tolerance`` s, and no other reading that close."""
+    if controller.time is None:
+        raise GcalInputError(f"{controller.source}: no 'time' column; pairing by time needs one")
+    missing = np.flatnonzero(~np.isfinite(points.time))
+    if missing.size:
+        raise GcalInputError(f"{points.where[int(missing[0])]}: no time stamp; pairing by time needs one on every point")
+    t = controller.time
+    reading = np.empty(len(points.name), dtype=int)
+    for k, tk in enumerate(points.time):
+        gap = np.abs(t - tk)
+        order = np.argsort(gap, kind="stable")
+        r = int(order[0])
+        if gap[r] > tolerance:
+            raise GcalInputError(f"{points.where[k]}: the nearest reading ({controller.source} row {r + 1}) is "
+                                 f"{gap[r]:.3f} s away, more than --time-tolerance {tolerance:g} s")
+        if len(order) > 1 and gap[order[1]] <= tolerance:
+            raise GcalInputError(f"{points.where[k]}: {controller.source} rows {r + 1} and {int(order[1]) + 1} are "
+                                 f"both within --time-tolerance {tolerance:g} s of it; which one is meant is not clear")
+        reading[k] = r
+    first = {}
+    for k, r in enumerate(reading.tolist()):
+        if r in first:
+            raise GcalInputError(f"{points.where[first[r]]} and {points.where[k]}: two points for "
+                                 f"{controller.source} row {r + 1}, one expected")
+        first[r] = k
+    for r in range(controller.n):
+        if r not in first:
+            raise GcalInputError(f"{controller.source} row {r + 1}: no point within --time-tolerance {tolerance:g} s")
+    return np.array([first[r] for r in range(controller.n)])
+
+
+def choose_join(points: Points, controller: Controller, pattern: re.Pattern) -> str:
+    """The safest join the files allow: ``id``, else ``time``, else ``order`` (counts must then agree)."""
+    if ids_available(points, controller, pattern):
+        return "id"
+    if controller.time is not None and np.isfinite(points.time).all():
+        return "time"
+    return "order"
+
+
+def pair(points: Points, controller: Controller, join: str, pattern: re.Pattern, tolerance: float):
+    """``(join used, point index of every reading)``; ``join`` ``auto`` takes :func:`choose_join`."""
+    used = choose_join(points, controller, pattern) if join == "auto" else join
+    if used == "id":
+        return used, by_id(points, controller, pattern)
+    if used == "time":
+        return used, by_time(points, controller, tolerance)
+    return used, by_order(points, controller)
