@@ -119,7 +119,7 @@ def import_tracker(tables: list[PointTable], readings: Readings, *, join: str = 
         bare = next(t.source for t in tables if not np.isfinite(t.u95).any())
         raise GcalInputError(f"{bare}: no uncertainty columns, while {some_u[0]} has them; give every export "
                              "the same columns")
-    controller = Controller(readings.source, readings.config, readings.time)
+    controller = Controller(readings.source, readings.q.shape[0], readings.config, readings.time)
     used, point = pair(points, controller, join, compile_pattern(id_pattern), time_tolerance)
     position = np.concatenate([t.position for t in tables])[point]
     quaternion = np.concatenate([t.quaternion for t in tables])[point]

@@ -32,12 +32,9 @@ class Controller:
     """The controller's readings file, as pairing sees it."""
 
     source: str                      # "readings file NAME"
+    n: int                           # rows m
     config: tuple[str, ...] | None   # (m,) the 'config' cells, None without the column
     time: np.ndarray | None          # (m,) s, None without a 'time' column
-
-    @property
-    def n(self) -> int:
-        return len(self.config) if self.config is not None else len(self.time)
 
 
 def compile_pattern(text: str) -> re.Pattern:

@@ -15,13 +15,13 @@ from datetime import datetime, timedelta
 import numpy as np
 
 from gcal.campaign import Campaign, q_columns
-from gcal.frame import pose_from_spec
 from gcal.lie import Frames
 from gcal.methods import MethodSpec
 from gcal.noise import Noise
 from gcal.robot import Robot
 from gcal.row_noise import rescale_noise
-from gcal.simulate import measure, perturb_robot, sample_poses
+from gcal.simulate import measure
+from gcal.synthetic import simulate
 
 LEICA_HEADER = ("X  [mm]", "Y  [mm]", "Z  [mm]", "U(95)  [mm]", "U(95) X  [mm]", "U(95) Y  [mm]", "U(95) Z  [mm]",
                 "Tilt  [deg]", "Q0 ", "Q1 ", "Q2 ", "Q3 ", "Image RMS  [µm]", "Target", "Temperature  [°C]",
@@ -34,20 +34,20 @@ def simulate_tracker_campaign(robot: Robot, n: int, seed: int, *, sigma_range=(2
                               instrument_frame: str = "2,0,0.5,0,0,30"):
     """``(campaign, true robot)``: ``n`` position rows in a tracker frame, each point with its own σ.
 
+    The truth and the poses are those of :func:`gcal.synthetic.simulate` (the
+    parameters a calibration in the tracker's frame identifies perturbed).
     Each point's σ (the same on x, y, z) is drawn log-uniformly in
     ``sigma_range`` (m), a factor of 6 by default, as one tracker campaign's
     ``U(95)`` spreads; its noise is drawn with that σ and the campaign's
     ``sigma_px sigma_py sigma_pz`` say so. Leg readings have the default noise.
     """
-    rng = np.random.default_rng(seed)
-    spec = MethodSpec("position")
-    true = perturb_robot(robot, spec.layout(), spec.layout().names, rng)
-    frames = Frames(*pose_from_spec(instrument_frame))
-    R, t = sample_poses(true, n, rng)
-    noisy = measure(true, spec, R, t, rng, Noise(), frames=frames)
+    sim = simulate("position", robot, n_configs=n, seed=seed, instrument_frame=instrument_frame)
+    exact = measure(sim.truth, MethodSpec("position"), sim.world_R_ee, sim.world_t_ee,
+                    frames=Frames(*sim.instrument_frame))
+    rng = np.random.default_rng([seed, 1])
     sigma = np.exp(rng.uniform(np.log(sigma_range[0]), np.log(sigma_range[1]), n))
     sigmas = {f"sigma_p{a}": sigma for a in "xyz"}
-    return rescale_noise(measure(true, spec, R, t, frames=frames), noisy, Noise(), sigmas), true
+    return rescale_noise(exact, sim.campaign, Noise(), sigmas), sim.truth
 
 
 def _text(rows, header, delimiter=",") -> str:
