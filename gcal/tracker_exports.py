@@ -95,9 +95,9 @@ def sniff_format(path: Path, where: str) -> str:
         if not line.strip() or line.lstrip().startswith("//"):
             continue
         words = [w.lower() for w in re.split(r"[,;\s]+", line.strip()) if w]
-        if words[:6] == ["collection", "group", "target", "x", "y", "z"]:
+        if words[0] == "collection":          # SpatialAnalyzer's header (its reader checks the rest)
             return "sa"
-        if [split_header(c)[0] for c in line.split(",")[:3]] == ["x", "y", "z"] and "[" in line:
+        if re.search(r"\[[^\]]*\]", line):    # units in brackets, as "X  [mm]": a Leica-style header
             return "leica"
         return "csv"
     raise GcalInputError(f"{where}: empty file")
