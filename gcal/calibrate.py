@@ -366,7 +366,13 @@ def _likely_causes(problem: Problem, blocks: list[Block], robust, by_type: dict)
         worst = max(share, key=share.get)
         scale = math.sqrt(share[worst])
         key = BY_NAME[worst].noise_key() if worst in BY_NAME else None
-        if scale < 10 and key is not None:
+        own = [c for c in BY_NAME[worst].sigma_columns(problem.campaign.n_legs) if c in problem.campaign.sigmas] \
+            if worst in BY_NAME else []
+        if scale < 10 and own:
+            causes.append(f"the largest misfit is in the {worst} residuals (noise scale {scale:.3g} there): if that "
+                          f"is their noise, their σ columns ({', '.join(dict.fromkeys(own))}) are {scale:.3g} times "
+                          "too small (for an import, check --coverage-factor)")
+        elif scale < 10 and key is not None:
             causes.append(f"the largest misfit is in the {worst} residuals (noise scale {scale:.3g} there): if that "
                           f"is their noise, give --noise {key}={scale * getattr(problem.noise, key):.2g}")
         else:

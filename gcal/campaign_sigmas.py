@@ -67,6 +67,19 @@ def read_sigmas(header, rows, col: dict, where: str, n_legs: int) -> dict:
     return out
 
 
+def rms_position_sigma(campaign, default: float) -> float:
+    """RMS σ of the measured coordinates ``px py pz`` (m): their σ columns, ``default`` where none is given."""
+    rows = np.all(np.isfinite(campaign.position), axis=1)
+    if not rows.any():
+        return default
+    s = np.full((int(rows.sum()), 3), default)
+    for j, name in enumerate(("sigma_px", "sigma_py", "sigma_pz")):
+        if name in campaign.sigmas:
+            given = campaign.sigmas[name][rows]
+            s[:, j] = np.where(np.isfinite(given), given, default)
+    return float(np.sqrt(np.mean(s**2)))
+
+
 def is_sigma_column(name: str) -> bool:
     """True for a name that claims to be a σ column (``sigma_…``, any case)."""
     return name.lower().startswith("sigma_")

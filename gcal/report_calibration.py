@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from gcal import __version__, plots
+from gcal.campaign_sigmas import rms_position_sigma
 from gcal.factors.registry import noise_keys
 from gcal.graph import Problem
 from gcal.noise import Noise
@@ -164,13 +165,15 @@ def _verdict_html(result, problem: Problem, after, samples: dict) -> str:
                         for k, (z, _, _) in samples.items() if np.isfinite(z).any())
     items.append(f"<li><b>Standardised residuals</b> (1 expected for each type): {spreads}.</li>")
     if after is not None:
-        floor = math.sqrt(3.0) * problem.noise.position
+        sigma = rms_position_sigma(problem.campaign, problem.noise.position)   # the σ columns where given
+        floor = math.sqrt(3.0) * sigma
         ratio = after.position.rms / floor
         at_floor = ratio <= FLOOR_RATIO
         items.append(
             f"<li><b>Held-out accuracy</b>: position RMS {1e6 * after.position.rms:.3g} µm on {after.n} "
             f"configurations against the instrument's noise floor of {1e6 * floor:.3g} µm (√3 × the position σ "
-            f"{1e6 * problem.noise.position:.3g} µm: the RMS of the measurement error alone), ratio {ratio:.2f}: "
+            f"{1e6 * sigma:.3g} µm{' (RMS of the points’ own σ)' if 'sigma_px' in problem.campaign.sigmas else ''}: "
+            f"the RMS of the measurement error alone), ratio {ratio:.2f}: "
             + (f"<span class='ok'>at the noise floor</span> (ratio ≤ {FLOOR_RATIO:g})" if at_floor else
                f"<span class='bad'>above the noise floor</span> (ratio > {FLOOR_RATIO:g}): errors the model does "
                "not describe remain, or the stated position noise is too small") + ".</li>")

@@ -8,6 +8,7 @@ from gcal.api import calibrate
 from gcal.campaign import read_campaign
 from gcal.cli import main
 from gcal.lie import matrix_to_quaternion
+from gcal.montecarlo import geometry_nees, mean_nees_interval
 from gcal.robot import TABLE_1
 from gcal.tracker_samples import LEICA_HEADER, leica_export, readings_csv, sa_export, simulate_tracker_campaign
 
@@ -173,3 +174,28 @@ def test_points_marked_deleted_are_left_out_and_said(tmp_path, measured, capsys)
     imported = _import(tmp_path)
     assert "1 marked deleted left out" in capsys.readouterr().out
     assert imported.n == N - 1 and "P004" not in imported.extra["target"]
+
+
+@pytest.mark.slow      # about 15 s: 30 trials of simulate, export, import and calibrate, twice
+def test_through_the_import_nees_is_honest_with_the_points_sigma_and_not_with_the_default(tmp_path):
+    """30 campaigns (σ of the points 2…12 µm), each exported, imported, calibrated in the tracker's frame.
+
+    The mean NEES over the identifiable geometry must fall inside its exact 99.9 %
+    interval χ²(30·b)/30 with the σ columns, and outside with them dropped (every
+    point then weighted by the default --noise position, 10 µm).
+    """
+    trials, n = 30, 100
+    nees = {"weighted": [], "dropped": []}
+    for k in range(trials):
+        campaign, truth = simulate_tracker_campaign(TABLE_1, n, seed=1000 + k)
+        _files(tmp_path, campaign)
+        main(["import", "tracker", "--points", str(tmp_path / "leica.csv"), "--readings",
+              str(tmp_path / "readings.csv"), "--out", str(tmp_path / "campaign.csv")])
+        imported = read_campaign(tmp_path / "campaign.csv")
+        for label, c in (("weighted", imported), ("dropped", replace(imported, sigmas={}))):
+            run = calibrate(c)
+            value, b = geometry_nees(run.result, run.problem.layout, truth)
+            nees[label].append(value)
+    lo, hi = mean_nees_interval(trials, b, 0.999)
+    assert lo <= np.mean(nees["weighted"]) <= hi, (np.mean(nees["weighted"]), lo, hi)
+    assert not lo <= np.mean(nees["dropped"]) <= hi, (np.mean(nees["dropped"]), lo, hi)
