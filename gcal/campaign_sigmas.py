@@ -39,11 +39,12 @@ def check_sigma_arrays(sigmas, n: int) -> dict:
     return out
 
 
-def read_sigmas(header, rows, col: dict, where: str, n_legs: int) -> dict:
+def read_sigmas(header, rows, col: dict, where: str, n_legs: int, beside_readings: bool = True) -> dict:
     """The σ columns of the header, ``{name: (n,) m or rad}`` (NaN for an empty cell).
 
-    Each cell must lie in [:data:`gcal.noise.MIN_SIGMA`, :data:`gcal.noise.MAX_SIGMA`] and sit beside a
-    filled reading: a σ of something not measured on that row is refused, naming the row and column.
+    Each cell must lie in [:data:`gcal.noise.MIN_SIGMA`, :data:`gcal.noise.MAX_SIGMA`] and, with
+    ``beside_readings`` (a campaign), sit beside a filled reading: a σ of something not measured on
+    that row is refused, naming the row and column. A candidates file gives σ without readings.
     """
     known = sigma_columns(n_legs)
     names = [h for h in header if h in known]
@@ -54,7 +55,8 @@ def read_sigmas(header, rows, col: dict, where: str, n_legs: int) -> dict:
     for j, name in enumerate(names):
         given = np.isfinite(values[:, j])
         reading = known[name]
-        empty = given & np.array([reading not in col or r[col[reading]].strip() == "" for r in rows])
+        empty = given & np.array([beside_readings and (reading not in col or r[col[reading]].strip() == "")
+                                  for r in rows])
         if empty.any():
             raise GcalInputError(f"{where} row {int(np.flatnonzero(empty)[0]) + 1} column {name!r}: a σ for "
                                  f"{reading!r}, which is empty on that row")

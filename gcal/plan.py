@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from gcal.campaign import MAX_CONFIGURATIONS, MAX_FILE_BYTES, parse_lock_label
+from gcal.campaign_sigmas import read_sigmas
 from gcal.csv_table import check_columns, check_rows, numbers, read_table, unit_quaternions
 from gcal.design import frame_layout, identify_method
 from gcal.errors import GcalInputError
@@ -102,7 +103,8 @@ def read_targets(path, robot: Robot, spec: MethodSpec, *, need_q: bool, what: st
     elif any(c in col for c in qcols):
         raise GcalInputError(f"{where}: give all of {', '.join(qcols)} or none")
     lock, lock_set = _read_locks(where, rows, col, spec)
-    candidates = Candidates(R, t, lock, lock_set, str(path))
+    sigmas = read_sigmas(header, rows, col, where, robot.n_legs, beside_readings=False)
+    candidates = Candidates(R, t, lock, lock_set, str(path), sigmas)
     _check_lock_sets(where, robot, candidates)
     config = [r[col["config"]].strip() for r in rows] if "config" in col else None
     return candidates, q, config

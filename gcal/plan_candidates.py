@@ -5,7 +5,7 @@ The poses are platform poses ``^-1T_E`` of the nominal robot. Lock methods
 group the candidates into lock sets, as a campaign does
 (:meth:`gcal.campaign.Campaign.lock_sets`).
 """
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -29,6 +29,7 @@ class Candidates:
     lock: tuple[str, ...]       # (K,) locked joint of the row's lock set ("U1", "S4"), "" outside lock sets
     lock_set: np.ndarray        # (K,) lock set id, -1 outside lock sets
     source: str                 # what they are, for reports: "5000 sampled in the workspace (…)" or the file
+    sigmas: dict = field(default_factory=dict)   # σ column -> (K,) expected σ of that reading there; NaN: --noise
 
     @property
     def n(self) -> int:

@@ -14,7 +14,7 @@ the covariance of the geometry is the top-left ``b × b`` block of ``M⁻¹``.
 docs/planning.md defines the criteria and gives their references.
 """
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -69,10 +69,10 @@ def parameter_scale(names) -> np.ndarray:
 
 def _chunk_information(item, *, robot, spec, layout, free, scale, noise, frame_origin):
     """``F`` ``(n, m − 6, b + d)`` of one chunk of candidates (all in one lock set, or none): a parallel task."""
-    R, t, lock, lock_set = item
+    R, t, lock, lock_set, sigmas = item
     locks = {} if not lock[0] else {"lock": lock, "lock_set": lock_set}
     frames = {"frames": frame_origin} if layout.frame else {}
-    campaign = measure(robot, spec, R, t, **locks, **frames)
+    campaign = replace(measure(robot, spec, R, t, **locks, **frames), sigmas=sigmas)   # the candidates' σ, if any
     problem = Problem(robot, campaign, layout, noise, frame_origin=frame_origin if layout.frame else None)
     state = initial_state(problem, guess=(R, t))
     blocks = residual_blocks(problem, state)
@@ -146,7 +146,7 @@ def candidate_information(robot: Robot, spec: MethodSpec, candidates: Candidates
         rows = np.flatnonzero(candidates.lock_set == s)
         chunks += np.array_split(rows, math.ceil(rows.size / CHUNK))   # never a chunk of one row when rows ≥ 2
     items = [(candidates.world_R_ee[c], candidates.world_t_ee[c], tuple(candidates.lock[i] for i in c),
-              candidates.lock_set[c]) for c in chunks]
+              candidates.lock_set[c], {k: v[c] for k, v in candidates.sigmas.items()}) for c in chunks]
     parts = parallel_map(_chunk_information, items, workers=workers, scheduler=scheduler,
                          robot=robot, spec=spec, layout=layout, free=free, scale=scale, noise=noise,
                          frame_origin=frame_origin)
