@@ -178,3 +178,23 @@ def test_nees_is_honest_with_the_sigma_of_each_point_and_not_with_one_sigma_for_
     assert not lo <= dropped.mean_nees <= hi, (dropped.mean_nees, lo, hi)
     # The same estimates with the weights are also closer to the truth: the spread shrinks.
     assert np.mean(weighted.rms_error**2) < np.mean(dropped.rms_error**2)
+
+
+def test_sigma_columns_that_understate_the_noise_are_named_by_the_advice():
+    from gcal.api import calibrate as calibrate_campaign
+    from gcal.tracker_samples import simulate_tracker_campaign
+    campaign, _ = simulate_tracker_campaign(TABLE_1, 80, seed=4)
+    understated = replace(campaign, sigmas={k: v / 6 for k, v in campaign.sigmas.items()})
+    fit = calibrate_campaign(understated).result.fit
+    assert not fit.consistent and fit.noise_scale > 2
+    assert "σ columns (sigma_px, sigma_py, sigma_pz) are" in fit.advice and "too small" in fit.advice
+    assert calibrate_campaign(campaign).result.fit.consistent
+
+
+def test_the_reports_noise_floor_is_that_of_the_points_own_sigma():
+    from gcal.campaign_sigmas import rms_position_sigma
+    c = Campaign(q=np.zeros((4, 6)), position=np.ones((4, 3)),
+                 sigmas={"sigma_px": [1e-6, 2e-6, np.nan, 3e-6], "sigma_py": [1e-6] * 4, "sigma_pz": [1e-6] * 4})
+    expected = np.sqrt(np.mean(np.r_[[1e-6, 2e-6, 1e-5, 3e-6], [1e-6] * 8] ** 2))
+    assert rms_position_sigma(c, 1e-5) == pytest.approx(expected, rel=4 * np.finfo(float).eps)
+    assert rms_position_sigma(replace(c, sigmas={}), 1e-5) == 1e-5
