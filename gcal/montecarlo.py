@@ -33,8 +33,8 @@ def mean_nees_interval(trials: int, dof: int, level: float) -> tuple[float, floa
     return chi2_quantile(tail, trials * dof) / trials, chi2_quantile(1.0 - tail, trials * dof) / trials
 
 
-def geometry_nees(result, layout, truth: Robot) -> tuple[float, int]:
-    """``(eᵀ P⁻¹ e, b)`` over the ``b`` identifiable geometry parameters of a calibration ``result``.
+def geometry_nees(result, layout, truth: Robot) -> tuple[float, np.ndarray]:
+    """``(eᵀ P⁻¹ e, e)`` over the ``b`` identifiable geometry parameters of a calibration ``result``.
 
     ``e`` is the estimate minus ``truth``'s parameters, ``P`` their marginal
     covariance; an instrument's or target's chart coordinates are left out
@@ -43,7 +43,7 @@ def geometry_nees(result, layout, truth: Robot) -> tuple[float, int]:
     free = np.flatnonzero(result.identifiable)
     keep = [i for i, j in enumerate(free) if not layout.names[j].startswith(("frame_", "target_"))]
     e = (result.estimate - truth.vector(layout))[free[keep]]
-    return float(e @ np.linalg.solve(result.covariance[np.ix_(keep, keep)], e)), len(keep)
+    return float(e @ np.linalg.solve(result.covariance[np.ix_(keep, keep)], e)), e
 
 
 @dataclass(frozen=True)

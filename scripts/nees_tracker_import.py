@@ -10,7 +10,8 @@ marginal covariance ``P``; the frame's own chart coordinates left out). It is
 computed three ways on the same imported campaigns: weighted by the σ
 columns; with the σ columns dropped (``--noise position`` at its default
 10 µm for every point); and dropped with one σ equal to the RMS of the
-points' σ. Run from the repository root::
+points' σ. It also prints the RMS error of the geometry estimates against
+the truth. Run from the repository root::
 
     OPENBLAS_NUM_THREADS=1 python scripts/nees_tracker_import.py [--trials 200] [--configs 100] [--seed 0]
 """
@@ -61,13 +62,15 @@ def main():
     with tempfile.TemporaryDirectory() as d:
         for k in range(args.trials):
             outcomes.append(trial(k, args.configs, args.seed, Path(d)))
-    b = outcomes[0]["weighted by the σ columns"][1]
+    b = outcomes[0]["weighted by the σ columns"][1].size
     lo, hi = mean_nees_interval(args.trials, b, 0.999)
     print(f"{args.trials} trials, {args.configs} configurations, b = {b} geometry parameters; "
           f"99.9 % interval of the mean NEES [{lo:.2f}, {hi:.2f}]")
     for label in outcomes[0]:
         mean = float(np.mean([o[label][0] for o in outcomes]))
-        print(f"  {label:<38} mean NEES {mean:7.2f}  {'inside' if lo <= mean <= hi else 'OUTSIDE'}")
+        mse = float(np.mean([o[label][1] ** 2 for o in outcomes]))
+        print(f"  {label:<38} mean NEES {mean:7.2f}  {'inside ' if lo <= mean <= hi else 'OUTSIDE'}  "
+              f"RMS error of the geometry {1e6 * np.sqrt(mse):6.1f} µm")
     print(f"({time.perf_counter() - start:.0f} s)")
 
 

@@ -194,8 +194,8 @@ def test_through_the_import_nees_is_honest_with_the_points_sigma_and_not_with_th
         imported = read_campaign(tmp_path / "campaign.csv")
         for label, c in (("weighted", imported), ("dropped", replace(imported, sigmas={}))):
             run = calibrate(c)
-            value, b = geometry_nees(run.result, run.problem.layout, truth)
+            value, e = geometry_nees(run.result, run.problem.layout, truth)
             nees[label].append(value)
-    lo, hi = mean_nees_interval(trials, b, 0.999)
+    lo, hi = mean_nees_interval(trials, e.size, 0.999)
     assert lo <= np.mean(nees["weighted"]) <= hi, (np.mean(nees["weighted"]), lo, hi)
     assert not lo <= np.mean(nees["dropped"]) <= hi, (np.mean(nees["dropped"]), lo, hi)
