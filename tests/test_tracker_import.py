@@ -1,5 +1,6 @@
 """``gcal import tracker``: exports as trackers write them, and the readings, give back the campaign measured."""
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -199,3 +200,34 @@ def test_through_the_import_nees_is_honest_with_the_points_sigma_and_not_with_th
     lo, hi = mean_nees_interval(trials, e.size, 0.999)
     assert lo <= np.mean(nees["weighted"]) <= hi, (np.mean(nees["weighted"]), lo, hi)
     assert not lo <= np.mean(nees["dropped"]) <= hi, (np.mean(nees["dropped"]), lo, hi)
+
+
+def test_the_example_of_the_walk_through_imports(tmp_path, capsys):
+    examples = Path(__file__).resolve().parent.parent / "examples" / "tracker"
+    assert main(["import", "tracker", "--points", str(examples / "leica_export.csv"), "--readings",
+                 str(examples / "readings.csv"), "--out", str(tmp_path / "c.csv")]) == 0
+    out = capsys.readouterr().out
+    assert "80 points" in out and "paired by configuration id" in out
+    c = read_campaign(tmp_path / "c.csv")
+    assert c.n == 80 and 5.5 < c.sigmas["sigma_px"].max() / c.sigmas["sigma_px"].min() < 6.5
+
+
+def test_every_flag_of_import_tracker_states_its_default_and_the_example_parses(capsys):
+    import argparse
+    import shlex
+    from gcal.cli import build_parser
+    parser = build_parser()
+    top = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices["import"]
+    tracker = next(a for a in top._actions if isinstance(a, argparse._SubParsersAction)).choices["tracker"]
+    for action in tracker._actions:
+        if action.option_strings and not isinstance(action, argparse._HelpAction):
+            text = action.help or ""
+            assert ("(required)" in text) if action.required else ("default" in text), (action.option_strings, text)
+            if not action.required and action.default is not None:
+                assert f"default {action.default:g}" in text if isinstance(action.default, float) else \
+                    f"default {action.default}" in text, (action.option_strings, text)
+    with pytest.raises(SystemExit):
+        main(["import", "tracker", "--help"])
+    example = capsys.readouterr().out.rsplit("example:", 1)[1].strip()
+    args = parser.parse_args(shlex.split(example)[1:])
+    assert args.command == "import" and args.source == "tracker"
