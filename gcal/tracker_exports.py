@@ -27,7 +27,8 @@ import numpy as np
 
 from gcal.errors import GcalInputError
 from gcal.io_util import read_input
-from gcal.tracker_units import (AMBIENT, MAX_COORDINATE, check_ambient_unit, length_factor, number, parse_time,
+from gcal.tracker_units import (AMBIENT, MAX_COORDINATE, TILT, angle_factor, check_ambient_unit, length_factor,
+                                number, parse_time,
                                 split_header)
 
 MAX_EXPORT_BYTES = 2**28          # 256 MiB: a million points with every column
@@ -47,7 +48,7 @@ class PointTable:
     quaternion: np.ndarray            # (n, 4) orientation (w, x, y, z) of a 6-dof probe
     time: np.ndarray                  # (n,) s since 1970 of the instrument's clock
     time_text: tuple[str, ...]        # (n,) the time stamps in ISO 8601, "" when absent
-    ambient: dict = field(default_factory=dict)   # AMBIENT column -> (n,) values
+    ambient: dict = field(default_factory=dict)   # RECORDED column -> (n,) values (°C, mbar, %, rad)
     deleted: tuple[int, ...] = ()     # rows left out because the export marks them deleted
 
     @property
@@ -113,7 +114,8 @@ class _Columns:
     name: int | None = None
     time: int | None = None
     delete: int | None = None
-    ambient: dict = field(default_factory=dict)  # AMBIENT column -> index
+    ambient: dict = field(default_factory=dict)  # RECORDED column -> index
+    scale: dict = field(default_factory=dict)    # RECORDED column -> factor to its unit (the tilt's to rad)
     labels: list = field(default_factory=list)   # the header cells, for messages
 
 
@@ -148,7 +150,7 @@ def _table(where: str, cols: _Columns, rows: list[tuple[int, list[str]]]) -> Poi
         else:
             stamps.append("")
         for key, j in cols.ambient.items():
-            ambient[key][i] = cell(r, cells, j, bound=1e4, empty_ok=True)
+            ambient[key][i] = cell(r, cells, j, cols.scale.get(key, 1.0), bound=1e4, empty_ok=True)
     _check_points(where, [r for r, _ in kept], u95, quat, cols)
     return PointTable(where, np.array([r for r, _ in kept]), tuple(names), pos, u95, _unit(quat), time,
                       tuple(stamps), ambient, tuple(r for r, _ in deleted))
@@ -248,6 +250,9 @@ def read_leica(path: Path, scalar: str = "first") -> PointTable:
         order = quat if scalar == "first" else quat[3:] + quat[:3]
         cols.quaternion = [seen[c] for c in order]
     cols.name, cols.time, cols.delete = seen.get("target"), seen.get("time stamp"), seen.get("delete")
+    if "tilt" in seen:
+        cols.ambient[TILT] = seen["tilt"]
+        cols.scale[TILT] = angle_factor(names[seen["tilt"]][1], f"{where} column {label[seen['tilt']]!r}")
     for key, word in (("temperature_c", "temperature"), ("pressure_mbar", "pressure"), ("humidity_percent", "humidity")):
         if word in seen:
             check_ambient_unit(key, names[seen[word]][1], f"{where} column {label[seen[word]]!r}")

@@ -8,7 +8,7 @@ uncertainty ``U(95)``; the readings file gives the leg readings ``q1 … qn``
 ``qw qx qy qz`` for a 6-dof probe, ``sigma_px sigma_py sigma_pz = U(95)/k``
 and, carried along, ``config``, ``target``, ``tracker_time`` and what the
 instrument recorded of the air (``temperature_c``, ``pressure_mbar``,
-``humidity_percent``).
+``humidity_percent``) and of the reflector's tilt (``tilt_rad``).
 """
 import re
 from dataclasses import dataclass
@@ -23,11 +23,11 @@ from gcal.noise import MAX_SIGMA, MIN_SIGMA
 from gcal.parameters import MAX_LEGS, MIN_LEGS
 from gcal.tracker_exports import PointTable
 from gcal.tracker_pairing import DEFAULT_ID_PATTERN, Controller, Points, compile_pattern, pair
-from gcal.tracker_units import AMBIENT, parse_time
+from gcal.tracker_units import RECORDED, parse_time
 
 DEFAULT_COVERAGE = 2.0      # k of U(95) = k·σ: Leica's convention for a normal distribution
 DEFAULT_TIME_TOLERANCE = 1.0   # s
-CARRIED = ("target", "tracker_time") + tuple(AMBIENT)   # the columns the import adds besides config
+CARRIED = ("target", "tracker_time") + RECORDED   # the columns the import adds besides config
 
 
 @dataclass(frozen=True)
@@ -131,7 +131,7 @@ def import_tracker(tables: list[PointTable], readings: Readings, *, join: str = 
     stamps = [s for t in tables for s in t.time_text]
     if any(stamps):
         extra["tracker_time"] = [stamps[k] for k in point]
-    for key in AMBIENT:
+    for key in RECORDED:
         values = np.concatenate([t.ambient.get(key, np.full(t.n, np.nan)) for t in tables])[point]
         if np.isfinite(values).any():
             extra[key] = ["" if not np.isfinite(v) else repr(float(v)) for v in values]

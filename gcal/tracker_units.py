@@ -23,6 +23,8 @@ ANGLE_UNITS = {"deg": math.pi / 180.0, "degree": math.pi / 180.0, "degrees": mat
 AMBIENT = {"temperature_c": (("°c", "c", "degc", "deg c"), "air temperature, °C"),
            "pressure_mbar": (("mbar", "hpa"), "air pressure, mbar"),
            "humidity_percent": (("%", "%rh", "percent"), "relative humidity, %")}
+TILT = "tilt_rad"          # a Leica export's Tilt, converted to radians and carried as this column
+RECORDED = tuple(AMBIENT) + (TILT,)   # what the instrument recorded besides the point, carried into the campaign
 MAX_COORDINATE = 1e4      # m: no tracker measures farther
 _HEADER = re.compile(r"^(?P<name>.*?)\s*(?:\[(?P<unit>[^\]]*)\])?\s*$")
 _TIME_FORMATS = ("%d.%m.%Y %H:%M:%S.%f", "%d.%m.%Y %H:%M:%S", "%Y-%m-%d %H:%M:%S.%f", "%Y-%m-%d %H:%M:%S")
@@ -36,22 +38,22 @@ def split_header(cell: str) -> tuple[str, str | None]:
     return name, None if unit is None else unit.strip()
 
 
-def length_factor(unit: str | None, where: str) -> float:
-    """Metres per ``unit`` (mm, m, in, or their words); ``where`` names the column for the message."""
-    factor = LENGTH_UNITS.get((unit or "").strip().lower())
+def _factor(units: dict, unit: str | None, where: str, expected: str) -> float:
+    factor = units.get((unit or "").strip().lower())
     if factor is None:
         shown = "no unit" if not unit else f"unit {unit!r}"
-        raise GcalInputError(f"{where}: {shown}; expected a length in mm, m or in")
+        raise GcalInputError(f"{where}: {shown}; expected {expected}")
     return factor
+
+
+def length_factor(unit: str | None, where: str) -> float:
+    """Metres per ``unit`` (mm, m, in, or their words); ``where`` names the column for the message."""
+    return _factor(LENGTH_UNITS, unit, where, "a length in mm, m or in")
 
 
 def angle_factor(unit: str | None, where: str) -> float:
     """Radians per ``unit`` (deg or rad)."""
-    factor = ANGLE_UNITS.get((unit or "").strip().lower())
-    if factor is None:
-        shown = "no unit" if not unit else f"unit {unit!r}"
-        raise GcalInputError(f"{where}: {shown}; expected an angle in deg or rad")
-    return factor
+    return _factor(ANGLE_UNITS, unit, where, "an angle in deg or rad")
 
 
 def check_ambient_unit(column: str, unit: str | None, where: str) -> None:

@@ -74,6 +74,7 @@ CASES = {
     "no Z column": (_drop_column("leica", 2), [], LEICA, ["missing column Z"]),
     "a length in feet": (_cell(0, X, "X  [ft]"), [], LEICA, ["column 'X [ft]'", "unit 'ft'"]),
     "a coordinate without a unit": (_cell(0, 1, "Y"), [], LEICA, ["column 'Y'", "no unit"]),
+    "a tilt in grad": (_cell(0, 7, "Tilt  [grad]"), [], LEICA, ["column 'Tilt [grad]'", "an angle in deg or rad"]),
     "X given twice": (_cell(0, 1, "X  [mm]"), [], LEICA, ["both 'X [mm]'"]),
     "a temperature in °F": (_cell(0, TEMP, "Temperature  [°F]"), [], LEICA, ["column 'Temperature [°F]'", "°F"]),
     "a pressure in kPa": (_cell(0, 15, "Pressure  [kPa]"), [], LEICA, ["column 'Pressure [kPa]'", "kPa"]),

@@ -77,14 +77,10 @@ def test_sigkill_during_an_import_leaves_the_old_campaign_or_the_new_one(exports
         seen["left temporaries"] += bool(left)
         if any(n.endswith(".journal") for n in left):
             recover([work / "campaign.csv"])
-        after = (work / "campaign.csv").read_bytes()
-        if after == reference[state]:
-            seen["old"] += 1
-        elif after == reference[new]:
-            seen["new"] += 1
-            state = new
-        else:
-            pytest.fail(f"kill {i}: the campaign is neither the old nor the new one")
+        outcome = {reference[state]: "old", reference[new]: "new"}.get((work / "campaign.csv").read_bytes())
+        assert outcome is not None, f"kill {i}: the campaign is neither the old nor the new one"
+        seen[outcome] += 1
+        state = new if outcome == "new" else state
     assert seen["old"], seen
     _complete(b if state == a else a, work)
     assert hidden(work) == []

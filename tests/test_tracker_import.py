@@ -161,6 +161,7 @@ def test_a_probes_quaternion_with_the_scalar_first_or_last_and_lengths_in_metres
     (tmp_path / "readings.csv").write_text(readings_csv(campaign))
     imported = _import(tmp_path, "--scalar", scalar)
     assert np.allclose(imported.orientation, wxyz, atol=4 * EPS)
+    assert float(imported.extra["tilt_rad"][0]) == pytest.approx(0.1 * np.pi / 180, rel=4 * EPS)
     assert np.abs(imported.position - campaign.position).max() <= 4 * EPS * 3.0
     assert np.allclose(matrix_to_quaternion(np.eye(3)[None])[0], [1, 0, 0, 0])
 
