@@ -130,6 +130,19 @@ def _provenance_html(prov: dict) -> str:
               f"gtsam {_esc(prov['gtsam'])}; computed {_esc(prov['date'])}.</p>")
 
 
+def _sigmas_html(campaign) -> str:
+    """A line on the campaign's σ columns, which weigh their readings instead of the noise model."""
+    if not campaign.sigmas:
+        return ""
+    parts = []
+    for name, s in campaign.sigmas.items():
+        given = s[np.isfinite(s)]
+        if given.size:
+            parts.append(f"<code>{_esc(name)}</code> on {given.size} rows ({given.min():.3g} to {given.max():.3g})")
+    return "" if not parts else ("<p>Readings with a σ of their own (m or rad), which weigh them instead of the "
+                                 f"noise model: {'; '.join(parts)}.</p>")
+
+
 def correlated_pairs(result, limit: float = CORRELATION_LIMIT) -> list[tuple[str, str, float]]:
     """Pairs of estimated parameters with ``|correlation| > limit``, most correlated first."""
     names = [n for n, k in zip(result.names, result.identifiable) if k]
@@ -331,7 +344,7 @@ Rank {result.rank} of {len(result.names)}; {problem.campaign.n} configurations; 
 <a href="#correlated">correlated pairs</a> · <a href="#residuals">residuals</a> ·
 <a href="#accuracy">accuracy</a> · {contents}</p>
 <h2 id="provenance">Inputs and versions</h2>
-{_provenance_html(prov)}
+{_provenance_html(prov)}{_sigmas_html(problem.campaign)}
 <h2 id="parameters">Parameters</h2>
 <p class="note">Nominal and estimate in m (rad for gamma and encoder offsets); deviation and σ in µm (µrad).
 Non-identifiable parameters are held at their nominal values (the paper's convention).</p>

@@ -198,3 +198,20 @@ def test_the_reports_noise_floor_is_that_of_the_points_own_sigma():
     expected = np.sqrt(np.mean(np.r_[[1e-6, 2e-6, 1e-5, 3e-6], [1e-6] * 8] ** 2))
     assert rms_position_sigma(c, 1e-5) == pytest.approx(expected, rel=4 * np.finfo(float).eps)
     assert rms_position_sigma(replace(c, sigmas={}), 1e-5) == 1e-5
+
+
+def test_the_report_states_the_sigma_columns_and_their_floor():
+    from gcal import plots
+    from gcal.api import calibrate as calibrate_campaign
+    from gcal.campaign_sigmas import rms_position_sigma
+    from gcal.report_calibration import _sigmas_html, _verdict_html
+    from gcal.tracker_samples import simulate_tracker_campaign
+    campaign, _ = simulate_tracker_campaign(TABLE_1, 80, seed=4)
+    run = calibrate_campaign(campaign, holdout=0.2)
+    z = plots.standardised_residuals(run.result, run.problem.noise)
+    text = _verdict_html(run.result, run.problem, run.after, z)
+    floor = np.sqrt(3) * rms_position_sigma(run.problem.campaign, run.problem.noise.position)
+    assert f"noise floor of {1e6 * floor:.3g} µm" in text and "points’ own σ" in text
+    assert floor < np.sqrt(3) * run.problem.noise.position       # the points' σ are below the default 10 µm
+    assert "<code>sigma_px</code> on 64 rows" in _sigmas_html(run.problem.campaign)
+    assert _sigmas_html(replace(campaign, sigmas={})) == ""
