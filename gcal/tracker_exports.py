@@ -216,7 +216,8 @@ def read_leica(path: Path, scalar: str = "first") -> PointTable:
     header, rows = _csv_rows(decode(read_input(path, where, MAX_EXPORT_BYTES), where), where)
     if header and header[-1].strip() == "":          # a trailing separator: one more, empty, column
         header = header[:-1]
-        rows = [(r, c[:-1] if len(c) == len(header) + 1 and not c[-1].strip() else c) for r, c in rows]
+    # rows that end with a separator the header does not have: their last, empty, cell dropped
+    rows = [(r, c[:-1] if len(c) == len(header) + 1 and not c[-1].strip() else c) for r, c in rows]
     names = [split_header(h) for h in header]
     seen = {}
     for j, (name, _) in enumerate(names):

@@ -166,6 +166,15 @@ def test_a_probes_quaternion_with_the_scalar_first_or_last_and_lengths_in_metres
     assert np.allclose(matrix_to_quaternion(np.eye(3)[None])[0], [1, 0, 0, 0])
 
 
+def test_rows_ending_with_a_separator_the_header_lacks(tmp_path, measured):
+    campaign, _ = measured
+    _files(tmp_path, campaign)
+    lines = (tmp_path / "leica.csv").read_text(encoding="utf-8").splitlines()
+    (tmp_path / "leica.csv").write_text("\n".join(lines[:1] + [line + "," for line in lines[1:]]) + "\n",
+                                        encoding="utf-8")
+    _same_readings(_import(tmp_path), campaign)
+
+
 def test_points_marked_deleted_are_left_out_and_said(tmp_path, measured, capsys):
     campaign, _ = measured
     quats = np.full((N, 4), np.nan)
