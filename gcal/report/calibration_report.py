@@ -14,6 +14,7 @@ import numpy as np
 from gcal import __version__
 
 from gcal.report import plots
+from gcal.io.campaign_sigmas import rms_position_sigma
 from gcal.factors.registry import noise_keys
 from gcal.estimation.graph import Problem
 from gcal.io.noise import Noise
@@ -150,6 +151,19 @@ def _provenance_html(prov: dict) -> str:
               f"gtsam {_esc(prov['gtsam'])}; computed {_esc(prov['date'])}.</p>")
 
 
+def _sigmas_html(campaign) -> str:
+    """A line on the campaign's σ columns, which weigh their readings instead of the noise model."""
+    if not campaign.sigmas:
+        return ""
+    parts = []
+    for name, s in campaign.sigmas.items():
+        given = s[np.isfinite(s)]
+        if given.size:
+            parts.append(f"<code>{_esc(name)}</code> on {given.size} rows ({given.min():.3g} to {given.max():.3g})")
+    return "" if not parts else ("<p>Readings with a σ of their own (m or rad), which weigh them instead of the "
+                                 f"noise model: {'; '.join(parts)}.</p>")
+
+
 def correlated_pairs(result, limit: float = CORRELATION_LIMIT) -> list[tuple[str, str, float]]:
     """Pairs of estimated parameters with ``|correlation| > limit``, most correlated first."""
     names = [n for n, k in zip(result.names, result.identifiable) if k]
@@ -185,13 +199,15 @@ def _verdict_html(result, problem: Problem, after, samples: dict) -> str:
                         for k, (z, _, _) in samples.items() if np.isfinite(z).any())
     items.append(f"<li><b>Standardised residuals</b> (1 expected for each type): {spreads}.</li>")
     if after is not None:
-        floor = math.sqrt(3.0) * problem.noise.position
+        sigma = rms_position_sigma(problem.campaign, problem.noise.position)   # the σ columns where given
+        floor = math.sqrt(3.0) * sigma
         ratio = after.position.rms / floor
         at_floor = ratio <= FLOOR_RATIO
         items.append(
             f"<li><b>Held-out accuracy</b>: position RMS {1e6 * after.position.rms:.3g} µm on {after.n} "
             f"configurations against the instrument's noise floor of {1e6 * floor:.3g} µm (√3 × the position σ "
-            f"{1e6 * problem.noise.position:.3g} µm: the RMS of the measurement error alone), ratio {ratio:.2f}: "
+            f"{1e6 * sigma:.3g} µm{' (RMS of the points’ own σ)' if 'sigma_px' in problem.campaign.sigmas else ''}: "
+            f"the RMS of the measurement error alone), ratio {ratio:.2f}: "
             + (f"<span class='ok'>at the noise floor</span> (ratio ≤ {FLOOR_RATIO:g})" if at_floor else
                f"<span class='bad'>above the noise floor</span> (ratio > {FLOOR_RATIO:g}): errors the model does "
                "not describe remain, or the stated position noise is too small") + ".</li>")
@@ -352,7 +368,7 @@ Rank {result.rank} of {len(result.names)}; {problem.campaign.n} configurations; 
 <a href="#correlated">correlated pairs</a> · <a href="#residuals">residuals</a> ·
 <a href="#accuracy">accuracy</a> · {contents}</p>
 <h2 id="provenance">Inputs and versions</h2>
-{_provenance_html(prov)}
+{_provenance_html(prov)}{_sigmas_html(problem.campaign)}
 <h2 id="parameters">Parameters</h2>
 {gauge_html(result, report_frame)}
 <p class="note">Nominal and estimate in m (rad for gamma and encoder offsets); deviation and σ in µm (µrad).
