@@ -1,6 +1,4 @@
 """``python -m gcal`` is the ``gcal`` command."""
-import sys
+from gcal.cli import run
 
-from gcal.cli import main
-
-sys.exit(main())
+run()

@@ -8,48 +8,50 @@ end it adds the contents it decided to write and calls
 
 How a commit works, and what a kill at any instant leaves
 -----------------------------------------------------------
-1. *Stage.* Every output is written in full into a hidden temporary beside
-   its target: ``.NAME.gcal-TOKEN.new`` (a file, or a directory that a
+1. *Stage.* Every output is written in full under a hidden name in its
+   target's directory, ``.gcal-TOKEN.new`` (a file, or a directory that a
    callback fills, e.g. the PNGs of a plots directory). Nothing visible
    changes. A kill here leaves only hidden temporaries.
 2. *Commit point.* A journal ``.gcal-TOKEN.journal`` listing every
-   ``(target, staged)`` pair is written beside the first target and renamed
-   into place (one atomic rename, after fsync).
+   ``(target, staged)`` pair, relative to its own directory, is written in
+   the first target directory and renamed into place (one atomic rename,
+   after fsync); every other target directory holds a reference to it
+   (:mod:`gcal.journal`).
 3. *Apply.* Each staged file is renamed onto its target; a directory target
-   is first renamed to ``.NAME.gcal-TOKEN.old``, then the staged directory
-   takes its name (a plots directory is replaced as a whole, so new PNGs never
-   sit beside an old ``report.html``). Then the journal is removed and the
-   old directories deleted.
+   is first renamed to ``.gcal-TOKEN.old``, then the staged directory takes
+   its name (a plots directory is replaced as a whole, so new PNGs never sit
+   beside an old ``report.html``). Then the references and the journal are
+   removed and the old directories deleted.
+
+SIGINT and SIGTERM are held from the commit point to the end of step 3, in
+every thread (:func:`gcal.signals.held`), and acted on right after.
 
 The guarantee: at every instant the outputs are all the old ones, or all
-the new ones, or a journal exists. The next ``gcal`` run that writes into
-the same directories first finishes any journal it finds there (roll
-forward: the apply step is idempotent) and removes hidden temporaries of its
-targets that no journal claims (roll back); :func:`recover` does the same
-on its own. So after a kill and that recovery the outputs are never a mix.
-Directories of the targets are locked (``flock``) while a unit recovers and
-commits, so two gcal runs do not remove each other's temporaries.
-What this does not cover: a reader that opens the files in the instant
-between two renames of step 3 (a few system calls), and a power loss on a
-file system that reorders renames despite fsync.
+the new ones, or a journal exists. Every gcal command, before it reads
+anything, finishes the journals that touch the directories of its inputs
+and outputs (roll forward: the apply step is idempotent) and removes the
+hidden temporaries that no journal claims (roll back); so does every
+commit, and :func:`recover`. Directories are locked (``flock``) while they
+are recovered and committed, so two gcal runs do not remove each other's
+temporaries. What this does not cover: a reader outside gcal that opens the
+files in the instant between two renames of step 3 (a few system calls),
+and a power loss on a file system that reorders renames despite fsync.
+
+Test hook: the environment variable ``GCAL_TEST_COMMIT_DELAY`` (seconds,
+default 0), read by :meth:`OutputUnit.commit` only, sleeps that long after
+each rename of step 3, so that tests can send signals between the renames.
 """
-import errno
-import fcntl
-import json
 import os
-import re
-import shutil
-import signal
-import secrets
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from gcal import journal, signals
 from gcal.errors import GcalInputError
-from gcal.paths import (_TOKEN, _check_location, _inside, _is_temp_of, _resolve, _same_file, _show,
-                        _temp_name, read_input)  # noqa: F401 (read_input re-exported)
+from gcal.paths import (check_location, hidden_name, inside, new_token, read_input,  # noqa: F401 (read_input
+                        resolve_output, same_file, show)                             # re-exported)
 
-_JOURNAL = re.compile(rf"^\.gcal-({_TOKEN})\.journal(\.tmp)?$")
+TEST_DELAY_VARIABLE = "GCAL_TEST_COMMIT_DELAY"
 
 
 @dataclass(frozen=True)
@@ -92,7 +94,7 @@ class OutputUnit:
         if target is not None and target.is_dir():
             foreign = sorted(n for n in os.listdir(target) if not allowed(n))
             if foreign:
-                raise GcalInputError(f"{flag} {_show(path)}: the directory holds files gcal did not write "
+                raise GcalInputError(f"{flag} {show(path)}: the directory holds files gcal did not write "
                                      f"({', '.join(foreign[:3])}{', …' if len(foreign) > 3 else ''}); it would be "
                                      "replaced as a whole: give a new or empty directory")
         return target
@@ -100,24 +102,24 @@ class OutputUnit:
     def _expect(self, flag: str, path, kind: str) -> Path | None:
         if path is None:
             return None
-        resolved = _resolve(flag, path)
+        resolved = resolve_output(flag, path)
         try:
-            _check_location(flag, path, resolved, kind)
+            check_location(flag, path, resolved, kind)
         except OSError as exc:                                   # e.g. a symlink loop
-            raise GcalInputError(f"{flag} {_show(path)}: {exc.strerror or exc}") from None
+            raise GcalInputError(f"{flag} {show(path)}: {exc.strerror or exc}") from None
         for in_flag, (shown, in_path) in self._inputs.items():
-            if _same_file(resolved, in_path):
-                raise GcalInputError(f"{flag} {_show(path)}: is also the input {in_flag} {shown}; "
+            if same_file(resolved, in_path):
+                raise GcalInputError(f"{flag} {show(path)}: is also the input {in_flag} {shown}; "
                                      "write the result to another file")
-            if kind == "dir" and _inside(in_path, resolved):
-                raise GcalInputError(f"{flag} {_show(path)}: holds the input {in_flag} {shown}, and the "
+            if kind == "dir" and inside(in_path, resolved):
+                raise GcalInputError(f"{flag} {show(path)}: holds the input {in_flag} {shown}, and the "
                                      "directory is replaced as a whole; choose another directory")
         for other in self._targets.values():
-            if _same_file(resolved, other.path):
-                raise GcalInputError(f"{flag} and {other.flag} name the same path {_show(path)}")
+            if same_file(resolved, other.path):
+                raise GcalInputError(f"{flag} and {other.flag} name the same path {show(path)}")
             for a, b in ((resolved, other), (other.path, _Target(flag, resolved, kind))):
-                if b.kind == "dir" and _inside(a, b.path):
-                    raise GcalInputError(f"{flag} {_show(path)} and {other.flag}: one output lies inside "
+                if b.kind == "dir" and inside(a, b.path):
+                    raise GcalInputError(f"{flag} {show(path)} and {other.flag}: one output lies inside "
                                          "the other's directory, which is replaced as a whole")
         self._targets[flag] = _Target(flag, resolved, kind)
         return resolved
@@ -158,44 +160,67 @@ class OutputUnit:
             return []
         for t in targets:
             t.path.parent.mkdir(parents=True, exist_ok=True)
-        dirs = sorted({t.path.parent for t in targets})
-        with _locked(dirs):
-            _recover_locked(dirs, [t.path for t in targets])
-            token = secrets.token_hex(4)
-            entries = [{"target": str(t.path), "kind": t.kind, "staged": str(_temp_name(t.path, token, "new")),
-                        "old": str(_temp_name(t.path, token, "old"))} for t in targets]
-            journal = dirs[0] / f".gcal-{token}.journal"
+        dirs = sorted({t.path.parent for t in targets}, key=str)
+        journal.recover(dirs)
+        with journal.DirectoryLocks(dirs):
+            journal.recover_locked(dirs)
+            token = new_token()
+            entries = [{"target": t.path, "kind": t.kind, "staged": hidden_name(t.path.parent, new_token(), "new"),
+                        "old": hidden_name(t.path.parent, new_token(), "old")} for t in targets]
+            final, draft = hidden_name(dirs[0], token, "journal"), hidden_name(dirs[0], token, "journal.tmp")
+            refs = [hidden_name(d, token, "ref") for d in dirs[1:]]
             committed = False
             try:
                 for t, e in zip(targets, entries):
-                    self._stage(t, Path(e["staged"]))
-                _write_synced(journal.with_name(journal.name + ".tmp"),
-                              json.dumps({"entries": entries}).encode())
-                with _signals_held():
-                    os.replace(journal.with_name(journal.name + ".tmp"), journal)   # the commit point
+                    self._stage(t, e["staged"])
+                _write_journal(draft, final, refs, entries, dirs)
+                with signals.held():
+                    os.replace(draft, final)                  # the commit point
                     committed = True
-                    _fsync_dir(journal.parent)
-                    _apply(journal, entries)
+                    journal.fsync_dir(final.parent)
+                    journal.finish(final, entries, refs, delay=_test_delay())
             except BaseException:
                 if committed:
-                    _apply(journal, entries)
+                    journal.finish(final, entries, refs)
                 else:
-                    _discard(journal, entries)
+                    journal.discard(draft, refs, entries)
                 raise
         return [t.path for t in targets]
 
     def _stage(self, target: _Target, staged: Path) -> None:
+        """Write one output under its hidden name; a failure of the file system names the target, not the name."""
         content = self._contents[target.flag]
-        if target.kind == "file":
-            _write_synced(staged, content, mode=0o666)   # the umask applies, as for open()
-            return
-        staged.mkdir()
-        content(staged)
-        for p in staged.iterdir():
-            if p.is_file():
-                with open(p, "rb") as f:
-                    os.fsync(f.fileno())
-        _fsync_dir(staged)
+        try:
+            if target.kind == "file":
+                journal.write_synced(staged, content, mode=0o666)   # the umask applies, as for open()
+                return
+            staged.mkdir()
+            content(staged)
+            for p in staged.iterdir():
+                if p.is_file():
+                    with open(p, "rb") as f:
+                        os.fsync(f.fileno())
+            journal.fsync_dir(staged)
+        except OSError as exc:
+            raise OSError(exc.errno, exc.strerror or str(exc), str(target.path)) from None
+
+
+def _write_journal(draft: Path, final: Path, refs: list[Path], entries: list[dict], dirs: list[Path]) -> None:
+    """The journal (not yet in place) and its references; a failure names the directory, not the hidden name."""
+    for path, data in ((draft, journal.journal_bytes(final, entries, dirs)),
+                       *((ref, journal.ref_bytes(ref, final)) for ref in refs)):
+        try:
+            journal.write_synced(path, data)
+            journal.fsync_dir(path.parent)
+        except OSError as exc:
+            raise OSError(exc.errno, exc.strerror or str(exc), str(path.parent)) from None
+
+
+def _test_delay() -> float:
+    try:
+        return max(0.0, float(os.environ.get(TEST_DELAY_VARIABLE, "0") or 0))
+    except ValueError:
+        return 0.0
 
 
 def atomic_write_text(path, text: str, flag: str = "output") -> None:
@@ -207,126 +232,5 @@ def atomic_write_text(path, text: str, flag: str = "output") -> None:
 
 
 def recover(paths) -> None:
-    """Finish or undo what a killed gcal commit left beside the output ``paths`` (what every commit does first)."""
-    resolved = [Path(os.path.realpath(os.path.abspath(os.fspath(p)))) for p in paths]
-    dirs = sorted({p.parent for p in resolved if p.parent.is_dir()})
-    with _locked(dirs):
-        _recover_locked(dirs, resolved)
-
-
-# --- the steps ------------------------------------------------------------------------------------
-
-def _apply(journal: Path, entries: list[dict]) -> None:
-    """Rename every staged output into place; safe to repeat after a kill at any point."""
-    for e in entries:
-        target, staged, old = Path(e["target"]), Path(e["staged"]), Path(e["old"])
-        if not os.path.lexists(staged):
-            continue                                  # done already
-        if e["kind"] == "dir" and os.path.lexists(target):
-            if os.path.lexists(old):
-                shutil.rmtree(old, ignore_errors=True)
-            os.rename(target, old)
-        os.replace(staged, target)
-    for d in {Path(e["target"]).parent for e in entries}:
-        _fsync_dir(d)
-    journal.unlink(missing_ok=True)
-    _fsync_dir(journal.parent)
-    for e in entries:
-        if e["kind"] == "dir" and os.path.lexists(e["old"]):
-            shutil.rmtree(e["old"], ignore_errors=True)
-
-
-def _discard(journal: Path, entries: list[dict]) -> None:
-    """Undo a commit that did not reach its commit point: remove the journal first, then the temporaries."""
-    journal.unlink(missing_ok=True)
-    journal.with_name(journal.name + ".tmp").unlink(missing_ok=True)
-    for e in entries:
-        _remove(Path(e["staged"]))
-
-
-def _recover_locked(dirs: list[Path], targets: list[Path]) -> None:
-    for d in dirs:
-        for name in sorted(os.listdir(d)):
-            m = _JOURNAL.match(name)
-            if not m:
-                continue
-            if m.group(2):                            # a journal never renamed into place: not committed
-                (d / name).unlink(missing_ok=True)
-                continue
-            try:
-                entries = json.loads((d / name).read_text())["entries"]
-            except (OSError, ValueError, KeyError, TypeError):
-                continue                              # not ours after all: leave it
-            _apply(d / name, entries)
-    for t in targets:
-        if t.parent.is_dir():
-            for name in os.listdir(t.parent):
-                if _is_temp_of(name, t):
-                    _remove(t.parent / name)
-
-
-def _remove(p: Path) -> None:
-    if p.is_dir() and not p.is_symlink():
-        shutil.rmtree(p, ignore_errors=True)
-    else:
-        p.unlink(missing_ok=True)
-
-
-def _write_synced(path: Path, data: bytes, mode: int = 0o600) -> None:
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode)
-    try:
-        view = memoryview(data)
-        while view:
-            view = view[os.write(fd, view):]
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def _fsync_dir(d: Path) -> None:
-    try:
-        fd = os.open(d, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError as exc:
-        if exc.errno not in (errno.EINVAL, errno.EBADF):
-            raise
-    finally:
-        os.close(fd)
-
-
-class _locked:
-    """``flock`` on each directory, in a fixed order (no deadlock between two gcal runs)."""
-
-    def __init__(self, dirs):
-        self._dirs, self._fds = list(dirs), []
-
-    def __enter__(self):
-        try:
-            for d in self._dirs:
-                fd = os.open(d, os.O_RDONLY)
-                self._fds.append(fd)
-                fcntl.flock(fd, fcntl.LOCK_EX)
-        except BaseException:
-            self.__exit__()
-            raise
-        return self
-
-    def __exit__(self, *exc):
-        for fd in reversed(self._fds):
-            os.close(fd)
-        self._fds = []
-
-
-class _signals_held:
-    """Hold SIGINT and SIGTERM for the few renames of a commit; they are delivered right after."""
-
-    _SIGNALS = {signal.SIGINT, signal.SIGTERM}
-
-    def __enter__(self):
-        self._old = signal.pthread_sigmask(signal.SIG_BLOCK, self._SIGNALS)
-
-    def __exit__(self, *exc):
-        signal.pthread_sigmask(signal.SIG_SETMASK, self._old)
+    """Finish or undo what a killed gcal commit left beside ``paths`` (what every gcal command does first)."""
+    journal.recover({Path(os.path.realpath(os.path.abspath(os.fspath(p)))).parent for p in paths})

@@ -3,8 +3,8 @@
 An input is read only if it is a regular file of bounded size (a FIFO or
 ``/dev/zero`` would block or never end). An output location is checked for
 what would make its commit fail later: a directory where a file is wanted,
-a system file system, a name too long for the hidden temporary beside it,
-a directory that cannot be written. Every failure is one
+a system file system, a name or path too long for the file system, a
+directory that cannot be written. Every failure is one
 :class:`gcal.errors.GcalInputError` naming the option and the path.
 :mod:`gcal.io_util` writes the outputs.
 """
@@ -16,17 +16,29 @@ from pathlib import Path
 
 from gcal.errors import GcalInputError
 
-_TOKEN = r"[0-9a-f]{8}"
 _PSEUDO_FILESYSTEMS = ("/proc", "/sys", "/dev")
-_SUFFIX_ROOM = len(".") + len(".gcal-") + 8 + len(".probe")   # longest hidden name beside a target
+
+# The hidden names a commit writes beside its targets: ``.gcal-TOKEN.KIND``, the same short length whatever
+# the target's name, so any name the file system takes can be an output. KIND is ``new`` (a staged output),
+# ``old`` (a replaced directory), ``probe`` (the writability test), ``journal`` and ``journal.tmp`` (a
+# commit's journal, and the journal before its commit point), ``ref`` (the pointer to a journal in another
+# directory). Earlier gcal versions named temporaries after their target (``.NAME.gcal-TOKEN.new``).
+HIDDEN_KINDS = ("new", "old", "probe", "journal", "journal.tmp", "ref")
+HIDDEN_NAME = re.compile(r"^\.(?:.+\.)?gcal-([0-9a-f]{8})\.(new|old|probe|journal|journal\.tmp|ref)$")
+HIDDEN_NAME_BYTES = len(".gcal-") + 8 + len(".journal.tmp")      # the longest hidden name
 
 
-def _temp_name(target: Path, token: str, kind: str) -> Path:
-    return target.parent / f".{target.name}.gcal-{token}.{kind}"
+def hidden_name(directory: Path, token: str, kind: str) -> Path:
+    """``directory/.gcal-TOKEN.KIND``: a hidden name of a commit (``kind`` one of :data:`HIDDEN_KINDS`)."""
+    if kind not in HIDDEN_KINDS or not re.fullmatch(r"[0-9a-f]{8}", token):
+        raise ValueError(f"hidden_name: kind must be one of {HIDDEN_KINDS} and token 8 hex digits, "
+                         f"got {kind!r}, {token!r}")
+    return Path(directory) / f".gcal-{token}.{kind}"
 
 
-def _is_temp_of(name: str, target: Path) -> bool:
-    return re.fullmatch(rf"\.{re.escape(target.name)}\.gcal-{_TOKEN}\.(new|old|probe)", name) is not None
+def new_token() -> str:
+    """Eight random hex digits, for :func:`hidden_name`."""
+    return secrets.token_hex(4)
 
 
 # --- inputs -------------------------------------------------------------------------------------------
@@ -55,23 +67,25 @@ def read_input(path, where: str, max_bytes: int) -> bytes:
 
 # --- checks of one location ----------------------------------------------------------------------
 
-def _resolve(flag: str, path) -> Path:
+def resolve_output(flag: str, path) -> Path:
+    """``path`` made absolute with symlinks resolved; GcalInputError naming ``flag`` for an unusable string."""
     text = os.fspath(path)
     if text.strip() == "":
         raise GcalInputError(f"{flag}: the path is empty")
     if "\0" in text:
-        raise GcalInputError(f"{flag} {_show(text)!r}: the path contains a NUL character")
+        raise GcalInputError(f"{flag} {show(text)!r}: the path contains a NUL character")
     try:
         os.fsencode(text)
     except UnicodeError:
-        raise GcalInputError(f"{flag} {_show(text)!r}: the path cannot be encoded for this file system") from None
+        raise GcalInputError(f"{flag} {show(text)!r}: the path cannot be encoded for this file system") from None
     resolved = Path(os.path.realpath(os.path.abspath(text)))
-    if len(os.fsencode(str(resolved))) + _SUFFIX_ROOM >= os.pathconf("/", "PC_PATH_MAX"):
-        raise GcalInputError(f"{flag} {_show(text)}: the path is too long")
+    limit = os.pathconf("/", "PC_PATH_MAX")
+    if max(len(os.fsencode(str(resolved))), len(os.fsencode(str(resolved.parent))) + 1 + HIDDEN_NAME_BYTES) >= limit:
+        raise GcalInputError(f"{flag} {show(text)}: the path is too long")
     return resolved
 
 
-def _show(path) -> str:
+def show(path) -> str:
     """A path as the user gave it, cut short for a one-line message."""
     text = os.fspath(path)
     return text if len(text) <= 80 else text[:60] + "…" + text[-15:]
@@ -91,9 +105,9 @@ def _name_max(directory: Path) -> int:
         return 255
 
 
-def _check_location(flag: str, text, resolved: Path, kind: str) -> None:
+def check_location(flag: str, text, resolved: Path, kind: str) -> None:
     """``resolved`` can be written as a ``kind`` ("file"/"dir"): raises GcalInputError naming ``flag``."""
-    shown = _show(text)
+    shown = show(text)
     if resolved == Path(resolved.anchor) or resolved.name in ("", ".", ".."):
         raise GcalInputError(f"{flag} {shown}: not a usable {kind} name")
     for top in _PSEUDO_FILESYSTEMS:
@@ -113,12 +127,11 @@ def _check_location(flag: str, text, resolved: Path, kind: str) -> None:
     if not ancestor.is_dir():
         raise GcalInputError(f"{flag} {shown}: {ancestor} is not a directory")
     missing = [p for p in [resolved.parent, *resolved.parent.parents] if not os.path.lexists(p)]
+    limit = _name_max(ancestor)
     for part in [resolved, *missing]:
-        limit = _name_max(ancestor)
-        extra = _SUFFIX_ROOM if part == resolved else 0
-        if len(os.fsencode(part.name)) + extra > limit:
+        if len(os.fsencode(part.name)) > limit:
             raise GcalInputError(f"{flag} {shown}: the name {part.name[:40]}… is too long for this file system "
-                                 f"(at most {limit - extra} bytes, leaving room for the hidden temporary name)")
+                                 f"(at most {limit} bytes)")
     if not os.access(ancestor, os.W_OK | os.X_OK):
         raise GcalInputError(f"{flag} {shown}: directory {ancestor} is not writable")
     if ancestor == resolved.parent:
@@ -127,7 +140,7 @@ def _check_location(flag: str, text, resolved: Path, kind: str) -> None:
 
 def _probe(flag: str, shown: str, target: Path) -> None:
     """Create and remove a hidden file beside ``target``: the one sure test that it can be written there."""
-    probe = _temp_name(target, secrets.token_hex(4), "probe")
+    probe = hidden_name(target.parent, new_token(), "probe")
     try:
         fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     except OSError as exc:
@@ -136,7 +149,7 @@ def _probe(flag: str, shown: str, target: Path) -> None:
     probe.unlink(missing_ok=True)
 
 
-def _same_file(a: Path, b: Path) -> bool:
+def same_file(a: Path, b: Path) -> bool:
     if a == b:
         return True
     try:
@@ -145,5 +158,5 @@ def _same_file(a: Path, b: Path) -> bool:
         return False
 
 
-def _inside(path: Path, directory: Path) -> bool:
+def inside(path: Path, directory: Path) -> bool:
     return directory in path.parents

@@ -137,6 +137,7 @@ _STEP_KILLER = """
 import os, shutil, signal, sys
 from pathlib import Path
 import gcal.io_util as io_util
+import gcal.journal as journal
 
 work, kill_at = Path(sys.argv[1]), int(sys.argv[2])
 calls = [0]
@@ -151,7 +152,7 @@ def killing(f):
 
 for name in ("replace", "rename", "unlink", "fsync", "mkdir", "open", "write"):
     setattr(io_util.os, name, killing(getattr(os, name)))
-io_util.shutil.rmtree = killing(shutil.rmtree)
+journal.shutil.rmtree = killing(shutil.rmtree)
 
 def fill(d):
     for k in range(3):

@@ -80,13 +80,13 @@ def test_atomic_write_text_writes_a_whole_file(tmp_path):
 def test_recover_rolls_a_committed_journal_forward_and_removes_unclaimed_temporaries(tmp_path):
     target, other = tmp_path / "R.json", tmp_path / "T.toml"
     target.write_text("old")
-    staged = tmp_path / ".R.json.gcal-0123abcd.new"
+    staged = tmp_path / ".gcal-0123abcd.new"
     staged.write_text("new")
-    stray = tmp_path / ".T.toml.gcal-89abcdef.new"       # staged by a run killed before its commit point
+    stray = tmp_path / ".gcal-89abcdef.new"              # staged by a run killed before its commit point
     stray.write_text("half")
-    entry = {"target": str(target), "kind": "file", "staged": str(staged),
-             "old": str(tmp_path / ".R.json.gcal-0123abcd.old")}
-    (tmp_path / ".gcal-0123abcd.journal").write_text(json.dumps({"entries": [entry]}))
+    entry = {"target": "R.json", "kind": "file", "staged": staged.name, "old": ".gcal-01234567.old"}
+    (tmp_path / ".gcal-0123abcd.journal").write_text(json.dumps({"format": "gcal-journal", "format_version": 2,
+                                                                  "dirs": ["."], "entries": [entry]}))
     recover([target, other])
     assert target.read_text() == "new" and not other.exists()
     assert _hidden(tmp_path) == []

@@ -4,7 +4,7 @@ import os
 import pytest
 
 from gcal.errors import GcalInputError
-from gcal.paths import _check_location, _is_temp_of, _resolve, _temp_name, read_input
+from gcal.paths import HIDDEN_NAME, check_location, hidden_name, read_input, resolve_output
 
 
 def test_read_input_returns_the_bytes_of_a_regular_file(tmp_path):
@@ -30,7 +30,7 @@ def test_read_input_refuses_what_would_block_or_never_end(tmp_path, make, words)
                                          ("a\0b", "contains a NUL character")])
 def test_unusable_path_strings_are_refused_naming_the_flag(text, words):
     with pytest.raises(GcalInputError, match=words) as caught:
-        _resolve("--out", text)
+        resolve_output("--out", text)
     assert str(caught.value).startswith("--out")
 
 
@@ -40,18 +40,26 @@ def test_a_location_is_refused_for_what_would_make_its_commit_fail(tmp_path):
     cases = [("file", tmp_path / "d", "is a directory; give a file name"),
              ("dir", tmp_path / "f", "exists and is not a directory"),
              ("file", tmp_path / "f" / "below", "is not a directory"),
-             ("file", tmp_path / ("n" * 250), "too long for this file system"),
+             ("file", tmp_path / ("n" * 256), "too long for this file system"),
              ("file", "/proc/gcal.json", "/proc is a system file system")]
     for kind, path, words in cases:
         with pytest.raises(GcalInputError, match=words):
-            _check_location("--out", str(path), _resolve("--out", path), kind)
-    _check_location("--out", "new.json", _resolve("--out", tmp_path / "new.json"), "file")     # fine
+            check_location("--out", str(path), resolve_output("--out", path), kind)
+    check_location("--out", "new.json", resolve_output("--out", tmp_path / "new.json"), "file")     # fine
     assert sorted(os.listdir(tmp_path)) == ["d", "f"]                                         # the probe is gone
 
 
-def test_hidden_temporaries_are_recognised_only_for_their_own_target(tmp_path):
-    target = tmp_path / "R.json"
-    for kind in ("new", "old", "probe"):
-        assert _is_temp_of(_temp_name(target, "0123abcd", kind).name, target)
-    assert not _is_temp_of(_temp_name(tmp_path / "R.jsonx", "0123abcd", "new").name, target)
-    assert not _is_temp_of(".R.json.gcal-xyz.new", target)
+def test_a_name_of_255_bytes_is_a_usable_output_because_the_hidden_names_are_short(tmp_path):
+    name = "r" * 250 + ".json"
+    check_location("--out", name, resolve_output("--out", tmp_path / name), "file")
+    assert os.listdir(tmp_path) == []                                  # the probe (a short name) is gone
+
+
+def test_hidden_names_are_short_and_recognised_whatever_the_target():
+    for kind in ("new", "old", "probe", "journal", "journal.tmp", "ref"):
+        name = hidden_name("/tmp", "0123abcd", kind).name
+        assert HIDDEN_NAME.match(name).groups() == ("0123abcd", kind) and len(name) <= 26
+    assert HIDDEN_NAME.match(".R.json.gcal-0123abcd.new")          # an earlier gcal's temporary
+    assert not HIDDEN_NAME.match(".gcal-xyz.new") and not HIDDEN_NAME.match("gcal-0123abcd.new")
+    with pytest.raises(ValueError, match="kind must be one of"):
+        hidden_name("/tmp", "0123abcd", "tmp")

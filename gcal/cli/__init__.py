@@ -5,8 +5,10 @@ and check every input file, check every output location (writable, and not
 an input or another output), and only then compute. Outputs are collected in
 one :class:`gcal.io_util.OutputUnit` and committed together before the long
 tables are printed, so a closed stdout (``| head``) loses nothing.
+Before it reads anything, a command finishes the commits that a killed gcal
+run left in the directories it reads or writes (:mod:`gcal.cli.recovery`).
 Bad input is one line on stderr and exit status 2, with nothing written;
-Ctrl-C is one line and status 130.
+Ctrl-C is one line and status 130, SIGTERM one line and status 143.
 """
 import os
 import signal
@@ -38,15 +40,17 @@ from gcal.cli.common import BYTES_PER_CONFIGURATION, MAX_TRIALS  # noqa: E402,F4
 from gcal.cli.design import cmd_identify, cmd_paper, cmd_plan  # noqa: E402
 from gcal.cli.parser import build_parser, parse_args  # noqa: E402
 from gcal.cli.simulation import cmd_montecarlo, cmd_simulate  # noqa: E402
+from gcal.cli.recovery import recover_before_reading  # noqa: E402
 from gcal.errors import GcalInputError  # noqa: E402
+from gcal.signals import EXIT_STATUS, MESSAGE, Terminated, exit_process, handling_termination  # noqa: E402
 
 # The commands: ``gcal <name>`` runs ``cmd_<name>`` of this module (looked up when it runs, gcal.cli.parser).
-__all__ = ["main", "build_parser", "parse_args", "cmd_identify", "cmd_simulate", "cmd_calibrate", "cmd_montecarlo",
+__all__ = ["main", "run", "build_parser", "parse_args", "cmd_identify", "cmd_simulate", "cmd_calibrate", "cmd_montecarlo",
            "cmd_plan", "cmd_paper", "cmd_export"]
 
 
-def _by_ctrl_c(exc: BaseException | None) -> bool:
-    """Whether ``exc`` is, or was raised while handling, a KeyboardInterrupt.
+def _signal_behind(exc: BaseException | None):
+    """SIGINT or SIGTERM if ``exc`` is, or was raised while handling, a KeyboardInterrupt or Terminated; else None.
 
     Ctrl-C during an import inside a command can surface as another error: an extension module's
     ``ImportError: initialization failed``, or a ``RuntimeError`` from ``__set_name__``.
@@ -54,10 +58,12 @@ def _by_ctrl_c(exc: BaseException | None) -> bool:
     seen = set()
     while exc is not None and id(exc) not in seen:
         if isinstance(exc, KeyboardInterrupt):
-            return True
+            return signal.SIGINT
+        if isinstance(exc, Terminated):
+            return signal.SIGTERM
         seen.add(id(exc))
         exc = exc.__cause__ or exc.__context__
-    return False
+    return None
 
 
 class _PipeSafeStdout:
@@ -102,12 +108,12 @@ def _error(message: str, code: int) -> int:
     return code
 
 
-def _interrupted() -> int:
+def _interrupted(signum=signal.SIGINT) -> int:
     try:
-        print("gcal: interrupted", file=sys.stderr)
+        print(MESSAGE[signum], file=sys.stderr)
     except (BrokenPipeError, OSError):
         pass
-    return 130
+    return EXIT_STATUS[signum]
 
 
 def _load_libraries(args) -> None:
@@ -132,8 +138,19 @@ def _load_libraries(args) -> None:
             signal.signal(signal.SIGINT, before)
 
 
+def run() -> None:
+    """The ``gcal`` program: :func:`main`, then the end of the process (a signal there too is one line, 130/143)."""
+    exit_process(main())
+
+
 def main(argv=None) -> int:
-    """Run one ``gcal`` command; returns the exit status (0, 2 bad input, 3 untrusted result, 130 Ctrl-C)."""
+    """Run one ``gcal`` command; returns the exit status (0, 2 bad input, 3 untrusted result, 130 Ctrl-C,
+    143 SIGTERM)."""
+    with handling_termination():
+        return _main(argv)
+
+
+def _main(argv) -> int:
     stdout = sys.stdout
     sys.stdout = _PipeSafeStdout(stdout)
     try:
@@ -148,6 +165,7 @@ def main(argv=None) -> int:
                 build_parser().print_help()
                 code = 0
             else:
+                recover_before_reading(args)
                 _load_libraries(args)
                 code = args.run(args)
         sys.stdout.flush()
@@ -163,9 +181,12 @@ def main(argv=None) -> int:
         return _error(f"{where}{exc.strerror or exc}; nothing was written", 2)
     except KeyboardInterrupt:
         return _interrupted()
+    except Terminated:
+        return _interrupted(signal.SIGTERM)
     except Exception as exc:
-        if _by_ctrl_c(exc):
-            return _interrupted()
+        signum = _signal_behind(exc)
+        if signum is not None:
+            return _interrupted(signum)
         raise
     finally:
         sys.stdout = stdout
