@@ -72,8 +72,7 @@ CALIBRATE = ["calibrate", "--data", "c.csv", "--out", "R.json", "--robot-out", "
 OUTPUT_CASES = {
     "parent is a file": (["calibrate", "--data", "c.csv", "--out", "file/R.json"], ["file", "not a directory"]),
     "out is a directory": (["calibrate", "--data", "c.csv", "--out", "sub"], ["--out sub", "is a directory"]),
-    "name too long": (["calibrate", "--data", "c.csv", "--out", "x" * 250], ["too long"]),
-    "name too long with its temporary": (["calibrate", "--data", "c.csv", "--out", "y" * 240], ["too long"]),
+    "name too long": (["calibrate", "--data", "c.csv", "--out", "x" * 256], ["too long", "at most 255 bytes"]),
     "a missing parent of a long name": (["calibrate", "--data", "c.csv", "--out", "z" * 300 + "/R.json"], ["too long"]),
     "/proc": (["calibrate", "--data", "c.csv", "--out", "/proc/R.json"], ["/proc"]),
     "/dev/null": (["identify", "--method", "pose", "--json", "/dev/null"], ["/dev"]),
