@@ -7,8 +7,10 @@ tasks run on ``workers`` local processes: forked where the OS can (a
 through joblib's default pool, loky; ``workers=1`` runs them in this process,
 one after the other. (A forked worker copies the parent; from a process that
 runs threads of its own, such as a Dask client, prefer ``scheduler``.) With
-``scheduler="tcp://HOST:PORT"`` a ``distributed.Client`` connects to that
-Dask scheduler and a joblib call runs the tasks on its workers
+``scheduler="tcp://HOST:PORT"`` (or a :class:`gcal.scheduler.Scheduler`,
+which also says how long connecting may take) a ``distributed.Client``
+connects to that Dask scheduler within a deadline (:mod:`gcal.scheduler`)
+and a joblib call runs the tasks on its workers
 (``joblib.parallel_config(backend="dask")``). The results do not depend on
 the backend or the number of workers as long as each task draws its random
 numbers from its own seeded generator (``np.random.default_rng([seed, task])``),
@@ -22,14 +24,12 @@ once per task.)
 """
 import multiprocessing
 import os
-import re
 
 from threadpoolctl import threadpool_limits
 
 from gcal.errors import GcalInputError
+from gcal.scheduler import check_scheduler, connect  # noqa: F401 (check_scheduler is part of this module's API)
 
-_SCHEDULER = re.compile(r"^tcp://[^\s/:]+:\d{1,5}$")
-CONNECT_TIMEOUT = "10s"   # how long to wait for a Dask scheduler before giving up
 # Local workers are forked where the OS can: a forked worker starts in milliseconds with gcal already
 # imported, where a fresh interpreter (loky, joblib's default) needs 1-2 s to import gtsam; the tasks
 # are pure functions of their arguments. The fork pool is multiprocessing's own, fed one task at a time
@@ -54,15 +54,6 @@ def check_workers(workers) -> int:
     return workers
 
 
-def check_scheduler(address):
-    """``None`` or a ``tcp://HOST:PORT`` address, unchanged; anything else raises GcalInputError."""
-    if address is None:
-        return None
-    if not isinstance(address, str) or not _SCHEDULER.match(address) or not 0 < int(address.rsplit(":", 1)[1]) < 65536:
-        raise GcalInputError(f"--scheduler must be tcp://HOST:PORT, got {address!r}")
-    return address
-
-
 def _call(function, item, common):
     with threadpool_limits(limits=1):
         return function(item, **common)
@@ -76,7 +67,7 @@ def parallel_map(function, items, *, workers: int | None = 1, scheduler: str | N
     workers), and ``common`` its keyword arguments shared by every task.
     ``workers``: local processes (``None``: all available cores; ignored with
     a ``scheduler``). ``scheduler``: address of a Dask scheduler,
-    ``tcp://HOST:PORT``. ``progress()`` is called once per finished task.
+    ``tcp://HOST:PORT``, or a :class:`gcal.scheduler.Scheduler`. ``progress()`` is called once per finished task.
     Raises :class:`GcalInputError` for a bad ``workers`` or ``scheduler``,
     or a scheduler that cannot be reached.
     """
@@ -124,18 +115,6 @@ def _forked(function, items, common, processes: int, progress) -> list:
     with threadpool_limits(limits=1), \
             multiprocessing.get_context("fork").Pool(processes, _set_task, (function, common)) as pool:
         return _collect(pool.imap(_run_task, items), progress)
-
-
-def connect(scheduler: str):
-    """A ``distributed.Client`` connected to ``scheduler``; GcalInputError when it cannot be reached."""
-    try:
-        from distributed import Client
-    except ImportError:
-        raise GcalInputError("--scheduler needs dask.distributed: pip install 'dask[distributed]'") from None
-    try:
-        return Client(scheduler, timeout=CONNECT_TIMEOUT)
-    except (OSError, TimeoutError) as exc:
-        raise GcalInputError(f"--scheduler {scheduler}: cannot connect ({exc.__class__.__name__}: {exc})") from None
 
 
 def _collect(results, progress):

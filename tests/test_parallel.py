@@ -78,9 +78,9 @@ def test_bad_workers_and_scheduler_are_bad_input(capsys):
     assert code == 2 and err.startswith("gcal: error: --workers") and len(err.strip().splitlines()) == 1
 
 
-def test_an_unreachable_scheduler_is_one_line_of_error(monkeypatch, capsys):
-    monkeypatch.setattr(parallel, "CONNECT_TIMEOUT", "1s")
-    code = main(["montecarlo", "--method", "position", "--trials", "4", "--scheduler", "tcp://127.0.0.1:9"])
+def test_an_unreachable_scheduler_is_one_line_of_error(capsys):
+    code = main(["montecarlo", "--method", "position", "--trials", "4", "--scheduler", "tcp://127.0.0.1:9",
+                 "--scheduler-timeout", "2"])
     err = capsys.readouterr().err
     assert code == 2 and "cannot connect" in err and len(err.strip().splitlines()) == 1
 

@@ -7,7 +7,8 @@ from gcal.cli.printing import print_identifiability, print_paper_table, print_pl
 from gcal.errors import GcalInputError
 from gcal.io_util import OutputUnit
 from gcal.noise import Noise
-from gcal.parallel import check_scheduler, check_workers
+from gcal.parallel import check_workers
+from gcal.scheduler import check_scheduler, probe
 from gcal.robot import load_robot
 
 
@@ -53,7 +54,7 @@ def cmd_plan(args):
     pool = args.pool if args.pool is not None else None
     if pool is not None and pool < args.configs:
         raise GcalInputError(f"--pool must be at least --configs ({args.configs}), got {pool}")
-    workers, scheduler = check_workers(args.workers), check_scheduler(args.scheduler)
+    workers, scheduler = check_workers(args.workers), check_scheduler(args.scheduler, args.scheduler_timeout)
     candidates = None
     if args.candidates is not None:
         candidates, _, _ = read_targets(args.candidates, robot, spec, need_q=False, what="candidates file")
@@ -62,6 +63,8 @@ def cmd_plan(args):
     unit.expect_file("--json", args.json)
     unit.expect_dir("--plots", args.plots, allowed=lambda name: name in PLAN_FILES)
     kwargs = {} if pool is None else {"pool_size": pool}
+    if scheduler is not None:
+        probe(scheduler)                     # a scheduler that does not answer: refused before the work
     plan = make_plan(robot, spec, args.configs, candidates=candidates, criterion=args.criterion, noise=noise,
                      seed=args.seed, workers=workers, scheduler=scheduler, frame=args.frame, **kwargs)
     unit.add_text("--out", plan_csv(plan))

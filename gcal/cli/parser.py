@@ -9,6 +9,7 @@ from gcal.errors import GcalInputError
 from gcal.graph import REACH_MARGIN
 from gcal.methods import METHODS
 from gcal.noise import Noise
+from gcal.scheduler import DEFAULT_TIMEOUT as DEFAULT_SCHEDULER_TIMEOUT, MAX_TIMEOUT as MAX_SCHEDULER_TIMEOUT
 
 
 class _Parser(argparse.ArgumentParser):
@@ -108,6 +109,10 @@ def _parallel_options(q):
     q.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
     q.add_argument("--scheduler", help="run on a Dask cluster: address of its scheduler, tcp://HOST:PORT "
                                        "(default: none, local processes)")
+    q.add_argument("--scheduler-timeout", type=_real(1e-3, MAX_SCHEDULER_TIMEOUT, unit=" s"),
+                   default=DEFAULT_SCHEDULER_TIMEOUT, metavar="SECONDS",
+                   help="seconds that connecting to --scheduler may take, each of the connection, the handshake and "
+                        f"the first response (default {DEFAULT_SCHEDULER_TIMEOUT:g})")
 
 
 def _add_identify(sub):

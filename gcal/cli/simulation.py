@@ -5,7 +5,8 @@ from gcal.cli.printing import noise_text, print_montecarlo
 from gcal.errors import GcalInputError
 from gcal.io_util import OutputUnit
 from gcal.noise import Noise
-from gcal.parallel import check_scheduler, check_workers
+from gcal.parallel import check_workers
+from gcal.scheduler import check_scheduler, probe
 from gcal.robot import load_robot
 
 
@@ -84,7 +85,9 @@ def cmd_montecarlo(args):
         raise GcalInputError(f"--configs {n}: too few configurations for method {spec.describe()}: they identify "
                              f"{design.rank} parameters, the method identifies {full.rank} "
                              f"(with {full.n_configurations} configurations)")
-    workers, scheduler = check_workers(args.workers), check_scheduler(args.scheduler)
+    workers, scheduler = check_workers(args.workers), check_scheduler(args.scheduler, args.scheduler_timeout)
+    if scheduler is not None:
+        probe(scheduler)                     # a scheduler that does not answer: refused before the work
     with progress_bar(total=args.trials, desc="montecarlo", unit="trial") as bar:
         mc = montecarlo(robot, spec, args.trials, n_configs=n, seed=args.seed, noise=noise,
                         progress=lambda: bar.update(1), workers=workers, scheduler=scheduler)
