@@ -13,6 +13,7 @@ import numpy as np
 
 from gcal.errors import GcalInputError
 from gcal.io_util import read_input
+from gcal.text import check_printable, first_control
 
 NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
 NOT_FINITE = re.compile(r"[+-]?(nan|inf|infinity)", re.IGNORECASE)
@@ -44,7 +45,19 @@ def read_table(path: str | Path, where: str, max_bytes: int, max_rows: int) -> t
         raise GcalInputError(f"{where}: empty file") from None
     except csv.Error as exc:
         raise GcalInputError(f"{where} line {reader.line_num}: not valid CSV ({exc})") from None
+    _check_text(header, rows, where)
     return header, rows
+
+
+def _check_text(header, rows, where: str) -> None:
+    """No control character (a line break inside a quoted cell, say) in a column name or a cell."""
+    for j, h in enumerate(header):
+        check_printable(h, f"{where} header, column {j + 1}")
+    for i, r in enumerate(rows):
+        for j, cell in enumerate(r):
+            if first_control(cell.strip(" \t")) is not None:
+                name = header[j] if j < len(header) else f"{j + 1}"
+                check_printable(cell.strip(" \t"), f"{where} row {i + 1}, column {name[:40]!r}")
 
 
 def check_columns(header, required, where: str, why: str = "") -> None:

@@ -40,6 +40,7 @@ import numpy as np
 from gcal import __version__
 from gcal.errors import GcalInputError
 from gcal.robot import Robot
+from gcal.text import one_line
 
 FORMATS = ("linuxcnc", "json")
 UNITS = {"mm": 1e3, "m": 1.0}     # machine unit -> factor from metres
@@ -104,12 +105,14 @@ def linuxcnc_hal(robot: Robot, units: str = "mm", source: dict | None = None) ->
     scale = _scale(units)
     n = robot.n_legs
     if n != GENHEXKINS_LEGS:
-        raise GcalInputError(f"genhexkins drives exactly {GENHEXKINS_LEGS} struts; robot {robot.name!r} has {n} legs "
+        raise GcalInputError(f"genhexkins drives exactly {GENHEXKINS_LEGS} struts; robot {one_line(robot.name)!r} has {n} legs "
                              "(--format json writes any number of legs)")
-    from_file = f"{source['file']} (sha256 {source['sha256']})" if source else f"robot {robot.name!r}"
+    # Text in a HAL comment must stay on its line: a line break would start a live HAL line.
+    name = one_line(robot.name)
+    from_file = f"{one_line(source['file'])} (sha256 {source['sha256']})" if source else f"robot {name!r}"
     lo, hi = (v * scale for v in robot.leg_length)
     lines = [
-        f"# LinuxCNC genhexkins geometry of {robot.name}, exported by gcal {__version__} on "
+        f"# LinuxCNC genhexkins geometry of {name}, exported by gcal {__version__} on "
         f"{datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}",
         f"# from {from_file}; lengths in {units}.",
         "#",

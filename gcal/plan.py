@@ -15,6 +15,7 @@ campaigns). This module reads and writes the plan file and assembles the
 import csv
 import io
 import math
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -71,6 +72,10 @@ def read_targets(path, robot: Robot, spec: MethodSpec, *, need_q: bool, what: st
     header, rows = read_table(path, where, MAX_FILE_BYTES, MAX_CONFIGURATIONS)
     qcols = q_columns(robot)
     check_columns(header, TARGET_COLUMNS + (qcols if need_q else ()), where)
+    strange = [h for h in header if re.fullmatch(r"q\d+", h) and h not in qcols]
+    if strange:       # as a campaign: a leg reading of a leg this robot does not have
+        raise GcalInputError(f"{where}: column {strange[0]!r} names no leg of this robot "
+                             f"(legs 1…{robot.n_legs}: q1…q{robot.n_legs})")
     col = check_rows(header, rows, where)
     target = numbers(rows, col, TARGET_COLUMNS, where, required="a target pose is required on every row")
     t, quat = target[:, :3], target[:, 3:]

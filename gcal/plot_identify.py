@@ -6,7 +6,7 @@ import numpy as np
 from matplotlib.axes import Axes
 
 from gcal.identify import Identifiability
-from gcal.plot_style import IDENTIFIABLE_COLOUR, NON_IDENTIFIABLE_COLOUR, _MARKERS, _colour, _tick_font
+from gcal.plot_style import IDENTIFIABLE_COLOUR, NON_IDENTIFIABLE_COLOUR, _MARKERS, _colour, _tick_font, plain
 
 R_FLOOR = 1e-17   # |R_jj| = 0 cannot be drawn on a log scale; such bars are drawn at this floor
 
@@ -77,7 +77,7 @@ def plot_condition_vs_configurations(ax: Axes, data: dict, robot_name: str, pape
     ax.set_yscale("log")
     ax.set_xlabel("number of configurations")
     ax.set_ylabel("condition number of W₁ (dimensionless)")
-    ax.set_title(f"Condition number against campaign size, every method — {robot_name}")
+    ax.set_title(f"Condition number against campaign size, every method — {plain(robot_name)}")
     ax.grid(which="major", alpha=0.4)
     ax.grid(which="minor", alpha=0.12)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
@@ -113,7 +113,7 @@ def plot_predicted_std(ax: Axes, names, std_by_method: dict, robot_name: str) ->
         ax.axvline(edge, color="0.9", linewidth=0.6, zorder=0)
     ax.set_xlabel("parameter (no marker: not identifiable by that method)")
     ax.set_ylabel("predicted σ (m; rad for gamma)")
-    ax.set_title(f"Predicted standard deviation per parameter, every method — {robot_name}")
+    ax.set_title(f"Predicted standard deviation per parameter, every method — {plain(robot_name)}")
     ax.grid(axis="y", which="major", alpha=0.3)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     return ax

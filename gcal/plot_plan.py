@@ -5,6 +5,7 @@ import numpy as np
 
 from gcal.plan import Plan
 from gcal.plan_random import sigma_curves
+from gcal.plot_style import plain
 
 
 def draw_sigma_curves(ax, curves: dict, plan: Plan):
@@ -21,7 +22,7 @@ def draw_sigma_curves(ax, curves: dict, plan: Plan):
     ax.set_yscale("log")
     ax.set_xlabel("configurations")
     ax.set_ylabel("largest predicted σ (µm or µrad)")
-    ax.set_title(f"{plan.method}, {plan.robot.name}")
+    ax.set_title(f"{plan.method}, {plain(plan.robot.name)}")
     ax.legend()
     return ax
 

@@ -3,6 +3,7 @@ import numpy as np
 
 from gcal.errors import GcalInputError
 from gcal.kinematics import direct_kinematics, platform_points
+from gcal.plot_style import plain
 
 
 def _magnification(displacement: float, size: float) -> float:
@@ -81,7 +82,7 @@ def plot_robot_3d(ax, nominal, calibrated, q, method: str, magnify: float | None
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
-    ax.set_title(f"Nominal robot and the calibration's corrections, drawn ×{m:g}\n{method}, {nominal.name}",
+    ax.set_title(f"Nominal robot and the calibration's corrections, drawn ×{m:g}\n{method}, {plain(nominal.name)}",
                  fontsize=10)
     ax.legend(fontsize=7, loc="upper left")
     return ax

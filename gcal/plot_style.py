@@ -26,5 +26,10 @@ def _num(x: float) -> str:
     return f"{x:.{max(0, 2 - int(np.floor(np.log10(abs(x)))))}f}" if x != 0 else "0"
 
 
+def plain(text: str) -> str:
+    """``text`` (a robot's name, say) shown as written: its ``$`` escaped, so matplotlib never reads it as math."""
+    return str(text).replace("$", r"\$")
+
+
 def _what(result) -> str:
-    return f"{result.method}, {result.nominal.name}"
+    return f"{result.method}, {plain(result.nominal.name)}"

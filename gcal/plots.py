@@ -21,7 +21,7 @@ from gcal.parameters import Layout, is_angle
 from gcal.plot_identify import (R_FLOOR, plot_condition_vs_configurations, plot_predicted_std,  # noqa: F401
                                 plot_r_diagonal)
 from gcal.plot_robot import plot_robot_3d, robot_drawing  # noqa: F401
-from gcal.plot_style import IDENTIFIABLE_COLOUR, NON_IDENTIFIABLE_COLOUR, _num, _tick_font, _what
+from gcal.plot_style import IDENTIFIABLE_COLOUR, NON_IDENTIFIABLE_COLOUR, _num, _tick_font, _what, plain
 from gcal.residuals import RESIDUAL_LABELS, RESIDUAL_UNITS, residual_samples, standardised_residuals  # noqa: F401
 
 
@@ -210,7 +210,7 @@ def plot_accuracy(ax: Axes, before, after, method: str, robot_name: str) -> Axes
     ax.set_xlabel("statistic of ‖p_predicted − p_measured‖ over the held-out configurations")
     ax.set_ylabel("held-out position error (µm)")
     n = models[0][1].n
-    ax.set_title(f"Held-out accuracy, {n} configurations — {method}, {robot_name}")
+    ax.set_title(f"Held-out accuracy, {n} configurations — {method}, {plain(robot_name)}")
     ax.legend(fontsize=8, loc="upper left")
     ax.grid(axis="y", which="both", alpha=0.3)
     return ax
@@ -244,6 +244,6 @@ def plot_error_maps(axes, positions: np.ndarray, before, after, method: str, rob
         ax.set_aspect("equal", adjustable="box")
         ax.set_xlabel("x (mm, world frame)")
         ax.set_ylabel("y (mm, world frame)")
-        ax.set_title(f"{label}: RMS {_num(1e6 * a.position.rms)} µm\n{method}, {robot_name}", fontsize=10)
+        ax.set_title(f"{label}: RMS {_num(1e6 * a.position.rms)} µm\n{method}, {plain(robot_name)}", fontsize=10)
         ax.grid(alpha=0.3)
     return axes[0].figure.colorbar(sc, ax=axes, label="position error (µm, log scale)", shrink=0.9)

@@ -17,6 +17,7 @@ from matplotlib.figure import Figure
 from gcal import plots
 from gcal.io_util import atomic_write_text
 from gcal.parameters import geometry_names
+from gcal.plot_style import plain
 from gcal.report_calibration import (CALIBRATION_FILES, CORRELATION_LIMIT, FLOOR_RATIO,  # noqa: F401 (re-exported)
                                      _verdict_html, calibration_figures, calibration_report, correlated_pairs,
                                      provenance_of, sha256_of)
@@ -99,7 +100,7 @@ def _table_html(data: dict, name: str) -> tuple[str, list[str]]:
             f'{_verdict(r["rank_agrees"])}{_verdict(r["set_agrees"], r["set_check"])}</tr>')
         ident = idents[r["method"]]
         png = _png(r_diagonal_figure(ident, f"|R_jj| in priority order, §{r['section']} {r['title']} "
-                                            f"({r['method']}) — {name}"))
+                                            f"({r['method']}) — {plain(name)}"))
         sections.append(f'<h3 id="{anchor}">§{_esc(r["section"])} {_esc(r["title"])} (<code>{_esc(r["method"])}</code>)'
                         f"</h3>\n<p>rank {r['rank']} of {r['n_params']} from {r['n_configurations']} configurations "
                         f"({r['n_equations']} equations); non-identifiable: "

@@ -16,6 +16,7 @@ from gcal.factors.registry import noise_keys
 from gcal.graph import Problem
 from gcal.noise import Noise
 from gcal.parameters import is_angle
+from gcal.plot_style import plain
 from gcal.report_html import _esc, _figure, _img, _page, _png
 from gcal.robot import Robot
 
@@ -51,7 +52,7 @@ def calibration_figures(result, problem: Problem, before=None, after=None, held_
     fig = _figure(4.8 * cols, 3.9 * rows)
     for i, kind in enumerate(kinds):
         plots.plot_standardised_residuals(fig.add_subplot(rows, cols, i + 1), samples, kind,
-                                          f"{method}, {name}")
+                                          f"{method}, {plain(name)}")
     figs["residuals"] = fig
 
     if before is not None or after is not None:

@@ -14,6 +14,7 @@ from gcal.errors import GcalInputError
 from gcal.factors.registry import REGISTRY
 from gcal.io_util import atomic_write_text, read_input
 from gcal.parameters import MAX_LEGS, MIN_LEGS, Layout, parse_offset
+from gcal.text import check_printable
 
 
 MAX_COORDINATE = 100.0   # m: no robot a lab calibrates is larger; a bigger value is a typo or garbage
@@ -208,6 +209,7 @@ def load_robot(path: str | Path | None) -> Robot:
     if not isinstance(name, str) or not name.strip() or len(name) > MAX_NAME:
         raise GcalInputError(f"{where}: 'name' must be a non-empty string of at most {MAX_NAME} characters, "
                              f"got {_short(name)}")
+    check_printable(name, f"{where}: 'name'")
     try:
         n = _leg_count(data["base"])
         per_leg = f" (one per leg: 'base' has {n} rows)"
