@@ -15,7 +15,7 @@ def assert_same_robot(a, b):
         np.testing.assert_array_equal(getattr(a, attr), getattr(b, attr), err_msg=attr)
 
 
-def perturbed_robot(seed, name="calibrated \"cell 2\" C:\\robots\ttab"):
+def perturbed_robot(seed, name="calibrated \"cell 2\" C:\\robots\\ [JOINT_0] <b>"):
     rng = np.random.default_rng(seed)
     return replace(TABLE_1, name=name,
                    base=TABLE_1.base + rng.normal(scale=1e-3, size=(6, 3)),
@@ -32,10 +32,12 @@ def test_toml_round_trip(tmp_path, robot):
     assert list(tmp_path.iterdir()) == [path]          # no temporary file left behind
 
 
-def test_toml_round_trip_keeps_a_name_with_a_newline(tmp_path):
+def test_a_name_with_a_newline_is_written_escaped_and_refused_when_read(tmp_path):
     robot = perturbed_robot(1, name="cell 2\nrecalibrated")
     save_robot(robot, tmp_path / "robot.toml")
-    assert_same_robot(load_robot(tmp_path / "robot.toml"), robot)
+    assert 'name = "cell 2\\u000Arecalibrated"' in (tmp_path / "robot.toml").read_text()    # one TOML line
+    with pytest.raises(GcalInputError, match="'name': contains a line feed"):
+        load_robot(tmp_path / "robot.toml")
 
 
 def test_no_file_means_table_1():
