@@ -69,6 +69,13 @@ def make_ball_bar_factor(pose_key, geometry_key, measured, layout, noise_model):
 class BallBar(Measurement):
     """The ball bar's length at the configurations where it is mounted."""
 
+    def check_values(self, values, where):
+        """A length is positive: a zero or negative one is a wrong sign or unit in the file, not noise."""
+        bad = np.flatnonzero(values[:, 0] <= 0)          # NaN (not measured) compares False
+        if bad.size:
+            raise GcalInputError(f"{where} row {bad[0] + 1}: 'ballbar' is {values[bad[0], 0]:g} m; a ball bar's "
+                                 "length is positive")
+
     def residual(self, problem, state, rows):
         return residual_bar_length(state.world_R_ee[rows], state.world_t_ee[rows], state.g, problem.layout,
                                    problem.campaign.measurements[self.field][rows])

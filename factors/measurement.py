@@ -86,6 +86,9 @@ class Measurement(ABC):
         """``|value|`` allowed in ``column``, in :attr:`units`."""
         return self.bound
 
+    def check_values(self, values: np.ndarray, where: str) -> None:
+        """Refuse (GcalInputError naming ``where``, the row and column) values this type cannot have; most: none."""
+
     def row_mask(self, campaign) -> np.ndarray:
         """``(n,)`` bool: the configurations that carry this measurement."""
         return np.all(np.isfinite(campaign.measurements[self.field]), axis=1)

@@ -258,6 +258,7 @@ def _read_measurements(rows, col, where: str, n_legs: int) -> dict:
     for m in with_field():
         names = m.csv_columns(n_legs)
         values[m.field] = numbers(rows, col, names, where, m.column_bound, lambda c, u=m.units: u)
+        m.check_values(values[m.field], where)
     for m in with_field():
         if m.field != "encoders":                # encoder angles may be given one by one
             all_or_none(values[m.field], m.csv_columns(n_legs), where)

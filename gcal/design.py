@@ -223,10 +223,20 @@ def check_enough_data(problem: Problem, ident: Identifiability, reference: Ident
     equations is not enough: the position method gains only two ranks per
     configuration after the seventh).
     """
-    if ident.rank >= reference.rank:
-        return
     template = problem.campaign
     per_row = _equations_per_row(template)
+    # The χ² test needs more equations than unknowns: with the poses eliminated, ``per_row`` equations a row
+    # against the identifiable parameters and the lock sets' shared angles.
+    unknowns = reference.rank + sum({"U": 2, "S": 3}[kind] for kind, _, _ in problem.lock_sets.values())
+    n_test = math.floor(unknowns / per_row + 1e-9) + 1
+    if ident.rank >= reference.rank:
+        if template.n >= n_test:
+            return
+        raise GcalInputError(f"too few configurations for method {method}: {template.n} configurations give "
+                             f"{round(template.n * per_row)} equations for {unknowns} unknowns (with the poses "
+                             f"eliminated), which leaves nothing to test the fit against the noise; it needs at least "
+                             f"{n_test} configurations (about {math.ceil(4 * problem.layout.size / per_row)} for four "
+                             "equations per parameter)")
     n_full = max(template.n, math.ceil(SATURATION * problem.layout.size / per_row))
     head = f"{template.n} configurations identify {ident.rank} parameters, the method identifies {reference.rank}"
     if n_full == template.n or _design_of(problem, template.n, 2, method=method, order=order).rank >= reference.rank:
@@ -240,5 +250,5 @@ def check_enough_data(problem: Problem, ident: Identifiability, reference: Ident
         enough = _design_of(problem, mid, 2, method=method, order=order).rank >= reference.rank
         lo, hi = (lo, mid) if enough else (mid, hi)
     raise GcalInputError(f"too few configurations for method {method}: {head}; "
-                         f"it needs at least {hi} configurations (about "
+                         f"it needs at least {max(hi, n_test)} configurations (about "
                          f"{math.ceil(4 * problem.layout.size / per_row)} for four equations per parameter)")

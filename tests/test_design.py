@@ -1,4 +1,5 @@
 """Design analysis of simulated campaigns: identify_method, the instrument frame's layout, condition curves, σ."""
+import json
 import math
 
 import numpy as np
@@ -101,3 +102,24 @@ def test_a_design_is_kept_by_what_the_rows_measure_not_by_their_values(monkeypat
         assert design.design_identifiability(changed, method="position") is not kept
     assert design.design_identifiability(problem, method="position", seed=2) is not kept
     assert len(design._DESIGNS) == 5                      # one analysis each, the first kept for other_data
+
+
+@pytest.mark.parametrize("n", [6, 7])
+def test_the_stated_minimum_of_configurations_leaves_equations_to_test_the_fit(tmp_path, capsys, n):
+    """Six or seven full poses: refused, naming the smallest count with more equations than unknowns.
+
+    Method pose: six equations per configuration once the pose is eliminated, 42 identifiable parameters,
+    so seven give 42 equations for 42 unknowns (nothing left for the χ² test) and eight are the minimum.
+    """
+    from tests.conftest import assert_one_line_error, run_cli
+    code, _, _ = run_cli(capsys, "simulate", "--method", "pose", "--configs", n, "--seed", 2, "--out", tmp_path / "c.csv")
+    assert code == 0
+    code, _, err = run_cli(capsys, "calibrate", "--data", tmp_path / "c.csv", "--out", tmp_path / "R.json")
+    per_row, rank = 6, identify_method(TABLE_1, MethodSpec("pose")).rank
+    minimum = rank // per_row + 1
+    assert minimum == 8
+    assert_one_line_error(code, err, f"needs at least {minimum} configurations")
+    code, _, err = run_cli(capsys, "simulate", "--method", "pose", "--configs", minimum, "--seed", 2,
+                           "--out", tmp_path / "c8.csv")
+    code, _, err = run_cli(capsys, "calibrate", "--data", tmp_path / "c8.csv", "--out", tmp_path / "R8.json")
+    assert code in (0, 3) and json.loads((tmp_path / "R8.json").read_text())["fit"]["dof"] == minimum * per_row - rank

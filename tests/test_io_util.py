@@ -92,3 +92,21 @@ def test_recover_rolls_a_committed_journal_forward_and_removes_unclaimed_tempora
     assert _hidden(tmp_path) == []
     recover([target, other])                              # idempotent
     assert os.listdir(tmp_path) == ["R.json"]
+
+
+def test_a_full_file_system_names_the_output_and_leaves_nothing(tmp_path, monkeypatch, capsys):
+    import errno
+    from gcal import journal
+    from gcal.cli import main
+    real = journal.os.write
+
+    def full(fd, data):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(journal.os, "write", full)
+    code = main(["identify", "--method", "position", "--configs", "60", "--json", str(tmp_path / "i.json")])
+    monkeypatch.setattr(journal.os, "write", real)
+    err = capsys.readouterr().err
+    assert code == 2 and err.strip().splitlines() == [f"gcal: error: {tmp_path / 'i.json'}: No space left on device; "
+                                                      "nothing was written"], err
+    assert os.listdir(tmp_path) == []

@@ -207,3 +207,18 @@ def test_plan_cli_frame_estimate_says_so_and_is_for_positions_and_poses_only(tmp
                            "--out", tmp_path / "x.csv")
         one_line_error(code, err, "--frame base", method)
     assert not (tmp_path / "x.csv").exists()
+
+
+def test_a_plan_with_a_leg_reading_column_of_a_leg_the_robot_lacks_is_refused_as_a_campaign_is(tmp_path, capsys):
+    code, _, _ = run(capsys, "plan", "--method", "position", "--configs", "20", "--pool", "300",
+                     "--out", tmp_path / "plan.csv")
+    assert code == 0
+    rows = (tmp_path / "plan.csv").read_text().splitlines()
+    (tmp_path / "q7.csv").write_text("\n".join([rows[0] + ",q7"] + [r + ",0.1" for r in rows[1:]]) + "\n")
+    code, _, err = run(capsys, "simulate", "--method", "position", "--plan", tmp_path / "q7.csv",
+                       "--out", tmp_path / "c.csv")
+    one_line_error(code, err, str(tmp_path / "q7.csv"), "'q7'", "names no leg of this robot")
+    assert not (tmp_path / "c.csv").exists()
+    code, _, err = run(capsys, "plan", "--method", "position", "--configs", "5", "--candidates", tmp_path / "q7.csv",
+                       "--out", tmp_path / "p2.csv")
+    one_line_error(code, err, "'q7'")

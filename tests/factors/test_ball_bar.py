@@ -156,3 +156,20 @@ def test_the_command_line_simulates_identifies_and_calibrates_a_ball_bar(cli, tm
     assert set(BASE_PIVOT) <= set(load_robot(robot_out).measured)
     code, _, err = cli("calibrate", "--data", data, "--method", "position", "--out", tmp_path / "P.json")
     assert code == 2 and "no columns" in err
+
+
+@pytest.mark.parametrize("length", ["0", "-0.5", "-0.0"])
+def test_a_zero_or_negative_ball_bar_length_is_bad_input_naming_file_row_and_column(tmp_path, capsys, length):
+    from tests.conftest import assert_one_line_error, run_cli
+    campaign, _, _ = simulate_campaign(TABLE_1, SPEC, 30, np.random.default_rng(6), noise=Noise())
+    write_campaign(campaign, tmp_path / "c.csv")
+    lines = (tmp_path / "c.csv").read_text().splitlines()
+    col = lines[0].split(",").index("ballbar")
+    row = next(k for k in range(1, len(lines)) if lines[k].split(",")[col] != "")
+    cells = lines[row].split(",")
+    cells[col] = length
+    lines[row] = ",".join(cells)
+    (tmp_path / "bad.csv").write_text("\n".join(lines) + "\n")
+    code, _, err = run_cli(capsys, "calibrate", "--data", tmp_path / "bad.csv", "--out", tmp_path / "R.json")
+    assert_one_line_error(code, err, str(tmp_path / "bad.csv"), f"row {row}", "'ballbar'", "positive")
+    assert not (tmp_path / "R.json").exists()
