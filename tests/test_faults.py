@@ -1,14 +1,15 @@
-"""A kill at any instant leaves the outputs of ``gcal calibrate`` all old or all new, never a mix.
+"""A kill at any instant leaves the outputs of ``gcal calibrate`` all old or all new, as any gcal command sees them.
 
-``gcal calibrate --plots D --report --out R --robot-out T`` is killed with
-SIGKILL at 20 seeded random moments, over the complete outputs of a previous
-run on another campaign. Half of the kills fall anywhere in the run; the
-other half are aimed at the commit, a random delay after its first hidden
-temporary appears. After each kill, and where a committed journal was left, after
-the recovery that every gcal commit starts with (:func:`gcal.io_util.recover`), the outputs must be
-exactly those of one complete run: the old campaign's or the new one's. A
-kill may leave only hidden (dot) names behind, and a complete run removes
-them. The guarantee is stated in :mod:`gcal.io_util`.
+``gcal calibrate --holdout 0.2 --plots D --report --out R --robot-out T`` is
+killed with SIGKILL at seeded random moments, over the complete outputs of a
+previous run on another campaign: anywhere in the run, a random delay after
+its first hidden temporary appears, and (with the commit's test hook slowing
+the renames) between the renames. After each kill the test runs
+``gcal export T --format linuxcnc`` into another directory, which recovers
+the directory of T before it reads it; then the outputs must be exactly those
+of one complete run, the old campaign's or the new one's, the exported
+geometry must be T's, and no hidden name may be left. The guarantee is
+stated in :mod:`gcal.io_util` and docs/bad-input.md.
 """
 import os
 import re
@@ -23,6 +24,7 @@ import pytest
 
 from gcal.cli import main
 from gcal.io_util import recover
+from gcal.robot import load_robot
 
 ROOT = Path(__file__).resolve().parent.parent
 KILLS = 20
@@ -34,8 +36,8 @@ def _env():
 
 
 def _argv(campaign: Path, work: Path):
-    return [sys.executable, "-m", "gcal", "calibrate", "--data", str(campaign), "--plots", str(work / "D"),
-            "--report", "--out", str(work / "R.json"), "--robot-out", str(work / "T.toml")]
+    return [sys.executable, "-m", "gcal", "calibrate", "--data", str(campaign), "--holdout", "0.2",
+            "--plots", str(work / "D"), "--report", "--out", str(work / "R.json"), "--robot-out", str(work / "T.toml")]
 
 
 def outputs(work: Path) -> dict:
@@ -77,11 +79,33 @@ def campaigns(tmp_path_factory):
     return d / "c1.csv", d / "c2.csv"
 
 
-@pytest.mark.slow     # about 60 s alone, two minutes on a busy machine: some 25 runs of gcal calibrate
-def test_sigkill_at_random_moments_leaves_all_old_or_all_new(campaigns, tmp_path):
+def export_and_check(work: Path, export_dir: Path) -> None:
+    """``gcal export T`` (which first recovers T's directory): exits 0, and its geometry is T's as it now stands."""
+    hal = export_dir / "T.hal"
+    assert main(["export", str(work / "T.toml"), "--format", "linuxcnc", "--units", "m", "--out", str(hal)]) == 0
+    robot = load_robot(work / "T.toml")
+    values = dict(line.split()[1:] for line in hal.read_text().splitlines() if line.startswith("setp"))
+    for i in range(robot.n_legs):
+        for label, point in (("base", robot.base[i]), ("platform", robot.platform[i])):
+            for axis, v in zip("xyz", point):
+                assert float(values[f"genhexkins.{label}.{i}.{axis}"]) == v
+
+
+def classify(after: dict, old: dict, new: dict, what: str) -> str:
+    if after == old:
+        return "old"
+    if after == new:
+        return "new"
+    mixed = {k: ("old" if v == old.get(k) else "new" if v == new.get(k) else "?") for k, v in after.items()}
+    pytest.fail(f"{what}: a mix of old and new outputs: {mixed}")
+
+
+@pytest.mark.slow     # one to three minutes: some 25 runs of gcal calibrate
+def test_sigkill_at_random_moments_leaves_all_old_or_all_new(campaigns, tmp_path, capsys):
     a, b = campaigns
-    work = tmp_path / "work"
+    work, export_dir = tmp_path / "work", tmp_path / "export"
     work.mkdir()
+    export_dir.mkdir()
     reference = {}
     for campaign in (b, a):                      # what each complete run writes (the report names its paths)
         duration = complete_run(campaign, work)
@@ -110,25 +134,50 @@ def test_sigkill_at_random_moments_leaves_all_old_or_all_new(campaigns, tmp_path
         assert journal or len(visible) == len(OUTPUTS), visible
         seen["left temporaries"] += bool(left)
         seen["journal"] += journal
-        if journal:                              # killed between the commit point and the last rename
-            recover([work / n for n in OUTPUTS])
-        after = outputs(work)
-        if after == reference[state]:
-            seen["old"] += 1
-        elif after == reference[new]:
-            seen["new"] += 1
-            state = new
-        else:
-            mixed = {k: ("old" if v == reference[state].get(k) else "new" if v == reference[new].get(k) else "?")
-                     for k, v in after.items()}
-            pytest.fail(f"kill {i}: a mix of old and new outputs: {mixed}")
-
+        export_and_check(work, export_dir)       # the next gcal command, reading T: it recovers first
+        assert hidden(work) == [], hidden(work)  # nothing the kill left outlives that command
+        outcome = classify(outputs(work), reference[state], reference[new], f"kill {i}")
+        seen[outcome] += 1
+        state = new if outcome == "new" else state
+    capsys.readouterr()
     # Kills during the staging must have happened (hidden temporaries left, old outputs kept); kills after the
-    # commit point are covered step by step by the test below.
+    # commit point are aimed at in the test below, and covered step by step by the one after it.
     assert seen["old"] and seen["left temporaries"], seen
-    complete_run(b if state == a else a, work)   # the next run removes what the kills left
-    assert hidden(work) == []
     print(seen)
+
+
+@pytest.mark.slow     # one to two minutes: 12 runs of gcal calibrate
+def test_sigkill_between_the_renames_and_export_gives_the_new_geometry(campaigns, tmp_path, capsys):
+    """Kills after the commit point, while the renames are slowed by the test hook: export sees the new set."""
+    a, b = campaigns
+    work, export_dir = tmp_path / "work", tmp_path / "export"
+    work.mkdir()
+    export_dir.mkdir()
+    reference = {}
+    for campaign in (b, a):
+        complete_run(campaign, work)
+        reference[campaign] = outputs(work)
+    state, rng, mixed_raw = a, np.random.default_rng(20261221), 0
+    for i in range(KILLS // 2):
+        new = b if state == a else a
+        proc = subprocess.Popen(_argv(new, work), env={**_env(), "GCAL_TEST_COMMIT_DELAY": "0.1"},
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deadline = time.monotonic() + 120
+        while not any(n.endswith(".journal") for n in os.listdir(work)):
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.001)
+        time.sleep(rng.uniform(0.0, 0.35))       # three renames (four with the plots' old directory), 0.1 s apart
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        raw = outputs(work)
+        mixed_raw += raw not in (reference[state], reference[new])
+        export_and_check(work, export_dir)
+        assert classify(outputs(work), reference[state], reference[new], f"kill {i}") == "new"
+        assert hidden(work) == []
+        state = new
+    capsys.readouterr()
+    print(f"{KILLS // 2} kills between the renames, {mixed_raw} left a mix on disk, 0 seen by gcal export")
+    assert mixed_raw > 0                        # the kills did land between the renames
 
 
 # --- every step of a commit --------------------------------------------------------------------------
