@@ -100,8 +100,8 @@ def classify(after: dict, old: dict, new: dict, what: str) -> str:
     pytest.fail(f"{what}: a mix of old and new outputs: {mixed}")
 
 
-@pytest.mark.slow     # one to three minutes: some 25 runs of gcal calibrate
-def test_sigkill_at_random_moments_leaves_all_old_or_all_new(campaigns, tmp_path, capsys):
+def two_runs(campaigns, tmp_path):
+    """``(work, export_dir, {campaign: outputs}, duration)``: complete runs on b, then a, into ``work``."""
     a, b = campaigns
     work, export_dir = tmp_path / "work", tmp_path / "export"
     work.mkdir()
@@ -111,6 +111,13 @@ def test_sigkill_at_random_moments_leaves_all_old_or_all_new(campaigns, tmp_path
         duration = complete_run(campaign, work)
         reference[campaign] = outputs(work)
     assert all(reference[a][k] != reference[b][k] for k in reference[a])   # every file tells the runs apart
+    return work, export_dir, reference, duration
+
+
+@pytest.mark.slow     # one to three minutes: some 25 runs of gcal calibrate
+def test_sigkill_at_random_moments_leaves_all_old_or_all_new(campaigns, tmp_path, capsys):
+    a, b = campaigns
+    work, export_dir, reference, duration = two_runs(campaigns, tmp_path)
     state = a
     rng = np.random.default_rng(20261214)
     seen = {"old": 0, "new": 0, "left temporaries": 0, "journal": 0}
@@ -150,13 +157,7 @@ def test_sigkill_at_random_moments_leaves_all_old_or_all_new(campaigns, tmp_path
 def test_sigkill_between_the_renames_and_export_gives_the_new_geometry(campaigns, tmp_path, capsys):
     """Kills after the commit point, while the renames are slowed by the test hook: export sees the new set."""
     a, b = campaigns
-    work, export_dir = tmp_path / "work", tmp_path / "export"
-    work.mkdir()
-    export_dir.mkdir()
-    reference = {}
-    for campaign in (b, a):
-        complete_run(campaign, work)
-        reference[campaign] = outputs(work)
+    work, export_dir, reference, _ = two_runs(campaigns, tmp_path)
     state, rng, mixed_raw = a, np.random.default_rng(20261221), 0
     for i in range(KILLS // 2):
         new = b if state == a else a

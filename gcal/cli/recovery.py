@@ -18,5 +18,5 @@ def recover_before_reading(args) -> None:
     paths = [getattr(args, name) for name in PATH_OPTIONS if isinstance(getattr(args, name, None), str)]
     if args.command == "simulate" and getattr(args, "out", None):
         paths.append(truth_path(args))
-    dirs = {Path(p).expanduser().absolute().parent for p in paths if p.strip() and "\0" not in p}
+    dirs = {Path(p).absolute().parent for p in paths if p.strip() and "\0" not in p}
     recover(dirs)
