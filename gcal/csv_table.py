@@ -54,10 +54,11 @@ def _check_text(header, rows, where: str) -> None:
     for j, h in enumerate(header):
         check_printable(h, f"{where} header, column {j + 1}")
     for i, r in enumerate(rows):
+        if len(r) != len(header):
+            continue                  # check_rows names the row by its count of cells, the likelier mistake
         for j, cell in enumerate(r):
             if first_control(cell.strip(" \t")) is not None:
-                name = header[j] if j < len(header) else f"{j + 1}"
-                check_printable(cell.strip(" \t"), f"{where} row {i + 1}, column {name[:40]!r}")
+                check_printable(cell.strip(" \t"), f"{where} row {i + 1}, column {header[j][:40]!r}")
 
 
 def check_columns(header, required, where: str, why: str = "") -> None:

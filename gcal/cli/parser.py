@@ -111,8 +111,8 @@ def _parallel_options(q):
                                        "(default: none, local processes)")
     q.add_argument("--scheduler-timeout", type=_real(1e-3, MAX_SCHEDULER_TIMEOUT, unit=" s"),
                    default=DEFAULT_SCHEDULER_TIMEOUT, metavar="SECONDS",
-                   help="seconds that connecting to --scheduler may take, each of the connection, the handshake and "
-                        f"the first response (default {DEFAULT_SCHEDULER_TIMEOUT:g})")
+                   help="seconds that connecting to --scheduler may take: the connection, the handshake and the "
+                        f"first response, all within this deadline (default {DEFAULT_SCHEDULER_TIMEOUT:g})")
 
 
 def _add_identify(sub):
