@@ -97,7 +97,7 @@ def test_modules_and_functions_stay_small(path):
 # The layers of docs/architecture.md, lowest first. A module may import its own layer and the layers below it,
 # never one above (imports inside functions count too: a lazy import is still a dependency).
 LAYERS = (
-    ("errors", ("gcal.errors",)),
+    ("errors", ("gcal.errors", "gcal.text")),
     ("model", ("gcal.model",)),
     ("factors", ("gcal.factors",)),
     ("io", ("gcal.io",)),

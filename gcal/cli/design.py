@@ -10,6 +10,7 @@ from gcal.io.noise import Noise
 from gcal.planning.parallel import check_scheduler, check_workers
 from gcal.model.robot import load_robot
 from gcal.simulation.workspace import parse_workspace
+from gcal.planning.scheduler import check_scheduler, probe
 
 
 def cmd_identify(args):
@@ -59,7 +60,7 @@ def cmd_plan(args):
     pool = args.pool if args.pool is not None else None
     if pool is not None and pool < args.configs:
         raise GcalInputError(f"--pool must be at least --configs ({args.configs}), got {pool}")
-    workers, scheduler = check_workers(args.workers), check_scheduler(args.scheduler)
+    workers, scheduler = check_workers(args.workers), check_scheduler(args.scheduler, args.scheduler_timeout)
     candidates = None
     if args.candidates is not None:
         candidates, _, _ = read_targets(args.candidates, robot, spec, need_q=False, what="candidates file")
@@ -69,6 +70,8 @@ def cmd_plan(args):
     unit.expect_file("--json", args.json)
     unit.expect_dir("--plots", args.plots, allowed=lambda name: name in PLAN_FILES)
     kwargs = {} if pool is None else {"pool_size": pool}
+    if scheduler is not None:
+        probe(scheduler)                     # a scheduler that does not answer: refused before the work
     plan = make_plan(robot, spec, args.configs, candidates=candidates, criterion=args.criterion, noise=noise,
                      seed=args.seed, workers=workers, scheduler=scheduler, frame=frame, workspace=workspace,
                      **kwargs)

@@ -7,6 +7,7 @@ from gcal.io.files import OutputUnit
 from gcal.io.noise import Noise
 from gcal.planning.parallel import check_scheduler, check_workers
 from gcal.model.robot import load_robot
+from gcal.planning.scheduler import check_scheduler, probe
 
 
 def cmd_simulate(args):
@@ -84,7 +85,9 @@ def cmd_montecarlo(args):
         raise GcalInputError(f"--configs {n}: too few configurations for method {spec.describe()}: they identify "
                              f"{design.rank} parameters, the method identifies {full.rank} "
                              f"(with {full.n_configurations} configurations)")
-    workers, scheduler = check_workers(args.workers), check_scheduler(args.scheduler)
+    workers, scheduler = check_workers(args.workers), check_scheduler(args.scheduler, args.scheduler_timeout)
+    if scheduler is not None:
+        probe(scheduler)                     # a scheduler that does not answer: refused before the work
     with progress_bar(total=args.trials, desc="montecarlo", unit="trial") as bar:
         mc = montecarlo(robot, spec, args.trials, n_configs=n, seed=args.seed, noise=noise,
                         progress=lambda: bar.update(1), workers=workers, scheduler=scheduler)

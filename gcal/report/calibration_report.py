@@ -22,6 +22,7 @@ from gcal.model.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES, is
 from gcal.report.html import _esc, _figure, _img, _page, _png
 from gcal.report.frames import displayed, frame_name, gauge_html, poses_html
 from gcal.model.robot import Robot
+from gcal.report.style import plain
 
 
 def _held_out_positions(before, held_out_campaign):
@@ -72,7 +73,7 @@ def calibration_figures(result, problem: Problem, before=None, after=None, held_
     fig = _figure(4.8 * cols, 3.9 * rows)
     for i, kind in enumerate(kinds):
         plots.plot_standardised_residuals(fig.add_subplot(rows, cols, i + 1), samples, kind,
-                                          f"{method}, {name}")
+                                          f"{method}, {plain(name)}")
     figs["residuals"] = fig
 
     if before is not None or after is not None:

@@ -20,9 +20,9 @@ from gcal.model.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES, La
 # Re-exported: the figures' public names stay importable from gcal.report.plots.
 from gcal.report.identify_plots import (R_FLOOR, plot_condition_vs_configurations, plot_predicted_std,  # noqa: F401
                                 plot_r_diagonal)
-from gcal.report.robot_plots import plot_robot_3d, robot_drawing  # noqa: F401
-from gcal.report.style import IDENTIFIABLE_COLOUR, NON_IDENTIFIABLE_COLOUR, _num, _tick_font, _what
-from gcal.estimation.residuals import RESIDUAL_LABELS, RESIDUAL_UNITS, residual_samples, standardised_residuals  # noqa: F401
+from gcal.report.robot_plots import plot_robot_3d, robot_drawing
+from gcal.report.style import IDENTIFIABLE_COLOUR, NON_IDENTIFIABLE_COLOUR, _num, _tick_font, _what, plain
+from gcal.estimation.residuals import RESIDUAL_LABELS, RESIDUAL_UNITS, residual_samples, standardised_residuals
 
 
 # --- one calibration ----------------------------------------------------------------------------
@@ -231,7 +231,7 @@ def plot_accuracy(ax: Axes, before, after, method: str, robot_name: str) -> Axes
     ax.set_xlabel("statistic of ‖p_predicted − p_measured‖ over the held-out configurations")
     ax.set_ylabel("held-out position error (µm)")
     n = models[0][1].n
-    ax.set_title(f"Held-out accuracy, {n} configurations — {method}, {robot_name}")
+    ax.set_title(f"Held-out accuracy, {n} configurations — {method}, {plain(robot_name)}")
     ax.legend(fontsize=8, loc="upper left")
     ax.grid(axis="y", which="both", alpha=0.3)
     return ax
@@ -272,6 +272,6 @@ def plot_error_maps(axes, positions: np.ndarray, before, after, method: str, rob
         ax.set_aspect("equal", adjustable="box")
         ax.set_xlabel(f"x (mm, {frame})")
         ax.set_ylabel(f"y (mm, {frame})")
-        ax.set_title(f"{label}: RMS {_num(1e6 * a.position.rms)} µm\n{method}, {robot_name}", fontsize=10)
+        ax.set_title(f"{label}: RMS {_num(1e6 * a.position.rms)} µm\n{method}, {plain(robot_name)}", fontsize=10)
         ax.grid(alpha=0.3)
     return axes[0].figure.colorbar(sc, ax=axes, label="position error (µm, log scale)", shrink=0.9)
