@@ -39,6 +39,7 @@ from gcal.noise import Noise
 from gcal.paper import identify_method
 from gcal.robot import TABLE_1, save_robot
 from gcal.simulate import perturb_robot, simulate_campaign
+from tests.tolerances import ROUNDING
 
 TOL = 1e-9          # in the exported unit
 LINUXCNC_USER = "gcalci"
@@ -116,7 +117,7 @@ def test_rotation_convention_is_rz_ry_rx_in_degrees():
     rng = np.random.default_rng(3)
     for a, b, c in rng.uniform(-80, 80, size=(20, 3)):
         R = rotation_from_abc(a, b, c)
-        np.testing.assert_allclose(R, gtsam.Rot3.Ypr(*np.radians([c, b, a])).matrix(), atol=1e-15)
+        np.testing.assert_allclose(R, gtsam.Rot3.Ypr(*np.radians([c, b, a])).matrix(), atol=ROUNDING)
         np.testing.assert_allclose(abc_from_rotation(R), (a, b, c), atol=1e-10)
 
 

@@ -22,6 +22,7 @@ from gcal.paper import frame_layout, identify_method
 from gcal.parameters import BASE_FRAME_NAMES, Layout
 from gcal.robot import TABLE_1
 from gcal.simulate import measure, perturb_robot, sample_poses, simulate_campaign
+from tests.tolerances import ROUNDING
 
 TRACKER = Frames(*pose_from_spec("2,0,0.5,0,0,30"))                 # 2 m and 30° from the base
 TARGET = pose_from_spec("0.03,-0.02,0.05,10,-5,20", "--target-frame")   # a 6-DoF target a few cm off F_E
@@ -52,17 +53,17 @@ def test_chart_jacobian_maps_to_the_body_perturbation():
         return gtsam.Pose3.Logmap(gtsam.Pose3(gtsam.Rot3(R), t).between(gtsam.Pose3(gtsam.Rot3(R1), t1)))
 
     np.testing.assert_allclose(C, numericalDerivative11(body, np.zeros(6), 1e-6), rtol=0, atol=1e-8)
-    np.testing.assert_allclose(R, R0 @ expmap(delta[:3]), atol=1e-15)
-    np.testing.assert_allclose(t, t0 + R0 @ delta[3:], atol=1e-15)
+    np.testing.assert_allclose(R, R0 @ expmap(delta[:3]), atol=ROUNDING)
+    np.testing.assert_allclose(t, t0 + R0 @ delta[3:], atol=ROUNDING)
 
 
 def test_instrument_frame_spec_is_metres_then_degrees_z_y_x():
     R, t = pose_from_spec("1, 2, 3, 0, 0, 90")
-    np.testing.assert_allclose(R @ [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], atol=1e-15)
+    np.testing.assert_allclose(R @ [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], atol=ROUNDING)
     np.testing.assert_allclose(t, [1.0, 2.0, 3.0])
     R, _ = pose_from_spec("0,0,0,10,20,30")
     expected = (gtsam.Rot3.Rz(np.radians(30)) * gtsam.Rot3.Ry(np.radians(20)) * gtsam.Rot3.Rx(np.radians(10))).matrix()
-    np.testing.assert_allclose(R, expected, atol=1e-15)
+    np.testing.assert_allclose(R, expected, atol=ROUNDING)
     for bad in ("1,2,3", "1,2,3,4,5,x", "1,2,3,4,5,nan", ""):
         with pytest.raises(GcalInputError, match="six numbers"):
             pose_from_spec(bad)
@@ -195,7 +196,7 @@ def test_a_robot_whose_base_frame_differs_from_the_drawing_comes_out_in_the_draw
     A1 = truth.base[0]
     drawing_T_truth = (R0.T, -R0.T @ A1)                 # the truth's F_0 is the drawing's base frame
     expected_base = (truth.base - A1) @ R0
-    np.testing.assert_allclose(expected_base[[0, 0, 0, 1, 1, 5], [0, 1, 2, 1, 2, 2]], 0.0, atol=1e-15)
+    np.testing.assert_allclose(expected_base[[0, 0, 0, 1, 1, 5], [0, 1, 2, 1, 2, 2]], 0.0, atol=ROUNDING)
     layout = Layout()
     expected = replace(truth, base=expected_base).vector(layout)
     free = np.flatnonzero(result.identifiable[:layout.size])

@@ -12,6 +12,7 @@ from gcal.kinematics import (direct_kinematics, home_pose, leg_jacobian, leg_len
 from gcal.lie import base_frame
 from gcal.robot import TABLE_1
 from tests.factors.jacobians import near_home_pose
+from tests.tolerances import ROUNDING
 
 
 def pose_arrays(poses):
@@ -33,8 +34,8 @@ def test_readings_are_leg_lengths_minus_offsets():
     pose = near_home_pose(rng)
     R, t = pose_arrays([pose])
     lengths = [np.linalg.norm(TABLE_1.base[i] - pose.transformFrom(TABLE_1.platform[i])) for i in range(6)]
-    np.testing.assert_allclose(leg_lengths(R, t, TABLE_1)[0], lengths, rtol=0, atol=1e-15)
-    np.testing.assert_allclose(readings(R, t, TABLE_1)[0], np.array(lengths) - TABLE_1.offsets, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(leg_lengths(R, t, TABLE_1)[0], lengths, rtol=0, atol=ROUNDING)
+    np.testing.assert_allclose(readings(R, t, TABLE_1)[0], np.array(lengths) - TABLE_1.offsets, rtol=0, atol=ROUNDING)
 
 
 @pytest.mark.parametrize("seed", range(5))
@@ -56,12 +57,12 @@ def random_base(seed):
 def test_base_frame_follows_a1_a2_a6(seed):
     base = random_base(seed)
     R0, _ = base_frame(base)
-    np.testing.assert_allclose(R0.T @ R0, np.eye(3), rtol=0, atol=1e-15)
-    assert np.linalg.det(R0) == pytest.approx(1.0, abs=1e-15)
+    np.testing.assert_allclose(R0.T @ R0, np.eye(3), rtol=0, atol=ROUNDING)
+    assert np.linalg.det(R0) == pytest.approx(1.0, abs=ROUNDING)
     a2, a6 = R0.T @ (base[1] - base[0]), R0.T @ (base[5] - base[0])   # in F_0, origin A1
-    np.testing.assert_allclose(a2[1:], 0.0, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(a2[1:], 0.0, rtol=0, atol=ROUNDING)
     assert a2[0] > 0
-    assert a6[2] == pytest.approx(0.0, abs=1e-15)
+    assert a6[2] == pytest.approx(0.0, abs=ROUNDING)
     assert a6[1] > 0
 
 
@@ -91,7 +92,7 @@ def test_home_pose_is_level_centred_and_mid_range():
     R, t = home_pose(TABLE_1)
     np.testing.assert_array_equal(R, np.eye(3))
     platform_centroid = t + TABLE_1.platform.mean(axis=0)
-    np.testing.assert_allclose(platform_centroid[:2], TABLE_1.base.mean(axis=0)[:2], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(platform_centroid[:2], TABLE_1.base.mean(axis=0)[:2], rtol=0, atol=ROUNDING)
     assert platform_centroid[2] > TABLE_1.base.mean(axis=0)[2]
     mean_leg = leg_lengths(R[None], t[None], TABLE_1).mean()
     assert mean_leg == pytest.approx(0.5 * sum(TABLE_1.leg_length), abs=1e-9)
@@ -196,4 +197,4 @@ def test_retract_with_rodrigues_written_out_is_gtsams_rotation_and_the_rotated_t
     reference = (np.stack([R[k] @ gtsam.Rot3.Expmap(xi[k, :3]).matrix() for k in range(20)]),
                  t + np.einsum("nij,nj->ni", R, xi[:, 3:]))
     for ours, theirs in zip(retract(R, t, xi), reference):
-        np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(ours, theirs, rtol=0, atol=ROUNDING)

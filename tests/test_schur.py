@@ -2,6 +2,7 @@
 import numpy as np
 
 from gcal.schur import spd_inverse, tsqr
+from tests.tolerances import EPS
 
 
 def test_spd_inverse_equals_lapacks_on_a_stack_of_poorly_scaled_matrices():
@@ -11,7 +12,12 @@ def test_spd_inverse_equals_lapacks_on_a_stack_of_poorly_scaled_matrices():
     reference = np.linalg.inv(H)
     inverse = spd_inverse(H)
     scale = np.sqrt(np.einsum("nii->ni", reference))
-    assert np.abs((inverse - reference) / scale[:, :, None] / scale[:, None, :]).max() < 1e-12
+    error = np.abs((inverse - reference) / scale[:, :, None] / scale[:, None, :]).max(axis=(1, 2))
+    # Both inverses are backward stable, so each is off by about n²·EPS times the condition number of the
+    # matrix scaled to a unit diagonal (the scaling is exact up to rounding and does not change the inverse's
+    # relative error); 8 n² EPS κ covers every OpenBLAS kernel tried (the largest seen was 62 EPS κ).
+    unit_diagonal = H / np.sqrt(np.einsum("nii->ni", H))[:, :, None] / np.sqrt(np.einsum("nii->ni", H))[:, None, :]
+    assert np.all(error < 8 * 6**2 * EPS * np.linalg.cond(unit_diagonal))
 
 
 def test_spd_inverse_gives_nan_for_a_matrix_that_is_not_positive_definite():

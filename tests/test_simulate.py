@@ -19,6 +19,7 @@ from gcal.parameters import GEOMETRY_NAMES, Layout
 from gcal.robot import TABLE_1
 from gcal.simulate import (Workspace, measure, perturb_robot, sample_locked_sjoint, sample_locked_ujoint,
                            sample_poses, simulate_campaign)
+from tests.tolerances import ROUNDING
 
 R0, _ = base_frame(TABLE_1.base)
 
@@ -152,7 +153,7 @@ def test_measure_fills_only_what_the_method_measures():
     assert enc.encoder_mask.sum() == 2 * 20
     R0_truth, _ = base_frame(enc_truth.base)
     theta3 = predict_ujoint_angles(R, t, enc_truth.base[2], enc_truth.platform[2], R0_truth)
-    assert np.allclose(enc.encoders[:, 2, 1], theta3[:, 1] + 1e-3, atol=1e-15)
+    assert np.allclose(enc.encoders[:, 2, 1], theta3[:, 1] + 1e-3, atol=ROUNDING)
 
 
 def test_measure_noise_has_the_requested_spread():

@@ -11,6 +11,7 @@ from gtsam.utils.numerical_derivative import numericalDerivative11
 
 from gcal.kinematics import home_pose
 from gcal.robot import TABLE_1
+from tests.tolerances import ROUNDING
 
 DELTA = 1e-6   # numerical derivative step
 ATOL = 1e-7    # absolute tolerance on every Jacobian entry
@@ -69,7 +70,7 @@ def assert_linearization_consistent(factor, assignment):
     A, b = factor.linearize(values).jacobian()
     assert error.shape == (factor.dim(),)
     assert A.shape == (factor.dim(), sum(_dim(assignment[k]) for k in factor.keys()))
-    np.testing.assert_allclose(b, -error, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(b, -error, rtol=0, atol=ROUNDING)
 
 
 def assert_jacobians_match_numerical(factor, assignment, delta=DELTA, atol=ATOL):

@@ -21,6 +21,7 @@ from gcal.robot import TABLE_1, load_robot
 from gcal.simulate import perturb_robot, simulate_campaign
 from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_linearization_consistent,
                                      near_home_pose, perturbed_geometry, unit_noise, values_from)
+from tests.tolerances import ROUNDING
 
 SPEC = MethodSpec("ballbar")
 LAYOUT = SPEC.layout()
@@ -59,7 +60,7 @@ def test_error_is_the_distance_between_the_pivots_minus_the_reading(pose, g, d):
     assert_linearization_consistent(factor, assignment)
     p_b, p_e = g[LAYOUT.indices(BASE_PIVOT)], g[LAYOUT.indices(PLATFORM_PIVOT)]
     expected = np.linalg.norm(pose.transformFrom(p_e) - p_b) - d
-    np.testing.assert_allclose(factor.unwhitenedError(values_from(assignment)), [expected], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(factor.unwhitenedError(values_from(assignment)), [expected], rtol=0, atol=ROUNDING)
     R, t = pose.rotation().matrix()[None], pose.translation()[None]
     np.testing.assert_array_equal(predict_bar_length(R, t, p_b, p_e), predict_bar_length(R, t, p_b, p_e, H=[]))
 
@@ -74,7 +75,7 @@ def test_the_custom_factors_equal_the_batched_residual():
     values = state.values()
     for row, factor in zip(block.rows, MEASUREMENT.factors(problem)):
         A, b = factor.linearize(values).jacobian()
-        np.testing.assert_allclose(-b * Noise().ballbar, block.error[row], rtol=0, atol=1e-14)
+        np.testing.assert_allclose(-b * Noise().ballbar, block.error[row], rtol=0, atol=ROUNDING)
         np.testing.assert_allclose(A * Noise().ballbar, np.hstack([block.H_pose[row], block.H_geom[row]]),
                                    rtol=0, atol=1e-12)
     e, _, _ = residual_bar_length(state.world_R_ee, state.world_t_ee, state.g, LAYOUT, campaign.measurements["ballbar"])

@@ -6,6 +6,7 @@ import pytest
 from gcal.factors._custom import custom_factor, frame_jacobian, frame_of, wrap_angle
 from gcal.lie import Frames
 from gcal.parameters import Layout
+from tests.tolerances import ROUNDING, rounding
 
 PI = np.pi
 
@@ -24,9 +25,9 @@ def test_wrap_angle_on_both_sides_of_plus_and_minus_pi():
     a = np.array([above_pi, below_pi, above_minus_pi, below_minus_pi, PI + 1e-9, PI - 1e-9, -PI + 1e-9, -PI - 1e-9])
     w = wrap_angle(a)
     assert _in_range(w), w
-    assert w[1] == below_pi and w[5] == PI - 1e-9 and w[6] == pytest.approx(-PI + 1e-9, abs=1e-15)
-    assert w[4] == pytest.approx(-PI + 1e-9, abs=1e-15) and w[7] == pytest.approx(PI - 1e-9, abs=1e-15)
-    assert np.allclose(np.cos(w), np.cos(a), atol=1e-15) and np.allclose(np.sin(w), np.sin(a), atol=1e-15)
+    assert w[1] == below_pi and w[5] == PI - 1e-9 and w[6] == pytest.approx(-PI + 1e-9, abs=rounding(PI))
+    assert w[4] == pytest.approx(-PI + 1e-9, abs=rounding(PI)) and w[7] == pytest.approx(PI - 1e-9, abs=rounding(PI))
+    assert np.allclose(np.cos(w), np.cos(a), atol=ROUNDING) and np.allclose(np.sin(w), np.sin(a), atol=ROUNDING)
 
 
 @pytest.mark.parametrize("k", [1, 2, 3, 10, 1000])

@@ -8,6 +8,7 @@ from gcal.parameters import Layout
 from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_linearization_consistent,
                                      near_home_pose, perturbed_geometry, pose_with_ujoint_angles,
                                      spec_base_frame, unit_noise, values_from)
+from tests.tolerances import ROUNDING
 
 # Legs 1, 2, 6 define F_0; 3 and 4 do not. Three of the angles carry a zero offset.
 LAYOUT = Layout(encoder_offsets=("t1off2", "t2off3", "t2off6"))
@@ -87,4 +88,4 @@ def test_residual_is_vectorised_over_configurations():
     for k in range(n):
         single = residual_encoders(R[k:k + 1], t[k:k + 1], g, LAYOUT, ANGLES, measured[k][None])
         for batched, alone in zip((e, H_pose, H_geom), single):
-            np.testing.assert_allclose(batched[k], alone[0], rtol=0, atol=1e-15)
+            np.testing.assert_allclose(batched[k], alone[0], rtol=0, atol=ROUNDING)

@@ -8,6 +8,7 @@ from gcal.factors.inclinometers import make_inclinometer_factor, predict_inclina
 from gcal.parameters import Layout
 from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_linearization_consistent,
                                      near_home_pose, perturbed_geometry, unit_noise, values_from)
+from tests.tolerances import ROUNDING
 
 LAYOUT = Layout(gamma=True)
 X, G = keys.pose(0), keys.GEOMETRY
@@ -63,7 +64,7 @@ def test_error_with_and_without_jacobians_agree(pose, g, alpha):
 def test_error_uses_gamma_of_the_geometry(pose, g, alpha):
     factor, assignment = factor_and_values(pose, g, alpha)
     np.testing.assert_allclose(factor.unwhitenedError(values_from(assignment)),
-                               spec_angles(pose, g[LAYOUT.gamma_index]) - alpha, rtol=0, atol=1e-14)
+                               spec_angles(pose, g[LAYOUT.gamma_index]) - alpha, rtol=0, atol=ROUNDING)
 
 
 def test_without_gamma_parameter_the_nominal_is_used_and_geometry_has_no_effect():
@@ -72,7 +73,7 @@ def test_without_gamma_parameter_the_nominal_is_used_and_geometry_has_no_effect(
     factor, assignment = factor_and_values(pose, g[:layout.size], alpha, layout)
     values = values_from(assignment)
     np.testing.assert_allclose(factor.unwhitenedError(values), spec_angles(pose, GAMMA_NOMINAL) - alpha,
-                               rtol=0, atol=1e-14)
+                               rtol=0, atol=ROUNDING)
     A, _ = factor.linearize(values).jacobian()
     np.testing.assert_array_equal(A[:, 6:], 0.0)
     assert_jacobians_match_numerical(factor, assignment)
@@ -88,4 +89,4 @@ def test_residual_is_vectorised_over_configurations():
     for k in range(n):
         single = residual_inclinations(R[k:k + 1], g, LAYOUT, GAMMA_NOMINAL, alpha[k][None])
         for batched, alone in zip((e, H_pose, H_geom), single):
-            np.testing.assert_allclose(batched[k], alone[0], rtol=0, atol=1e-15)
+            np.testing.assert_allclose(batched[k], alone[0], rtol=0, atol=ROUNDING)

@@ -10,6 +10,7 @@ from gcal.parameters import Layout
 from gcal.robot import TABLE_1
 from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_linearization_consistent,
                                      near_home_pose, perturbed_geometry, unit_noise, values_from)
+from tests.tolerances import ROUNDING
 
 # Method columns are present so the test sees that the leg equations leave them at zero.
 LAYOUT = Layout(gamma=True, encoder_offsets=("t1off2",))
@@ -68,7 +69,7 @@ def test_error_is_eq_1(pose, g, q):
     factor, assignment = factor_and_values(pose, g, q)
     expected = [np.linalg.norm(g[columns("A", i)] - pose.transformFrom(g[columns("B", i)]))
                 - g[LAYOUT.index(f"qoff{i}")] - q[i - 1] for i in range(1, 7)]
-    np.testing.assert_allclose(factor.unwhitenedError(values_from(assignment)), expected, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(factor.unwhitenedError(values_from(assignment)), expected, rtol=0, atol=ROUNDING)
 
 
 def paper_eq8(pose, g):
@@ -88,7 +89,7 @@ def paper_eq8(pose, g):
 def test_geometry_jacobian_is_eq_8(pose, g, q):
     factor, assignment = factor_and_values(pose, g, q)
     A, _ = factor.linearize(values_from(assignment)).jacobian()
-    np.testing.assert_allclose(A[:, 6:], paper_eq8(pose, g), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(A[:, 6:], paper_eq8(pose, g), rtol=0, atol=ROUNDING)
 
 
 def test_residual_is_vectorised_over_configurations():
@@ -101,4 +102,4 @@ def test_residual_is_vectorised_over_configurations():
     for k in range(4):
         single = residual_leg_readings(R[k:k + 1], t[k:k + 1], g, LAYOUT, q[k][None])
         for batched, alone in zip((e, H_pose, H_geom), single):
-            np.testing.assert_allclose(batched[k], alone[0], rtol=0, atol=1e-15)
+            np.testing.assert_allclose(batched[k], alone[0], rtol=0, atol=ROUNDING)

@@ -10,6 +10,7 @@ from gcal.parameters import Layout
 from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_linearization_consistent,
                                      near_home_pose, perturbed_geometry, pose_with_ujoint_angles,
                                      spec_base_frame, unit_noise, values_from)
+from tests.tolerances import ROUNDING
 
 LAYOUT = Layout()
 X, G, L = keys.pose(0), keys.GEOMETRY, keys.lock_set(0)
@@ -143,4 +144,4 @@ def test_residuals_are_vectorised_over_configurations():
         for k in range(3):
             single = residual(R[k:k + 1], t[k:k + 1], g, LAYOUT, leg, shared[k:k + 1])
             for batched, alone in zip(batch, single):
-                np.testing.assert_allclose(batched[k], alone[0], rtol=0, atol=1e-15)
+                np.testing.assert_allclose(batched[k], alone[0], rtol=0, atol=ROUNDING)

@@ -11,6 +11,7 @@ from gcal.parameters import Layout
 from gcal.robot import TABLE_1
 from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_linearization_consistent,
                                      near_home_pose, perturbed_geometry, unit_noise, values_from)
+from tests.tolerances import ROUNDING
 
 X = keys.pose(0)
 
@@ -67,8 +68,8 @@ def test_residual_is_vectorised_over_configurations():
     assert (e.shape, H_pose.shape) == ((n, 6), (n, 6, 6))
     for k in range(n):
         e_k, H_k = residual_pose(*arrays(poses[k:k + 1]), *arrays(measured[k:k + 1]))
-        np.testing.assert_allclose(e[k], e_k[0], rtol=0, atol=1e-15)
-        np.testing.assert_allclose(H_pose[k], H_k[0], rtol=0, atol=1e-15)
+        np.testing.assert_allclose(e[k], e_k[0], rtol=0, atol=ROUNDING)
+        np.testing.assert_allclose(H_pose[k], H_k[0], rtol=0, atol=ROUNDING)
 
 
 # --- a target frame measured in an instrument frame -------------------------------------------------
@@ -146,11 +147,11 @@ def test_in_frame_residual_is_vectorised_and_identity_frames_give_the_base_frame
     g = TABLE_1.vector(FRAME_LAYOUT)                      # both charts at 0 around the identity
     e, H_pose, H_geom = residual_pose_in_frame(*arrays(poses), g, FRAME_LAYOUT, None, *arrays(measured))
     e0, H0 = residual_pose(*arrays(poses), *arrays(measured))
-    np.testing.assert_allclose(e, e0, rtol=0, atol=1e-14)
-    np.testing.assert_allclose(H_pose, H0, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(e, e0, rtol=0, atol=ROUNDING)
+    np.testing.assert_allclose(H_pose, H0, rtol=0, atol=ROUNDING)
     assert H_geom.shape == (4, 6, FRAME_LAYOUT.size) and np.all(H_geom[..., :42] == 0)
     for k in range(4):
         e_k, _, Hg_k = residual_pose_in_frame(*arrays(poses[k:k + 1]), g, FRAME_LAYOUT, None,
                                               *arrays(measured[k:k + 1]))
-        np.testing.assert_allclose(e[k], e_k[0], rtol=0, atol=1e-15)
-        np.testing.assert_allclose(H_geom[k], Hg_k[0], rtol=0, atol=1e-15)
+        np.testing.assert_allclose(e[k], e_k[0], rtol=0, atol=ROUNDING)
+        np.testing.assert_allclose(H_geom[k], Hg_k[0], rtol=0, atol=ROUNDING)

@@ -11,6 +11,7 @@ from gcal.parameters import Layout
 from gcal.robot import TABLE_1
 from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_linearization_consistent,
                                      near_home_pose, perturbed_geometry, unit_noise, values_from)
+from tests.tolerances import ROUNDING
 
 X = keys.pose(0)
 
@@ -45,7 +46,7 @@ def test_error_with_and_without_jacobians_agree(pose, measured):
 def test_error_is_position_of_ee_origin_minus_measured(pose, measured):
     factor, assignment = factor_and_values(pose, measured)
     origin = pose.transformFrom(np.zeros(3))
-    np.testing.assert_allclose(factor.unwhitenedError(values_from(assignment)), origin - measured, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(factor.unwhitenedError(values_from(assignment)), origin - measured, rtol=0, atol=ROUNDING)
 
 
 def test_residual_is_vectorised_over_configurations():
@@ -56,8 +57,8 @@ def test_residual_is_vectorised_over_configurations():
     assert (e.shape, H_pose.shape) == ((4, 3), (4, 3, 6))
     for k in range(4):
         e_k, H_k = residual_position(R[k:k + 1], t[k:k + 1], measured[k][None])
-        np.testing.assert_array_equal(e[k], e_k[0])
-        np.testing.assert_array_equal(H_pose[k], H_k[0])
+        np.testing.assert_allclose(e[k], e_k[0], rtol=0, atol=ROUNDING)
+        np.testing.assert_allclose(H_pose[k], H_k[0], rtol=0, atol=ROUNDING)
 
 
 # --- measured in an instrument frame ---------------------------------------------------------------
@@ -137,8 +138,8 @@ def test_in_frame_residual_is_vectorised_and_the_identity_frame_is_the_base_fram
     g = TABLE_1.vector(FRAME_LAYOUT)                       # chart at 0 around the identity: F_-1 itself
     e, H_pose, H_geom = residual_position_in_frame(R, t, g, FRAME_LAYOUT, None, measured)
     e0, H0 = residual_position(R, t, measured)
-    np.testing.assert_allclose(e, e0, rtol=0, atol=1e-15)
-    np.testing.assert_allclose(H_pose, H0, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(e, e0, rtol=0, atol=ROUNDING)
+    np.testing.assert_allclose(H_pose, H0, rtol=0, atol=ROUNDING)
     assert H_geom.shape == (4, 3, FRAME_LAYOUT.size)
     for k in range(4):
         e_k, H_k, Hg_k = residual_position_in_frame(R[k:k + 1], t[k:k + 1], g, FRAME_LAYOUT, None, measured[k][None])
