@@ -33,7 +33,8 @@ def identify_method(robot: Robot, spec: MethodSpec, n_configs: int | None = None
                     workspace: Workspace = Workspace(), order=None, frame: bool = False) -> Identifiability:
     """Identifiability of ``spec`` on ``robot`` from a noise-free simulated campaign.
 
-    ``n_configs`` defaults to about four equations per parameter (the paper's choice).
+    ``n_configs`` defaults to :meth:`MethodSpec.default_configurations` (about four
+    equations per parameter, the paper's choice; twice that for a single encoder angle).
     ``frame``: the positions (poses) are measured in an instrument's frame
     (and of a target frame on the platform), six (twelve) more unknowns
     (:func:`frame_layout`); by default in ``F_-1``, the paper's convention.
@@ -73,11 +74,11 @@ def condition_curve(robot: Robot, spec: MethodSpec, full_rank: int, *, seed: int
     """Condition number of the identifiable columns of W against the number of configurations.
 
     The sizes run geometrically from the smallest campaign that reaches
-    ``full_rank`` to ``max_multiple`` × the default (four equations per
+    ``full_rank`` to ``max_multiple`` × the paper's size (four equations per
     parameter). Returns ``{"n": [...], "condition_number": [...], "rank": [...]}``.
     """
     n_lo = _minimum_configurations(spec, full_rank)
-    n_hi = max(int(round(max_multiple * spec.default_configurations())), n_lo + 1)
+    n_hi = max(int(round(max_multiple * spec.paper_configurations())), n_lo + 1)
     first = None
     for n in range(n_lo, n_lo + 10):    # a random minimal campaign may miss the rank by chance
         ident = identify_method(robot, spec, n, seed, workspace)

@@ -91,11 +91,24 @@ class MethodSpec:
         """Independent equations one configuration adds (legs exact, paper convention)."""
         return registry.serving(self.method)[0].equations_per_configuration(self)
 
-    def default_configurations(self) -> int:
-        """About four times as many equations as parameters, as the paper does."""
+    def paper_configurations(self) -> int:
+        """About four times as many equations as parameters, as the paper does (its table's campaign size)."""
         n = math.ceil(4 * self.layout().size / self.equations_per_configuration)
         if self.method == "locked":
             n += len(self.locked)   # each lock set spends one configuration on its shared unknown
+        return n
+
+    def default_configurations(self) -> int:
+        """The paper's size, doubled for a single encoder angle, whose σ are not honest at the paper's size.
+
+        One angle per configuration leaves σ of up to 2.5 mm, where the leg
+        equations' second-order term is larger than the leg noise: over 200
+        Monte-Carlo trials the mean NEES is 1.09·b at the paper's 168
+        configurations, 1.02·b at 336 (README, "Reported uncertainty is honest").
+        """
+        n = self.paper_configurations()
+        if self.method == "encoders" and len(self.encoders) == 1:
+            n *= 2
         return n
 
     def describe(self) -> str:

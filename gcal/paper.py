@@ -103,7 +103,7 @@ def paper_analysis(robot: Robot, seed: int = 0, workspace: Workspace = Workspace
         method = row.spec.describe()
         if progress:
             progress(f"identifiability: {method}")
-        ident = identify_method(robot, row.spec, None, seed, workspace)
+        ident = identify_method(robot, row.spec, row.spec.paper_configurations(), seed, workspace)
         expected = expected_non_identifiable(row)
         agrees_set, set_check = _set_check(row, ident, expected)
         result["rows"].append({

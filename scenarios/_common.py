@@ -158,7 +158,8 @@ def print_calibration(result: CalibrationResult, truth: Robot, spec: MethodSpec,
 
 def paper_rows_identified(robot: Robot, workspace: Workspace, seed: int) -> list[tuple[PaperRow, Identifiability]]:
     """Every row of the paper's table with its analysis on ``robot``."""
-    return [(row, identify_method(robot, row.spec, seed=seed, workspace=workspace)) for row in PAPER_ROWS]
+    return [(row, identify_method(robot, row.spec, row.spec.paper_configurations(), seed=seed, workspace=workspace))
+            for row in PAPER_ROWS]
 
 
 def calibrate_simulated(robot: Robot, spec: MethodSpec, ident: Identifiability, seed: int, noise: Noise):
@@ -184,7 +185,7 @@ def run_section(spec: MethodSpec, doc: str, script: str) -> None:
     robot = load(args)
     row = paper_row(spec)
     workspace = Workspace()
-    ident = identify_method(robot, spec, seed=args.seed, workspace=workspace)
+    ident = identify_method(robot, spec, spec.paper_configurations(), seed=args.seed, workspace=workspace)
     print_identifiability(ident, row, robot, workspace)
     print()
     noise = Noise()

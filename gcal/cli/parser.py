@@ -116,7 +116,7 @@ def _add_identify(sub):
     _method_options(q)
     q.add_argument("--robot", help="robot TOML file (default: the paper's Table 1 robot)")
     q.add_argument("--configs", type=CONFIGS,
-                   help="number of random configurations (default: about four equations per parameter)")
+                   help="number of random configurations (default: about four equations per parameter, eight for a single encoder angle)")
     q.add_argument("--seed", type=SEED, default=0, help="seed of the random configurations (default 0)")
     q.add_argument("--order", help="file with a priority order, every parameter name once, separated by spaces, "
                                    "commas or new lines (default: the paper's order, docs/model.md)")
@@ -135,7 +135,7 @@ def _add_simulate(sub):
     q.add_argument("--robot", help="nominal robot TOML file (default: the paper's Table 1 robot)")
     q.add_argument("--truth", help="where to write the true robot TOML (default: beside --out, .truth.toml)")
     q.add_argument("--configs", type=CONFIGS,
-                   help="number of configurations (default: about four equations per parameter)")
+                   help="number of configurations (default: about four equations per parameter, eight for a single encoder angle)")
     q.add_argument("--seed", type=SEED, default=0, help="seed of the true robot, the poses and the noise (default 0)")
     q.add_argument("--noise", help=NOISE_HELP)
     q.add_argument("--noise-free", action="store_true", help="write exact readings, no noise (default off)")
@@ -211,7 +211,7 @@ def _add_montecarlo(sub):
                    help="number of simulated campaigns (default 200)")
     q.add_argument("--robot", help="nominal robot TOML file (default: the paper's Table 1 robot)")
     q.add_argument("--configs", type=CONFIGS,
-                   help="configurations per trial (default: about four equations per parameter)")
+                   help="configurations per trial (default: about four equations per parameter, eight for a single encoder angle)")
     q.add_argument("--seed", type=SEED, default=0, help="seed of the first trial (default 0)")
     q.add_argument("--noise", help=NOISE_HELP)
     q.add_argument("--json", help="also write the result as JSON to this file (default: none)")
