@@ -242,7 +242,8 @@ def calibrate(campaign, robot=None, *, progress=None, **options) -> Calibration:
     campaign cannot identify (held at nominal). The method is read from the
     campaign's columns (:func:`infer_method`); options (all keywords):
 
-    - ``noise``: :class:`Noise` or ``"q=2e-6,position=1e-5"`` (m, rad); default :class:`Noise()`.
+    - ``noise``: a :class:`Noise`, a dict ``{"q": 2e-6, "position": 1e-5}`` or its text ``"q=2e-6,position=1e-5"``
+      (m, rad); default :class:`Noise()`.
     - ``frame``: ``"estimate"`` (positions and poses in an instrument's own
       frame, estimated too), ``"base"`` (in ``F_-1``), None: estimate when measured.
     - ``holdout`` (fraction in [0, 1) of the position rows) and ``seed``: rows

@@ -1,9 +1,13 @@
 """How the public API (:mod:`gcal.api`) takes its arguments.
 
 A robot as a :class:`Robot` or its file, a campaign as a :class:`Campaign`
-or its CSV, noise as a :class:`Noise` or its ``--noise`` text, a method as a
+or its CSV, noise as a :class:`Noise`, a dict or its ``--noise`` text, a method as a
 :class:`MethodSpec` or its description (``"locked U1,S4"``).
 """
+from collections.abc import Mapping
+from dataclasses import fields
+from numbers import Real
+
 from gcal.campaign import Campaign, read_campaign
 from gcal.errors import GcalInputError
 from gcal.methods import MethodSpec
@@ -25,8 +29,25 @@ def as_robot(robot) -> Robot:
 
 
 def as_noise(noise) -> Noise:
-    """A :class:`Noise` as it is, else ``"q=2e-6,position=1e-5"`` text (None: the defaults)."""
-    return noise if isinstance(noise, Noise) else Noise.parse(noise)
+    """A :class:`Noise` as it is, a dict ``{"q": 2e-6, "position": 1e-5}`` or its text ``"q=2e-6,position=1e-5"``
+    (m, rad; keys left out keep their defaults; None: the defaults).
+
+    The dict and the text are checked alike (known keys, plausible values); any other type is a ``TypeError``.
+    """
+    if isinstance(noise, Noise):
+        return noise
+    if noise is None or isinstance(noise, str):
+        return Noise.parse(noise)
+    if isinstance(noise, Mapping):
+        keys = [f.name for f in fields(Noise)]
+        for key, value in noise.items():
+            if key not in keys:
+                raise GcalInputError(f"noise: unknown key {key!r}; expected some of {', '.join(keys)}")
+            if isinstance(value, bool) or not isinstance(value, Real):
+                raise TypeError(f"noise: {key} must be a number (m or rad), got {type(value).__name__}")
+        return Noise.parse(",".join(f"{key}={float(value)!r}" for key, value in noise.items()))
+    raise TypeError(f"noise must be a Noise, a dict such as {{'q': 2e-6, 'position': 1e-5}} or a str such as "
+                    f"'q=2e-6,position=1e-5', got {type(noise).__name__}")
 
 
 def method_spec(method, n_legs: int = 6) -> MethodSpec:

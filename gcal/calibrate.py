@@ -337,7 +337,8 @@ def _likely_causes(problem: Problem, blocks: list[Block], robust, by_type: dict)
     """Plain-English guesses at why the residuals are too large, from the patterns that give them away.
 
     Units: measured inclinometer angles about 57.3× (degrees) or positions about
-    1000× (millimetres) the values predicted at the nominal robot. Outliers:
+    1000× (millimetres) the values predicted at the nominal robot, or spread 1000× as
+    widely about their centroid (in an instrument frame the registration takes the offset). Outliers:
     the worst 2 % of the measurements hold over half of χ².
     Otherwise the measurement type with the largest misfit is named.
     ``by_type``: ``{type: (χ², redundancy)}`` (:func:`goodness_of_fit`).
@@ -352,9 +353,15 @@ def _likely_causes(problem: Problem, blocks: list[Block], robust, by_type: dict)
         if b.kind == "angle" and abs(ratio / math.degrees(1.0) - 1) < 0.15:
             causes.append(f"the inclinometer angles look like degrees ({ratio:.3g}× the values predicted at the "
                           "nominal robot): give them in radians")
-        if b.kind == "position" and abs(ratio / 1000.0 - 1) < 0.15:
-            causes.append(f"the positions look like millimetres ({ratio:.4g}× the values predicted at the nominal "
-                          "robot): give metres")
+        if b.kind == "position":
+            # In an instrument's own frame the registration's translation takes up the size of the values, so
+            # their spread over the configurations is compared too: it does not depend on where the frame is.
+            spread = _spread(measured) / max(_spread(measured + b.error), 1e-300)
+            unit = next((r for r in (ratio, spread) if abs(r / 1000.0 - 1) < 0.15), None)
+            if unit is not None:
+                causes.append(f"the positions look like millimetres while the robot file is in metres "
+                              f"({unit:.4g}× the values predicted from the leg readings at the nominal robot): "
+                              "give the positions in metres")
     if robust is None and not causes:
         r2 = np.sort(np.concatenate([_block_norms(problem, b) ** 2 for b in blocks]))[::-1]
         few = max(1, r2.size // 50)                     # the worst 2 % of the measurements
@@ -373,6 +380,11 @@ def _likely_causes(problem: Problem, blocks: list[Block], robust, by_type: dict)
             causes.append(f"the largest misfit is in the {worst} residuals (noise scale {scale:.3g} there); a "
                           "wrong robot file (--robot), swapped or mislabelled columns, or wrong units give this")
     return causes
+
+
+def _spread(points: np.ndarray) -> float:
+    """RMS distance of ``points`` (n, 3) from their centroid."""
+    return float(np.sqrt(np.mean(np.sum((points - points.mean(axis=0)) ** 2, axis=1))))
 
 
 def _type_name(b: Block) -> str:

@@ -7,6 +7,7 @@ exist, their bounds and units come from the measurement registry
 (an empty cell in the CSV).
 """
 import csv
+import difflib
 import io
 import re
 from dataclasses import dataclass
@@ -229,6 +230,7 @@ def read_campaign(path: str | Path, n_legs: int = N_LEGS) -> Campaign:
     known = known_columns(n_legs)
     check_columns(header, BY_NAME["q"].csv_columns(n_legs), where, f"leg readings q1…q{n_legs} are required")
     _check_header(header, known, where, n_legs)
+    _check_groups(header, known, where, n_legs)
     col = check_rows(header, rows, where)
     q = numbers(rows, col, BY_NAME["q"].csv_columns(n_legs), where, lambda c: known[c].column_bound(c),
                 lambda c: known[c].units, required="leg readings are required on every row")
@@ -250,6 +252,29 @@ def _check_header(header, known, where: str, n_legs: int) -> None:
             hints = ", ".join(m.column_hint(n_legs) for m in sorted(REGISTRY, key=lambda m: m.column_rank))
             raise GcalInputError(f"{where}: column {h!r} names no measurement of this robot (legs 1…{n_legs}: "
                                  f"{hints}; names are exact and lower case)")
+
+
+def _check_groups(header, known, where: str, n_legs: int) -> None:
+    """Columns that go together (``px py pz``, ``lock lock_set``, …) all in the header or none of them.
+
+    A missing one is named, with the unknown column that looks most like it
+    (a typo such as ``p_z``), or else every unknown column.
+    """
+    groups = [m.csv_columns(n_legs) for m in with_field() if m.field != "encoders"] + [LOCK_COLUMNS]
+    unknown = [h for h in header if h not in known]
+    for names in groups:
+        present = [c for c in names if c in header]
+        missing = [c for c in names if c not in header]
+        if not present or not missing:
+            continue
+        message = (f"{where}: no column {', '.join(map(repr, missing))}, which goes with "
+                   f"{', '.join(map(repr, present))}")
+        close = [m for c in missing for m in difflib.get_close_matches(c, unknown, n=1, cutoff=0.5)]
+        if close:
+            message += f"; column {close[0]!r} is not a column gcal knows: is it {missing[0]!r}?"
+        elif unknown:
+            message += f"; columns gcal does not know: {', '.join(map(repr, unknown))}"
+        raise GcalInputError(message)
 
 
 def _read_measurements(rows, col, where: str, n_legs: int) -> dict:
@@ -274,8 +299,6 @@ def _read_locks(rows, col, where: str, n_legs: int) -> tuple[tuple[str, ...], np
     n = len(rows)
     lock = tuple(r[col["lock"]].strip() if "lock" in col else "" for r in rows)
     lock_set = np.full(n, -1)
-    if ("lock" in col) != ("lock_set" in col):
-        raise GcalInputError(f"{where}: columns 'lock' and 'lock_set' must be given together")
     if "lock_set" in col:
         for i, r in enumerate(rows):
             cell = r[col["lock_set"]].strip()

@@ -18,6 +18,7 @@ from gcal.parameters import MAX_LEGS, MIN_LEGS, Layout, parse_offset
 
 MAX_COORDINATE = 100.0   # m: no robot a lab calibrates is larger; a bigger value is a typo or garbage
 MIN_GAMMA = 0.01         # rad: closer to 0 or π the two inclinometer axes coincide
+DEFAULT_GAMMA = math.pi / 2   # rad: the inclinometer axes of a file that gives no gamma are at right angles
 MAX_NAME = 200           # characters of a robot name (shown in titles)
 MAX_FILE_BYTES = 1_000_000   # a robot file is a few hundred bytes
 _FRAME_TOLERANCE = 1e-6  # sine of the angle between the frame-defining joints
@@ -43,7 +44,7 @@ class Robot:
     platform: np.ndarray         # (n, 3) S-joint centres B_i in F_E
     offsets: np.ndarray          # (n,) leg offsets qoff_i: l_i = q_i + qoff_i
     leg_length: tuple[float, float]  # reachable [min, max] of l_i
-    gamma: float = math.pi / 2   # angle between the two inclinometer axes
+    gamma: float = DEFAULT_GAMMA   # angle between the two inclinometer axes
     encoder_offsets: np.ndarray | None = None
     # (n, 2) zero offsets of θ1, θ2 of each U-joint encoder (None: 0, the value unless calibrated)
     measured: dict = field(default_factory=dict)
@@ -133,6 +134,10 @@ class Robot:
         )
 
     def to_toml(self) -> str:
+        """The robot file. The parameters of one measurement type (``gamma``, ``encoder_offsets``, a ball bar's
+        pivots) are written only when they differ from the values a file without them gets (π/2, zeros, none):
+        a calibration that did not measure them writes none of them, and reading the file back gives the same
+        robot."""
         def rows(a):
             return "[" + ", ".join("[" + ", ".join(repr(float(x)) for x in r) + "]" for r in a) + "]"
         lines = [
@@ -141,8 +146,9 @@ class Robot:
             f"platform = {rows(self.platform)}",
             "offsets = [" + ", ".join(repr(float(x)) for x in self.offsets) + "]",
             f"leg_length = [{self.leg_length[0]!r}, {self.leg_length[1]!r}]",
-            f"gamma = {self.gamma!r}",
         ]
+        if self.gamma != DEFAULT_GAMMA:
+            lines.append(f"gamma = {self.gamma!r}")
         if np.any(self.encoder_offsets != 0):
             lines.append(f"encoder_offsets = {rows(self.encoder_offsets)}")
         tables = [m.robot_table_toml(self.measured) for m in REGISTRY if m.robot_table]
@@ -217,7 +223,7 @@ def load_robot(path: str | Path | None) -> Robot:
             platform=_matrix(data["platform"], "platform", n, "xyz", per_leg),
             offsets=_vector(data["offsets"], "offsets", n, per_leg),
             leg_length=_vector(data["leg_length"], "leg_length", 2),
-            gamma=_number(data.get("gamma", math.pi / 2), "gamma"),
+            gamma=_number(data.get("gamma", DEFAULT_GAMMA), "gamma"),
             encoder_offsets=(_matrix(data["encoder_offsets"], "encoder_offsets", n, ("θ1", "θ2"), per_leg)
                              if "encoder_offsets" in data else None),
             measured={k: v for t, m in tables.items() if t in data

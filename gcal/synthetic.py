@@ -93,7 +93,7 @@ def simulate(method, robot=None, *, n_configs: int | None = None, seed: int = 0,
     The true robot has the parameters a calibration can identify perturbed by
     ``N(0, length_error)`` (m) and ``N(0, angle_error)`` (rad);
     ``n_configs`` random configurations (default: about four equations per
-    parameter) are measured with ``noise`` (a :class:`Noise`, its text, or
+    parameter) are measured with ``noise`` (a :class:`Noise`, a dict, its text, or
     ``False`` for exact readings; default :class:`Noise()`), all drawn from
     ``numpy.random.default_rng(seed)``. ``instrument_frame``: positions and
     poses measured in an instrument's frame, ``"x,y,z,rx,ry,rz"`` (m,

@@ -239,3 +239,28 @@ def test_calibrate_checks_its_options_before_the_work(position):
         gcal.calibrate(position.campaign, noise_scale="guess")
     setup = gcal.setup_calibration(position.campaign, frame="base", holdout=0.1, seed=5)
     assert setup.problem.campaign.n + setup.held_out.size == 300 and setup.method == "position"
+
+
+@pytest.mark.parametrize("noise", [{"q": 3e-6, "position": 2e-5}, "q=3e-6,position=2e-5",
+                                   gcal.Noise(q=3e-6, position=2e-5)], ids=["dict", "text", "Noise"])
+def test_noise_is_taken_as_a_dict_a_noise_or_its_text_alike(noise):
+    sim = gcal.simulate("position", n_configs=20, seed=4, noise=noise)
+    reference = gcal.simulate("position", n_configs=20, seed=4, noise=gcal.Noise(q=3e-6, position=2e-5))
+    np.testing.assert_array_equal(sim.campaign.q, reference.campaign.q)
+    fit = gcal.calibrate(reference.campaign, frame="base", noise=noise)
+    assert fit.problem.noise == gcal.Noise(q=3e-6, position=2e-5)
+
+
+@pytest.mark.parametrize("noise, error, words", [
+    (2e-6, TypeError, "noise must be a Noise, a dict"),
+    (["q=2e-6"], TypeError, "got list"),
+    ({"q": "2e-6"}, TypeError, "q must be a number"),
+    ({"qq": 2e-6}, GcalInputError, "unknown key 'qq'"),
+    ({"q": -1.0}, GcalInputError, "must be a positive number"),
+    ({"q": 5.0}, GcalInputError, "not a plausible standard deviation"),
+])
+def test_noise_of_another_type_or_with_a_bad_entry_is_a_clear_error(noise, error, words):
+    for call in (lambda: gcal.simulate("position", n_configs=20, noise=noise),
+                 lambda: gcal.setup_calibration(gcal.simulate("position", n_configs=20).campaign, noise=noise)):
+        with pytest.raises(error, match=words):
+            call()

@@ -74,6 +74,12 @@ BAD_FILES = {
     "lock-without-set": (f"{Q},lock,lock_set\n{ROW},U3,\n{ROW},U3,0\n{ROW},U3,0\n",
                          "row 1: 'lock' and 'lock_set' must be given together"),
     "partial-position": (f"{Q},px,py,pz\n{ROW},1,2,3\n{ROW},1,,3\n", "row 2: px, py, pz must be given together"),
+    "typo-p_z": (f"{Q},px,py,p_z\n{ROW},1,2,3\n", "no column 'pz', which goes with 'px', 'py'; column 'p_z' is not "
+                 "a column gcal knows: is it 'pz'?"),
+    "pz-missing": (f"config,{Q},px,py,note\n1,{ROW},1,2,x\n", "no column 'pz', which goes with 'px', 'py'; "
+                   "columns gcal does not know: 'config', 'note'"),
+    "lock-set-column-missing": (f"{Q},lock,lockset\n{ROW},U3,0\n", "no column 'lock_set', which goes with 'lock'; "
+                                "column 'lockset' is not a column gcal knows: is it 'lock_set'?"),
     "non-unit-quaternion": (f"{Q},px,py,pz,qw,qx,qy,qz\n{ROW},1,2,3,1,0.1,0,0\n", "row 1: quaternion qw, qx, qy, qz is not unit"),
     "orientation-without-position": (f"{Q},qw,qx,qy,qz\n{ROW},1,0,0,0\n", "row 1: an orientation needs px, py, pz"),
     "short-row": (f"{Q}\n0.1,0.2,0.3,0.4,0.5\n", "row 1: 5 cells, header has 6"),

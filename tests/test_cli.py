@@ -401,3 +401,19 @@ def test_identify_json_is_written_for_every_method_of_the_paper_table(tmp_path, 
         assert data["rank_gap_decades"] > 8
     else:
         assert data["rank_gap_decades"] is None and "nothing dropped" in text
+
+
+def test_positions_in_millimetres_in_a_trackers_own_frame_are_named_as_millimetres(tmp_path, capsys):
+    """In an instrument frame the registration absorbs the size of the values; their spread still gives them away."""
+    data = tmp_path / "tracker.csv"
+    code, _, err = run(capsys, "simulate", "--method", "position", "--configs", "80", "--seed", "7",
+                       "--instrument-frame", "2.5,0,0.3,0,0,40", "--out", data)
+    assert code == 0, err
+    campaign = read_campaign(data)
+    in_mm = tmp_path / "tracker_mm.csv"
+    in_mm.write_text(campaign_csv(replace(campaign, measurements={**campaign.measurements,
+                                                                 "position": 1000 * campaign.position})))
+    code, _, err = run(capsys, "calibrate", "--data", in_mm, "--holdout", "0.25", "--out", tmp_path / "r.json")
+    lines = err.strip().splitlines()
+    assert code == 3 and len(lines) == 1 and "Traceback" not in err, err
+    assert "positions look like millimetres" in lines[0] and "give the positions in metres" in lines[0]

@@ -1,4 +1,6 @@
 """The robot description, its TOML file and its parameter vector."""
+import math
+import tomllib
 from dataclasses import replace
 
 import numpy as np
@@ -150,3 +152,30 @@ def test_with_vector_keeps_encoder_offsets_outside_the_layout():
     kept[1, 0] = False                                    # t1off2 is in the layout
     np.testing.assert_array_equal(new.encoder_offsets[kept], robot.encoder_offsets[kept])
     assert new.encoder_offsets[1, 0] == 0.0
+
+
+def _calibrated_file(tmp_path, method, **options):
+    import gcal
+    sim = gcal.simulate(method, seed=3, **options)
+    frame = {"frame": "base"} if method == "position" else {}
+    robot = gcal.calibrate(sim.campaign, **frame).robot
+    path = tmp_path / f"{method}.toml"
+    save_robot(robot, path)
+    return robot, path
+
+
+@pytest.mark.parametrize("method", ["position", "ballbar"])
+def test_a_calibration_without_inclinometers_or_encoders_writes_neither_gamma_nor_encoder_offsets(tmp_path, method):
+    robot, path = _calibrated_file(tmp_path, method)
+    data = tomllib.loads(path.read_text())
+    assert "gamma" not in data and "encoder_offsets" not in data
+    assert ("ballbar" in data) == (method == "ballbar")
+    back = load_robot(path)
+    assert back.gamma == robot.gamma == math.pi / 2 and not back.encoder_offsets.any()
+    np.testing.assert_array_equal(back.vector(Layout()), robot.vector(Layout()))
+
+
+def test_an_inclinometer_calibration_writes_the_gamma_it_estimated(tmp_path):
+    robot, path = _calibrated_file(tmp_path, "inclinometers")
+    assert robot.gamma != math.pi / 2 and tomllib.loads(path.read_text())["gamma"] == robot.gamma
+    assert load_robot(path).gamma == robot.gamma

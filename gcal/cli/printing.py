@@ -8,6 +8,12 @@ import numpy as np
 from gcal.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES, is_angle
 
 
+def _cell(value, spec: str, width: int) -> str:
+    """``value`` formatted by ``spec`` and right-aligned in ``width`` characters, with at least one space before
+    it: a value too wide for its column widens the line instead of running into the column before."""
+    return " " + format(value, spec).rjust(width - 1)
+
+
 def _fmt_list(names, width=100):
     """Names on lines of at most ``width`` characters, continued under the table's value column."""
     text = " ".join(names) if names else "none"
@@ -39,7 +45,7 @@ def print_identifiability(ident, robot_name, seconds=None, out=None):
             print(f"  {name:<6} ← {name} {terms}", file=out)
     print(f"condition number  {ident.condition_number:.4g} (identifiable columns of W, legs exact, unit weights)",
           file=out)
-    gap = "∞ (nothing dropped)" if math.isinf(ident.rank_gap_decades) else f"{ident.rank_gap_decades:.1f} decades"
+    gap = "∞ (nothing dropped)" if math.isinf(ident.rank_gap_decades) else f"{gap_text(ident.rank_gap_decades)} decades"
     print(f"rank gap          {gap}", file=out)
     if seconds is not None:
         print(f"time              {seconds:.3f} s", file=out)
@@ -90,9 +96,9 @@ def print_calibration(result, before=None, after=None, out=None):
         if not result.identifiable[j] or name in charts:
             continue
         angle = is_angle(name)
-        print(f"{name:<10}{result.nominal_vector[j]:>12.6f}{result.estimate[j]:>14.8f}"
-              f"{(result.estimate[j] - result.nominal_vector[j]) * 1e3:>10.4f} {'mrad' if angle else 'mm  '}"
-              f"{result.std[j] * 1e6:>9.2f} {'µrad' if angle else 'µm'}", file=out)
+        print(f"{name:<10}{_cell(result.nominal_vector[j], '.6f', 12)}{_cell(result.estimate[j], '.8f', 14)}"
+              f"{_cell((result.estimate[j] - result.nominal_vector[j]) * 1e3, '.4f', 10)} {'mrad' if angle else 'mm  '}"
+              f"{_cell(result.std[j] * 1e6, '.2f', 9)} {'µrad' if angle else 'µm'}", file=out)
     print("", file=out)
     units = _units()
     print("residual RMS " + "   ".join(f"{k} {v * units[k][1]:.3g} {units[k][0]}"
@@ -107,13 +113,13 @@ def print_calibration(result, before=None, after=None, out=None):
         width = max(11, len(nominal_label(before)) + 1)
         for label, acc in ((nominal_label(before), before), ("calibrated", after)):
             p = acc.position
-            print(f"  position    {label:<{width}}{p.mean * 1e6:>10.1f}{p.rms * 1e6:>10.1f}{p.max * 1e6:>10.1f} µm",
-                  file=out)
+            print(f"  position    {label:<{width}}" + "".join(_cell(x * 1e6, ".1f", 10) for x in (p.mean, p.rms, p.max))
+                  + " µm", file=out)
         if before.orientation is not None:
             for label, acc in ((nominal_label(before), before), ("calibrated", after)):
                 o = acc.orientation
-                print(f"  orientation {label:<{width}}{o.mean * 1e6:>10.1f}{o.rms * 1e6:>10.1f}{o.max * 1e6:>10.1f} "
-                      "µrad", file=out)
+                print(f"  orientation {label:<{width}}" + "".join(_cell(x * 1e6, ".1f", 10) for x in (o.mean, o.rms, o.max))
+                      + " µrad", file=out)
         print(f"  position RMS improved {before.position.rms / after.position.rms:.1f}×", file=out)
 
 
@@ -165,7 +171,7 @@ def print_plan(plan, out=None):
     print(f"{'parameter':<10}{'predicted σ':>14}", file=out)
     for name, s in zip(plan.names, plan.std):
         unit = "µrad" if is_angle(name) else "µm"
-        print(f"{name:<10}{s * 1e6:>9.2f} {unit}", file=out)
+        print(f"{name:<10}{_cell(s * 1e6, '.2f', 9)} {unit}", file=out)
 
 
 def print_montecarlo(mc, robot_name, noise, out=None):
@@ -176,7 +182,8 @@ def print_montecarlo(mc, robot_name, noise, out=None):
     print(f"{'parameter':<10}{'RMS error':>12}{'predicted σ':>14}{'ratio':>8}", file=out)
     for name, e, s in zip(mc.names, mc.rms_error, mc.predicted_std):
         unit_name = "µrad" if is_angle(name) else "µm"
-        print(f"{name:<10}{e * 1e6:>9.3f} {unit_name:<4}{s * 1e6:>9.3f} {unit_name:<4}{e / s:>7.3f}", file=out)
+        print(f"{name:<10}{_cell(e * 1e6, '.3f', 9)} {unit_name:<4}{_cell(s * 1e6, '.3f', 9)} {unit_name:<4}"
+              f"{_cell(e / s, '.3f', 7)}", file=out)
     lo, hi = mc.nees_bounds
     print(f"ratio RMS error / σ: min {mc.ratio.min():.3f}, max {mc.ratio.max():.3f}", file=out)
     print(f"mean NEES {mc.mean_nees:.2f} for {len(mc.names)} parameters; 95 % interval of the mean "
@@ -187,13 +194,32 @@ def print_montecarlo(mc, robot_name, noise, out=None):
     print(f"trials with NEES inside their own 95 % χ² interval: {100 * mc.inside_fraction:.1f} %", file=out)
 
 
+def gap_text(decades) -> str:
+    """The rank gap as printed: one decimal below :data:`ROUNDING_GAP` decades, ``>10`` above, ``inf`` for none.
+
+    A dropped |R_jj| is exactly zero in exact arithmetic; when the gap exceeds
+    10 decades it is the rounding of the QR, whose digits differ from one BLAS
+    build to another (12.2 or 12.4 for one campaign), so only the bound is shown.
+    Below that the dropped values are real (a lock set locked to 1e-10 rad) and stable.
+    """
+    if decades is None or math.isinf(decades):
+        return "inf"
+    return f">{ROUNDING_GAP}" if decades > ROUNDING_GAP else f"{decades:.1f}"
+
+
+ROUNDING_GAP = 10
+
+
 def print_paper_table(rows, summary, out=None):
-    """The paper's table as ``gcal paper`` prints it: our rank, condition number and gap beside the paper's."""
+    """The paper's table as ``gcal paper`` prints it: our rank, condition number and gap beside the paper's.
+
+    Every number printed is stable across builds (see :func:`gap_text`), so the table is the same text on any.
+    """
     out = out or sys.stdout
     print(f"{'section':<8}{'method':<36}{'rank':>5}{'paper':>7}{'cond':>9}{'paper':>7}{'gap':>7}  non-identifiable",
           file=out)
     for row, ident in zip(rows, summary["rows"]):
-        gap = "inf" if ident["rank_gap_decades"] is None else f"{ident['rank_gap_decades']:.1f}"
-        print(f"{row.section:<8}{ident['method']:<36}{ident['rank']:>5}{row.rank:>7}{ident['condition_number']:>9.0f}"
-              f"{row.paper_condition:>7.0f}{gap:>7}  "
+        print(f"{row.section:<8}{ident['method']:<35} {_cell(ident['rank'], 'd', 5)}{_cell(row.rank, 'd', 7)}"
+              f"{_cell(ident['condition_number'], '.0f', 9)}{_cell(row.paper_condition, '.0f', 7)}"
+              f"{_cell(gap_text(ident['rank_gap_decades']), '', 7)}  "
               f"{' '.join(ident['non_identifiable']) or 'none'}", file=out)
