@@ -65,7 +65,23 @@ def check_scheduler(address):
 
 def _call(function, item, common):
     with threadpool_limits(limits=1):
-        return function(item, **common)
+        return function(_own_copies(item), **common)
+
+
+def _own_copies(item):
+    """``item`` with each numpy array in it (or in its tuple) copied to memory of its own.
+
+    A Dask worker may hand an array over in place in the buffer it arrived
+    in, at an address numpy's vectorised loops do not align to; they then
+    round differently (1e-12 relative with dask 2024.1), and the numbers
+    would depend on the backend.
+    """
+    import numpy as np
+    if isinstance(item, np.ndarray):
+        return np.array(item, order="C")
+    if isinstance(item, tuple):
+        return tuple(_own_copies(x) for x in item)
+    return item
 
 
 def parallel_map(function, items, *, workers: int | None = 1, scheduler: str | None = None, progress=None,

@@ -1,24 +1,27 @@
-"""The README's walk-through commands run, so the walk-through cannot drift from the code.
+"""The README's walk-through commands run, and the outputs it shows are what they print.
 
 Each ``<!-- readme-test: gcal … -->`` line of README.md is run in-process with
 ``OUT`` replaced by a temporary directory, from the repository root (the
-example campaign is given by its path there). The ``python`` block after
-``<!-- readme-test: python -->`` runs in a fresh interpreter and must print
-the block after ``<!-- readme-test: python output -->``.
+example campaign is given by its path there), once for the module. Each block
+after ``<!-- readme-output: NAME -->`` is regenerated from those outputs by
+``scripts/readme_outputs.py`` (the Python program after
+``<!-- readme-test: python -->`` in a fresh interpreter) and must equal what
+README.md shows; the Monte-Carlo blocks, minutes long, must say their command
+and the date they were measured.
 """
-import os
+import importlib.util
 import re
 import shlex
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-from gcal.cli import main
-
 ROOT = Path(__file__).resolve().parent.parent
-COMMANDS = re.findall(r"<!-- readme-test: (gcal .*?) -->", (ROOT / "README.md").read_text())
+TEXT = (ROOT / "README.md").read_text()
+_spec = importlib.util.spec_from_file_location("readme_outputs", ROOT / "scripts" / "readme_outputs.py")
+readme_outputs = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(readme_outputs)
+COMMANDS = readme_outputs.commands(TEXT)
 
 
 def test_the_readme_has_a_walk_through():
@@ -27,8 +30,7 @@ def test_the_readme_has_a_walk_through():
 
 
 def test_the_console_blocks_show_the_tested_commands():
-    text = (ROOT / "README.md").read_text()
-    shown = [line[2:].strip() for line in text.splitlines() if line.startswith("$ gcal ")]
+    shown = [line[2:].strip() for line in TEXT.splitlines() if line.startswith("$ gcal ")]
     assert [c.replace("OUT/", "") for c in COMMANDS] == shown
 
 
@@ -37,28 +39,36 @@ def out_dir(tmp_path_factory):
     return tmp_path_factory.mktemp("readme")
 
 
+@pytest.fixture(scope="module")
+def results(out_dir):
+    return readme_outputs.run_commands(TEXT, out_dir)
+
+
 @pytest.mark.parametrize("command", COMMANDS)
-def test_readme_command_runs(command, out_dir, monkeypatch, capsys):
-    monkeypatch.chdir(ROOT)
-    argv = shlex.split(command.replace("OUT", str(out_dir)))[1:]
-    assert main(argv) == 0, capsys.readouterr().err
-    for arg in argv:
-        if arg.startswith(str(out_dir)):
-            assert Path(arg).exists(), arg
+def test_readme_command_runs(command, results, out_dir):
+    code, _, err = results[command]
+    assert code == 0, err
+    for arg in shlex.split(command)[1:]:
+        if arg.startswith("OUT/"):
+            assert (out_dir / arg[4:]).exists(), arg
 
 
-def _fenced_after(marker: str, text: str) -> str:
-    """The fenced block that follows ``<!-- readme-test: MARKER -->`` in the README."""
-    found = re.search(rf"<!-- readme-test: {marker} -->\n```[a-z]*\n(.*?)```\n", text, re.S)
-    assert found, f"README.md has no block marked readme-test: {marker}"
-    return found.group(1)
+def test_every_shown_output_is_what_the_code_prints(results):
+    shown = readme_outputs.shown_blocks(TEXT)
+    regenerated = readme_outputs.quick_blocks(TEXT, results)
+    assert set(regenerated) | set(readme_outputs.MONTECARLO) == set(shown)
+    for name, text in regenerated.items():
+        assert shown[name] == text, f"README block {name!r} is stale: run python scripts/readme_outputs.py"
 
 
-def test_the_python_api_section_prints_what_it_shows():
-    text = (ROOT / "README.md").read_text()
-    code, shown = _fenced_after("python", text), _fenced_after("python output", text)
-    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
-    run = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True,
-                         timeout=600)
-    assert run.returncode == 0, run.stderr
-    assert run.stdout.splitlines() == shown.splitlines()
+def test_the_measured_monte_carlo_blocks_say_their_command_and_date():
+    shown = readme_outputs.shown_blocks(TEXT)
+    for name, command in readme_outputs.MONTECARLO.items():
+        first = shown[name].splitlines()[0]
+        assert re.fullmatch(rf"\$ OPENBLAS_NUM_THREADS=1 {re.escape(command)} +# measured \d{{4}}-\d\d-\d\d", first), first
+
+
+def test_abridging_marks_each_run_of_left_out_lines_once():
+    lines = ["a1", "b", "c", "a2", "d", "a3", "e"]
+    assert readme_outputs.abridge(lines, lambda s: s.startswith("a")) == ["a1", "…", "a2", "…", "a3"]
+    assert readme_outputs.abridge(["x", "a"], lambda s: s == "a", str.upper) == ["A"]
