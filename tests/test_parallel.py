@@ -10,6 +10,7 @@ from gcal.methods import MethodSpec
 from gcal.montecarlo import montecarlo
 from gcal.plan import candidate_information, sample_candidates
 from gcal.robot import TABLE_1
+from tests.tolerances import rounding
 
 
 def _draw(task, *, seed, size):
@@ -103,7 +104,10 @@ def test_a_dask_cluster_gives_the_serial_numbers(cluster):
     names = [f"xA{i}" for i in range(3, 7)] + ["qoff1", "qoff2"]
     a = candidate_information(TABLE_1, locked, candidates, names, workers=1)
     b = candidate_information(TABLE_1, locked, candidates, names, scheduler=cluster.scheduler_address)
-    np.testing.assert_array_equal(a.F, b.F)
+    # Equal to rounding, not bit for bit: with some numpy and dask releases (numpy 1.24, dask 2023.6) a worker
+    # holds arrays where numpy's vectorised loops round differently. Each entry of F comes out of a pose
+    # elimination of a few hundred operations on values up to max |F|: 1024 EPS max |F| bounds their rounding.
+    np.testing.assert_allclose(a.F, b.F, rtol=0, atol=rounding(np.abs(a.F).max(), factor=1024))
 
 
 def test_montecarlo_cli_on_the_cluster_prints_the_serial_numbers(cluster, capsys):
