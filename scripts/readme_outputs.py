@@ -83,17 +83,19 @@ def commands(text: str) -> list[str]:
 
 def abridge(lines, keep, edit=None) -> list[str]:
     """The empty lines and those ``keep`` accepts (each through ``edit``), a run of left-out lines between two of
-    them as "…"; empty lines at either end are dropped."""
+    them as one "…" (placed before an empty line that opened the run); empty lines at either end are dropped."""
     out, skipped = [], False
     for line in lines:
-        if line == "" and not skipped:
-            out.append(line)
+        if line == "":
+            if not skipped:
+                out.append(line)
         elif keep(line):
             if skipped and out:
-                out.append(ELLIPSIS)
+                blank = out[-1] == ""
+                out[-1:] = [ELLIPSIS, ""] if blank else [out[-1], ELLIPSIS]
             out.append(edit(line) if edit else line)
             skipped = False
-        elif line != "":
+        else:
             skipped = True
     while out and out[-1] == "":
         out.pop()

@@ -72,3 +72,5 @@ def test_abridging_marks_each_run_of_left_out_lines_once():
     lines = ["a1", "b", "c", "a2", "d", "a3", "e"]
     assert readme_outputs.abridge(lines, lambda s: s.startswith("a")) == ["a1", "…", "a2", "…", "a3"]
     assert readme_outputs.abridge(["x", "a"], lambda s: s == "a", str.upper) == ["A"]
+    assert readme_outputs.abridge(["a1", "", "b", "a2", "c", "", "a3", ""], lambda s: s[0] == "a") == [
+        "a1", "…", "", "a2", "…", "a3"]
