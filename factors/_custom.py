@@ -2,7 +2,7 @@
 import gtsam
 import numpy as np
 
-from gcal.model.lie import Frames, chart
+from gcal.model.lie import Frames, chart, wrap_angle  # noqa: F401 (wrap_angle: the factors' name for it)
 
 
 def pose_arrays(values: gtsam.Values, key: int):
@@ -48,12 +48,6 @@ def geometry_columns(n_rows: int, n: int, size: int):
 def no_geometry(shape) -> np.ndarray:
     """The ``H_geom`` of a measurement of the pose alone: read-only zeros of ``shape`` that take no memory."""
     return np.broadcast_to(np.zeros(()), shape)
-
-
-def wrap_angle(a):
-    """Angles to ``(−π, π]``."""
-    w = np.pi - np.mod(np.pi - a, 2.0 * np.pi)
-    return np.where(w <= -np.pi, w + 2.0 * np.pi, w)   # a just above π: the mod rounds to 2π, giving −π
 
 
 def frame_of(layout, g, origin: Frames | None):

@@ -1,15 +1,17 @@
-"""Leg-length factor, eq. 1: ``‖A_i − T_k·B_i‖ − qoff_i − q_i = 0`` for the ``L ≥ 6`` legs.
+"""Leg-reading factor: the reading the closure ``‖A_i(s) − T_k·B_i‖ = ℓ_i(s)`` predicts, minus the measured one.
 
-It ties each unknown platform pose ``T_k`` to the geometry; with six exact
-readings it plays the part of the paper's numerical direct kinematic model
-(with more, the readings over-determine the pose).
-The geometry rows are the paper's eq. 8.
+For ``ups`` legs it is eq. 1, ``‖A_i − T_k·B_i‖ − qoff_i − q_i``, and its geometry rows are the paper's
+eq. 8. For other leg types (:mod:`gcal.model.legs`) the prediction is the type's closed-form reading and
+its Jacobians the closure's implicit derivatives. It ties each unknown platform pose ``T_k`` to the
+geometry; with six exact readings it plays the part of the direct kinematic model (with more, the
+readings over-determine the pose).
 """
 import numpy as np
 
 from gcal.factors import keys
 from gcal.factors._custom import geometry_columns, pose_geometry_factor
 from gcal.factors.measurement import Block, Measurement, NoiseKey, diagonal, in_chunks
+from gcal.model.lie import wrap_angle
 
 
 def predict_leg_readings(world_R_ee, world_t_ee, base_p_a, ee_p_b, offset, H=None):
@@ -31,8 +33,36 @@ def predict_leg_readings(world_R_ee, world_t_ee, base_p_a, ee_p_b, offset, H=Non
     return length - offset
 
 
+def predict_closure_readings(world_R_ee, world_t_ee, g, layout, H=None):
+    """The readings ``(n, L)`` that legs of ``layout.leg_type`` give at the poses; angles wrapped.
+
+    If ``H`` is a list it receives ``[dq/dξ (n, L, 6), H_geom (n, L, P)]``.
+    """
+    legs, x, b = layout.leg_type, layout.leg_parameters(g), layout.platform_points(g)
+    p = np.swapaxes(world_R_ee @ b.T, 1, 2) + world_t_ee[:, None, :]
+    Hq = [] if H is not None else None
+    q = legs.reading(layout.base_points(g), x, layout.offsets(g), p, Hq)
+    if H is not None:
+        d_p, d_a, d_x = Hq
+        wR = d_p @ world_R_ee                                              # dq/dp·R
+        d_xi = np.concatenate([-np.cross(wR, b), wR], axis=-1)             # dp/dξ = [−R[b]×, R]
+        H_geom = geometry_columns(layout.n_legs, q.shape[0], layout.size)
+        for i in range(layout.n_legs):
+            H_geom[:, i, layout.base_slice(i)] = d_a[:, i]
+            H_geom[:, i, layout.platform_slice(i)] = wR[:, i]
+            H_geom[:, i, layout.offset_index(i)] = -1.0
+            for j in range(d_x.shape[-1]):
+                H_geom[:, i, layout.leg_parameter_index(j, i)] = d_x[:, i, j]
+        H[:] = [d_xi, H_geom]
+    return q
+
+
 def residual_leg_readings(world_R_ee, world_t_ee, g, layout, q):
-    """Error ``(n, L)`` = predicted − measured readings, with ``H_pose`` and ``H_geom`` (eq. 8)."""
+    """Error ``(n, L)`` = predicted − measured readings (wrapped for angles), with ``H_pose`` and ``H_geom``."""
+    if layout.architecture != "ups":
+        H = []
+        e = predict_closure_readings(world_R_ee, world_t_ee, g, layout, H) - q
+        return (wrap_angle(e) if layout.leg_type.angular else e), H[0], H[1]
     H = []
     e = predict_leg_readings(world_R_ee, world_t_ee, layout.base_points(g), layout.platform_points(g),
                              layout.offsets(g), H) - q
@@ -83,6 +113,8 @@ class LegReadings(Measurement):
 
     def errors(self, problem, state):
         lay = problem.layout
+        if lay.architecture != "ups":
+            return [residual_leg_readings(state.world_R_ee, state.world_t_ee, state.g, lay, problem.campaign.q)[0]]
         e = predict_leg_readings(state.world_R_ee, state.world_t_ee, lay.base_points(state.g),
                                  lay.platform_points(state.g), lay.offsets(state.g)) - problem.campaign.q
         return [e]

@@ -95,7 +95,8 @@ def calibration_frame(frame: str | None, campaign: Campaign) -> bool:
     return frame == "estimate"
 
 
-def calibration_layout(campaign: Campaign, frame: str | None = None, encoder_offsets: bool = False) -> Layout:
+def calibration_layout(campaign: Campaign, frame: str | None = None, encoder_offsets: bool = False,
+                       architecture: str = "ups") -> Layout:
     """The parameters a calibration of ``campaign`` estimates.
 
     The 42 of the geometry, ``gamma`` when the campaign has inclinometer
@@ -110,7 +111,8 @@ def calibration_layout(campaign: Campaign, frame: str | None = None, encoder_off
     return Layout(gamma=bool(campaign.has_alpha.any()),
                   encoder_offsets=tuple(f"t{j + 1}off{i + 1}" for i, j in used),
                   measured=tuple(n for m in registry.present(campaign) for n in m.layout_names()),
-                  frame=estimated, target=estimated and bool(campaign.has_pose.any()), n_legs=campaign.n_legs)
+                  frame=estimated, target=estimated and bool(campaign.has_pose.any()), n_legs=campaign.n_legs,
+                  architecture=architecture)
 
 
 def holdout_rows(campaign: Campaign, fraction: float, seed: int = 0) -> np.ndarray:
@@ -228,7 +230,7 @@ def setup_calibration(campaign, robot=None, *, noise=None, method: str | None = 
     if encoder_offsets and not campaign.encoder_mask.any():
         raise GcalInputError("--encoder-offsets: the campaign has no encoder angles")
     check_reach(robot, campaign, reach_margin)
-    layout = calibration_layout(campaign, frame, encoder_offsets)
+    layout = calibration_layout(campaign, frame, encoder_offsets, robot.architecture)
     held_out = holdout_rows(campaign, holdout, seed)
     train = campaign.subset(np.setdiff1d(np.arange(campaign.n), held_out))
     return CalibrationSetup(Problem(robot, train, layout, noise, reach_margin=reach_margin), campaign, held_out,
@@ -281,7 +283,7 @@ def identify(source, robot=None, *, n_configs: int | None = None, seed: int = 0,
     """
     robot = as_robot(robot)
     if isinstance(source, (str, MethodSpec)):
-        spec = method_spec(source, robot.n_legs)
+        spec = method_spec(source, robot.n_legs, robot.architecture)
         if encoder_offsets and spec.method != "encoders":
             raise GcalInputError(f"--encoder-offsets is only for method 'encoders', not {spec.method!r}")
         spec = replace(spec, encoder_offsets=spec.encoder_offsets or encoder_offsets)
@@ -291,7 +293,7 @@ def identify(source, robot=None, *, n_configs: int | None = None, seed: int = 0,
     if not isinstance(campaign, Campaign):
         raise GcalInputError(f"identify: source must be a method, a Campaign or a Path, got {type(source).__name__}")
     check_reach(robot, campaign)
-    problem = Problem(robot, campaign, calibration_layout(campaign, frame, encoder_offsets))
+    problem = Problem(robot, campaign, calibration_layout(campaign, frame, encoder_offsets, robot.architecture))
     if problem.layout.frame:
         problem = replace(problem, frame_origin=registration(robot, campaign, target=problem.layout.target))
     return campaign_gauge(problem, initial_state(problem), method=infer_method(campaign), order=order, gauge=gauge,

@@ -29,10 +29,10 @@ def as_noise(noise) -> Noise:
     return noise if isinstance(noise, Noise) else Noise.parse(noise)
 
 
-def method_spec(method, n_legs: int = 6) -> MethodSpec:
+def method_spec(method, n_legs: int = 6, architecture: str = "ups") -> MethodSpec:
     """A :class:`MethodSpec` from its description: ``"position"``, ``"locked U1,S4"``, ``"encoders 1.1,3.2"``.
 
-    The inverse of :meth:`MethodSpec.describe`, for a robot of ``n_legs`` legs; a :class:`MethodSpec` is
+    The inverse of :meth:`MethodSpec.describe`, for a robot of ``n_legs`` legs of type ``architecture``; a :class:`MethodSpec` is
     returned as it is.
     """
     if isinstance(method, MethodSpec):
@@ -42,4 +42,5 @@ def method_spec(method, n_legs: int = 6) -> MethodSpec:
                              f"got {type(method).__name__}")
     name, _, options = method.strip().partition(" ")
     return MethodSpec.from_options(name, locked=options if name == "locked" else None,
-                                   encoders=options if name == "encoders" else None, n_legs=n_legs)
+                                   encoders=options if name == "encoders" else None, n_legs=n_legs,
+                                   architecture=architecture)

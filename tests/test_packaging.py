@@ -8,7 +8,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 # What the factors may import from gcal: its lowest layers only, so that no cycle can form.
-FACTOR_IMPORTS = {"gcal.model.lie", "gcal.model.parameters", "gcal.errors"}
+FACTOR_IMPORTS = {"gcal.model.lie", "gcal.model.parameters", "gcal.model.legs", "gcal.errors"}
 
 
 def _run(code, cwd):

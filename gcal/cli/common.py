@@ -40,9 +40,10 @@ def progress_bar(total=None, desc="", unit="it", delay=0.0):
     return tqdm(total=total, desc=desc, unit=unit, delay=delay, disable=not sys.stderr.isatty(), leave=False)
 
 
-def spec_of(args, n_legs: int = 6) -> MethodSpec:
+def spec_of(args, n_legs: int = 6, architecture: str = "ups") -> MethodSpec:
     """The method of ``--method``, ``--locked``, ``--encoders`` and ``--encoder-offsets``."""
-    return MethodSpec.from_options(args.method, args.locked, args.encoders, args.encoder_offsets, n_legs=n_legs)
+    return MethodSpec.from_options(args.method, args.locked, args.encoders, args.encoder_offsets, n_legs=n_legs,
+                                   architecture=architecture)
 
 
 def read_order(path, spec: MethodSpec, layout):

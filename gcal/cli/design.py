@@ -15,7 +15,7 @@ def cmd_identify(args):
     """``gcal identify``: the QR analysis of a method on random configurations of the nominal robot."""
     from gcal.api import identify, method_layout
     robot = load_robot(args.robot)
-    spec = spec_of(args, robot.n_legs)
+    spec = spec_of(args, robot.n_legs, robot.architecture)
     frame = args.frame == "estimate"
     layout = method_layout(spec, frame)
     order = read_order(args.order, spec, layout)
@@ -41,7 +41,7 @@ def cmd_plan(args):
     from gcal.planning.plan import CRITERIA, make_plan, plan_csv, read_targets
     from gcal.report.plan_plots import write_plots
     robot = load_robot(args.robot)
-    spec = spec_of(args, robot.n_legs)
+    spec = spec_of(args, robot.n_legs, robot.architecture)
     if args.frame == "estimate":
         method_layout(spec, frame=True)      # position and pose only
     noise = Noise.parse(args.noise)

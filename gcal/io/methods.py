@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from gcal.io.campaign import parse_lock_label
 from gcal.errors import GcalInputError
 from gcal.factors import registry
+from gcal.model.legs import leg_type
 from gcal.model.parameters import N_LEGS, Layout, check_leg_count
 
 METHODS = registry.methods()
@@ -23,6 +24,7 @@ class MethodSpec:
     ``encoders``: measured U-joint angles ``((leg, j), …)``, 1-based, ``j`` in 1, 2.
     ``encoder_offsets``: also estimate the encoders' zero offsets (off by default).
     ``n_legs``: legs of the robot the method measures (joints and angles name legs 1…n_legs).
+    ``architecture``: the type of its legs (:mod:`gcal.model.legs`), whose parameters the layout holds.
     """
 
     method: str
@@ -30,11 +32,17 @@ class MethodSpec:
     encoders: tuple[tuple[int, int], ...] = ()
     encoder_offsets: bool = False
     n_legs: int = N_LEGS
+    architecture: str = "ups"
 
     def __post_init__(self):
         object.__setattr__(self, "n_legs", check_leg_count(self.n_legs))
         if self.method not in METHODS:
             raise GcalInputError(f"unknown method {self.method!r}; expected one of {', '.join(METHODS)}")
+        legs = leg_type(self.architecture)
+        if self.method in ("locked", "encoders") and not legs.fixed_base_joint:
+            raise GcalInputError(f"method {self.method!r} is for U-joints fixed on the base; {legs.name!r} legs carry "
+                                 f"theirs on the moving {legs.coordinate.split()[0]}, which gcal does not model for "
+                                 f"locks or encoders (use pose, position, inclinometers or ballbar)")
         if self.method == "locked":
             if not self.locked:
                 raise GcalInputError("method 'locked' needs at least one locked joint (--locked U1,S4)")
@@ -53,7 +61,8 @@ class MethodSpec:
 
     @classmethod
     def from_options(cls, method: str, locked: str | None = None, encoders: str | None = None,
-                     encoder_offsets: bool = False, n_legs: int = N_LEGS) -> "MethodSpec":
+                     encoder_offsets: bool = False, n_legs: int = N_LEGS,
+                     architecture: str = "ups") -> "MethodSpec":
         """Parse the CLI's ``--locked U1,S4`` and ``--encoders 1.1,3.2``, with per-method defaults."""
         if encoder_offsets and method != "encoders":
             raise GcalInputError(f"--encoder-offsets is only for method 'encoders', not {method!r}")
@@ -63,7 +72,7 @@ class MethodSpec:
             raise GcalInputError(f"--encoders is only for method 'encoders', not {method!r}")
         if method == "locked":
             labels = tuple(s for s in (locked or "U1,S4").split(",") if s.strip())
-            return cls(method, locked=labels, n_legs=n_legs)
+            return cls(method, locked=labels, n_legs=n_legs, architecture=architecture)
         if method == "encoders":
             pairs = []
             for item in (encoders or "1.1").split(","):
@@ -71,20 +80,24 @@ class MethodSpec:
                 if not sep or not leg.isdigit() or not j.isdigit():
                     raise GcalInputError(f"--encoders: {item.strip()!r} is not i.j (angle j of U-joint i)")
                 pairs.append((int(leg), int(j)))
-            return cls(method, encoders=tuple(pairs), encoder_offsets=encoder_offsets, n_legs=n_legs)
-        return cls(method, n_legs=n_legs)
+            return cls(method, encoders=tuple(pairs), encoder_offsets=encoder_offsets, n_legs=n_legs,
+                       architecture=architecture)
+        return cls(method, n_legs=n_legs, architecture=architecture)
 
     def layout(self) -> Layout:
         offsets = tuple(f"t{j}off{leg}" for leg, j in self.encoders) if self.encoder_offsets else ()
         measured = tuple(name for m in registry.serving(self.method) for name in m.layout_names())
         return Layout(gamma=self.method == "inclinometers", encoder_offsets=offsets, measured=measured,
-                      n_legs=self.n_legs)
+                      n_legs=self.n_legs, architecture=self.architecture)
 
     def check_robot(self, robot) -> None:
         """:class:`GcalInputError` unless the method is for ``robot``'s number of legs."""
         if robot.n_legs != self.n_legs:
             raise GcalInputError(f"method {self.describe()} is set up for {self.n_legs} legs, robot "
                                  f"{robot.name!r} has {robot.n_legs}")
+        if robot.architecture != self.architecture:
+            raise GcalInputError(f"method {self.describe()} is set up for {self.architecture!r} legs, robot "
+                                 f"{robot.name!r} has {robot.architecture!r} legs")
 
     @property
     def equations_per_configuration(self) -> float:

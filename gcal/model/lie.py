@@ -85,6 +85,12 @@ def right_jacobian_inverse(w):
     return np.eye(3) + 0.5 * K + c * (K @ K)
 
 
+def wrap_angle(a):
+    """Angles to ``(−π, π]``."""
+    w = np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+    return np.where(w <= -np.pi, w + 2.0 * np.pi, w)   # a just above π: the mod rounds to 2π, giving −π
+
+
 def rot_x(angle):
     """Rotations about x, ``(...) -> (..., 3, 3)``."""
     c, s = np.cos(angle), np.sin(angle)

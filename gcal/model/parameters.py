@@ -19,6 +19,7 @@ from functools import lru_cache
 import numpy as np
 
 from gcal.errors import GcalInputError
+from gcal.model.legs import leg_type
 
 N_LEGS = 6        # legs of the paper's robot: the default of a Layout and of a method
 MIN_LEGS = 6      # a pose has six degrees of freedom: fewer legs do not hold the platform
@@ -86,9 +87,11 @@ class Layout:
     frame: bool = False                      # True: positions and poses are measured in an instrument frame
     target: bool = False                     # True: a measured pose is that of a target frame on the platform
     n_legs: int = N_LEGS                     # legs of the robot (6 for the paper's)
+    architecture: str = "ups"                # the legs' type (gcal.model.legs): its parameters follow the offsets
 
     def __post_init__(self):
         object.__setattr__(self, "n_legs", check_leg_count(self.n_legs))
+        leg_type(self.architecture)          # unknown names raise here
         for name in self.encoder_offsets:
             leg, angle = parse_offset(name)
             if not (1 <= leg <= self.n_legs and angle in (1, 2)):
@@ -99,13 +102,18 @@ class Layout:
             raise GcalInputError(f"a parameter is listed twice in the layout: {', '.join(self.method_names)}")
 
     @property
+    def leg_type(self):
+        """The :class:`gcal.model.legs.LegType` of every leg."""
+        return leg_type(self.architecture)
+
+    @property
     def geometry_names(self) -> tuple[str, ...]:
-        """The ``7·n_legs`` names of the base, platform and offsets, in storage order."""
-        return geometry_names(self.n_legs)
+        """The ``7·n_legs`` names of the base, platform and offsets, then the leg type's, in storage order."""
+        return geometry_names(self.n_legs) + leg_names(self.architecture, self.n_legs)
 
     @property
     def geometry_size(self) -> int:
-        return 7 * self.n_legs
+        return (7 + len(self.leg_type.extra)) * self.n_legs
 
     @property
     def method_names(self) -> tuple[str, ...]:
@@ -164,6 +172,22 @@ class Layout:
         """``qoff_i`` of the geometry vector ``g``, ``(n_legs,)`` m."""
         return g[6 * self.n_legs:7 * self.n_legs]
 
+    def leg_parameters(self, g: np.ndarray) -> np.ndarray:
+        """The leg type's own parameters of ``g``, ``(n_legs, k)`` in :attr:`LegType.extra` order."""
+        k = len(self.leg_type.extra)
+        return g[7 * self.n_legs:(7 + k) * self.n_legs].reshape(k, self.n_legs).T
+
+    def leg_parameter_index(self, j: int, leg: int) -> int:
+        """Storage index of the leg type's parameter ``j`` of leg ``leg`` (both 0-based)."""
+        return (7 + j) * self.n_legs + leg
+
+    def angle_names(self) -> frozenset:
+        """The parameters of this layout in radians (the crank's zero angles of a revolute leg type too)."""
+        names = {n for n in self.names if is_angle(n)}
+        if self.leg_type.angular:
+            names |= set(self.geometry_names[6 * self.n_legs:7 * self.n_legs])
+        return frozenset(names)
+
     @property
     def gamma_index(self) -> int | None:
         return self.geometry_size if self.gamma else None
@@ -200,6 +224,12 @@ class Layout:
         return offsets + self.method_names + _priority_2(self.n_legs) + self.frame_names
 
 
+@lru_cache(maxsize=None)
+def leg_names(architecture: str, n_legs: int) -> tuple[str, ...]:
+    """The leg type's own parameter names, parameter by parameter: ``rod1 … rodn`` after ``el1 … eln``."""
+    return tuple(f"{p.prefix}{i}" for p in leg_type(architecture).extra for i in range(1, n_legs + 1))
+
+
 def parse_offset(name: str) -> tuple[int, int]:
     """``"t2off13"`` → ``(13, 2)``: the leg (1-based) and the angle of an encoder offset name."""
     match = re.fullmatch(r"t([0-9])off([0-9]{1,2})", name)
@@ -209,9 +239,12 @@ def parse_offset(name: str) -> tuple[int, int]:
 
 
 def is_angle(name: str) -> bool:
-    """True for the parameters in radians (``gamma``, encoder offsets, frame rotations); the others are metres."""
-    return (name == "gamma" or (name.startswith("t") and name[2:5] == "off")
-            or name in INSTRUMENT_FRAME_NAMES[:3] or name in TARGET_FRAME_NAMES[:3])
+    """True for the parameters in radians (``gamma``, encoder offsets, frame rotations, rail and crank axis angles).
+
+    The zero angles ``qoff<i>`` of a revolute leg type are radians too: :meth:`Layout.angle_names` knows them.
+    """
+    return (name == "gamma" or (name.startswith("t") and name[2:5] == "off") or re.fullmatch(r"(az|el)[0-9]+", name)
+            is not None or name in INSTRUMENT_FRAME_NAMES[:3] or name in TARGET_FRAME_NAMES[:3])
 
 
 # Storage of a six-leg layout (the paper's robot); code that knows the robot uses the Layout methods.

@@ -13,6 +13,7 @@ import numpy as np
 from gcal.errors import GcalInputError
 from gcal.factors.registry import REGISTRY
 from gcal.io.files import atomic_write_text, read_input
+from gcal.model.legs import leg_type
 from gcal.model.parameters import MAX_LEGS, MIN_LEGS, Layout, parse_offset
 
 
@@ -41,24 +42,32 @@ class Robot:
     name: str                    # free text, shown in reports and plot titles
     base: np.ndarray             # (n, 3) U-joint centres A_i in F_-1
     platform: np.ndarray         # (n, 3) S-joint centres B_i in F_E
-    offsets: np.ndarray          # (n,) leg offsets qoff_i: l_i = q_i + qoff_i
-    leg_length: tuple[float, float]  # reachable [min, max] of l_i
+    offsets: np.ndarray          # (n,) offsets qoff_i of the readings: s_i = q_i + qoff_i
+    leg_length: tuple[float, float]  # reachable [min, max] of s_i: the leg length l_i of a ups leg, the
+    # carriage position of a pus, the crank angle of a rus (the file's 'leg_length' or 'stroke')
     gamma: float = math.pi / 2   # angle between the two inclinometer axes
     encoder_offsets: np.ndarray | None = None
     # (n, 2) zero offsets of θ1, θ2 of each U-joint encoder (None: 0, the value unless calibrated)
     measured: dict = field(default_factory=dict)
     # {name: value} of the unknowns measurement types declare (a ball bar's pivots), from their robot-file
     # tables; a name left out takes the type's nominal value (Measurement.nominal_parameters)
+    architecture: str = "ups"    # the legs' type (gcal.model.legs)
+    leg_parameters: np.ndarray | None = None   # (n, k) the leg type's own parameters (LegType.extra order)
 
     def __post_init__(self):
         n = np.shape(self.base)[0] if np.ndim(self.base) == 2 else -1
         if not MIN_LEGS <= n <= MAX_LEGS:
             raise GcalInputError(f"robot 'base' must have shape (n, 3) with {MIN_LEGS} <= n <= {MAX_LEGS} "
                                  f"(one row per leg), got {np.shape(self.base)}")
+        k = len(leg_type(self.architecture).extra)
         if self.encoder_offsets is None:
             object.__setattr__(self, "encoder_offsets", np.zeros((n, 2)))
+        if self.leg_parameters is None:
+            if k:
+                raise GcalInputError(f"a robot of architecture {self.architecture!r} needs its leg parameters")
+            object.__setattr__(self, "leg_parameters", np.zeros((n, 0)))
         for attr, shape in (("base", (n, 3)), ("platform", (n, 3)), ("offsets", (n,)),
-                            ("encoder_offsets", (n, 2))):
+                            ("encoder_offsets", (n, 2)), ("leg_parameters", (n, k))):
             value = np.array(getattr(self, attr), dtype=float)
             if value.shape != shape:
                 raise GcalInputError(f"robot {attr!r} must have shape {shape}, got {value.shape}")
@@ -67,8 +76,9 @@ class Robot:
             value.setflags(write=False)
             object.__setattr__(self, attr, value)
         lo_hi = tuple(float(x) for x in np.ravel(self.leg_length))
-        if len(lo_hi) != 2 or not all(math.isfinite(x) for x in lo_hi) or not (0 < lo_hi[0] < lo_hi[1]):
-            raise GcalInputError(f"robot 'leg_length' must be [min, max] with 0 < min < max, "
+        key, low = self.leg_type.range_key, (0 if self.architecture == "ups" else -math.inf)
+        if len(lo_hi) != 2 or not all(math.isfinite(x) for x in lo_hi) or not (low < lo_hi[0] < lo_hi[1]):
+            raise GcalInputError(f"robot {key!r} must be [min, max] with {'0 < ' if low == 0 else ''}min < max, "
                                  f"got {np.ravel(self.leg_length).tolist()!r}")
         object.__setattr__(self, "leg_length", lo_hi)
         if not math.isfinite(self.gamma):
@@ -83,13 +93,18 @@ class Robot:
         return values | self.measured
 
     @property
+    def leg_type(self):
+        """The :class:`gcal.model.legs.LegType` of every leg."""
+        return leg_type(self.architecture)
+
+    @property
     def n_legs(self) -> int:
         """Number of legs ``n`` (6 for the paper's robot)."""
         return self.base.shape[0]
 
     def layout(self, **options) -> Layout:
         """A :class:`Layout` for this robot's legs; ``options`` are its other fields (``gamma=True``, …)."""
-        return Layout(n_legs=self.n_legs, **options)
+        return Layout(n_legs=self.n_legs, architecture=self.architecture, **options)
 
     def vector(self, layout: Layout) -> np.ndarray:
         """Parameter vector in ``layout.names`` order (instrument and target frame charts at 0)."""
@@ -97,6 +112,7 @@ class Robot:
         g = np.zeros(layout.size)
         n = self.n_legs
         g[:3 * n], g[3 * n:6 * n], g[6 * n:7 * n] = self.base.ravel(), self.platform.ravel(), self.offsets
+        g[7 * n:layout.geometry_size] = self.leg_parameters.T.ravel()
         if layout.gamma:
             g[layout.gamma_index] = self.gamma
         for name in layout.encoder_offsets:
@@ -112,6 +128,9 @@ class Robot:
         if layout.n_legs != self.n_legs:
             raise GcalInputError(f"the parameter layout is for {layout.n_legs} legs, robot {self.name!r} "
                                  f"has {self.n_legs}")
+        if layout.architecture != self.architecture:
+            raise GcalInputError(f"the parameter layout is for {layout.architecture!r} legs, robot {self.name!r} "
+                                 f"has {self.architecture!r} legs")
 
     def with_vector(self, layout: Layout, g: np.ndarray, name: str | None = None) -> "Robot":
         """A copy with the parameters of ``layout`` taken from ``g``."""
@@ -127,6 +146,7 @@ class Robot:
             base=layout.base_points(g).copy(),
             platform=layout.platform_points(g).copy(),
             offsets=layout.offsets(g).copy(),
+            leg_parameters=layout.leg_parameters(g).copy(),
             gamma=float(g[layout.gamma_index]) if layout.gamma else self.gamma,
             encoder_offsets=enc,
             measured=self.measured | {p: float(g[layout.index(p)]) for p in layout.measured},
@@ -140,9 +160,13 @@ class Robot:
             f"base = {rows(self.base)}",
             f"platform = {rows(self.platform)}",
             "offsets = [" + ", ".join(repr(float(x)) for x in self.offsets) + "]",
-            f"leg_length = [{self.leg_length[0]!r}, {self.leg_length[1]!r}]",
+            f"{self.leg_type.range_key} = [{self.leg_length[0]!r}, {self.leg_length[1]!r}]",
             f"gamma = {self.gamma!r}",
         ]
+        if self.architecture != "ups":
+            lines.insert(1, f'architecture = "{self.architecture}"')
+            lines += [f"{key} = {rows(v) if v.shape[1] > 1 else '[' + ', '.join(repr(float(x)) for x in v[:, 0]) + ']'}"
+                      for key, v in self.leg_type.to_file(self.leg_parameters).items()]
         if np.any(self.encoder_offsets != 0):
             lines.append(f"encoder_offsets = {rows(self.encoder_offsets)}")
         tables = [m.robot_table_toml(self.measured) for m in REGISTRY if m.robot_table]
@@ -172,8 +196,8 @@ TABLE_1 = Robot(
     leg_length=(0.86, 1.20),
 )
 
-_REQUIRED = ("base", "platform", "offsets", "leg_length")
-_OPTIONAL = ("name", "gamma", "encoder_offsets")
+_REQUIRED = ("base", "platform", "offsets")    # and the leg type's range key and per-leg keys
+_OPTIONAL = ("name", "architecture", "gamma", "encoder_offsets")
 _IGNORED = ("measurement_frame", "target_frame")   # a simulation's true frames, beside its true robot
 
 
@@ -196,37 +220,52 @@ def load_robot(path: str | Path | None) -> Robot:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise GcalInputError(f"{where}: not valid TOML ({exc})") from None
-    missing = [k for k in _REQUIRED if k not in data]
+    try:
+        legs = leg_type(data.get("architecture", "ups"))
+    except GcalInputError as exc:
+        raise GcalInputError(f"{where}: 'architecture': {exc}") from None
+    required = _REQUIRED + (legs.range_key,) + tuple(key for key, _ in legs.file_keys)
+    missing = [k for k in required if k not in data]
     if missing:
-        raise GcalInputError(f"{where}: missing key {', '.join(repr(k) for k in missing)}")
+        raise GcalInputError(f"{where}: missing key {', '.join(repr(k) for k in missing)}"
+                             + (f" (architecture {legs.name!r})" if legs.name != "ups" else ""))
     tables = {m.robot_table: m for m in REGISTRY if m.robot_table}    # declared by measurement types
-    unknown = sorted(set(data) - set(_REQUIRED) - set(_OPTIONAL) - set(_IGNORED) - set(tables))
+    unknown = sorted(set(data) - set(required) - set(_OPTIONAL) - set(_IGNORED) - set(tables))
     if unknown:
         raise GcalInputError(f"{where}: unknown key {', '.join(repr(k) for k in unknown)} "
-                             f"(expected {', '.join(_REQUIRED + _OPTIONAL + tuple(tables))})")
+                             f"(expected {', '.join(required + _OPTIONAL + tuple(tables))})")
     name = data.get("name", path.stem)
     if not isinstance(name, str) or not name.strip() or len(name) > MAX_NAME:
         raise GcalInputError(f"{where}: 'name' must be a non-empty string of at most {MAX_NAME} characters, "
                              f"got {_short(name)}")
     try:
-        n = _leg_count(data["base"])
-        per_leg = f" (one per leg: 'base' has {n} rows)"
-        robot = Robot(
-            name=name,
-            base=_matrix(data["base"], "base", n, "xyz"),
-            platform=_matrix(data["platform"], "platform", n, "xyz", per_leg),
-            offsets=_vector(data["offsets"], "offsets", n, per_leg),
-            leg_length=_vector(data["leg_length"], "leg_length", 2),
-            gamma=_number(data.get("gamma", math.pi / 2), "gamma"),
-            encoder_offsets=(_matrix(data["encoder_offsets"], "encoder_offsets", n, ("θ1", "θ2"), per_leg)
-                             if "encoder_offsets" in data else None),
-            measured={k: v for t, m in tables.items() if t in data
-                      for k, v in m.read_robot_table(data[t], f"table [{t}]").items()},
-        )
+        robot = _robot_of(data, name, legs, tables)
         validate_robot(robot)
         return robot
     except GcalInputError as exc:
         raise GcalInputError(f"{where}: {exc}") from None
+
+
+def _robot_of(data: dict, name: str, legs, tables: dict) -> Robot:
+    """The :class:`Robot` of a parsed robot file whose keys are known to be there."""
+    n = _leg_count(data["base"])
+    per_leg = f" (one per leg: 'base' has {n} rows)"
+    values = {key: (_matrix(data[key], key, n, "xyz", per_leg) if width == 3
+                    else _vector(data[key], key, n, per_leg)[:, None]) for key, width in legs.file_keys}
+    return Robot(
+        name=name,
+        base=_matrix(data["base"], "base", n, "xyz"),
+        platform=_matrix(data["platform"], "platform", n, "xyz", per_leg),
+        offsets=_vector(data["offsets"], "offsets", n, per_leg),
+        leg_length=_vector(data[legs.range_key], legs.range_key, 2),
+        gamma=_number(data.get("gamma", math.pi / 2), "gamma"),
+        encoder_offsets=(_matrix(data["encoder_offsets"], "encoder_offsets", n, ("θ1", "θ2"), per_leg)
+                         if "encoder_offsets" in data else None),
+        measured={k: v for t, m in tables.items() if t in data
+                  for k, v in m.read_robot_table(data[t], f"table [{t}]").items()},
+        architecture=legs.name,
+        leg_parameters=legs.from_file(values) if legs.file_keys else None,
+    )
 
 
 def validate_robot(robot: Robot) -> None:
@@ -245,9 +284,16 @@ def validate_robot(robot: Robot) -> None:
             where = f"row {i[0] + 1}, column {i[1] + 1} ({columns[i[1]]})" if columns else f"entry {i[0] + 1}"
             raise GcalInputError(f"{attr!r} {where} is {float(value[tuple(i)])!r} m; no robot is that large "
                                  f"(at most ±{MAX_COORDINATE:g} m)")
-    if robot.leg_length[1] > MAX_COORDINATE:
-        raise GcalInputError(f"'leg_length' max {robot.leg_length[1]!r} m is larger than any robot "
-                             f"(at most {MAX_COORDINATE:g} m)")
+    key = robot.leg_type.range_key
+    if max(abs(x) for x in robot.leg_length) > MAX_COORDINATE:
+        raise GcalInputError(f"{key!r} {list(robot.leg_length)!r} is larger than any robot "
+                             f"(at most ±{MAX_COORDINATE:g})")
+    if robot.leg_type.angular and robot.leg_length[1] - robot.leg_length[0] >= 2 * math.pi:
+        raise GcalInputError(f"{key!r} {list(robot.leg_length)!r} spans a full turn or more; give the crank "
+                             "angles it reaches, less than 2π rad apart")
+    problem = robot.leg_type.check(robot.leg_parameters)
+    if problem:
+        raise GcalInputError(problem)
     if np.any(np.abs(robot.encoder_offsets) > math.pi):
         raise GcalInputError("'encoder_offsets' must be angles within ±π rad")
     if not (MIN_GAMMA <= robot.gamma <= math.pi - MIN_GAMMA):

@@ -21,6 +21,7 @@ from gcal.model.robot import Robot
 
 _MAX_DRAWS_PER_POSE = 200   # give up when fewer than 1 in 200 candidates is accepted
 _MIN_BATCH = 256
+MIN_TRANSMISSION = 0.2   # |∂closure/∂s| (per metre of crank travel for a crank): below it the leg is near-serial-singular
 
 
 @dataclass(frozen=True)
@@ -143,15 +144,36 @@ def _orientations(R_home, m, rng, half_angle):
 
 
 def _accepted(robot: Robot, world_R_ee, world_t_ee, workspace: Workspace) -> np.ndarray:
-    """``(n,)`` bool: every leg inside ``robot.leg_length`` and ``cond(dl/dξ) < max_condition``."""
+    """``(n,)`` bool: every leg inside ``robot.leg_length`` and ``cond(dl/dξ) < max_condition``.
+
+    Leg types other than ``ups`` also need every leg closed and its transmission (:meth:`LegType.transmission`)
+    at least :data:`MIN_TRANSMISSION`: away from the serial singularity, where the reading stops moving.
+    """
+    if robot.architecture != "ups":
+        return _closures_accepted(robot, world_R_ee, world_t_ee, workspace)
     lengths = kinematics.leg_lengths(world_R_ee, world_t_ee, robot)
     lo, hi = robot.leg_length
     ok = np.all((lengths >= lo) & (lengths <= hi), axis=1)
-    J = kinematics.leg_jacobian(world_R_ee, world_t_ee, robot)
+    return ok & _well_conditioned(kinematics.leg_jacobian(world_R_ee, world_t_ee, robot), workspace)
+
+
+def _well_conditioned(J, workspace: Workspace) -> np.ndarray:
     eig = np.linalg.eigvalsh(J.transpose(0, 2, 1) @ J)    # σ² of J, ascending: cheaper than an SVD
     with np.errstate(divide="ignore", invalid="ignore"):   # a singular pose gives inf/NaN: rejected below
         cond = np.sqrt(eig[:, -1] / eig[:, 0])
-    return ok & (eig[:, 0] > 0) & (cond < workspace.max_condition)
+    return (eig[:, 0] > 0) & (cond < workspace.max_condition)
+
+
+def _closures_accepted(robot: Robot, world_R_ee, world_t_ee, workspace: Workspace) -> np.ndarray:
+    s = kinematics.strokes(world_R_ee, world_t_ee, robot)
+    ok = np.all(kinematics.in_reach(s, robot) <= 0, axis=1)           # NaN (a leg that cannot close): False
+    rows = np.flatnonzero(ok)
+    R, t = world_R_ee[rows], world_t_ee[rows]
+    p = kinematics.platform_points(R, t, robot.platform)
+    moving = robot.leg_type.transmission(robot.base, robot.leg_parameters, s[rows], p)
+    ok[rows] = np.all(moving >= MIN_TRANSMISSION, axis=1) & _well_conditioned(
+        kinematics.leg_jacobian(R, t, robot), workspace)
+    return ok
 
 
 def _rejection_sample(robot, n, draw, workspace, what):

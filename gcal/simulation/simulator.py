@@ -16,7 +16,7 @@ from gcal.factors.registry import with_field
 from gcal.model.lie import Frames
 from gcal.io.methods import MethodSpec
 from gcal.io.noise import Noise
-from gcal.model.parameters import Layout, is_angle
+from gcal.model.parameters import Layout
 from gcal.model.robot import Robot
 from gcal.simulation.sampling import Workspace, check_count, sample_locked_sjoint, sample_locked_ujoint, sample_poses
 
@@ -29,8 +29,8 @@ def perturb_robot(robot: Robot, layout: Layout, names, rng: np.random.Generator,
                   length_sigma: float = 1e-3, angle_sigma: float = 1e-3, name: str | None = None) -> Robot:
     """A "true" robot: ``robot`` plus ``N(0, σ)`` on the parameters ``names`` only.
 
-    ``gamma`` and the encoder offsets ``t<j>off<i>`` get ``angle_sigma`` (rad),
-    all other names ``length_sigma`` (m). ``name`` defaults to
+    The angles (``gamma``, the encoder offsets ``t<j>off<i>``, the leg type's angles:
+    :meth:`Layout.angle_names`) get ``angle_sigma`` (rad), all other names ``length_sigma`` (m). ``name`` defaults to
     ``"<robot.name>-truth"``.
     """
     names = tuple(names)
@@ -40,7 +40,8 @@ def perturb_robot(robot: Robot, layout: Layout, names, rng: np.random.Generator,
         if not (math.isfinite(sigma) and sigma >= 0):
             raise GcalInputError(f"perturb_robot: {label!r} must be a non-negative number, got {sigma!r}")
     idx = layout.indices(names)   # unknown names raise here
-    angle = np.array([is_angle(p) for p in names], dtype=bool)
+    angles = layout.angle_names()
+    angle = np.array([p in angles for p in names], dtype=bool)
     g = robot.vector(layout)
     g[idx] += rng.normal(0.0, 1.0, len(idx)) * np.where(angle, angle_sigma, length_sigma)
     return robot.with_vector(layout, g, name=f"{robot.name}-truth" if name is None else name)

@@ -1,0 +1,70 @@
+"""``pus``: a carriage on a straight rail, a rod of fixed length between a U-joint on the carriage and an S-joint.
+
+``A_i(s) = A0_i + s·u_i`` with ``s = q_i + qoff_i`` the carriage's position along the unit rail direction
+``u_i = (cos el_i·cos az_i, cos el_i·sin az_i, sin el_i)`` (azimuth ``az<i>`` and elevation ``el<i>``, rad:
+two angles, the minimal chart of a direction, singular only for a vertical rail), and ``ℓ_i = rod<i>``.
+This covers 6-PUS and 6-PSS robots (hexaglides, many positioning hexapods). ``A0_i`` and ``qoff_i`` move the
+carriage along the rail alike: one combination of them per leg is not identifiable, whatever is measured.
+
+Branch of the inverse kinematics: the carriage is on the ``−u_i`` side of the foot of the perpendicular
+from ``T·B_i`` to the rail, ``s = u_i·(p − A0_i) − √(ℓ_i² − d_i²)`` with ``d_i`` the joint's distance from
+the rail. The other branch is the same robot with ``u_i`` reversed.
+"""
+import numpy as np
+
+from gcal.model.legs.leg_type import Joint, LegParam, LegType, direction, direction_from_file
+
+
+class Pus(LegType):
+    name = "pus"
+    title = "carriage on a straight rail, U-joint on the carriage, rod of fixed length, S-joint on the platform"
+    actuator = "prismatic"
+    extra = (LegParam("az", "rad", "azimuth of the rail direction u_i in the base xy plane"),
+             LegParam("el", "rad", "elevation of the rail direction u_i above the base xy plane"),
+             LegParam("rod", "m", "rod length ℓ_i between the U-joint centre and the S-joint centre"))
+    joints = (Joint("U", "A", True), Joint("S", "B", False))
+    coordinate = "carriage position"
+    file_keys = (("rail", 3), ("rod", 1))
+
+    def from_file(self, values):
+        return np.column_stack([direction_from_file(values["rail"], "rail"), values["rod"][:, 0]])
+
+    def to_file(self, x):
+        return {"rail": direction(x[:, 0], x[:, 1]), "rod": x[:, 2:3]}
+
+    def check(self, x):
+        if np.any(x[:, 2] <= 0):
+            return f"'rod' entry {int(np.argmin(x[:, 2])) + 1} must be a positive length"
+        return None
+
+    def attachment(self, x, s, H=None):
+        Hu = [] if H is not None else None
+        u = direction(x[:, 0], x[:, 1], Hu)                    # (L, 3)
+        s = np.asarray(s, dtype=float)
+        f = s[..., None] * u
+        if H is not None:
+            d_x = np.zeros(s.shape + (3, 3))
+            d_x[..., :2] = s[..., None, None] * Hu[0]
+            H[:] = [np.broadcast_to(u, f.shape), d_x]
+        return f
+
+    def rod(self, x, s, H=None):
+        s = np.asarray(s, dtype=float)
+        ell = np.broadcast_to(x[:, 2], s.shape)
+        if H is not None:
+            d_x = np.zeros(s.shape + (3,))
+            d_x[..., 2] = 1.0
+            H[:] = [np.zeros_like(s), d_x]
+        return ell
+
+    def stroke(self, A0, x, p):
+        """``s = u·(p − A0) − √(ℓ² − d²)``: the carriage behind the joint's foot on the rail (module docstring)."""
+        u = direction(x[:, 0], x[:, 1])
+        w = p - A0
+        along = np.einsum("...i,...i->...", w, u)
+        disc = x[:, 2] ** 2 - (np.einsum("...i,...i->...", w, w) - along ** 2)
+        with np.errstate(invalid="ignore"):
+            return np.where(disc >= 0, along - np.sqrt(np.maximum(disc, 0.0)), np.nan)
+
+
+PUS = Pus()

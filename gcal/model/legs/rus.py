@@ -1,0 +1,93 @@
+"""``rus``: a crank turning about a fixed axis, a rod of fixed length between a U-joint on the crank and an S-joint.
+
+``A0_i`` is the crank's centre on its axis ``w_i = (cos el_i·cos az_i, cos el_i·sin az_i, sin el_i)``
+(azimuth ``az<i>``, elevation ``el<i>``, rad), ``crank<i>`` its radius ``r_i`` and
+``A_i(θ) = A0_i + r_i·(cos θ·h_i + sin θ·v_i)`` with ``θ = q_i + qoff_i``, ``h_i = (−sin az_i, cos az_i, 0)``
+(horizontal, normal to the axis) and ``v_i = w_i × h_i``: θ turns the crank positively about ``w_i``, from
+``h_i``; ``qoff_i`` is the reading's zero angle. ``ℓ_i = rod<i>``. This covers 6-RUS and 6-RSS robots.
+
+Branch of the inverse kinematics: with ``d = T·B_i − A0_i``, ``a = h_i·d``, ``b = v_i·d`` and
+``K = (r_i² + ‖d‖² − ℓ_i²)/(2 r_i)``, ``θ = atan2(b, a) + arccos(K/√(a² + b²))``: the crank ahead of the
+joint's direction, turning positively about ``w_i``. The other branch is the same robot with ``w_i`` reversed.
+"""
+import numpy as np
+
+from gcal.model.legs.leg_type import Joint, LegParam, LegType, direction, direction_from_file
+
+
+def crank_frame(az, el):
+    """``h, v`` ``(L, 3)`` and their derivatives by ``az`` and ``el`` (``dh/del = 0``)."""
+    ca, sa, ce, se = np.cos(az), np.sin(az), np.cos(el), np.sin(el)
+    z = np.zeros_like(az)
+    h = np.stack([-sa, ca, z], axis=-1)
+    v = np.stack([-se * ca, -se * sa, ce], axis=-1)
+    h_az = np.stack([-ca, -sa, z], axis=-1)
+    v_az = np.stack([se * sa, -se * ca, z], axis=-1)
+    v_el = np.stack([-ce * ca, -ce * sa, -se], axis=-1)
+    return h, v, h_az, v_az, v_el
+
+
+class Rus(LegType):
+    name = "rus"
+    title = "crank turning about a fixed axis, U-joint on the crank, rod of fixed length, S-joint on the platform"
+    actuator = "revolute"
+    extra = (LegParam("az", "rad", "azimuth of the crank axis w_i in the base xy plane"),
+             LegParam("el", "rad", "elevation of the crank axis w_i above the base xy plane"),
+             LegParam("crank", "m", "crank radius r_i, from the axis to the U-joint centre"),
+             LegParam("rod", "m", "rod length ℓ_i between the U-joint centre and the S-joint centre"))
+    joints = (Joint("U", "A", True), Joint("S", "B", False))
+    coordinate = "crank angle"
+    file_keys = (("axis", 3), ("crank", 1), ("rod", 1))
+
+    def from_file(self, values):
+        return np.column_stack([direction_from_file(values["axis"], "axis"), values["crank"][:, 0], values["rod"][:, 0]])
+
+    def to_file(self, x):
+        return {"axis": direction(x[:, 0], x[:, 1]), "crank": x[:, 2:3], "rod": x[:, 3:4]}
+
+    def check(self, x):
+        for j, key in ((2, "crank"), (3, "rod")):
+            if np.any(x[:, j] <= 0):
+                return f"{key!r} entry {int(np.argmin(x[:, j])) + 1} must be a positive length"
+        return None
+
+    def attachment(self, x, s, H=None):
+        h, v, h_az, v_az, v_el = crank_frame(x[:, 0], x[:, 1])
+        r = x[:, 2]
+        s = np.asarray(s, dtype=float)
+        c, sn = np.cos(s)[..., None], np.sin(s)[..., None]
+        radial = c * h + sn * v
+        f = r[:, None] * radial
+        if H is not None:
+            d_x = np.empty(s.shape + (3, 4))
+            d_x[..., 0] = r[:, None] * (c * h_az + sn * v_az)
+            d_x[..., 1] = r[:, None] * sn * v_el
+            d_x[..., 2] = radial
+            d_x[..., 3] = 0.0
+            H[:] = [r[:, None] * (-sn * h + c * v), d_x]
+        return f
+
+    def rod(self, x, s, H=None):
+        s = np.asarray(s, dtype=float)
+        ell = np.broadcast_to(x[:, 3], s.shape)
+        if H is not None:
+            d_x = np.zeros(s.shape + (4,))
+            d_x[..., 3] = 1.0
+            H[:] = [np.zeros_like(s), d_x]
+        return ell
+
+    def stroke(self, A0, x, p):
+        """``θ = atan2(b, a) + arccos(K/√(a² + b²))`` (module docstring); NaN out of reach."""
+        h, v, *_ = crank_frame(x[:, 0], x[:, 1])
+        r, ell = x[:, 2], x[:, 3]
+        d = p - A0
+        a = np.einsum("...i,...i->...", d, h)
+        b = np.einsum("...i,...i->...", d, v)
+        K = (r ** 2 + np.einsum("...i,...i->...", d, d) - ell ** 2) / (2.0 * r)
+        rho = np.hypot(a, b)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ratio = K / rho
+            return np.where(np.abs(ratio) <= 1.0, np.arctan2(b, a) + np.arccos(np.clip(ratio, -1.0, 1.0)), np.nan)
+
+
+RUS = Rus()
