@@ -174,7 +174,7 @@ BAD = {
     "short rail row": (HEX_TEXT.replace("rail = [[1.0, 0.0, 0.0]", "rail = [[1.0, 0.0]"), ["'rail' row 1"]),
     "negative rod": (HEX_TEXT.replace("rod = [0.6,", "rod = [-0.6,"), ["'rod' entry 1", "positive"]),
     "five rods": (HEX_TEXT.replace("rod = [0.6,", "rod = ["), ["'rod'", "6 numbers"]),
-    "zero crank": (ROT_TEXT.replace("crank = [0.1,", "crank = [0.0,"), ["'crank' entry 1", "positive"]),
+    "zero crank": (ROT_TEXT.replace("crank = [0.2,", "crank = [0.0,"), ["'crank' entry 1", "positive"]),
     "full-turn stroke": (ROT_TEXT.replace("stroke = [2.141592653589793, 4.141592653589793]", "stroke = [-4.0, 4.0]"),
                          ["'stroke'", "full turn"]),
 }

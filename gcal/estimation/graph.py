@@ -28,7 +28,7 @@ from gcal.factors.locked_joint import MEASUREMENT as LOCKED, lock_dimension
 from gcal.factors.measurement import CHUNK, Block, in_chunks
 from gcal.factors.registry import BY_NAME, REGISTRY
 from gcal.estimation.frame import world_pose_of_measured
-from gcal.model.kinematics import direct_kinematics, retract
+from gcal.model.kinematics import direct_kinematics, in_reach, readings, retract
 from gcal.model.lie import Frames, expmap, quaternion_to_matrix
 from gcal.io.noise import Noise
 from gcal.model.parameters import Layout
@@ -145,10 +145,14 @@ def initial_state(problem: Problem, robot: Robot | None = None, guess=None, pose
                              f"leg readings ({bad.size} such rows)")
     pose = c.has_pose
     if pose.any():
+        closed = (R.copy(), t.copy()) if robot.architecture != "ups" else None   # the DKM's poses
         R[pose] = quaternion_to_matrix(c.orientation[pose])
         t[pose] = c.position[pose]
         if problem.layout.frame:   # the measured target pose in the instrument frame, back to world_T_ee
             R[pose], t[pose] = world_pose_of_measured(problem.frame_origin, R[pose], t[pose])
+        if closed is not None:   # a leg the robot cannot close at the measured pose: start at the DKM's pose
+            far = pose & ~np.isfinite(readings(R, t, robot)).all(axis=1)
+            R[far], t[far] = closed[0][far], closed[1][far]
     return State(R, t, robot.vector(problem.layout), *LOCKED.initial_values(problem.lock_sets, R, t, robot))
 
 
@@ -163,18 +167,22 @@ def check_reach(robot: Robot, campaign: Campaign, margin: float = REACH_MARGIN) 
         raise GcalInputError(f"the campaign has {campaign.n_legs} leg readings per configuration, robot "
                              f"{robot.name!r} has {robot.n_legs} legs")
     lo, hi = robot.leg_length
-    legs = campaign.q + robot.offsets                                   # (n, L) m
-    excess = np.maximum(lo - legs, legs - hi)                           # > 0: outside the stroke
+    legs = campaign.q + robot.offsets                                   # (n, L) m (rad for a crank)
+    excess = in_reach(legs, robot)                                      # > 0: outside the stroke
     out = np.argwhere(excess > margin)
     if out.size:
         k, i = (int(v) for v in out[0])
         side = "too short" if legs[k, i] < lo else "too long"
+        if robot.leg_type.angular:
+            side = "beyond its range"
         rows = len(np.unique(out[:, 0]))
+        u, mu = ("rad", "mrad") if robot.leg_type.angular else ("m", "mm")
         raise GcalInputError(
-            f"configuration {k + 1}: leg {i + 1} reading q{i + 1} = {campaign.q[k, i]:.6g} m gives leg length "
-            f"{legs[k, i]:.6g} m, {excess[k, i] * 1e3:.4g} mm {side}, outside the robot's reach [{lo:g}, {hi:g}] m "
-            f"by more than the {margin * 1e3:g} mm margin for miscalibration (--reach-margin); "
-            f"{rows} configuration{'s' if rows > 1 else ''} out of reach, by up to {excess.max() * 1e3:.4g} mm")
+            f"configuration {k + 1}: leg {i + 1} reading q{i + 1} = {campaign.q[k, i]:.6g} {u} gives "
+            f"{robot.leg_type.coordinate} {legs[k, i]:.6g} {u}, {excess[k, i] * 1e3:.4g} {mu} {side}, outside the "
+            f"robot's reach [{lo:g}, {hi:g}] {u} by more than the {margin * 1e3:g} {mu} margin for miscalibration "
+            f"(--reach-margin); {rows} configuration{'s' if rows > 1 else ''} out of reach, by up to "
+            f"{excess.max() * 1e3:.4g} {mu}")
 
 
 # --- the reference graph -----------------------------------------------------------------------

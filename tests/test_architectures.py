@@ -1,0 +1,120 @@
+"""Identify and calibrate on the hexaglide (6-PUS) and the rotary hexapod (6-RUS).
+
+The ranks and non-identifiable sets that ``gcal identify`` reports are checked against a Jacobian that
+owes nothing to the factors: each parameter is moved by ±h, the closures are solved for the poses by the
+direct kinematics at the same readings (legs exact), the measured quantities are written from the poses
+directly, and the rank is that of the central differences. Recovery: campaigns simulated on a perturbed
+robot (2 mm and 2 mrad on every identifiable parameter) are calibrated back.
+"""
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcal.analysis.paper import identify_method
+from gcal.cli import main
+from gcal.estimation.calibration import calibrate
+from gcal.estimation.graph import Problem
+from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
+from gcal.model.kinematics import direct_kinematics, readings
+from gcal.model.lie import logmap
+from gcal.model.robot import load_robot
+from gcal.simulation.simulator import perturb_robot, sample_poses, simulate_campaign
+
+ROBOTS = Path(__file__).resolve().parent.parent / "robots"
+FILES = {"hexaglide": ROBOTS / "hexaglide.toml", "rotary": ROBOTS / "rotary_hexapod.toml"}
+METHODS = ("pose", "position", "inclinometers", "ballbar")
+STEP = 1e-5              # m or rad: truncation ~STEP²·f‴ and rounding ~1e-15/STEP, both ~1e-10
+GAP = 1e-7               # numerical rank: singular values above GAP·σ_max (identifiable ones are ≥ 1e-5·σ_max)
+
+
+def _measured(spec, layout, g, R, t, R0):
+    """The method's measured quantities at poses ``R, t`` ``(n, …)``, written from the pose (not the factors)."""
+    if spec.method == "pose":
+        return np.concatenate([t, logmap(np.swapaxes(R0, 1, 2) @ R)], axis=1)
+    if spec.method == "position":
+        return t
+    if spec.method == "inclinometers":
+        gamma = g[layout.index("gamma")]
+        u = np.array([[1.0, 0.0, 0.0], [np.cos(gamma), np.sin(gamma), 0.0]])
+        return np.arcsin(R[:, 2, :] @ u.T)
+    base = g[layout.indices(["bar_xA", "bar_yA", "bar_zA"])]
+    platform = g[layout.indices(["bar_xB", "bar_yB", "bar_zB"])]
+    return np.linalg.norm((R @ platform) + t - base, axis=1)[:, None]
+
+
+def numerical_rank(robot, spec, seed=7):
+    """Rank of d(measurements)/d(parameters) with the legs exact, the Jacobian and the layout.
+
+    As many random configurations as identify draws by default (about four equations per parameter).
+    """
+    layout = spec.layout()
+    R0, t0 = sample_poses(robot, spec.default_configurations(), np.random.default_rng(seed))
+    q = readings(R0, t0, robot)
+    g0 = robot.vector(layout)
+
+    def measure(g):
+        moved = robot.with_vector(layout, g)
+        R, t, ok = direct_kinematics(q, moved, R0, t0)
+        assert ok.all()
+        return _measured(spec, layout, g, R, t, R0).ravel()
+
+    J = np.empty((measure(g0).size, layout.size))
+    for j in range(layout.size):
+        d = np.zeros(layout.size)
+        d[j] = STEP
+        J[:, j] = (measure(g0 + d) - measure(g0 - d)) / (2 * STEP)
+    s = np.linalg.svd(J, compute_uv=False)
+    return int(np.sum(s > GAP * s[0])), J, layout
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("name", sorted(FILES))
+def test_identify_agrees_with_a_numerical_rank_of_the_closures(name, method, tmp_path, capsys):
+    out = tmp_path / "identify.json"
+    assert main(["identify", "--robot", str(FILES[name]), "--method", method, "--json", str(out)]) == 0
+    capsys.readouterr()
+    data = json.loads(out.read_text())
+    robot = load_robot(FILES[name])
+    spec = MethodSpec(method, architecture=robot.architecture)
+    rank, J, layout = numerical_rank(robot, spec)
+    s = np.linalg.svd(J, compute_uv=False)
+    assert s[rank - 1] / s[0] > 1e2 * GAP and (rank == len(s) or s[rank] / s[0] < 1e-1 * GAP), s / s[0]   # a clear gap
+    assert data["rank"] == rank == len(data["identifiable"])
+    assert set(data["identifiable"]) | set(data["non_identifiable"]) == set(layout.names)
+    kept = np.linalg.svd(J[:, layout.indices(data["identifiable"])], compute_uv=False)
+    assert kept[-1] / s[0] > 1e2 * GAP     # the identifiable set is a basis of what the measurements see
+
+
+RECOVERY = [(name, method) for name in sorted(FILES) for method in ("pose", "position")]
+
+
+def _recovery(name, method, noise, seed):
+    robot = load_robot(FILES[name])
+    spec = MethodSpec(method, architecture=robot.architecture)
+    ident = identify_method(robot, spec)
+    layout = spec.layout()
+    rng = np.random.default_rng(seed)
+    truth = perturb_robot(robot, layout, ident.identifiable, rng, length_sigma=2e-3, angle_sigma=2e-3)
+    campaign, _, _ = simulate_campaign(truth, spec, spec.default_configurations() * 3, rng, noise=noise)
+    result = calibrate(Problem(robot, campaign, layout, noise or Noise()), method=method)
+    assert result.converged, result.message
+    idx = layout.indices(ident.identifiable)
+    return result, truth.vector(layout)[idx], result.robot.vector(layout)[idx], idx, layout
+
+
+@pytest.mark.parametrize("name,method", RECOVERY)
+def test_every_identifiable_parameter_is_recovered_within_4_sigma(name, method):
+    result, true, est, idx, layout = _recovery(name, method, Noise(), seed=11)
+    z = (est - true) / result.std[idx]
+    assert np.abs(z).max() < 4, dict(zip(np.array(layout.names)[idx], np.round(z, 2)))
+
+
+@pytest.mark.parametrize("name,method", RECOVERY)
+def test_a_noise_free_campaign_is_recovered_exactly(name, method):
+    result, true, est, idx, layout = _recovery(name, method, None, seed=12)
+    lengths = np.array([n not in layout.angle_names() for n in np.array(layout.names)[idx]])
+    np.testing.assert_allclose(est[lengths], true[lengths], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(est[~lengths], true[~lengths], rtol=0, atol=1e-8)
