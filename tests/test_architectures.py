@@ -118,3 +118,52 @@ def test_a_noise_free_campaign_is_recovered_exactly(name, method):
     lengths = np.array([n not in layout.angle_names() for n in np.array(layout.names)[idx]])
     np.testing.assert_allclose(est[lengths], true[lengths], rtol=0, atol=1e-9)
     np.testing.assert_allclose(est[~lengths], true[~lengths], rtol=0, atol=1e-8)
+
+
+@pytest.mark.parametrize("fmt", ["linuxcnc", "json"])
+def test_export_refuses_legs_it_cannot_describe(fmt, tmp_path, capsys):
+    out = tmp_path / "robot.out"
+    assert main(["export", str(FILES["hexaglide"]), "--format", fmt, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "'pus' legs" in err and not out.exists(), err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(FILES))
+def test_a_plan_beats_random_configurations(name, tmp_path, capsys):
+    out = tmp_path / "plan.csv"
+    assert main(["plan", "--robot", str(FILES[name]), "--method", "position", "--configs", "40", "--frame", "base",
+                 "--pool", "2000", "--out", str(out), "--seed", "3"]) == 0
+    text = capsys.readouterr().out
+    line = next(l for l in text.splitlines() if l.startswith("equivalent"))
+    assert int(line.split()[1]) > 40, line
+    campaign = tmp_path / "planned.csv"
+    assert main(["simulate", "--robot", str(FILES[name]), "--method", "position", "--plan", str(out),
+                 "--out", str(campaign)]) == 0
+
+
+def test_readings_the_nominal_robot_cannot_close_start_at_the_least_squares_pose():
+    """Near a singularity a 2 mm error leaves the nominal robot no pose for the truth's readings."""
+    from gcal.estimation.graph import CLOSURE_SLACK, initial_state
+    from gcal.model.kinematics import closure_miss
+    robot = load_robot(FILES["hexaglide"])
+    spec = MethodSpec("position", architecture="pus")
+    layout = spec.layout()
+    for seed in range(40):
+        rng = np.random.default_rng(seed)
+        truth = perturb_robot(robot, layout, layout.names, rng, 4e-3, 4e-3)
+        R, t = sample_poses(truth, 400, rng)
+        q = readings(R, t, truth)
+        _, _, ok = direct_kinematics(q, robot)
+        if not ok.all():
+            break
+    else:
+        pytest.fail("no configuration out of the nominal robot's closure in 40 draws")
+    rows = np.flatnonzero(~ok)
+    campaign, _, _ = simulate_campaign(truth, spec, 2, rng)
+    from gcal.io.campaign import Campaign
+    campaign = Campaign(q=q[rows], measurements={k: np.full((len(rows), v.shape[1]), np.nan)
+                                                 for k, v in campaign.measurements.items()})
+    state = initial_state(Problem(robot, campaign, layout, Noise()))
+    miss = closure_miss(campaign.q, robot, state.world_R_ee, state.world_t_ee)
+    assert np.all((miss > 1e-9) & (miss < CLOSURE_SLACK))

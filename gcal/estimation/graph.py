@@ -28,7 +28,7 @@ from gcal.factors.locked_joint import MEASUREMENT as LOCKED, lock_dimension
 from gcal.factors.measurement import CHUNK, Block, in_chunks
 from gcal.factors.registry import BY_NAME, REGISTRY
 from gcal.estimation.frame import world_pose_of_measured
-from gcal.model.kinematics import direct_kinematics, in_reach, readings, retract
+from gcal.model.kinematics import closure_miss, direct_kinematics, in_reach, readings, retract
 from gcal.model.lie import Frames, expmap, quaternion_to_matrix
 from gcal.io.noise import Noise
 from gcal.model.parameters import Layout
@@ -40,6 +40,10 @@ MEASUREMENT_TYPES = tuple(m.name for m in REGISTRY)   # the kinds of Block, in t
 # mis-set by 2 cm is a real case), so the default is generous; readings of another robot, or in the wrong
 # unit, are off by much more and are still refused.
 REACH_MARGIN = 0.05
+# A robot other than the measured one may close no pose for readings taken near a singularity: for leg
+# types other than ups, such a configuration starts at the DKM's least-squares pose when it misses no
+# closure by more than this (m), and the calibration moves the geometry until it closes.
+CLOSURE_SLACK = 0.01
 
 
 @dataclass(frozen=True)
@@ -139,6 +143,8 @@ def initial_state(problem: Problem, robot: Robot | None = None, guess=None, pose
         R, t, ok = np.array(poses[0], dtype=float), np.array(poses[1], dtype=float), np.ones(c.n, dtype=bool)
     else:
         R, t, ok = _direct_kinematics(c.q, robot, guess)
+    if not ok.all() and robot.architecture != "ups":   # near a singularity: start at the least-squares pose
+        ok |= closure_miss(c.q, robot, R, t) < CLOSURE_SLACK
     if not ok.all():
         bad = np.flatnonzero(~ok)
         raise GcalInputError(f"configuration {int(bad[0]) + 1}: the direct kinematic model found no pose for these "

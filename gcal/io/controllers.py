@@ -103,6 +103,9 @@ def linuxcnc_hal(robot: Robot, units: str = "mm", source: dict | None = None) ->
     """
     scale = _scale(units)
     n = robot.n_legs
+    if robot.architecture != "ups":
+        raise GcalInputError(f"genhexkins drives struts of variable length between fixed joints; robot {robot.name!r} "
+                             f"has {robot.architecture!r} legs ({robot.leg_type.title})")
     if n != GENHEXKINS_LEGS:
         raise GcalInputError(f"genhexkins drives exactly {GENHEXKINS_LEGS} struts; robot {robot.name!r} has {n} legs "
                              "(--format json writes any number of legs)")
@@ -158,6 +161,9 @@ FRAMES = {
 def robot_json(robot: Robot, units: str = "mm", source: dict | None = None) -> dict:
     """The ``json`` export as a dict (see ``docs/files.md`` for every key)."""
     scale = _scale(units)
+    if robot.architecture != "ups":
+        raise GcalInputError(f"the json export describes legs of variable length (leg_equation); robot {robot.name!r} "
+                             f"has {robot.architecture!r} legs, which it cannot write")
     return {
         "format": JSON_FORMAT,
         "format_version": JSON_FORMAT_VERSION,

@@ -52,6 +52,12 @@ def closure_ends(q, robot: Robot):
     return legs.base_points(robot.base, robot.leg_parameters, s), legs.rod(robot.leg_parameters, s)
 
 
+def closure_miss(q, robot: Robot, world_R_ee, world_t_ee):
+    """``(n,)``: the largest ``|‖A_i(s_i) − T·B_i‖ − ℓ_i(s_i)|`` of each configuration's readings at its pose, m."""
+    A, ell = closure_ends(q, robot)
+    return np.abs(np.linalg.norm(A - platform_points(world_R_ee, world_t_ee, robot.platform), axis=-1) - ell).max(axis=1)
+
+
 def in_reach(s, robot: Robot, margin: float = 0.0):
     """``(n, L)``: by how much each actuated coordinate ``s`` lies outside ``robot.leg_length`` (> 0: out; NaN: no closure).
 

@@ -12,7 +12,7 @@ import numpy as np
 from gcal.io.campaign import lock_sets_of
 from gcal.errors import GcalInputError
 from gcal.factors.encoders import predict_ujoint_angles
-from gcal.model.kinematics import home_pose, leg_lengths, readings
+from gcal.model.kinematics import home_pose, in_reach, readings, strokes
 from gcal.model.lie import base_frame, normalize, rot_x, rot_y
 from gcal.io.methods import MethodSpec
 from gcal.model.parameters import MAX_LEGS
@@ -93,9 +93,7 @@ def commanded_poses(true_robot: Robot, nominal: Robot, candidates: Candidates, q
             R_leg = R0t @ rot_x(theta[:, 0]) @ rot_y(theta[:, 1])
             R[rows] = R_leg @ leg_R_ee
             t[rows] = at + length[:, None] * R_leg[:, :, 2] - R[rows] @ bt
-    lengths = leg_lengths(R, t, true_robot)
-    lo, hi = true_robot.leg_length
-    out = np.argwhere((lengths < lo - 0.01) | (lengths > hi + 0.01))
+    out = np.argwhere(~(in_reach(strokes(R, t, true_robot), true_robot) <= 0.01))   # NaN: a leg cannot close
     if out.size:
         raise GcalInputError(f"plan row {out[0][0] + 1}: the true robot cannot reach it (leg {out[0][1] + 1})")
     return R, t

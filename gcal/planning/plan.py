@@ -26,7 +26,7 @@ from gcal.io.csv_table import check_columns, check_rows, numbers, read_table, un
 from gcal.analysis.design import frame_layout, identify_method
 from gcal.errors import GcalInputError
 from gcal.factors.encoders import predict_ujoint_angles
-from gcal.model.kinematics import leg_jacobian, leg_lengths, readings
+from gcal.model.kinematics import in_reach, leg_jacobian, readings, strokes
 from gcal.model.lie import base_frame, matrix_to_quaternion, quaternion_to_matrix, rot_x, rot_y
 from gcal.io.methods import MethodSpec
 from gcal.io.noise import Noise
@@ -76,13 +76,14 @@ def read_targets(path, robot: Robot, spec: MethodSpec, *, need_q: bool, what: st
     t, quat = target[:, :3], target[:, 3:]
     unit_quaternions(quat, TARGET_COLUMNS[3:], where)
     R = quaternion_to_matrix(quat)
-    lengths = leg_lengths(R, t, robot)
+    lengths = strokes(R, t, robot)
     lo, hi = robot.leg_length
-    out = np.argwhere((lengths < lo) | (lengths > hi))
+    out = np.argwhere(~(in_reach(lengths, robot) <= 0))                  # NaN: the leg cannot close at all
     if out.size:
         i, leg = out[0]
-        raise GcalInputError(f"{where} row {i + 1}: the target pose needs leg {leg + 1} at {lengths[i, leg]:.6f} m, "
-                             f"outside the robot's leg_length [{lo:g}, {hi:g}] m")
+        unit = "rad" if robot.leg_type.angular else "m"
+        raise GcalInputError(f"{where} row {i + 1}: the target pose needs leg {leg + 1} at {lengths[i, leg]:.6f} {unit}, "
+                             f"outside the robot's {robot.leg_type.range_key} [{lo:g}, {hi:g}] {unit}")
     with np.errstate(divide="ignore", invalid="ignore"):
         cond = np.linalg.cond(leg_jacobian(R, t, robot))
     bad = np.flatnonzero(~(cond < workspace.max_condition))
