@@ -3,6 +3,9 @@
 A robot with ``n ≥ 6`` legs has ``7n`` geometry parameters (docs/model.md):
 ``xA1 yA1 zA1 … zAn`` (U-joint centres in ``F_-1``), ``xB1 … zBn`` (S-joint
 centres in ``F_E``), ``qoff1 … qoffn``; the paper's robot has ``n = 6`` and 42.
+Leg types other than ``ups`` (:mod:`gcal.model.legs`) add their own per-leg
+parameters after the offsets, parameter by parameter (``az1 … azn``, ``el1 …``,
+``rod1 …``), with ``A_i`` the base-side point of their actuator.
 Methods may add ``gamma`` (inclinometers) and encoder zero offsets
 ``t1off<i>``/``t2off<i>``. A measurement instrument in its own frame adds the
 six coordinates of that frame (``frame_rx … frame_z``) and, for a measured

@@ -1,4 +1,4 @@
-"""The Stewart-Gough robot description (docs/model.md) and its TOML file (docs/files.md).
+"""The robot description (docs/model.md): its legs of a registered type, and its TOML file (docs/files.md).
 
 A :class:`Robot` holds the nominal or calibrated geometry. The built-in
 :data:`TABLE_1` is the robot of the paper's Table 1.
