@@ -129,6 +129,27 @@ class LegType:
         return np.abs(np.einsum("...i,...i->...", u, Hf[0]) - Hl[0]) / scale
 
 
+ROD = LegParam("rod", "m", "rod length ℓ_i between the U-joint centre and the S-joint centre")
+MOVING_U = (Joint("U", "A", True), Joint("S", "B", False))   # a U-joint carried by the actuator, an S-joint
+
+
+def direction_angles(what: str) -> tuple[LegParam, LegParam]:
+    """``az<i>``, ``el<i>``: the two angles of the direction :func:`direction` of ``what`` (e.g. "the rail u_i")."""
+    return (LegParam("az", "rad", f"azimuth of {what} in the base xy plane"),
+            LegParam("el", "rad", f"elevation of {what} above the base xy plane"))
+
+
+def fixed_rod(x, s, column: int, H=None):
+    """A rod of fixed length ``ℓ = x[:, column]`` ``(…, L)``; ``H`` receives ``[dℓ/ds = 0, dℓ/dx]``."""
+    s = np.asarray(s, dtype=float)
+    ell = np.broadcast_to(x[:, column], s.shape)
+    if H is not None:
+        d_x = np.zeros(s.shape + (x.shape[1],))
+        d_x[..., column] = 1.0
+        H[:] = [np.zeros_like(s), d_x]
+    return ell
+
+
 def direction(az, el, H=None):
     """The unit vector ``(cos el·cos az, cos el·sin az, sin el)`` ``(…, 3)``; ``H`` receives ``d/d[az, el]`` ``(…, 3, 2)``.
 

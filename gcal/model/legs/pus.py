@@ -12,17 +12,16 @@ the rail. The other branch is the same robot with ``u_i`` reversed.
 """
 import numpy as np
 
-from gcal.model.legs.leg_type import Joint, LegParam, LegType, direction, direction_from_file
+from gcal.model.legs.leg_type import (MOVING_U, ROD, LegType, direction, direction_angles, direction_from_file,
+                                      fixed_rod)
 
 
 class Pus(LegType):
     name = "pus"
     title = "carriage on a straight rail, U-joint on the carriage, rod of fixed length, S-joint on the platform"
     actuator = "prismatic"
-    extra = (LegParam("az", "rad", "azimuth of the rail direction u_i in the base xy plane"),
-             LegParam("el", "rad", "elevation of the rail direction u_i above the base xy plane"),
-             LegParam("rod", "m", "rod length ℓ_i between the U-joint centre and the S-joint centre"))
-    joints = (Joint("U", "A", True), Joint("S", "B", False))
+    extra = direction_angles("the rail direction u_i") + (ROD,)
+    joints = MOVING_U
     coordinate = "carriage position"
     file_keys = (("rail", 3), ("rod", 1))
 
@@ -49,13 +48,7 @@ class Pus(LegType):
         return f
 
     def rod(self, x, s, H=None):
-        s = np.asarray(s, dtype=float)
-        ell = np.broadcast_to(x[:, 2], s.shape)
-        if H is not None:
-            d_x = np.zeros(s.shape + (3,))
-            d_x[..., 2] = 1.0
-            H[:] = [np.zeros_like(s), d_x]
-        return ell
+        return fixed_rod(x, s, 2, H)
 
     def stroke(self, A0, x, p):
         """``s = u·(p − A0) − √(ℓ² − d²)``: the carriage behind the joint's foot on the rail (module docstring)."""

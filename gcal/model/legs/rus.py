@@ -12,7 +12,8 @@ joint's direction, turning positively about ``w_i``. The other branch is the sam
 """
 import numpy as np
 
-from gcal.model.legs.leg_type import Joint, LegParam, LegType, direction, direction_from_file
+from gcal.model.legs.leg_type import (MOVING_U, ROD, LegParam, LegType, direction, direction_angles,
+                                      direction_from_file, fixed_rod)
 
 
 def crank_frame(az, el):
@@ -31,11 +32,9 @@ class Rus(LegType):
     name = "rus"
     title = "crank turning about a fixed axis, U-joint on the crank, rod of fixed length, S-joint on the platform"
     actuator = "revolute"
-    extra = (LegParam("az", "rad", "azimuth of the crank axis w_i in the base xy plane"),
-             LegParam("el", "rad", "elevation of the crank axis w_i above the base xy plane"),
-             LegParam("crank", "m", "crank radius r_i, from the axis to the U-joint centre"),
-             LegParam("rod", "m", "rod length ℓ_i between the U-joint centre and the S-joint centre"))
-    joints = (Joint("U", "A", True), Joint("S", "B", False))
+    extra = direction_angles("the crank axis w_i") + (LegParam("crank", "m", "crank radius r_i, from the axis to "
+                                                               "the U-joint centre"), ROD)
+    joints = MOVING_U
     coordinate = "crank angle"
     file_keys = (("axis", 3), ("crank", 1), ("rod", 1))
 
@@ -68,13 +67,7 @@ class Rus(LegType):
         return f
 
     def rod(self, x, s, H=None):
-        s = np.asarray(s, dtype=float)
-        ell = np.broadcast_to(x[:, 3], s.shape)
-        if H is not None:
-            d_x = np.zeros(s.shape + (4,))
-            d_x[..., 3] = 1.0
-            H[:] = [np.zeros_like(s), d_x]
-        return ell
+        return fixed_rod(x, s, 3, H)
 
     def stroke(self, A0, x, p):
         """``θ = atan2(b, a) + arccos(K/√(a² + b²))`` (module docstring); NaN out of reach."""
