@@ -167,3 +167,20 @@ def test_readings_the_nominal_robot_cannot_close_start_at_the_least_squares_pose
     state = initial_state(Problem(robot, campaign, layout, Noise()))
     miss = closure_miss(campaign.q, robot, state.world_R_ee, state.world_t_ee)
     assert np.all((miss > 1e-9) & (miss < CLOSURE_SLACK))
+
+
+def test_the_papers_table_is_refused_for_other_legs(tmp_path, capsys):
+    assert main(["paper", "--robot", str(FILES["hexaglide"]), "--out", str(tmp_path / "p.html")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "'pus' legs" in err and not (tmp_path / "p.html").exists(), err
+
+
+def test_crank_angles_are_printed_in_radians(tmp_path, capsys):
+    data = tmp_path / "c.csv"
+    assert main(["simulate", "--robot", str(FILES["rotary"]), "--method", "pose", "--out", str(data)]) == 0
+    assert main(["calibrate", "--robot", str(FILES["rotary"]), "--data", str(data), "--frame", "base"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    qoff = next(l for l in lines if l.startswith("qoff1 "))
+    assert "mrad" in qoff and "µrad" in qoff, qoff
+    rms = next(l for l in lines if l.startswith("residual RMS"))
+    assert rms.split("q ", 1)[1].split()[1] == "µrad", rms

@@ -8,6 +8,7 @@ the campaign size, predicted σ) and says whether it agrees with the paper.
 from dataclasses import dataclass, replace
 
 from gcal.analysis.design import condition_curve, frame_layout, identify_method, predicted_std  # noqa: F401 (re-exported)
+from gcal.errors import GcalInputError
 from gcal.io.methods import MethodSpec
 from gcal.io.noise import Noise
 from gcal.model.parameters import frame_names
@@ -93,6 +94,9 @@ def paper_analysis(robot: Robot, seed: int = 0, workspace: Workspace = Workspace
     the paper's numbers, ours (``Identifiability.to_json()``), and whether they agree.
     ``rows``: default :func:`paper_rows` for the robot's legs.
     """
+    if robot.architecture != "ups":
+        raise GcalInputError(f"the paper's table is for Stewart-Gough legs (ups), with locked and encoded U-joints; "
+                             f"robot {robot.name!r} has {robot.architecture!r} legs: use gcal identify --method M")
     rows = paper_rows(robot.n_legs) if rows is None else rows
     noise = Noise()
     result = {"robot": robot.name, "n_legs": robot.n_legs, "workspace": workspace.describe(), "seed": seed,

@@ -89,12 +89,14 @@ def print_calibration(result, before=None, after=None, out=None):
     for j, name in enumerate(result.names):
         if not result.identifiable[j] or name in charts:
             continue
-        angle = is_angle(name)
+        angle = is_angle(name, result.robot.architecture)
         print(f"{name:<10}{result.nominal_vector[j]:>12.6f}{result.estimate[j]:>14.8f}"
               f"{(result.estimate[j] - result.nominal_vector[j]) * 1e3:>10.4f} {'mrad' if angle else 'mm  '}"
               f"{result.std[j] * 1e6:>9.2f} {'µrad' if angle else 'µm'}", file=out)
     print("", file=out)
     units = _units()
+    if result.robot.leg_type.angular:           # the readings of a crank are angles
+        units["q"] = ("µrad", units["q"][1])
     print("residual RMS " + "   ".join(f"{k} {v * units[k][1]:.3g} {units[k][0]}"
                                       for k, v in result.residual_rms.items()), file=out)
     if result.downweighted:
@@ -151,7 +153,7 @@ def print_plan(plan, out=None):
     print(f"plan          {n} configurations: greedy start, {plan.passes} exchange passes, {plan.exchanges} "
           f"exchanges ({plan.seconds:.2f} s); path {plan.path_length:.3f} m of leg travel", file=out)
     name, sigma = plan.largest
-    unit, k = ("µrad", 1e6) if is_angle(name) else ("µm", 1e6)
+    unit, k = ("µrad", 1e6) if is_angle(name, plan.robot.architecture) else ("µm", 1e6)
     line = f"largest σ     {name} {sigma * k:.2f} {unit}"
     if plan.random_std is not None:
         line += f"; {n} random configurations of the pool: {plan.random_std * k:.2f} {unit} (median of {RANDOM_DRAWS})"
@@ -164,18 +166,18 @@ def print_plan(plan, out=None):
     print("", file=out)
     print(f"{'parameter':<10}{'predicted σ':>14}", file=out)
     for name, s in zip(plan.names, plan.std):
-        unit = "µrad" if is_angle(name) else "µm"
+        unit = "µrad" if is_angle(name, plan.robot.architecture) else "µm"
         print(f"{name:<10}{s * 1e6:>9.2f} {unit}", file=out)
 
 
-def print_montecarlo(mc, robot_name, noise, out=None):
+def print_montecarlo(mc, robot_name, noise, out=None, architecture: str = "ups"):
     """The Monte-Carlo table: RMS error against the predicted σ per parameter, and the NEES verdicts."""
     out = out or sys.stdout
     print(f"method {mc.method}, robot {robot_name}, {mc.trials} trials of {mc.n_configurations} configurations, "
           f"noise {noise_text(noise)}", file=out)
     print(f"{'parameter':<10}{'RMS error':>12}{'predicted σ':>14}{'ratio':>8}", file=out)
     for name, e, s in zip(mc.names, mc.rms_error, mc.predicted_std):
-        unit_name = "µrad" if is_angle(name) else "µm"
+        unit_name = "µrad" if is_angle(name, architecture) else "µm"
         print(f"{name:<10}{e * 1e6:>9.3f} {unit_name:<4}{s * 1e6:>9.3f} {unit_name:<4}{e / s:>7.3f}", file=out)
     lo, hi = mc.nees_bounds
     print(f"ratio RMS error / σ: min {mc.ratio.min():.3f}, max {mc.ratio.max():.3f}", file=out)

@@ -91,5 +91,5 @@ def cmd_montecarlo(args):
     if args.json:
         unit.add_text("--json", json_text(mc.to_json()))
     unit.commit()
-    print_montecarlo(mc, robot.name, noise)
+    print_montecarlo(mc, robot.name, noise, architecture=robot.architecture)
     return 0

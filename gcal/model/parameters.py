@@ -186,10 +186,7 @@ class Layout:
 
     def angle_names(self) -> frozenset:
         """The parameters of this layout in radians (the crank's zero angles of a revolute leg type too)."""
-        names = {n for n in self.names if is_angle(n)}
-        if self.leg_type.angular:
-            names |= set(self.geometry_names[6 * self.n_legs:7 * self.n_legs])
-        return frozenset(names)
+        return frozenset(n for n in self.names if is_angle(n, self.architecture))
 
     @property
     def gamma_index(self) -> int | None:
@@ -241,11 +238,13 @@ def parse_offset(name: str) -> tuple[int, int]:
     return int(match[2]), int(match[1])
 
 
-def is_angle(name: str) -> bool:
+def is_angle(name: str, architecture: str = "ups") -> bool:
     """True for the parameters in radians (``gamma``, encoder offsets, frame rotations, rail and crank axis angles).
 
-    The zero angles ``qoff<i>`` of a revolute leg type are radians too: :meth:`Layout.angle_names` knows them.
+    The zero angles ``qoff<i>`` of a revolute leg type (``architecture``) are radians too.
     """
+    if leg_type(architecture).angular and re.fullmatch(r"qoff[0-9]+", name):
+        return True
     return (name == "gamma" or (name.startswith("t") and name[2:5] == "off") or re.fullmatch(r"(az|el)[0-9]+", name)
             is not None or name in INSTRUMENT_FRAME_NAMES[:3] or name in TARGET_FRAME_NAMES[:3])
 
