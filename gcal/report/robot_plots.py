@@ -2,7 +2,7 @@
 import numpy as np
 
 from gcal.errors import GcalInputError
-from gcal.model.kinematics import direct_kinematics, platform_points
+from gcal.model.kinematics import closure_ends, direct_kinematics, platform_points
 
 
 def _magnification(displacement: float, size: float) -> float:
@@ -21,7 +21,8 @@ def robot_drawing(nominal, calibrated, q, magnify: float | None = None) -> dict:
     """The points of :func:`plot_robot_3d`: both robots at leg readings ``q`` (L,), displacements magnified.
 
     Returns ``{"nominal": (A (L, 3), P (L, 3)), "calibrated": (A, P), "magnify": factor}``
-    with ``P`` the world S-joint centres from each robot's direct kinematics.
+    with ``A`` the base-side joint centres ``A_i(s_i)`` at those readings (on the carriage or the crank for
+    leg types other than ``ups``) and ``P`` the world S-joint centres from each robot's direct kinematics.
     """
     q = np.asarray(q, dtype=float).reshape(1, -1)
     points = {}
@@ -29,7 +30,8 @@ def robot_drawing(nominal, calibrated, q, magnify: float | None = None) -> dict:
         R, t, ok = direct_kinematics(q, robot)
         if not ok.all():
             raise GcalInputError(f"the direct kinematic model of {robot.name!r} found no pose for the drawn readings")
-        points[label] = (np.array(robot.base), platform_points(R, t, robot.platform)[0])
+        A, _ = closure_ends(q, robot)                  # the base-side joints at these readings (fixed for ups)
+        points[label] = (np.array(A).reshape(-1, 3), platform_points(R, t, robot.platform)[0])
     (A0, P0), (A1, P1) = points["nominal"], points["calibrated"]
     if magnify is None:
         size = float(np.ptp(np.vstack([A0, P0]), axis=0).max())
