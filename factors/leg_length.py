@@ -114,7 +114,8 @@ class LegReadings(Measurement):
     def errors(self, problem, state):
         lay = problem.layout
         if lay.architecture != "ups":
-            return [residual_leg_readings(state.world_R_ee, state.world_t_ee, state.g, lay, problem.campaign.q)[0]]
+            e = predict_closure_readings(state.world_R_ee, state.world_t_ee, state.g, lay) - problem.campaign.q
+            return [wrap_angle(e) if lay.leg_type.angular else e]
         e = predict_leg_readings(state.world_R_ee, state.world_t_ee, lay.base_points(state.g),
                                  lay.platform_points(state.g), lay.offsets(state.g)) - problem.campaign.q
         return [e]

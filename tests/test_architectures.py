@@ -86,6 +86,21 @@ def test_identify_agrees_with_a_numerical_rank_of_the_closures(name, method, tmp
     assert set(data["identifiable"]) | set(data["non_identifiable"]) == set(layout.names)
     kept = np.linalg.svd(J[:, layout.indices(data["identifiable"])], compute_uv=False)
     assert kept[-1] / s[0] > 1e2 * GAP     # the identifiable set is a basis of what the measurements see
+    assert set(data["non_identifiable"]) == DOCUMENTED[name, method]
+
+
+FRAME = {"xA1", "yA1", "zA1", "yA2", "zA2", "zA6", "xB1", "yB1", "yB2", "zB1", "zB2", "zB6"}
+RAILS = {f"xA{i}" for i in range(1, 7)}
+# What docs/model.md says each method leaves on the shipped robots (the inclinometers: the Stewart-Gough's
+# eight frame coordinates, with the base's shift along x taken by the rails on the hexaglide).
+DOCUMENTED = {
+    ("rotary", "pose"): set(), ("rotary", "position"): {"yB2", "zB2", "zB6"},
+    ("rotary", "inclinometers"): {"xA1", "yA1", "yA2", "zA6", "xB1", "yB2", "zB6", "yB6"},
+    ("rotary", "ballbar"): FRAME,
+    ("hexaglide", "pose"): RAILS, ("hexaglide", "position"): RAILS | {"yB2", "zB2", "zB6"},
+    ("hexaglide", "inclinometers"): RAILS | {"qoff6", "yA1", "yA2", "zA6", "xB1", "yB2", "zB6"},
+    ("hexaglide", "ballbar"): RAILS | FRAME | {"bar_xA"},
+}
 
 
 RECOVERY = [(name, method) for name in sorted(FILES) for method in ("pose", "position")]
