@@ -142,7 +142,9 @@ def test_the_number_of_configurations_named_is_enough(slug):
     smallest = 2 * len(spec.locked) if spec.method == "locked" else 3
     needed = needed_configurations(spec, smallest)
     problem, _, _ = simulated(spec, needed, seed=5, noise=None)
-    calibrate(problem, method=spec.describe())
+    result = calibrate(problem, method=spec.describe())
+    assert result.status == "converged", result.message
+    assert result.identifiability.rank == ROWS[slug].rank          # the method's whole rank, as the paper's
 
 
 def test_readings_out_of_reach_are_refused():

@@ -38,10 +38,19 @@ def test_standardised_residuals_see_a_wrong_noise_model():
     assert all(1.8 < np.nanstd(v) < 2.3 for v, _, _ in z.values())
 
 
-def test_leverages_come_one_array_per_block_shaped_as_its_residuals():
-    result, problem = consistent_fit("position")
+@pytest.mark.parametrize("args", [("position",), ("locked", ("U1", "S4"), 70)])
+def test_leverages_are_the_diagonal_of_the_hat_matrix(args):
+    """One array per block, shaped as its residuals; each leverage in [0, 1]; and their sum is the trace of the
+    hat matrix, the number of unknowns (6 per pose, the free parameters, the lock set variables)."""
+    result, problem = consistent_fit(*args)
     h = leverages(result, problem.noise)
     assert [x.shape for x in h] == [b.error.shape for b in result.blocks]
+    values = np.concatenate([x.ravel() for x in h])
+    eps = 1e3 * np.finfo(float).eps                       # a few hundred roundings of unit-scale sums
+    assert values.min() >= -eps and values.max() <= 1 + eps
+    locks = {b.lock: b.H_lock.shape[2] for b in result.blocks if b.kind == "lock"}
+    unknowns = 6 * problem.campaign.n + int(np.sum(result.identifiable)) + sum(locks.values())
+    assert values.sum() == pytest.approx(unknowns, rel=1e-9)
 
 
 def test_raw_samples_split_full_poses_and_flag_the_down_weighted_configurations():
