@@ -172,7 +172,7 @@ def run(methods, sizes, routes):
 
 # --- tables -------------------------------------------------------------------------------------
 
-def _fmt(x, digits=3):
+def number_text(x, digits=3):
     if x is None:
         return "—"
     return f"{x:.{digits}f}" if abs(x) < 100 else f"{x:.0f}"
@@ -200,9 +200,9 @@ def table(results, phase, routes):
             if r is None:
                 cells += ["—", "—"] + ["—"] * ((phase == "calibrate") + (name != "gcal"))
                 continue
-            cells += [_fmt(r[s]), _fmt(r[mb], 1)] + ([str(r["iterations"])] if phase == "calibrate" else [])
+            cells += [number_text(r[s]), number_text(r[mb], 1)] + ([str(r["iterations"])] if phase == "calibrate" else [])
             if name != "gcal":
-                cells.append(_fmt(_ratio(row, name, s), 2) + "×")
+                cells.append(number_text(_ratio(row, name, s), 2) + "×")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

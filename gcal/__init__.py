@@ -27,9 +27,11 @@ _API = {
     **dict.fromkeys(("TABLE_1", "Robot", "load_robot", "save_robot"), "gcal.model.robot"),
     **dict.fromkeys(("load_campaign", "method_spec", "infer_method", "identify", "calibrate", "setup_calibration",
                      "Calibration", "simulate", "simulate_plan", "read_plan", "Simulation", "forward_kinematics",
-                     "inverse_kinematics", "export"), "gcal.api"),
+                     "inverse_kinematics", "export", "montecarlo", "make_plan"), "gcal.api"),
+    "CalibrationResult": "gcal.estimation.calibration", "Identifiability": "gcal.estimation.identifiability",
+    "MonteCarloResult": "gcal.planning.monte_carlo", "Plan": "gcal.planning.plan",
     "Campaign": "gcal.io.campaign", "Noise": "gcal.io.noise", "MethodSpec": "gcal.io.methods", "METHODS": "gcal.io.methods",
-    "GcalInputError": "gcal.errors", "make_plan": "gcal.planning.plan",
+    "GcalInputError": "gcal.errors",
 }
 __all__ = list(_API) + ["__version__"]
 

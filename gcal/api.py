@@ -343,3 +343,30 @@ def export(robot, format: str, units: str = "mm", source: dict | None = None) ->
     provenance written into the file (:func:`gcal.io.controllers.source_of`).
     """
     return export_text(as_robot(robot), format, units, source)
+
+
+def montecarlo(method, robot=None, *, trials: int = 200, n_configs: int | None = None, seed: int = 0, noise=None,
+               workers: int | None = 1, scheduler: str | None = None, progress=None):
+    """``trials`` times: simulate a campaign on a new perturbed ``robot`` and calibrate it (``gcal montecarlo``).
+
+    Returns a :class:`gcal.planning.monte_carlo.MonteCarloResult`: each parameter's RMS error against the
+    σ calibrate reported, and the mean NEES against its exact χ² intervals.
+    """
+    from gcal.planning.monte_carlo import montecarlo as run_trials
+    robot = as_robot(robot)
+    return run_trials(robot, method_spec(method, robot.n_legs, robot.architecture), trials, n_configs=n_configs,
+                      seed=seed, noise=as_noise(noise), workers=workers, scheduler=scheduler, progress=progress)
+
+
+def make_plan(method, robot=None, *, n_configs: int, criterion: str = "d", pool_size: int | None = None,
+              noise=None, seed: int = 0, frame: str = "base", workers: int | None = 1, scheduler: str | None = None):
+    """The ``n_configs`` configurations to measure with ``method`` on the nominal ``robot`` (``gcal plan``).
+
+    Returns a :class:`gcal.planning.plan.Plan` (its rows in visiting order, the criterion's value and
+    the σ it predicts, and the equivalent size of a random campaign).
+    """
+    from gcal.planning.plan import DEFAULT_POOL, make_plan as search
+    robot = as_robot(robot)
+    return search(robot, method_spec(method, robot.n_legs, robot.architecture), n_configs,
+                  pool_size=pool_size or DEFAULT_POOL, criterion=criterion, noise=as_noise(noise), seed=seed,
+                  frame=frame, workers=workers, scheduler=scheduler)

@@ -264,3 +264,17 @@ def test_noise_of_another_type_or_with_a_bad_entry_is_a_clear_error(noise, error
                  lambda: gcal.setup_calibration(gcal.simulate("position", n_configs=20).campaign, noise=noise)):
         with pytest.raises(error, match=words):
             call()
+
+
+def test_montecarlo_and_make_plan_take_the_method_then_the_robot_as_simulate_does():
+    from gcal.planning import monte_carlo, plan as planning
+    mc = gcal.montecarlo("position", trials=3, n_configs=40, seed=2)
+    direct = monte_carlo.montecarlo(gcal.TABLE_1, gcal.method_spec("position"), 3, n_configs=40, seed=2)
+    assert isinstance(mc, gcal.MonteCarloResult) and mc.trials == 3
+    assert np.array_equal(mc.rms_error, direct.rms_error) and mc.mean_nees == direct.mean_nees
+    p = gcal.make_plan("position", n_configs=20, pool_size=300, seed=1)
+    q = planning.make_plan(gcal.TABLE_1, gcal.method_spec("position"), 20, pool_size=300, seed=1)
+    assert isinstance(p, gcal.Plan) and len(p.rows) == 20
+    assert np.array_equal(p.rows, q.rows)
+    with pytest.raises(TypeError, match="noise"):
+        gcal.montecarlo("position", trials=1, noise=3.0)

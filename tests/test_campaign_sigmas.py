@@ -4,7 +4,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gcal.estimation.calibration import _cost_and_weights, calibrate
+from gcal.estimation.calibration import cost_and_weights, calibrate
 from gcal.io.campaign import Campaign, known_columns, read_campaign, write_campaign
 from gcal.io.campaign_sigmas import sigma_columns
 from gcal.errors import GcalInputError
@@ -69,7 +69,7 @@ def test_with_sigma_columns_the_batched_linearization_equals_the_custom_factor_g
     L_bat, eta_bat = batched.hessian()
     assert np.abs(L_ref - L_bat).max() < 1e-9 * np.abs(L_ref).max()
     assert np.abs(eta_ref - eta_bat).max() < 1e-9 * np.abs(eta_ref).max()
-    cost, _ = _cost_and_weights(problem, residual_blocks(problem, state), None)
+    cost, _ = cost_and_weights(problem, residual_blocks(problem, state), None)
     assert cost == pytest.approx(build_graph(problem).error(state.values()), rel=1e-10)
 
 
@@ -85,8 +85,8 @@ def test_each_reading_is_whitened_by_its_own_sigma(weighted_rows):
     b = by_kind["position"]
     expected = b.error / np.c_[[c.sigmas[f"sigma_p{a}"][b.rows] for a in "xyz"]].T
     assert np.allclose(b.error / b.sigmas, expected, rtol=4 * np.finfo(float).eps)
-    cost, _ = _cost_and_weights(problem, blocks, None)
-    plain_cost, _ = _cost_and_weights(plain, plain_blocks, None)
+    cost, _ = cost_and_weights(problem, blocks, None)
+    plain_cost, _ = cost_and_weights(plain, plain_blocks, None)
     assert cost > plain_cost          # every σ given is below its type's default, so each weight is larger
 
 
@@ -204,12 +204,12 @@ def test_the_report_states_the_sigma_columns_and_their_floor():
     from gcal.report import plots
     from gcal.api import calibrate as calibrate_campaign
     from gcal.io.campaign_sigmas import rms_position_sigma
-    from gcal.report.calibration_report import _sigmas_html, _verdict_html
+    from gcal.report.calibration_report import _sigmas_html, verdict_html
     from gcal.tracker_samples import simulate_tracker_campaign
     campaign, _ = simulate_tracker_campaign(TABLE_1, 80, seed=4)
     run = calibrate_campaign(campaign, holdout=0.2)
     z = plots.standardised_residuals(run.result, run.problem.noise)
-    text = _verdict_html(run.result, run.problem, run.after, z)
+    text = verdict_html(run.result, run.problem, run.after, z)
     floor = np.sqrt(3) * rms_position_sigma(run.problem.campaign, run.problem.noise.position)
     assert f"noise floor of {1e6 * floor:.3g} µm" in text and "points’ own σ" in text
     assert floor < np.sqrt(3) * run.problem.noise.position       # the points' σ are below the default 10 µm

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from gcal.estimation.calibration import calibrate
-from gcal.estimation.fit import _linearity
+from gcal.estimation.fit import linearity_rises
 from gcal.estimation.graph import Problem, residual_blocks, retract_state
-from gcal.estimation.lm import _cost_and_weights
+from gcal.estimation.lm import cost_and_weights
 from gcal.io.methods import MethodSpec
 from gcal.io.noise import Noise
 from gcal.model.robot import TABLE_1
@@ -31,7 +31,7 @@ def _direct_rises(problem, result, axes=4):
     sd = np.sqrt(np.diag(cov))
     lam, U = np.linalg.eigh(cov / np.outer(sd, sd))
     response = nuisance_response(problem, result.blocks, free)
-    cost0 = _cost_and_weights(problem, result.blocks, None)[0]
+    cost0 = cost_and_weights(problem, result.blocks, None)[0]
     rises = []
     for j in np.argsort(lam)[::-1][:axes]:
         for sign in (1.0, -1.0):
@@ -39,7 +39,7 @@ def _direct_rises(problem, result, axes=4):
             moved = retract_state(result.state, response(dg), free)
             step = nuisance_response(problem, residual_blocks(problem, moved), free[:0])(np.zeros(0))
             after = residual_blocks(problem, retract_state(moved, step, free[:0]))
-            rises.append(_cost_and_weights(problem, after, None)[0] - cost0)
+            rises.append(cost_and_weights(problem, after, None)[0] - cost0)
     return np.array(rises)
 
 
@@ -53,7 +53,7 @@ def test_the_rises_equal_a_direct_evaluation_at_each_point(spec, seed, rel):
     problem, result = _calibrated(spec, 60, seed)
     free = np.flatnonzero(result.identifiable)
     direct = _direct_rises(problem, result)
-    lo, hi = _linearity(problem, result.state, result.blocks, free, None, result.covariance, None)
+    lo, hi = linearity_rises(problem, result.state, result.blocks, free, None, result.covariance, None)
     assert lo == pytest.approx(direct.min(), rel=rel) and hi == pytest.approx(direct.max(), rel=rel)
     linear = np.all(np.abs(direct / 0.5 - 1.0) <= 0.2)
     assert result.fit.linear == linear and linear == (rel < 1e-3)

@@ -46,10 +46,10 @@ def test_batched_linearization_equals_the_custom_factor_graph(every_kind_of_row)
 
 
 def test_batched_cost_equals_the_graph_error(every_kind_of_row):
-    from gcal.estimation.calibration import _cost_and_weights
+    from gcal.estimation.calibration import cost_and_weights
     problem = every_kind_of_row
     state = initial_state(problem)
-    cost, _ = _cost_and_weights(problem, residual_blocks(problem, state), None)
+    cost, _ = cost_and_weights(problem, residual_blocks(problem, state), None)
     assert cost == pytest.approx(build_graph(problem).error(state.values()), rel=1e-10)
 
 
@@ -87,7 +87,7 @@ def test_in_a_tracker_frame_the_batched_linearization_equals_the_custom_factor_g
 
 
 def test_in_a_tracker_frame_the_batched_cost_equals_the_graph_error(measured_in_a_tracker_frame):
-    from gcal.estimation.calibration import _cost_and_weights
+    from gcal.estimation.calibration import cost_and_weights
     problem, state = measured_in_a_tracker_frame
-    cost, _ = _cost_and_weights(problem, residual_blocks(problem, state), None)
+    cost, _ = cost_and_weights(problem, residual_blocks(problem, state), None)
     assert cost == pytest.approx(build_graph(problem).error(state.values()), rel=1e-10)

@@ -4,7 +4,7 @@ import pytest
 
 from gcal.io.campaign import Campaign
 from gcal.estimation.graph import Problem, gaussian_graph, initial_state, residual_blocks
-from gcal.estimation.lm import Robust, _cost_and_weights, scaled_gradient
+from gcal.estimation.lm import Robust, cost_and_weights, scaled_gradient
 from gcal.io.methods import MethodSpec
 from gcal.io.noise import Noise
 from gcal.model.robot import TABLE_1
@@ -29,7 +29,7 @@ def _problem():
 def test_the_scaled_gradient_is_the_largest_cosine_of_the_residuals_with_a_jacobian_column(robust):
     problem = _problem()
     blocks = residual_blocks(problem, initial_state(problem))
-    weights = _cost_and_weights(problem, blocks, Robust("cauchy", 2.0))[1] if robust else None
+    weights = cost_and_weights(problem, blocks, Robust("cauchy", 2.0))[1] if robust else None
     free = np.arange(0, problem.layout.size, 2)                       # every other parameter
     A, b = gaussian_graph(problem, blocks, free, weights=weights).jacobian()   # whitened rows, b = −r
     norms = np.linalg.norm(A, axis=0)

@@ -149,3 +149,24 @@ def test_the_layer_check_sees_a_violation(tmp_path):
     bad.write_text("from gcal.estimation.graph import Problem\n")
     assert _layer("gcal.model.robot") < _layer(next(iter(_gcal_imports(bad))))
 
+
+def _private_imports(path: Path) -> list[str]:
+    """``module.name`` of every private name (``_x``, not a dunder such as ``__version__``) imported from gcal."""
+    private = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("gcal"):
+            private += [f"{node.module}.{a.name}" for a in node.names
+                        if a.name.startswith("_") and not a.name.startswith("__")]
+    return private
+
+
+@pytest.mark.parametrize("path", _sources(), ids=lambda p: str(p.relative_to(ROOT)))
+def test_no_private_name_is_imported_from_another_module(path):
+    """``from gcal.x import _name`` is refused: a private name stays in its module."""
+    assert not _private_imports(path), f"{path.relative_to(ROOT)} imports private names {_private_imports(path)}"
+
+
+def test_the_private_name_check_sees_one(tmp_path):
+    bad = tmp_path / "bad.py"
+    bad.write_text("from gcal import __version__\nfrom gcal.estimation.lm import _hidden, public\n")
+    assert _private_imports(bad) == ["gcal.estimation.lm._hidden"]

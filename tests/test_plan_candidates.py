@@ -12,7 +12,7 @@ from tests.conftest import PLAN_SPECS as SPECS
 def test_visiting_order_is_a_permutation_and_2_opt_only_shortens_the_path():
     rng = np.random.default_rng(4)
     q = rng.uniform(0, 0.3, (40, 6))
-    path = P._short_path(q, q.mean(axis=0))
+    path = P.short_path(q, q.mean(axis=0))
     assert sorted(path.tolist()) == list(range(40))
     length = np.sum(np.linalg.norm(np.diff(q[path], axis=0), axis=1))
     # nearest neighbour alone, from the same start

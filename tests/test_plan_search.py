@@ -15,7 +15,7 @@ def test_rank_r_updates_equal_a_fresh_inverse_and_scans_equal_direct_evaluation(
     rng = np.random.default_rng(0)
     rows = rng.choice(200, 40, replace=False)
     for criterion in P.CRITERIA:
-        design = P._Design(info, criterion)
+        design = P.Design(info, criterion)
         design.reset(design.information(rows[:30]))
         design.chosen[rows[:30]] = True
         design.members = list(rows[:30])

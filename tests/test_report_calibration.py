@@ -11,7 +11,7 @@ import numpy as np
 
 from gcal.report import plots
 from gcal.cli import main
-from gcal.report.paper_report import _verdict_html, calibration_report, correlated_pairs
+from gcal.report.paper_report import verdict_html, calibration_report, correlated_pairs
 from gcal.model.robot import TABLE_1, save_robot
 from tests.conftest import PNG_MAGIC, check_self_contained, small_calibration
 
@@ -52,11 +52,11 @@ def test_verdict_box_reports_chi2_and_the_noise_floor():
     result, problem, before, after, *_ = small_calibration()
     z = plots.standardised_residuals(result, problem.noise)
     good = _Fit(1000.0, 980, 1000 / 980, (1000 / 980) ** 0.5, 0.31, True, True, "")
-    text = _verdict_html(_WithFit(result, good), problem, after, z)
+    text = verdict_html(_WithFit(result, good), problem, after, z)
     assert "Verdict: to be trusted" in text and "consistent with the stated noise" in text
     assert "χ² = 1000.0 for 980 degrees of freedom" in text
     bad = _Fit(4000.0, 980, 4000 / 980, (4000 / 980) ** 0.5, 0.0, False, True, "The noise is understated.")
-    text = _verdict_html(_WithFit(result, bad), problem, before, z)
+    text = verdict_html(_WithFit(result, bad), problem, before, z)
     assert "Verdict: not to be trusted" in text and "not consistent with the stated noise" in text
     assert "The noise is understated." in text and "above the noise floor" in text
     floor = np.sqrt(3) * problem.noise.position

@@ -8,8 +8,8 @@ import pytest
 from gcal.estimation import schur
 
 from gcal.estimation import solve
-from gcal.estimation.calibration import Robust, _cost_and_weights, calibrate
-from gcal.estimation.fit import _linearity
+from gcal.estimation.calibration import Robust, cost_and_weights, calibrate
+from gcal.estimation.fit import linearity_rises
 from gcal.analysis.design import design_identifiability
 from gcal.io.campaign import Campaign
 from gcal.cli import main
@@ -86,7 +86,7 @@ def linearized(request):
     ident = design_identifiability(problem, method=method)
     free = np.array(sorted(problem.layout.names.index(n) for n in ident.identifiable))
     blocks = residual_blocks(problem, initial_state(problem))      # nominal robot: every residual non-zero
-    _, weights = _cost_and_weights(problem, blocks, Robust("huber", 1.0))
+    _, weights = cost_and_weights(problem, blocks, Robust("huber", 1.0))
     assert min(w.min() for w in weights.values()) < 0.5            # the kernel does reweight
     return problem, blocks, free, weights
 
@@ -123,7 +123,7 @@ def test_the_cholesky_step_equals_it_to_its_squared_condition(linearized, dampin
     assert step_difference(step, reference) < (1e-7 if problem.lock_sets else 1e-8)
 
 
-def _covariance(W):
+def covariance_of_information(W):
     R = np.linalg.qr(W, mode="r")
     R_inv = np.linalg.solve(R, np.eye(len(R)))
     return R_inv @ R_inv.T
@@ -136,7 +136,7 @@ def test_the_marginal_information_equals_gtsams(linearized, robust):
     reference = marginal_information(problem, blocks, free, weights=w, solver="gtsam")
     W = marginal_information(problem, blocks, free, weights=w)
     assert W.shape[1] == len(free) and W.shape[0] < reference.shape[0]   # reduced, not the stacked rows
-    assert relative(_covariance(W), _covariance(reference)) < 1e-10
+    assert relative(covariance_of_information(W), covariance_of_information(reference)) < 1e-10
     assert relative(W.T @ W, reference.T @ reference) < 1e-10
 
 
@@ -187,7 +187,7 @@ def test_the_linearity_check_gives_gtsams_cost_rises(name):
     problem, method = _problem(name)
     result = calibrate(problem, method=method)
     free = np.flatnonzero(result.identifiable)
-    rises = {solver: np.array(_linearity(problem, result.state, result.blocks, free, None, result.covariance, None,
+    rises = {solver: np.array(linearity_rises(problem, result.state, result.blocks, free, None, result.covariance, None,
                                          solver=solver))
              for solver in ("schur", "gtsam")}
     assert np.all(np.isfinite(rises["gtsam"])) and np.all(rises["gtsam"] != 0.5)   # ran, not the ½ of no axes

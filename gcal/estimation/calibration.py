@@ -14,15 +14,15 @@ import numpy as np
 
 from gcal.errors import GcalInputError
 from gcal.factors.registry import BY_NAME
-from gcal.estimation.fit import Fit, _covariance, _finite_or_none, _linearity
+from gcal.estimation.fit import Fit, covariance_of_information, finite_or_none, linearity_rises
 from gcal.estimation.frame import EstimatedFrame, registration
 from gcal.estimation.graph import Block, Problem, State, initial_state, residual_blocks
 from gcal.estimation.gauge import Reference, campaign_gauge
 from gcal.estimation.goodness import goodness_of_fit
 from gcal.estimation.identifiability import Identifiability, r_diagonal
 from gcal.model.lie import Frames
-from gcal.estimation.lm import (ROBUST_KERNELS, STATUSES, Robust, Settings, _block_norms,  # noqa: F401 (tests)
-                                _cost_and_weights, _finite, _levenberg_marquardt, scaled_gradient)
+from gcal.estimation.lm import (ROBUST_KERNELS, STATUSES, Robust, Settings, block_norms,  # noqa: F401 (tests)
+                                cost_and_weights, all_finite, levenberg_marquardt, scaled_gradient)
 from gcal.model.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES
 from gcal.model.robot import Robot
 from gcal.estimation.solve import marginalize
@@ -118,9 +118,9 @@ class CalibrationResult:
             "frame_advice": self.frame_advice,
             "noise_scale_applied": self.noise_scale_applied,
             "parameters": {n: {"nominal": float(self.nominal_vector[j]), "estimate": float(self.estimate[j]),
-                               "std": _finite_or_none(self.std[j]), "identifiable": bool(self.identifiable[j])}
+                               "std": finite_or_none(self.std[j]), "identifiable": bool(self.identifiable[j])}
                            for j, n in enumerate(self.names) if n not in charts},
-            "residuals": {k: _finite_or_none(v) for k, v in self.residual_rms.items()},
+            "residuals": {k: finite_or_none(v) for k, v in self.residual_rms.items()},
             "downweighted": [{"configuration": k + 1, "type": t, "weight": w} for k, t, w in self.downweighted],
         }
         if self.measurement_frame is not None:
@@ -190,8 +190,8 @@ def calibrate(problem: Problem, *, method: str, robust: Robust | None = None, se
     if robust is not None:
         # A kernel switched on at the nominal robot sees every measurement as an outlier (the
         # geometry's millimetres against micrometres of noise); start it from the least-squares fit.
-        state = _levenberg_marquardt(problem, state, free, None, settings, solver, progress, residual_blocks).state
-    lm = _levenberg_marquardt(problem, state, free, robust, settings, solver, progress, residual_blocks)
+        state = levenberg_marquardt(problem, state, free, None, settings, solver, progress, residual_blocks).state
+    lm = levenberg_marquardt(problem, state, free, robust, settings, solver, progress, residual_blocks)
     cov, fit, applied = _uncertainty(problem, lm, free, ident, robust, noise_scale, solver)
     std = np.zeros(len(names))
     std[free] = np.sqrt(np.diag(cov))
@@ -214,11 +214,11 @@ def _uncertainty(problem: Problem, lm, free: np.ndarray, ident: Identifiability,
     the nuisance response the linearity check starts from.
     """
     cov, rises = np.full((len(free), len(free)), np.nan), (math.inf, math.inf)
-    if _finite(lm.blocks):
+    if all_finite(lm.blocks):
         marginal = marginalize(problem, lm.blocks, free, weights=lm.weights, solver=solver)
         cov = _covariance_at(problem, lm, free, ident, marginal.information)
         if np.all(np.isfinite(cov)):
-            rises = _linearity(problem, lm.state, lm.blocks, free, lm.weights, cov, robust, solver=solver,
+            rises = linearity_rises(problem, lm.state, lm.blocks, free, lm.weights, cov, robust, solver=solver,
                                at_solution=marginal.response)
     fit = goodness_of_fit(problem, lm.blocks, free, robust, rises, lm.status)
     applied = noise_scale == "estimate" and fit.reduced_chi2 is not None
@@ -236,7 +236,7 @@ def _covariance_at(problem: Problem, lm, free: np.ndarray, ident: Identifiabilit
     if weak and lm.status == "converged":
         raise GcalInputError(f"the campaign's configurations cannot estimate {', '.join(weak)} at the solution, "
                              "although they could at the nominal robot; add configurations that move the robot more")
-    return np.full((len(free), len(free)), np.nan) if weak else _covariance(W)
+    return np.full((len(free), len(free)), np.nan) if weak else covariance_of_information(W)
 
 
 def _downweighted(problem: Problem, lm, robust: Robust | None) -> list:
@@ -244,7 +244,7 @@ def _downweighted(problem: Problem, lm, robust: Robust | None) -> list:
     down = []
     if robust is not None:
         for blk in lm.blocks:
-            w = robust.weight(_block_norms(problem, blk))
+            w = robust.weight(block_norms(problem, blk))
             for i in np.flatnonzero(w < robust.weight(2.0 * robust.threshold)):   # norm > 2k, either kernel
                 down.append((int(blk.rows[i]), _type_name(blk), float(w[i])))
         down.sort()

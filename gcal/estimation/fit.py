@@ -5,11 +5,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from gcal.estimation.graph import Block, Problem, State, Step, residual_errors, retract_state
-from gcal.estimation.lm import Robust, _cost_and_weights
+from gcal.estimation.lm import Robust, cost_and_weights
 from gcal.estimation.solve import held_steps, nuisance_response
 
 CONSISTENT_NOISE_SCALE = (0.5, 2.0)   # a-posteriori noise scale accepted as consistent with the stated noise
-LINEARITY_TOLERANCE = 0.2             # cost rise at ±1σ may differ from ½ by this fraction (see _linearity)
+LINEARITY_TOLERANCE = 0.2             # cost rise at ±1σ may differ from ½ by this fraction (see linearity_rises)
 
 @dataclass(frozen=True)
 class Fit:
@@ -43,18 +43,18 @@ class Fit:
                 "linear": self.linear, "advice": self.advice}
 
 
-def _covariance(W: np.ndarray) -> np.ndarray:
+def covariance_of_information(W: np.ndarray) -> np.ndarray:
     """``(WᵀW)⁻¹`` from the whitened marginal information ``W`` of the free parameters, by QR."""
     Rf = np.linalg.qr(W, mode="r")
     Rinv = np.linalg.solve(Rf, np.eye(W.shape[1]))
     return Rinv @ Rinv.T
 
 
-def _finite_or_none(x):
+def finite_or_none(x):
     return float(x) if x is not None and math.isfinite(x) else None
 
 
-def _linearity(problem: Problem, state: State, blocks: list[Block], free: np.ndarray, weights, cov: np.ndarray,
+def linearity_rises(problem: Problem, state: State, blocks: list[Block], free: np.ndarray, weights, cov: np.ndarray,
                robust: Robust | None, axes: int = 4, solver: str = "schur", at_solution=None) -> tuple[float, float]:
     """The smallest and largest cost rise ``ΔS`` at ±1σ; ½ for both when the problem is linear.
 
@@ -91,10 +91,10 @@ def _linearity(problem: Problem, state: State, blocks: list[Block], free: np.nda
             points.append(errors if all(np.isfinite(e).all() for e in errors) else None)
     steps = iter(held_steps(problem, blocks, free, [e for e in points if e is not None], weights=weights,
                             solver=solver))
-    cost0 = _cost_and_weights(problem, blocks, robust)[0]
+    cost0 = cost_and_weights(problem, blocks, robust)[0]
     rises = []
     for errors in points:
-        rise = math.inf if errors is None else _cost_and_weights(problem, _stepped(blocks, errors, next(steps)),
+        rise = math.inf if errors is None else cost_and_weights(problem, _stepped(blocks, errors, next(steps)),
                                                                  robust)[0] - cost0
         rises.append(rise if math.isfinite(rise) else math.inf)
     return min(rises), max(rises)

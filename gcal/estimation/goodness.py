@@ -11,9 +11,9 @@ import math
 import numpy as np
 
 from gcal.estimation.chi2 import cdf as chi2_cdf, sf as chi2_sf
-from gcal.estimation.fit import CONSISTENT_NOISE_SCALE, LINEARITY_TOLERANCE, Fit, _finite_or_none
+from gcal.estimation.fit import CONSISTENT_NOISE_SCALE, LINEARITY_TOLERANCE, Fit, finite_or_none
 from gcal.estimation.graph import Block, Problem, initial_state, residual_blocks
-from gcal.estimation.lm import Robust, _block_norms, _finite, _whitened
+from gcal.estimation.lm import Robust, block_norms, all_finite, whitening_factors
 from gcal.estimation.schur import spd_inverse
 from gcal.factors.registry import BY_NAME
 
@@ -22,21 +22,21 @@ def goodness_of_fit(problem: Problem, blocks: list[Block], free: np.ndarray,
                     robust: Robust | None, rises: tuple[float, float], status: str) -> Fit:
     """χ², degrees of freedom, p-value and advice at the solution (see :class:`Fit`).
 
-    ``rises``: the smallest and largest cost rise at ±1σ (:func:`_linearity`).
+    ``rises``: the smallest and largest cost rise at ±1σ (:func:`linearity_rises`).
     """
-    if not _finite(blocks):
+    if not all_finite(blocks):
         return Fit(chi2=None, dof=0, reduced_chi2=None, noise_scale=None, p_value=None, consistent=False,
                    linear=False, advice="a residual or Jacobian is NaN or infinite: no fit to judge")
     # Each pose's 6 unknowns take their share of the redundancy of its rows by leverage,
     # h = aᵀ(Σ AᵀA)⁻¹a over the configuration's whitened pose rows a.
     info = np.zeros((problem.campaign.n, 6, 6))
-    whitened = [b.H_pose * _whitened(problem, b, None)[..., None] for b in blocks]
+    whitened = [b.H_pose * whitening_factors(problem, b, None)[..., None] for b in blocks]
     for b, A in zip(blocks, whitened):
         info[b.rows] += A.transpose(0, 2, 1) @ A
     info_inv = _pose_inverse(info)
     chi2, m, by_type = 0.0, 0, {}                   # type -> (χ², redundancy after the poses)
     for b, A in zip(blocks, whitened):
-        r = _block_norms(problem, b)
+        r = block_norms(problem, b)
         keep = np.ones(r.shape, bool) if robust is None else r <= 2.0 * robust.threshold
         leverage = np.sum((A @ info_inv[b.rows]) * A, axis=-1)
         kind = "lock" if b.kind == "lock" else b.kind
@@ -54,7 +54,7 @@ def goodness_of_fit(problem: Problem, blocks: list[Block], free: np.ndarray,
     if not math.isfinite(chi2) or dof <= 0:
         why = ("a residual is not finite" if not math.isfinite(chi2) else
                f"the campaign has {m} measurements for {unknowns} unknowns: nothing is left to check the fit with")
-        return Fit(chi2=_finite_or_none(chi2), dof=dof, reduced_chi2=None, noise_scale=None, p_value=None,
+        return Fit(chi2=finite_or_none(chi2), dof=dof, reduced_chi2=None, noise_scale=None, p_value=None,
                    consistent=False, linear=linear, advice=why)
     reduced = chi2 / dof
     scale = math.sqrt(reduced)
@@ -118,7 +118,7 @@ def _likely_causes(problem: Problem, blocks: list[Block], robust, by_type: dict)
                               f"({unit:.4g}× the values predicted from the leg readings at the nominal robot): "
                               "give the positions in metres")
     if robust is None and not causes:
-        r2 = np.sort(np.concatenate([_block_norms(problem, b) ** 2 for b in blocks]))[::-1]
+        r2 = np.sort(np.concatenate([block_norms(problem, b) ** 2 for b in blocks]))[::-1]
         few = max(1, r2.size // 50)                     # the worst 2 % of the measurements
         if r2[:few].sum() > 0.5 * r2.sum():             # hold over half of χ² (about a tenth for Gaussian noise)
             causes.append(f"the worst {few} of {r2.size} measurements hold {100 * r2[:few].sum() / r2.sum():.0f} % "

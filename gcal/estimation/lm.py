@@ -72,16 +72,16 @@ class Settings:
     max_lambda: float = 1e10
 
 
-def _block_norms(problem: Problem, b: Block) -> np.ndarray:
+def block_norms(problem: Problem, b: Block) -> np.ndarray:
     return np.linalg.norm(b.error / row_sigmas(b, problem.noise), axis=1)
 
 
-def _cost_and_weights(problem, blocks, robust):
+def cost_and_weights(problem, blocks, robust):
     if robust is None:
-        return 0.5 * sum(float(np.sum(_block_norms(problem, b) ** 2)) for b in blocks), None
+        return 0.5 * sum(float(np.sum(block_norms(problem, b) ** 2)) for b in blocks), None
     cost, weights = 0.0, {}
     for b in blocks:
-        r = _block_norms(problem, b)
+        r = block_norms(problem, b)
         cost += float(np.sum(robust.rho(r)))
         weights[block_key(b)] = robust.weight(r)
     return cost, weights
@@ -127,7 +127,7 @@ class _Trial:
     weights: dict | None = None
 
 
-def _levenberg_marquardt(problem: Problem, state: State, free: np.ndarray, robust: Robust | None,
+def levenberg_marquardt(problem: Problem, state: State, free: np.ndarray, robust: Robust | None,
                          settings: Settings, solver: str, progress, evaluate=residual_blocks) -> _Run:
     """Levenberg-Marquardt from ``state`` with damping ``λ·I`` in whitened units, as GTSAM's.
 
@@ -139,12 +139,12 @@ def _levenberg_marquardt(problem: Problem, state: State, free: np.ndarray, robus
     """
     loop = _Loop(problem, free, robust, settings, solver, evaluate)
     blocks = evaluate(problem, state)
-    cost, weights = _cost_and_weights(problem, blocks, robust)
+    cost, weights = cost_and_weights(problem, blocks, robust)
     lam = settings.initial_lambda
     status, it = "max-iterations", 0
     message = f"maximum number of iterations ({settings.max_iterations}) reached"
     iterations = range(1, settings.max_iterations + 1)
-    if not (np.isfinite(cost) and _finite(blocks)):
+    if not (np.isfinite(cost) and all_finite(blocks)):
         status, message = "non-finite", "a residual or Jacobian is NaN or infinite at the start"
         iterations = ()
     for it in iterations:
@@ -176,8 +176,8 @@ def _damped_step(loop: _Loop, state: State, blocks: list[Block], cost: float, we
         step = solve_step(loop.problem, blocks, loop.free, weights=weights, damping=out.lam, solver=loop.solver)
         trial = retract_state(state, step, loop.free)
         trial_blocks = loop.evaluate(loop.problem, trial)
-        trial_cost, trial_weights = _cost_and_weights(loop.problem, trial_blocks, loop.robust)
-        finite = bool(np.isfinite(trial_cost)) and _finite(trial_blocks)
+        trial_cost, trial_weights = cost_and_weights(loop.problem, trial_blocks, loop.robust)
+        finite = bool(np.isfinite(trial_cost)) and all_finite(trial_blocks)
         out.all_non_finite &= not finite
         if finite and trial_cost <= cost:
             out.accepted, out.step, out.state, out.blocks = True, step, trial, trial_blocks
@@ -214,14 +214,14 @@ def _stationary(grad: float, cost: float, blocks: list[Block], settings: Setting
     return grad <= settings.gradient_tolerance or math.sqrt(2.0 * cost / max(rows, 1)) <= settings.exact_fit
 
 
-def _finite(blocks: list[Block]) -> bool:
+def all_finite(blocks: list[Block]) -> bool:
     """Every residual and Jacobian entry finite (``H_geom`` of a pose-only measurement is zero by definition)."""
     return all(np.isfinite(b.error).all() and np.isfinite(b.H_pose).all()
                and (not b.geometry or np.isfinite(b.H_geom).all())
                and (b.H_lock is None or np.isfinite(b.H_lock).all()) for b in blocks)
 
 
-def _whitened(problem: Problem, b: Block, weights) -> np.ndarray:
+def whitening_factors(problem: Problem, b: Block, weights) -> np.ndarray:
     """``(n_b, m)`` factor that whitens the rows of block ``b``: 1/σ, times √w with a robust kernel."""
     scale = np.broadcast_to(1.0 / row_sigmas(b, problem.noise), b.error.shape)
     if weights is not None and block_key(b) in weights:
@@ -244,7 +244,7 @@ def scaled_gradient(problem: Problem, blocks: list[Block], free: np.ndarray, wei
     g_lock, c_lock = {}, {}
     rr = 0.0
     for b in blocks:
-        s = _whitened(problem, b, weights)
+        s = whitening_factors(problem, b, weights)
         r = b.error * s
         rr += float(np.sum(r**2))
         A = b.H_pose * s[..., None]

@@ -86,7 +86,7 @@ def _scale(units: str) -> float:
     return UNITS[units]
 
 
-def _num(x: float) -> str:
+def short_number(x: float) -> str:
     """Shortest text that reads back as the same double."""
     return repr(float(x))
 
@@ -135,13 +135,13 @@ def _ini_lines(robot: Robot, units: str, where: str | None = None) -> list[str]:
                   "(a switch beyond the soft limits;", "# LinuxCNC accepts it because the joint then moves to its "
                   "home, inside the limits)."]
     lines += ["# --- INI values (lines starting with #ini) ---",
-              "#ini [TRAJ]", "#ini HOME = " + " ".join(_num(v + 0.0) for v in home)]
+              "#ini [TRAJ]", "#ini HOME = " + " ".join(short_number(v + 0.0) for v in home)]
     for i in range(robot.n_legs):
         lines += [f"#ini [JOINT_{i}]",
-                  f"#ini HOME_OFFSET = {_num(switch[i])}",
-                  f"#ini HOME = {_num(home_joints[i])}",
-                  f"#ini MIN_LIMIT = {_num(lo)}",
-                  f"#ini MAX_LIMIT = {_num(hi)}"]
+                  f"#ini HOME_OFFSET = {short_number(switch[i])}",
+                  f"#ini HOME = {short_number(home_joints[i])}",
+                  f"#ini MIN_LIMIT = {short_number(lo)}",
+                  f"#ini MAX_LIMIT = {short_number(hi)}"]
     return lines
 
 
@@ -196,7 +196,7 @@ def linuxcnc_hal(robot: Robot, units: str = "mm", source: dict | None = None) ->
         lines.append(f"# joint {i} = gcal leg {i + 1}")
         for point, label in ((robot.base[i], "base"), (robot.platform[i], "platform")):
             for axis, v in zip("xyz", point):
-                lines.append(f"setp genhexkins.{label}.{i}.{axis} {_num(v * scale)}")
+                lines.append(f"setp genhexkins.{label}.{i}.{axis} {short_number(v * scale)}")
         lines.append("")
     lines += ini
     lines += ["# --- end of INI values ---", ""]

@@ -114,11 +114,11 @@ def visiting_order(robot: Robot, candidates: Candidates, rows) -> np.ndarray:
     out = []
     for s in np.unique(candidates.lock_set[rows]):
         part = np.flatnonzero(candidates.lock_set[rows] == s)
-        out.append(rows[part[_short_path(q[part], q_home)]])
+        out.append(rows[part[short_path(q[part], q_home)]])
     return np.concatenate(out)
 
 
-def _short_path(q: np.ndarray, start: np.ndarray) -> np.ndarray:
+def short_path(q: np.ndarray, start: np.ndarray) -> np.ndarray:
     """Open path through the rows of ``q`` ``(n, d)`` from the row nearest ``start``: nearest neighbour + 2-opt."""
     n = len(q)
     D = np.linalg.norm(q[:, None] - q[None], axis=-1)

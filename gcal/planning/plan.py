@@ -35,12 +35,12 @@ from gcal.io.noise import Noise
 from gcal.model.robot import Robot
 from gcal.simulation.simulator import Workspace
 # Re-exported: the planner's public names stay importable from gcal.planning.plan.
-from gcal.planning.candidates import Candidates, commanded_poses, sample_candidates, visiting_order, _short_path  # noqa: F401
+from gcal.planning.candidates import Candidates, commanded_poses, sample_candidates, visiting_order, short_path  # noqa: F401
 from gcal.planning.information import (ANGLE_SCALE, CHUNK, CRITERIA, LENGTH_SCALE, Information,  # noqa: F401
                                    candidate_information, geometry_covariance, geometry_covariance_of,
                                    indices_of, parameter_scale, position_weight)
 from gcal.planning.random_campaigns import RANDOM_DRAWS, RandomCampaigns, sigma_curves  # noqa: F401
-from gcal.planning.search import MAX_PASSES, RIDGE, SHORTLIST, Search, _Design, optimise  # noqa: F401
+from gcal.planning.search import MAX_PASSES, RIDGE, SHORTLIST, Search, Design, optimise  # noqa: F401
 
 DEFAULT_POOL = 5000
 TARGET_COLUMNS = ("target_px", "target_py", "target_pz", "target_qw", "target_qx", "target_qy", "target_qz")

@@ -33,7 +33,7 @@ def _loss_of_eigenvalues(criterion, mu):
     return np.where(mu[..., 0] > 0, loss, np.inf)
 
 
-class _Design:
+class Design:
     """A design (a set of candidates) with ``M``, ``C = M⁻¹`` and ``G_k = F_k·C`` kept up to date."""
 
     def __init__(self, info: Information, criterion: str):
@@ -164,7 +164,7 @@ class _Design:
         return out
 
 
-def _allowed_sets_of(design: _Design, k: int) -> np.ndarray:
+def _allowed_sets_of(design: Design, k: int) -> np.ndarray:
     """Candidates that may replace design point ``k``: a lock set keeps at least two points."""
     free = ~design.chosen
     s = design.lock_of[k]
@@ -199,7 +199,7 @@ def optimise(info: Information, n: int, criterion: str = "d") -> Search:
         small = [int(s) for s in sets if np.count_nonzero(info.lock_of == s) < 2]
         if n < 2 * sets.size or small:
             raise GcalInputError(f"--configs must allow two configurations in each of the {sets.size} lock sets")
-    design = _Design(info, criterion)
+    design = Design(info, criterion)
     _greedy_start(design, info, sets, n)
     exchanges, passes = 0, 0
     for passes in range(1, MAX_PASSES + 1):
@@ -212,7 +212,7 @@ def optimise(info: Information, n: int, criterion: str = "d") -> Search:
     return Search(np.array(design.members), design.loss(), passes, exchanges)
 
 
-def _greedy_start(design: _Design, info: Information, sets: np.ndarray, n: int):
+def _greedy_start(design: Design, info: Information, sets: np.ndarray, n: int):
     """Fill ``design`` with ``n`` points, each the best D-optimal addition; lock sets first get two each."""
     K = info.F.shape[0]
     # Greedy start, D-optimal for every criterion: the others are flat or undefined while
@@ -231,7 +231,7 @@ def _greedy_start(design: _Design, info: Information, sets: np.ndarray, n: int):
     design.reset(M)
 
 
-def _exchange_pass(design: _Design, criterion: str) -> int:
+def _exchange_pass(design: Design, criterion: str) -> int:
     """One pass over the design points: each replaced by the best candidate if that improves the criterion.
 
     Returns the number of accepted exchanges (0: the design is a local optimum).

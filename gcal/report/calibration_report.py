@@ -19,7 +19,7 @@ from gcal.factors.registry import noise_keys
 from gcal.estimation.graph import Problem
 from gcal.io.noise import Noise
 from gcal.model.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES, is_angle
-from gcal.report.html import _esc, _figure, _img, _page, _png
+from gcal.report.html import escape_html, new_figure, img_tag, html_page, png_bytes
 from gcal.report.frames import displayed, frame_name, gauge_html, poses_html
 from gcal.model.robot import Robot
 from gcal.report.style import plain
@@ -53,7 +53,7 @@ def calibration_figures(result, problem: Problem, before=None, after=None, held_
     shown = displayed(result, report_frame)
     figs = {}
     panels = plots.estimate_panels(result)
-    fig = _figure(12.5 + 3.0 * (len(panels) - 1), 5.2)
+    fig = new_figure(12.5 + 3.0 * (len(panels) - 1), 5.2)
     axes = np.atleast_1d(fig.subplots(1, len(panels), width_ratios=[4, 1][:len(panels)]))
     for ax, angles in zip(axes, panels):
         plots.plot_estimates(ax, shown, truth=truth, angles=angles,
@@ -62,7 +62,7 @@ def calibration_figures(result, problem: Problem, before=None, after=None, held_
 
     n = int(result.rank)
     side = min(max(6.0, 0.2 * n + 2.5), 14.0)
-    fig = _figure(side + 1.2, side)
+    fig = new_figure(side + 1.2, side)
     plots.plot_correlation(fig.add_subplot(), result)
     figs["correlation"] = fig
 
@@ -70,18 +70,18 @@ def calibration_figures(result, problem: Problem, before=None, after=None, held_
     kinds = [k for k, (z, _, _) in samples.items() if np.isfinite(z).any()]
     cols = min(3, len(kinds))
     rows = math.ceil(len(kinds) / cols)
-    fig = _figure(4.8 * cols, 3.9 * rows)
+    fig = new_figure(4.8 * cols, 3.9 * rows)
     for i, kind in enumerate(kinds):
         plots.plot_standardised_residuals(fig.add_subplot(rows, cols, i + 1), samples, kind,
                                           f"{method}, {plain(name)}")
     figs["residuals"] = fig
 
     if before is not None or after is not None:
-        fig = _figure(7.5, 4.6)
+        fig = new_figure(7.5, 4.6)
         plots.plot_accuracy(fig.add_subplot(), before, after, method, name)
         figs["accuracy"] = fig
     if before is not None and after is not None:
-        fig = _figure(11.0, 5.0)
+        fig = new_figure(11.0, 5.0)
         axes = fig.subplots(1, 2, sharex=True, sharey=True)
         fig.get_layout_engine().set(h_pad=0.15, hspace=0.0)
         plots.plot_error_maps(axes, _in_base_frame(result, _held_out_positions(before, held_out_campaign)), before,
@@ -89,7 +89,7 @@ def calibration_figures(result, problem: Problem, before=None, after=None, held_
         figs["error_map"] = fig
 
     q = (held_out_campaign if held_out_campaign is not None else problem.campaign).q[0]
-    fig = _figure(7.5, 7.0)
+    fig = new_figure(7.5, 7.0)
     plots.plot_robot_3d(fig.add_subplot(projection="3d"), result.nominal, shown.robot, q, method)
     figs["robot_3d"] = fig
     return figs
@@ -142,14 +142,14 @@ _NOISE_UNITS = {k.name: f"{k.unit} — {k.meaning}" for k in noise_keys()}   # t
 
 
 def _provenance_html(prov: dict) -> str:
-    rows = "".join(f"<tr><td>{_esc(f['role'])}</td><td><code>{_esc(f['file'])}</code></td>"
-                   f"<td><code>{_esc(f['sha256'] or '—')}</code></td></tr>" for f in prov["inputs"])
-    noise = "; ".join(f"{_esc(k)} = {v:g} {_esc(_NOISE_UNITS.get(k, ''))}" for k, v in prov["noise"].items())
-    command = f"<code>{_esc(prov['command'])}</code>" if prov["command"] else "— (called from Python)"
+    rows = "".join(f"<tr><td>{escape_html(f['role'])}</td><td><code>{escape_html(f['file'])}</code></td>"
+                   f"<td><code>{escape_html(f['sha256'] or '—')}</code></td></tr>" for f in prov["inputs"])
+    noise = "; ".join(f"{escape_html(k)} = {v:g} {escape_html(_NOISE_UNITS.get(k, ''))}" for k, v in prov["noise"].items())
+    command = f"<code>{escape_html(prov['command'])}</code>" if prov["command"] else "— (called from Python)"
     return (("<table><tr><th>input</th><th>file</th><th>SHA-256</th></tr>" + rows + "</table>" if rows else
              "<p>No input files were named (called from Python).</p>")
-            + f"<p>Noise model (1 σ): {noise}.<br>Command: {command}.<br>gcal {_esc(prov['gcal'])}, "
-              f"gtsam {_esc(prov['gtsam'])}; computed {_esc(prov['date'])}.</p>")
+            + f"<p>Noise model (1 σ): {noise}.<br>Command: {command}.<br>gcal {escape_html(prov['gcal'])}, "
+              f"gtsam {escape_html(prov['gtsam'])}; computed {escape_html(prov['date'])}.</p>")
 
 
 def _sigmas_html(campaign) -> str:
@@ -160,7 +160,7 @@ def _sigmas_html(campaign) -> str:
     for name, s in campaign.sigmas.items():
         given = s[np.isfinite(s)]
         if given.size:
-            parts.append(f"<code>{_esc(name)}</code> on {given.size} rows ({given.min():.3g} to {given.max():.3g})")
+            parts.append(f"<code>{escape_html(name)}</code> on {given.size} rows ({given.min():.3g} to {given.max():.3g})")
     return "" if not parts else ("<p>Readings with a σ of their own (m or rad), which weigh them instead of the "
                                  f"noise model: {'; '.join(parts)}.</p>")
 
@@ -175,14 +175,14 @@ def correlated_pairs(result, limit: float = CORRELATION_LIMIT) -> list[tuple[str
     return sorted(pairs, key=lambda p: -abs(p[2]))
 
 
-def _verdict_html(result, problem: Problem, after, samples: dict) -> str:
+def verdict_html(result, problem: Problem, after, samples: dict) -> str:
     """The verdict box: status, χ² consistency, held-out RMS against the instrument's noise floor."""
     fit = getattr(result, "fit", None)            # bridge until CalibrationResult.fit lands
     status = getattr(result, "status", None)      # bridge until CalibrationResult.fit lands
     trusted = getattr(result, "trusted", None)    # bridge until CalibrationResult.fit lands
     if status is None:
         status = "converged" if result.converged else "not converged"
-    items = [f"<li><b>Status</b>: {_esc(status)} after {result.iterations} iterations ({_esc(result.message)}).</li>"]
+    items = [f"<li><b>Status</b>: {escape_html(status)} after {result.iterations} iterations ({escape_html(result.message)}).</li>"]
     if fit is not None:
         items.append(
             f"<li><b>χ² consistency</b>: χ² = {fit.chi2:.1f} for {fit.dof} degrees of freedom, reduced χ² "
@@ -190,13 +190,13 @@ def _verdict_html(result, problem: Problem, after, samples: dict) -> str:
             + ("<span class='ok'>consistent with the stated noise</span>" if fit.consistent else
                "<span class='bad'>not consistent with the stated noise</span>") + ".</li>")
         if fit.advice:
-            items.append(f"<li><b>Advice</b>: {_esc(fit.advice)}.</li>")
+            items.append(f"<li><b>Advice</b>: {escape_html(fit.advice)}.</li>")
         if getattr(result, "noise_scale_applied", False):    # bridge until CalibrationResult.fit lands
             items.append(f"<li>The reported σ are multiplied by the noise scale {fit.noise_scale:.3f} "
                          "(<code>--noise-scale estimate</code>).</li>")
     else:
         items.append("<li><b>χ² consistency</b>: not computed by this version of gcal.</li>")
-    spreads = ", ".join(f"{_esc(plots.RESIDUAL_LABELS.get(k, k))} {np.nanstd(z):.2f}"
+    spreads = ", ".join(f"{escape_html(plots.RESIDUAL_LABELS.get(k, k))} {np.nanstd(z):.2f}"
                         for k, (z, _, _) in samples.items() if np.isfinite(z).any())
     items.append(f"<li><b>Standardised residuals</b> (1 expected for each type): {spreads}.</li>")
     if after is not None:
@@ -215,7 +215,7 @@ def _verdict_html(result, problem: Problem, after, samples: dict) -> str:
     else:
         items.append("<li><b>Held-out accuracy</b>: no configurations were held out (<code>--holdout</code>).</li>")
     head, cls = verdict_line(result, trusted)
-    return (f'<div class="verdict"><p class="{cls}"><b>Verdict: {_esc(head)}</b></p><ul>{"".join(items)}</ul>'
+    return (f'<div class="verdict"><p class="{cls}"><b>Verdict: {escape_html(head)}</b></p><ul>{"".join(items)}</ul>'
             "</div>")
 
 
@@ -244,7 +244,7 @@ def _accuracy_rows(before, after) -> str:
             continue
         orient = ("—" if a.orientation is None else
                   f"{1e6 * a.orientation.mean:.3g} / {1e6 * a.orientation.rms:.3g} / {1e6 * a.orientation.max:.3g}")
-        rows.append(f"<tr><td>{label}</td><td>{_esc(a.robot)}</td><td class='num'>{a.n}</td>"
+        rows.append(f"<tr><td>{label}</td><td>{escape_html(a.robot)}</td><td class='num'>{a.n}</td>"
                     f"<td class='num'>{1e6 * a.position.mean:.3g}</td><td class='num'>{1e6 * a.position.rms:.3g}</td>"
                     f"<td class='num'>{1e6 * a.position.max:.3g}</td><td class='num'>{orient}</td></tr>")
     return ("<table><tr><th>model</th><th>robot</th><th>held-out configurations</th><th>mean (µm)</th>"
@@ -278,7 +278,7 @@ def calibration_report(out_dir, result, problem: Problem, before=None, after=Non
     figs = calibration_figures(result, problem, before, after, held_out_campaign, truth, report_frame)
     written, pngs = [], {}
     for stem, fig in figs.items():
-        png = _png(fig)
+        png = png_bytes(fig)
         p = out_dir / f"{stem}.png"
         p.write_bytes(png)      # plain writes: the CLI gives a hidden temporary directory, committed whole
         written.append(p)
@@ -305,7 +305,7 @@ def _parameters_html(result, truth: Robot | None) -> str:
         held = not result.identifiable[j]
         true_cell = ("" if true_vector is None else
                      f"<td class='num'>{1e6 * (true_vector[j] - result.nominal_vector[j]):+.2f}</td>")
-        params.append(f"<tr><td>{_esc(pname)}</td><td class='num'>{result.nominal_vector[j]:.6f}</td>"
+        params.append(f"<tr><td>{escape_html(pname)}</td><td class='num'>{result.nominal_vector[j]:.6f}</td>"
                       f"<td class='num'>{result.estimate[j]:.6f}</td>"
                       f"<td class='num'>{1e6 * (result.estimate[j] - result.nominal_vector[j]):+.2f}</td>"
                       f"<td class='num'>{'—' if held else f'{1e6 * result.std[j]:.3g}'}</td>{true_cell}"
@@ -318,12 +318,12 @@ def _parameters_html(result, truth: Robot | None) -> str:
 
 def _residuals_html(result) -> tuple[str, str]:
     """The table of residual RMS per measurement type, and the list of down-weighted measurements."""
-    resid = "".join(f"<tr><td>{_esc(plots.RESIDUAL_LABELS.get(k, k))}</td>"
+    resid = "".join(f"<tr><td>{escape_html(plots.RESIDUAL_LABELS.get(k, k))}</td>"
                     f"<td class='num'>{plots.RESIDUAL_UNITS[k][1] * v:.3g}</td><td>{_RESIDUAL_UNITS[k]}</td></tr>"
                     for k, v in result.residual_rms.items())
     if result.downweighted:
         down = ("<table><tr><th>configuration</th><th>measurement</th><th>robust weight</th></tr>"
-                + "".join(f"<tr><td class='num'>{k + 1}</td><td>{_esc(t)}</td><td class='num'>{w:.3g}</td></tr>"
+                + "".join(f"<tr><td class='num'>{k + 1}</td><td>{escape_html(t)}</td><td class='num'>{w:.3g}</td></tr>"
                           for k, t, w in result.downweighted) + "</table>")
     else:
         down = "<p>None (no robust kernel, or no measurement had a whitened residual above twice the kernel threshold).</p>"
@@ -334,7 +334,7 @@ def _pairs_html(result) -> str:
     """The table of the pairs of estimates correlated beyond ±CORRELATION_LIMIT, or a sentence saying none are."""
     pairs = correlated_pairs(result)
     pairs_html = ("<table><tr><th>parameter</th><th>parameter</th><th>correlation</th></tr>"
-                  + "".join(f"<tr><td>{_esc(a)}</td><td>{_esc(b)}</td><td class='num'>{c:+.3f}</td></tr>"
+                  + "".join(f"<tr><td>{escape_html(a)}</td><td>{escape_html(b)}</td><td class='num'>{c:+.3f}</td></tr>"
                             for a, b, c in pairs) + "</table>" if pairs else
                   f"<p>None: no two estimates are correlated beyond ±{CORRELATION_LIMIT:g}.</p>")
     return pairs_html
@@ -350,7 +350,7 @@ def calibration_page(result, problem: Problem, pngs: dict, before=None, after=No
                 "accuracy": "Held-out accuracy before and after",
                 "error_map": "Position error over the sampled workspace",
                 "robot_3d": "Nominal robot and the calibration's corrections"}
-    figures = "".join(f'<h3 id="fig-{stem}">{captions[stem]}</h3>\n{_img(png, captions[stem])}\n'
+    figures = "".join(f'<h3 id="fig-{stem}">{captions[stem]}</h3>\n{img_tag(png, captions[stem])}\n'
                       for stem, png in pngs.items())
     contents = " · ".join(f'<a href="#fig-{stem}">{captions[stem].lower()}</a>' for stem in pngs)
     prov = provenance or provenance_of({}, problem.noise)
@@ -360,11 +360,11 @@ def calibration_page(result, problem: Problem, pngs: dict, before=None, after=No
     status = "Converged" if result.converged else f"Did not converge ({result.status})"
     accuracy_html = (_accuracy_rows(before, after) if (before or after) else
                      "<p>No held-out configurations were given.</p>")
-    body = f"""<h1>Calibration of {_esc(name)} — method {_esc(method)}</h1>
-<p><b>{status}</b> after {result.iterations} iterations in {result.seconds:.2f} s ({_esc(result.message)}).
+    body = f"""<h1>Calibration of {escape_html(name)} — method {escape_html(method)}</h1>
+<p><b>{status}</b> after {result.iterations} iterations in {result.seconds:.2f} s ({escape_html(result.message)}).
 Rank {result.rank} of {len(result.names)}; {problem.campaign.n} configurations; final cost
 {result.cost:.4g} (½Σ of squared whitened residuals).</p>
-{_verdict_html(result, problem, after, samples)}
+{verdict_html(result, problem, after, samples)}
 <p class="note">Contents: <a href="#provenance">inputs</a> · <a href="#parameters">parameters</a> ·
 <a href="#correlated">correlated pairs</a> · <a href="#residuals">residuals</a> ·
 <a href="#accuracy">accuracy</a> · {contents}</p>
@@ -374,7 +374,7 @@ Rank {result.rank} of {len(result.names)}; {problem.campaign.n} configurations; 
 {gauge_html(result, report_frame)}
 <p class="note">Nominal and estimate in m (rad for gamma and encoder offsets); deviation and σ in µm (µrad).
 Non-identifiable parameters are held at their nominal values (the paper's convention). Base coordinates are shown
-in {_esc(frame_name(report_frame, result.nominal.n_legs))}.</p>
+in {escape_html(frame_name(report_frame, result.nominal.n_legs))}.</p>
 {_parameters_html(shown, truth)}
 {poses_html(result)}
 <h2 id="correlated">Estimates correlated beyond ±{CORRELATION_LIMIT:g}</h2>
@@ -388,4 +388,4 @@ in {_esc(frame_name(report_frame, result.nominal.n_legs))}.</p>
 <h2>Figures</h2>
 {figures}
 """
-    return _page(f"gcal calibration report — {name}, {method}", body)
+    return html_page(f"gcal calibration report — {name}, {method}", body)

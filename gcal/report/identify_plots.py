@@ -6,7 +6,7 @@ import numpy as np
 from matplotlib.axes import Axes
 
 from gcal.estimation.identifiability import Identifiability
-from gcal.report.style import IDENTIFIABLE_COLOUR, NON_IDENTIFIABLE_COLOUR, _colour, _MARKERS, _tick_font, plain
+from gcal.report.style import IDENTIFIABLE_COLOUR, NON_IDENTIFIABLE_COLOUR, method_colour, MARKERS, tick_font, plain
 
 R_FLOOR = 1e-17   # |R_jj| = 0 cannot be drawn on a log scale; such bars are drawn at this floor
 
@@ -40,7 +40,7 @@ def plot_r_diagonal(ax: Axes, ident: Identifiability, title: str) -> Axes:
     ax.set_ylim(max(bottom, R_FLOOR / 5), top)
     ax.set_xlim(-0.7, len(names) - 0.3)
     ax.set_xticks(x)
-    ax.set_xticklabels(names, rotation=90, fontsize=_tick_font(len(names)))
+    ax.set_xticklabels(names, rotation=90, fontsize=tick_font(len(names)))
     for label, k in zip(ax.get_xticklabels(), keep):
         label.set_color(IDENTIFIABLE_COLOUR if k else NON_IDENTIFIABLE_COLOUR)
     ax.set_xlabel("parameter, in QR priority order")
@@ -64,11 +64,11 @@ def plot_condition_vs_configurations(ax: Axes, data: dict, robot_name: str, pape
     if not data:
         raise ValueError("data must hold at least one method, got an empty dict")
     for i, (method, (n, cond)) in enumerate(data.items()):
-        colour = _colour(i)
-        ax.plot(n, cond, marker=_MARKERS[i % len(_MARKERS)], markersize=5, linewidth=1.3, color=colour, label=method)
+        colour = method_colour(i)
+        ax.plot(n, cond, marker=MARKERS[i % len(MARKERS)], markersize=5, linewidth=1.3, color=colour, label=method)
         if paper and method in paper:
             pn, pc = paper[method]
-            ax.plot([pn], [pc], marker=_MARKERS[i % len(_MARKERS)], markersize=10, linestyle="none",
+            ax.plot([pn], [pc], marker=MARKERS[i % len(MARKERS)], markersize=10, linestyle="none",
                     markerfacecolor="none", markeredgecolor=colour, markeredgewidth=1.5)
     if paper:
         ax.plot([], [], marker="o", markersize=9, linestyle="none", markerfacecolor="none", markeredgecolor="grey",
@@ -102,12 +102,12 @@ def plot_predicted_std(ax: Axes, names, std_by_method: dict, robot_name: str) ->
         if std.shape != (len(names),):
             raise ValueError(f"std_by_method[{method!r}] must have shape ({len(names)},), got {std.shape}")
         ok = np.isfinite(std) & (std > 0)
-        ax.plot(x[ok] - 0.4 + width * (i + 0.5), std[ok], marker=_MARKERS[i % len(_MARKERS)], markersize=4,
-                linestyle="none", color=_colour(i), label=method)
+        ax.plot(x[ok] - 0.4 + width * (i + 0.5), std[ok], marker=MARKERS[i % len(MARKERS)], markersize=4,
+                linestyle="none", color=method_colour(i), label=method)
     ax.set_yscale("log")
     ax.set_xticks(x)
     ax.set_xticklabels([n + " (rad)" if n == "gamma" else n for n in names], rotation=90,
-                       fontsize=_tick_font(len(names)))
+                       fontsize=tick_font(len(names)))
     ax.set_xlim(-0.7, len(names) - 0.3)
     for edge in x[:-1] + 0.5:   # separate the parameters so each column of markers reads as one
         ax.axvline(edge, color="0.9", linewidth=0.6, zorder=0)

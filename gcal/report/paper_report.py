@@ -19,9 +19,9 @@ from gcal.io.files import atomic_write_text
 from gcal.model.parameters import geometry_names
 from gcal.report.style import plain
 from gcal.report.calibration_report import (CALIBRATION_FILES, CORRELATION_LIMIT, FLOOR_RATIO,  # noqa: F401 (re-exported)
-                                     _verdict_html, calibration_figures, calibration_report, correlated_pairs,
+                                     verdict_html, calibration_figures, calibration_report, correlated_pairs,
                                      provenance_of, sha256_of)
-from gcal.report.html import DPI, _esc, _figure, _fmt, _img, _page, _png  # noqa: F401 (DPI re-exported)
+from gcal.report.html import DPI, escape_html, new_figure, number_text, img_tag, html_page, png_bytes  # noqa: F401 (DPI re-exported)
 
 
 def _gap(decades):
@@ -30,19 +30,19 @@ def _gap(decades):
 
 
 def r_diagonal_figure(ident, title: str) -> Figure:
-    fig = _figure(10.5, 4.4)
+    fig = new_figure(10.5, 4.4)
     plots.plot_r_diagonal(fig.add_subplot(), ident, title)
     return fig
 
 
 def condition_figure(data: dict, robot_name: str, paper: dict | None = None) -> Figure:
-    fig = _figure(10.5, 5.2)
+    fig = new_figure(10.5, 5.2)
     plots.plot_condition_vs_configurations(fig.add_subplot(), data, robot_name, paper=paper)
     return fig
 
 
 def std_figure(names, std_by_method: dict, robot_name: str) -> Figure:
-    fig = _figure(12.5, 5.2)
+    fig = new_figure(12.5, 5.2)
     plots.plot_predicted_std(fig.add_subplot(), names, std_by_method, robot_name)
     return fig
 
@@ -54,20 +54,20 @@ def _grouping_html(grouping: dict) -> str:
         return "—"
     lines = []
     for name, terms in grouping.items():
-        expr = _esc(name) + "".join(f" {'−' if b < 0 else '+'} {abs(b):.3g}·{_esc(n)}" for n, b in terms.items())
+        expr = escape_html(name) + "".join(f" {'−' if b < 0 else '+'} {abs(b):.3g}·{escape_html(n)}" for n, b in terms.items())
         lines.append(expr)
     return (f"<details><summary>{len(lines)} relation{'s' if len(lines) != 1 else ''}</summary>"
             + "<br>".join(lines) + "</details>")
 
 
 def _verdict(ok, what: str = "") -> str:
-    note = f'<br><span class="note">{_esc(what)}</span>' if what else ""
+    note = f'<br><span class="note">{escape_html(what)}</span>' if what else ""
     return (f'<td class="ok">yes{note}</td>' if ok else f'<td class="bad">no{note}</td>')
 
 
 def _cond(x: float) -> str:
     """A condition number to three significant digits, without an exponent."""
-    return f"{float(f'{x:.3g}'):.0f}" if 1 <= x < 1e9 else _fmt(x)
+    return f"{float(f'{x:.3g}'):.0f}" if 1 <= x < 1e9 else number_text(x)
 
 
 def paper_report(path, data: dict) -> dict:
@@ -89,23 +89,23 @@ def _table_html(data: dict, name: str) -> tuple[str, list[str]]:
     for r in data["rows"]:
         anchor = "row-" + r["slug"].replace(".", "_")
         rows_html.append(
-            f'<tr><td>{_esc(r["section"])}</td><td><a href="#{anchor}">{_esc(r["title"])}</a><br>'
-            f'<code>{_esc(r["method"])}</code></td>'
-            f'<td class="num">{r["paper_rank"]}</td><td>{_esc(r["paper_non_identifiable"])}</td>'
+            f'<tr><td>{escape_html(r["section"])}</td><td><a href="#{anchor}">{escape_html(r["title"])}</a><br>'
+            f'<code>{escape_html(r["method"])}</code></td>'
+            f'<td class="num">{r["paper_rank"]}</td><td>{escape_html(r["paper_non_identifiable"])}</td>'
             f'<td class="num">{_cond(float(r["paper_condition"]))}</td>'
             f'<td class="num">{r["n_configurations"]}</td><td class="num">{r["n_equations"]}</td>'
-            f'<td class="num">{r["rank"]}</td><td>{_esc(" ".join(r["non_identifiable"]) or "none")}</td>'
+            f'<td class="num">{r["rank"]}</td><td>{escape_html(" ".join(r["non_identifiable"]) or "none")}</td>'
             f'<td>{_grouping_html(r["grouping"])}</td>'
-            f'<td class="num">{_cond(r["condition_number"])}</td><td class="num">{_fmt(_gap(r["rank_gap_decades"]))}</td>'
+            f'<td class="num">{_cond(r["condition_number"])}</td><td class="num">{number_text(_gap(r["rank_gap_decades"]))}</td>'
             f'{_verdict(r["rank_agrees"])}{_verdict(r["set_agrees"], r["set_check"])}</tr>')
         ident = idents[r["method"]]
-        png = _png(r_diagonal_figure(ident, f"|R_jj| in priority order, §{r['section']} {r['title']} "
+        png = png_bytes(r_diagonal_figure(ident, f"|R_jj| in priority order, §{r['section']} {r['title']} "
                                             f"({r['method']}) — {plain(name)}"))
-        sections.append(f'<h3 id="{anchor}">§{_esc(r["section"])} {_esc(r["title"])} (<code>{_esc(r["method"])}</code>)'
+        sections.append(f'<h3 id="{anchor}">§{escape_html(r["section"])} {escape_html(r["title"])} (<code>{escape_html(r["method"])}</code>)'
                         f"</h3>\n<p>rank {r['rank']} of {r['n_params']} from {r['n_configurations']} configurations "
                         f"({r['n_equations']} equations); non-identifiable: "
-                        f"{_esc(' '.join(r['non_identifiable']) or 'none')}.</p>\n"
-                        + _img(png, f"|R_jj| per parameter, {r['method']}"))
+                        f"{escape_html(' '.join(r['non_identifiable']) or 'none')}.</p>\n"
+                        + img_tag(png, f"|R_jj| per parameter, {r['method']}"))
     return f"<table>{head}{''.join(rows_html)}</table>", sections
 
 
@@ -119,16 +119,16 @@ def paper_page(data: dict) -> str:
     table, sections = _table_html(data, name)
     curves = {m: (c["n"], c["condition_number"]) for m, c in data["condition_vs_configurations"].items()}
     paper_points = {r["method"]: (r["n_configurations"], float(r["paper_condition"])) for r in data["rows"]}
-    cond_png = _png(condition_figure(curves, name, paper=paper_points))
+    cond_png = png_bytes(condition_figure(curves, name, paper=paper_points))
 
     n_legs = data.get("n_legs", 6)
     std_names = list(geometry_names(n_legs)) + (["gamma"] if any("gamma" in s for s in data["predicted_std"].values()) else [])
     std_by_method = {m: np.array([s.get(n, np.nan) for n in std_names]) for m, s in data["predicted_std"].items()}
-    std_png = _png(std_figure(std_names, std_by_method, name))
+    std_png = png_bytes(std_figure(std_names, std_by_method, name))
 
     nz = data["noise"]
     body = f"""<h1>Identifiable parameters of a Stewart-Gough robot: the paper's table reproduced</h1>
-<p>Robot: <b>{_esc(name)}</b>. Workspace sampled: {_esc(data["workspace"])}. Seed {data["seed"]}.
+<p>Robot: <b>{escape_html(name)}</b>. Workspace sampled: {escape_html(data["workspace"])}. Seed {data["seed"]}.
 Each row is a noise-free campaign of random configurations with about four equations per parameter,
 analysed by QR of the observation matrix W in the paper's priority order (leg readings exact, unit
 weights, as in the paper). The condition number is that of the identifiable columns of W.</p>
@@ -142,13 +142,13 @@ count or a gauge, QR in the priority order may name other, equivalent parameters
 Grouping relations: each identifiable parameter absorbs β × the listed non-identifiable ones (R₁⁻¹R₂).</p>
 <h2 id="condition">Condition number against the number of configurations</h2>
 <p>Open markers: the paper's condition number, placed at the campaign size of the table row.</p>
-{_img(cond_png, "condition number against number of configurations")}
+{img_tag(cond_png, "condition number against number of configurations")}
 <h2 id="std">Predicted standard deviation per parameter</h2>
 <p>From the same campaigns, every measurement weighted by the default noise (leg readings {nz["q"]:g} m,
 positions {nz["position"]:g} m, orientations {nz["orientation"]:g} rad, angles {nz["angle"]:g} rad, locked joints
 {nz["lock"]:g} rad); non-identifiable parameters held at nominal have no marker.</p>
-{_img(std_png, "predicted standard deviation per parameter and method")}
+{img_tag(std_png, "predicted standard deviation per parameter and method")}
 <h2 id="rdiag">|R_jj| per method</h2>
 {"".join(sections)}
 """
-    return _page(f"gcal paper report — {name}", body)
+    return html_page(f"gcal paper report — {name}", body)

@@ -21,7 +21,7 @@ from gcal.model.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES, La
 from gcal.report.identify_plots import (R_FLOOR, plot_condition_vs_configurations, plot_predicted_std,  # noqa: F401
                                 plot_r_diagonal)
 from gcal.report.robot_plots import plot_robot_3d, robot_drawing
-from gcal.report.style import IDENTIFIABLE_COLOUR, NON_IDENTIFIABLE_COLOUR, _num, _tick_font, _what, plain
+from gcal.report.style import IDENTIFIABLE_COLOUR, NON_IDENTIFIABLE_COLOUR, short_number, tick_font, method_and_robot, plain
 from gcal.estimation.residuals import RESIDUAL_LABELS, RESIDUAL_UNITS, residual_samples, standardised_residuals
 
 
@@ -67,14 +67,14 @@ def plot_estimates(ax: Axes, result, truth=None, angles: bool = False, frame: st
         ax.plot(x, true_dev, marker="_", markersize=10, markeredgewidth=1.5, linestyle="none", color="black",
                 label="truth − nominal" + (" (robot file's frame)" if frame else ""))
     ax.set_xticks(x)
-    ax.set_xticklabels(shown, rotation=90, fontsize=_tick_font(len(names)))
+    ax.set_xticklabels(shown, rotation=90, fontsize=tick_font(len(names)))
     for label, k in zip(ax.get_xticklabels(), free):
         label.set_color(IDENTIFIABLE_COLOUR if k else NON_IDENTIFIABLE_COLOUR)
     ax.set_xlim(-0.7, len(shown) - 0.3)
     ax.set_ylabel("estimate − nominal (mrad)" if angles else "estimate − nominal (mm)")
     ax.set_xlabel("angle parameter" if angles else "length parameter (storage order)")
-    ax.set_title(f"Calibrated angles\n{_what(result)}" if angles else
-                 f"Calibrated lengths against nominal — {_what(result)}"
+    ax.set_title(f"Calibrated angles\n{method_and_robot(result)}" if angles else
+                 f"Calibrated lengths against nominal — {method_and_robot(result)}"
                  + (f"\nbase joints shown in {frame}" if frame else ""), fontsize=9 if angles else 10)
     ax.grid(axis="y", alpha=0.3)
     ax.legend(fontsize=8, loc="best")
@@ -100,14 +100,14 @@ def plot_correlation(ax: Axes, result) -> Axes:
     C = np.asarray(result.correlation)
     im = ax.imshow(C, cmap="RdBu_r", vmin=-1.0, vmax=1.0, interpolation="nearest")
     ticks = np.arange(len(names))
-    size = _tick_font(len(names))
+    size = tick_font(len(names))
     ax.set_xticks(ticks)
     ax.set_xticklabels(names, rotation=90, fontsize=size)
     ax.set_yticks(ticks)
     ax.set_yticklabels(names, fontsize=size)
     ax.set_xlabel("parameter")
     ax.set_ylabel("parameter")
-    ax.set_title(f"Correlation of the estimated parameters — {_what(result)}")
+    ax.set_title(f"Correlation of the estimated parameters — {method_and_robot(result)}")
     ax.figure.colorbar(im, ax=ax, shrink=0.8, label="correlation coefficient (dimensionless)")
     return ax
 
@@ -151,13 +151,13 @@ def plot_residual_histogram(ax: Axes, result, kind: str, sigma: float | None = N
         s = sigma * factor
         for sign in (-1, 1):
             ax.axvline(sign * s, color="black", linestyle="--", linewidth=1,
-                       label=f"±σ of the noise, {_num(s)} {unit}" if sign > 0 else None)
+                       label=f"±σ of the noise, {short_number(s)} {unit}" if sign > 0 else None)
     rms = float(np.sqrt(np.mean(values**2))) * factor
     rms_kept = float(np.sqrt(np.mean(values[~flagged] ** 2))) * factor if flagged.any() and (~flagged).any() else None
-    extra = f" ({_num(rms_kept)} {unit} without down-weighted)" if rms_kept is not None else ""
+    extra = f" ({short_number(rms_kept)} {unit} without down-weighted)" if rms_kept is not None else ""
     ax.set_xlabel(f"residual ({unit})")
     ax.set_ylabel("count" + (" (log scale)" if flagged.any() else ""))
-    ax.set_title(f"{RESIDUAL_LABELS.get(kind, kind)}: RMS {_num(rms)} {unit}{extra}\n{_what(result)}", fontsize=10)
+    ax.set_title(f"{RESIDUAL_LABELS.get(kind, kind)}: RMS {short_number(rms)} {unit}{extra}\n{method_and_robot(result)}", fontsize=10)
     ax.legend(fontsize=7, loc="upper right")
     return ax
 
@@ -219,7 +219,7 @@ def plot_accuracy(ax: Axes, before, after, method: str, robot_name: str) -> Axes
         all_values.extend(values)
         bars = ax.bar(x - 0.4 + width * (i + 0.5), values, width * 0.9, label=f"{label}: {a.robot}",
                       color=colours[label])
-        ax.bar_label(bars, labels=[_num(v) for v in values], fontsize=8, padding=2)
+        ax.bar_label(bars, labels=[short_number(v) for v in values], fontsize=8, padding=2)
     all_values = np.array(all_values)
     if all_values.min() > 0 and all_values.max() / all_values.min() > 30:
         ax.set_yscale("log")
@@ -272,6 +272,6 @@ def plot_error_maps(axes, positions: np.ndarray, before, after, method: str, rob
         ax.set_aspect("equal", adjustable="box")
         ax.set_xlabel(f"x (mm, {frame})")
         ax.set_ylabel(f"y (mm, {frame})")
-        ax.set_title(f"{label}: RMS {_num(1e6 * a.position.rms)} µm\n{method}, {plain(robot_name)}", fontsize=10)
+        ax.set_title(f"{label}: RMS {short_number(1e6 * a.position.rms)} µm\n{method}, {plain(robot_name)}", fontsize=10)
         ax.grid(alpha=0.3)
     return axes[0].figure.colorbar(sc, ax=axes, label="position error (µm, log scale)", shrink=0.9)

@@ -6,20 +6,20 @@ IDENTIFIABLE_COLOUR = "tab:blue"
 NON_IDENTIFIABLE_COLOUR = "tab:red"
 
 
-def _tick_font(n: int) -> float:
+def tick_font(n: int) -> float:
     """A tick label size that keeps ``n`` rotated labels apart on a figure about 10 in wide."""
     return 8.0 if n <= 30 else 7.0 if n <= 45 else 6.0
 
 
-_MARKERS = "osD^v<>pPX*h"
+MARKERS = "osD^v<>pPX*h"
 
 
-def _colour(i: int):
+def method_colour(i: int):
     """The i-th of ten distinct colours (tab10), so that each method keeps one colour."""
     return matplotlib.colormaps["tab10"](i % 10)
 
 
-def _num(x: float) -> str:
+def short_number(x: float) -> str:
     """Three significant digits, without an exponent between 0.01 and a million."""
     if x != 0 and (abs(x) < 1e-2 or abs(x) >= 1e6):
         return f"{x:.3g}"
@@ -31,5 +31,5 @@ def plain(text: str) -> str:
     return str(text).replace("$", r"\$")
 
 
-def _what(result) -> str:
+def method_and_robot(result) -> str:
     return f"{result.method}, {plain(result.nominal.name)}"
