@@ -1,0 +1,164 @@
+"""Least squares on Klipper's reduced delta model: probe heights, DELTA_ANALYZE distances and tool positions.
+
+The residuals (docs/model.md, "Fitting the reduced model"):
+
+- a height: the nozzle's z at the stable position minus the height it was
+  measured at, ``z(s_k; θ) − h_k``;
+- a distance: ``‖p(s1_k; θ) − p(s2_k; θ)‖ − d_k``;
+- a position (the export's projection): ``p(s_k; θ) − x_k``, three per point.
+
+Each is divided by its σ. Levenberg-Marquardt with the analytic Jacobians of
+:meth:`gcal.model.klipper_delta.KlipperDelta.position_jacobian` runs until the
+step is below ``1e-12`` of the parameters' size or the relative decrease of
+the cost is below ``1e-15``; the covariance is the inverse of the normal
+matrix, scaled by the reduced χ² when the noise is the fit's own estimate.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcal.model.klipper_delta import KlipperDelta, Unreachable
+
+# How much Klipper prefers a distance to a height: its weight on the squared height errors is
+# (number of distances) / (MEASURE_WEIGHT · number of probed heights), applied only when there are distances.
+KLIPPER_MEASURE_WEIGHT = 0.5
+MAX_ITERATIONS = 200
+
+
+@dataclass(frozen=True)
+class Observations:
+    """What a fit is given. Stable positions in steps since each endstop, lengths in mm."""
+
+    heights: np.ndarray | None = None       # (n,) measured nozzle heights above the bed
+    height_stable: np.ndarray | None = None  # (n, 3) their stable positions
+    distances: np.ndarray | None = None     # (m,) measured distances
+    distance_stable: tuple | None = None    # ((m, 3), (m, 3)) the stable positions of each distance's two ends
+    points: np.ndarray | None = None        # (k, 3) known nozzle positions (the export's projection)
+    point_stable: np.ndarray | None = None  # (k, 3) their stable positions
+    height_sigma: float = 1.0               # σ of a height, mm
+    distance_sigma: float = 1.0             # σ of a distance, mm
+    point_sigma: float = 1.0                # σ of a position coordinate, mm
+
+    @property
+    def n_equations(self) -> int:
+        return (0 if self.heights is None else len(self.heights)) + \
+            (0 if self.distances is None else len(self.distances)) + \
+            (0 if self.points is None else 3 * len(self.points))
+
+
+@dataclass(frozen=True)
+class KlipperFit:
+    """The outcome of :func:`fit_reduced`."""
+
+    model: KlipperDelta          # the estimate
+    names: tuple                 # the parameters fitted, in order
+    std: np.ndarray              # (k,) their σ (mm, degrees)
+    covariance: np.ndarray       # (k, k)
+    cost: float                  # Σ (residual/σ)² at the estimate
+    height_sse: float            # Σ of squared height errors, mm²
+    dof: int                     # equations − parameters
+    noise_scale: float           # √(cost/dof): 1 when the stated σ are right (nan without dof)
+    iterations: int
+    status: str                  # "converged" or "max-iterations"
+    message: str
+
+    @property
+    def converged(self) -> bool:
+        return self.status == "converged"
+
+
+def klipper_weights(n_heights: int, n_distances: int) -> tuple[float, float]:
+    """The (height σ, distance σ) that give Klipper's own weighting of the two kinds of error."""
+    if n_distances == 0 or n_heights == 0:
+        return 1.0, 1.0
+    return float(np.sqrt(KLIPPER_MEASURE_WEIGHT * n_heights / n_distances)), 1.0
+
+
+def residuals(model: KlipperDelta, obs: Observations, names, jacobian: bool = True):
+    """The whitened residuals (N,) and, with ``jacobian``, their derivatives (N, k) by ``names``."""
+    parts, jac = [], []
+    if obs.heights is not None and len(obs.heights):
+        p, dp = model.position_jacobian(obs.height_stable, names)
+        parts.append((p[:, 2] - obs.heights) / obs.height_sigma)
+        jac.append(dp[:, 2] / obs.height_sigma)
+    if obs.distances is not None and len(obs.distances):
+        p1, d1 = model.position_jacobian(obs.distance_stable[0], names)
+        p2, d2 = model.position_jacobian(obs.distance_stable[1], names)
+        diff = p1 - p2
+        length = np.linalg.norm(diff, axis=1)
+        u = diff / length[:, None]
+        parts.append((length - obs.distances) / obs.distance_sigma)
+        jac.append(np.einsum("ni,nik->nk", u, d1 - d2) / obs.distance_sigma)
+    if obs.points is not None and len(obs.points):
+        p, dp = model.position_jacobian(obs.point_stable, names)
+        parts.append(((p - obs.points) / obs.point_sigma).ravel())
+        jac.append(dp.reshape(-1, len(names)) / obs.point_sigma)
+    r = np.concatenate(parts)
+    return (r, np.vstack(jac)) if jacobian else r
+
+
+def height_sse(model: KlipperDelta, heights, stable) -> float:
+    """Σ (z(s_k) − h_k)², mm²: the quantity DELTA_CALIBRATE lowers (without distances)."""
+    return float(np.sum(np.square(model.position(stable)[:, 2] - np.asarray(heights))))
+
+
+def fit_reduced(start: KlipperDelta, obs: Observations, names, noise_known: bool = False) -> KlipperFit:
+    """Fit parameters ``names`` of ``start`` to ``obs`` by Levenberg-Marquardt.
+
+    ``noise_known``: the σ of ``obs`` are the noise (the covariance is not
+    rescaled); otherwise they are relative weights and the covariance takes
+    the reduced χ² as the noise's scale.
+    """
+    names = tuple(names)
+    if obs.n_equations < len(names):
+        raise ValueError(f"fit_reduced: {obs.n_equations} equations cannot determine {len(names)} parameters")
+    x = start.vector(names)
+    model = start
+    r, j = residuals(model, obs, names)
+    cost = float(r @ r)
+    damping, status, it = 1e-6, "max-iterations", 0
+    for it in range(1, MAX_ITERATIONS + 1):
+        normal, grad = j.T @ j, j.T @ r
+        step = _damped_step(normal, grad, damping)
+        trial_x = x + step
+        try:
+            trial = start.with_vector(names, trial_x)
+            tr = residuals(trial, obs, names, jacobian=False)
+            trial_cost = float(tr @ tr)
+        except Unreachable:
+            trial_cost = np.inf
+        if trial_cost <= cost:
+            small = np.linalg.norm(step) <= 1e-12 * (1.0 + np.linalg.norm(x))
+            flat = cost - trial_cost <= 1e-15 * cost
+            x, model, cost = trial_x, trial, trial_cost
+            r, j = residuals(model, obs, names)
+            damping = max(damping / 10, 1e-12)
+            if small or flat:
+                status = "converged"
+                break
+        else:
+            damping *= 10
+            if damping > 1e12:
+                status = "converged" if np.linalg.norm(j.T @ r) <= 1e-9 * (1 + cost) else "max-iterations"
+                break
+    return _result(model, obs, names, j, cost, it, status, noise_known)
+
+
+def _damped_step(normal, grad, damping):
+    scale = np.sqrt(np.diag(normal)) + 1e-300
+    scaled = normal / np.outer(scale, scale) + damping * np.eye(len(grad))
+    return -np.linalg.solve(scaled, grad / scale) / scale
+
+
+def _result(model, obs, names, j, cost, iterations, status, noise_known) -> KlipperFit:
+    dof = obs.n_equations - len(names)
+    noise_scale = float(np.sqrt(cost / dof)) if dof > 0 else float("nan")
+    covariance = np.linalg.pinv(j.T @ j)
+    if not noise_known and dof > 0:
+        covariance = covariance * noise_scale ** 2
+    sse = height_sse(model, obs.heights, obs.height_stable) if obs.heights is not None else 0.0
+    message = (f"{status} after {iterations} iterations, cost {cost:.6g}, {dof} degrees of freedom"
+               + (f", noise scale {noise_scale:.3g}" if dof > 0 else ""))
+    return KlipperFit(model=model, names=names, std=np.sqrt(np.clip(np.diag(covariance), 0, None)),
+                      covariance=covariance, cost=cost, height_sse=sse, dof=dof, noise_scale=noise_scale,
+                      iterations=iterations, status=status, message=message)
