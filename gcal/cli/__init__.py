@@ -36,13 +36,14 @@ import numpy as np  # noqa: E402
 from gcal.cli.calibration import cmd_calibrate, cmd_export  # noqa: E402
 from gcal.cli.common import BYTES_PER_CONFIGURATION, MAX_TRIALS  # noqa: E402,F401 (limits named in docs/bad-input.md)
 from gcal.cli.design import cmd_identify, cmd_paper, cmd_plan  # noqa: E402
+from gcal.cli.importing import cmd_import  # noqa: E402
 from gcal.cli.parser import build_parser, parse_args  # noqa: E402
 from gcal.cli.simulation import cmd_montecarlo, cmd_simulate  # noqa: E402
 from gcal.errors import GcalInputError  # noqa: E402
 
 # The commands: ``gcal <name>`` runs ``cmd_<name>`` of this module (looked up when it runs, gcal.cli.parser).
 __all__ = ["main", "build_parser", "parse_args", "cmd_identify", "cmd_simulate", "cmd_calibrate", "cmd_montecarlo",
-           "cmd_plan", "cmd_paper", "cmd_export"]
+           "cmd_plan", "cmd_paper", "cmd_export", "cmd_import"]
 
 
 def _by_ctrl_c(exc: BaseException | None) -> bool:

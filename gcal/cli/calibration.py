@@ -4,8 +4,10 @@ import sys
 from pathlib import Path
 
 from gcal.cli.common import check_memory, json_text, progress_bar
+from gcal.cli.importing import cmd_export_klipper
 from gcal.cli.printing import print_calibration
 from gcal.errors import GcalInputError
+from gcal.io.delta_files import is_delta_file
 from gcal.io.files import OutputUnit
 from gcal.io.noise import Noise
 from gcal.model.robot import load_robot
@@ -76,6 +78,10 @@ def cmd_export(args):
     """``gcal export``: a robot file for a motion controller (LinuxCNC genhexkins, or JSON)."""
     from gcal.api import export
     from gcal.io.controllers import source_of
+    if args.format == "klipper":
+        return cmd_export_klipper(args)
+    if is_delta_file(args.robot):
+        raise GcalInputError(f"{args.robot}: a delta robot file exports with --format klipper only")
     robot_path = Path(args.robot)
     robot = load_robot(robot_path)
     unit = OutputUnit(inputs={"ROBOT.toml (the robot file being exported)": args.robot})

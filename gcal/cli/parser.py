@@ -4,6 +4,7 @@ import sys
 
 from gcal import __version__
 from gcal.io.campaign import MAX_CONFIGURATIONS
+from gcal.cli.importing import add_import
 from gcal.cli.common import FRAME_CHOICES, MAX_ROBOT_ERROR, MAX_SEED, MAX_TRIALS, spec_of
 from gcal.errors import GcalInputError
 from gcal.estimation.graph import REACH_MARGIN
@@ -256,9 +257,10 @@ def _add_export(sub):
     """The ``gcal export`` subcommand and its flags (docs/cli.md)."""
     q = sub.add_parser("export", help="write a robot file for a motion controller (LinuxCNC genhexkins, or JSON)")
     q.add_argument("robot", metavar="ROBOT.toml", help="robot TOML file to export, e.g. the --robot-out of calibrate")
-    q.add_argument("--format", required=True, choices=("linuxcnc", "json"),
+    q.add_argument("--format", required=True, choices=("linuxcnc", "json", "klipper"),
                    help="linuxcnc: HAL setp lines for genhexkins, with the INI values of the offsets as comments; "
-                        "json: a flat, versioned file (required)")
+                        "json: a flat, versioned file; klipper: a delta's [printer] and [stepper_*] settings to "
+                        "paste into printer.cfg (required)")
     q.add_argument("--units", choices=("mm", "m"), default="mm",
                    help="length unit of the exported numbers, the machine's linear unit (default mm)")
     q.add_argument("--out", required=True, help="file to write (required)")
@@ -273,8 +275,9 @@ def build_parser():
     sub = p.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
     for add in (_add_identify, _add_simulate, _add_calibrate, _add_montecarlo, _add_plan, _add_paper, _add_export):
         add(sub)
+    add_import(sub, _Parser, _Formatter, _command)     # sets its own help formats and examples
     # Every --help ends with an example; the top level also gives the exit codes.
-    for parser in (p, *sub.choices.values()):
+    for parser in (p, *(q for name, q in sub.choices.items() if name != "import")):
         parser.formatter_class = _Formatter
         parser.epilog = EXAMPLES[None if parser is p else parser.prog.split()[-1]]
     return p

@@ -162,3 +162,65 @@ def _result(model, obs, names, j, cost, iterations, status, noise_known) -> Klip
     return KlipperFit(model=model, names=names, std=np.sqrt(np.clip(np.diag(covariance), 0, None)),
                       covariance=covariance, cost=cost, height_sse=sse, dof=dof, noise_scale=noise_scale,
                       iterations=iterations, status=status, message=message)
+
+
+@dataclass(frozen=True)
+class Projection:
+    """Klipper's reduced model nearest to a delta over its printable disc, and what it leaves."""
+
+    fit: KlipperFit
+    n_points: int                 # tool points on the bed the projection used
+    height_error_max: float       # mm: the largest |height error| on the bed within print_radius
+    height_error_rms: float       # mm
+    xy_error_max: float           # mm: the largest horizontal position error
+
+
+def disc_grid(radius: float, rings: int = 8) -> np.ndarray:
+    """(k, 2) the centre and ``rings`` rings of points (6 more on each ring) filling the disc of ``radius``."""
+    pts = [np.zeros((1, 2))]
+    for k in range(1, rings + 1):
+        a = np.linspace(0.0, 2 * np.pi, 6 * k, endpoint=False) + (k % 2) * np.pi / (6 * k)
+        pts.append(radius * k / rings * np.column_stack([np.cos(a), np.sin(a)]))
+    return np.vstack(pts)
+
+
+def project_to_klipper(robot, rings: int = 8) -> Projection:
+    """Fit Klipper's 10 geometry numbers (radius, three angles, arms, endstops) to ``robot``'s tool positions.
+
+    ``robot``: a :class:`gcal.model.linear_delta.LinearDelta`. The tool is
+    put on the bed at the points of :func:`disc_grid` over ``print_radius``;
+    the full model gives the readings (with the effector's tilt); the reduced
+    model is fitted to the tool's bed-frame position at those readings, all
+    three coordinates, by least squares. Its height error on the bed is what
+    a bed mesh would still have to absorb.
+    """
+    axes, origin = robot.bed_frame()
+    xy = disc_grid(robot.print_radius, rings)
+    bed_points = np.column_stack([xy, np.zeros(len(xy))])
+    tool = origin + bed_points @ axes.T
+    q, _ = robot.readings_at(tool)
+    stable = q * 1e3                                # the reduced model's "steps" are millimetres here
+    start = _reduced_start(robot)
+    names = ("delta_radius", "angle_a", "angle_b", "angle_c", "endstop_a", "endstop_b", "endstop_c",
+             "arm_a", "arm_b", "arm_c")
+    obs = Observations(points=bed_points * 1e3, point_stable=stable)
+    fit = fit_reduced(start, obs, names)
+    err = fit.model.position(stable) - bed_points * 1e3
+    return Projection(fit=fit, n_points=len(xy), height_error_max=float(np.max(np.abs(err[:, 2]))),
+                      height_error_rms=float(np.sqrt(np.mean(err[:, 2] ** 2))),
+                      xy_error_max=float(np.max(np.linalg.norm(err[:, :2], axis=1))))
+
+
+def _reduced_start(robot) -> KlipperDelta:
+    """Klipper's numbers read off the geometry as if every parallelogram were exact (the fit's start), mm."""
+    axes, origin = robot.bed_frame()
+    carriage = (robot.rail_points + robot.offsets[:, None] * robot.rail_directions
+                + robot.carriage_joints.mean(axis=1) - robot.effector_joints.mean(axis=1) - origin) @ axes
+    angles = np.degrees(np.arctan2(carriage[:, 1], carriage[:, 0])) % 360.0
+    radius = float(np.mean(np.linalg.norm(carriage[:, :2], axis=1))) * 1e3
+    arms = robot.rod_lengths.mean(axis=1) * 1e3
+    heights = carriage[:, 2] * 1e3
+    if not np.all(arms > radius):
+        raise Unreachable(f"robot {robot.name!r}: its rods are shorter than its tower radius")
+    endstops = heights - np.sqrt(arms ** 2 - radius ** 2)
+    return KlipperDelta(radius, tuple(angles), tuple(arms), tuple(endstops), (1.0, 1.0, 1.0))

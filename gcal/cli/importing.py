@@ -1,0 +1,145 @@
+"""``gcal import``: data as other tools write it, made into gcal's robot file and campaign (docs/cli.md).
+
+One subcommand per source (``gcal import klipper``); each reads and checks
+everything first and writes its outputs through one
+:class:`gcal.io.files.OutputUnit` (all or nothing). Another source is one
+more ``_add_<source>`` and ``_import_<source>`` here. This module also holds
+``export --format klipper``, the way back to Klipper.
+"""
+import argparse
+import sys
+
+from gcal.errors import GcalInputError
+from gcal.io.files import OutputUnit
+
+KLIPPER_EXAMPLE = ("example:\n  gcal import klipper printer.cfg --robot-out printer.toml --out probes.csv")
+IMPORT_EXAMPLE = KLIPPER_EXAMPLE
+DEFAULT_EFFECTOR_RADIUS = 0.03    # m, the effector's ball joints from the tool point (not in printer.cfg)
+DEFAULT_ROD_SPACING = 0.05        # m, between the two rods of a carriage (not in printer.cfg)
+
+
+def _length(text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a length in m, got {text[:40]!r}") from None
+    if not 0 < value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be a length in (0, 1] m, got {text[:40]!r}")
+    return value
+
+
+def add_import(sub, parser_class, formatter_class, command):
+    """The ``gcal import`` command and its subcommands; ``command(name)`` makes a ``run``."""
+    q = sub.add_parser("import", help="make gcal's robot file and campaign from another tool's files (Klipper)")
+    q.set_defaults(run=lambda args: q.error("say what to import: gcal import klipper …"))
+    sources = q.add_subparsers(dest="source", parser_class=parser_class, metavar="SOURCE")
+    k = sources.add_parser("klipper", help="a delta printer's Klipper printer.cfg: geometry, steppers, saved "
+                                           "probe heights and distances")
+    k.add_argument("config", metavar="printer.cfg", help="Klipper configuration file (its [include] files and "
+                                                         "SAVE_CONFIG block are read too)")
+    k.add_argument("--robot-out", required=True, help="delta robot TOML file to write (required)")
+    k.add_argument("--out", required=True, help="campaign CSV to write: one row per saved height and distance "
+                                                "(required)")
+    k.add_argument("--name", help="robot name (default: the configuration file's name)")
+    k.add_argument("--effector-radius", type=_length, default=DEFAULT_EFFECTOR_RADIUS,
+                   help=f"distance of the effector's ball joints from the tool point, m; Klipper's model does not "
+                        f"need it (default {DEFAULT_EFFECTOR_RADIUS:g})")
+    k.add_argument("--rod-spacing", type=_length, default=DEFAULT_ROD_SPACING,
+                   help=f"distance between the two rods of a carriage, m; Klipper's model does not need it "
+                        f"(default {DEFAULT_ROD_SPACING:g})")
+    k.set_defaults(run=command("import"))
+    for parser in (q, k):
+        parser.formatter_class = formatter_class
+    q.epilog, k.epilog = IMPORT_EXAMPLE, KLIPPER_EXAMPLE
+    return q
+
+
+def cmd_import(args):
+    """``gcal import SOURCE``: the outputs, written whole, or nothing and exit status 2."""
+    if args.source == "klipper":
+        return _import_klipper(args)
+    raise GcalInputError("say what to import: gcal import klipper …")
+
+
+def _warn(lines) -> None:
+    for line in lines:
+        print("gcal: warning: " + " ".join(line.split()), file=sys.stderr)
+
+
+def _import_klipper(args):
+    from pathlib import Path
+
+    from gcal.io.delta_files import delta_campaign_csv, delta_toml
+    from gcal.io.klipper import read_klipper_printer
+    from gcal.model.klipper_delta import Unreachable
+    from gcal.model.linear_delta import MM, from_klipper
+    printer = read_klipper_printer(args.config)
+    unit = OutputUnit(inputs={"printer.cfg": args.config})
+    unit.expect_file("--robot-out", args.robot_out)
+    unit.expect_file("--out", args.out)
+    if printer.kinematics != "delta":
+        raise GcalInputError(f"{args.config}: kinematics {printer.kinematics}: its keys are read and checked, but "
+                             "gcal's delta robot file describes linear deltas only so far; nothing was written")
+    name = args.name or Path(args.config).stem
+    if len(name) > 200 or any(ord(ch) < 32 for ch in name):
+        raise GcalInputError("--name: must be one line of at most 200 characters")
+    try:
+        robot = from_klipper(printer.delta, name, printer.print_radius * MM, args.effector_radius, args.rod_spacing,
+                             probe_offset=(printer.probe_offset[0] * MM, printer.probe_offset[1] * MM, 0.0))
+        if len(printer.probe.heights):
+            printer.delta.position(printer.probe.height_stable)       # every saved point must be reachable
+    except Unreachable as exc:
+        raise GcalInputError(f"{args.config}: {exc}") from None
+    d = printer.delta
+    comment = (f"Imported by gcal import klipper from {Path(args.config).name}: Klipper's reduced model with\n"
+               f"delta_radius {d.radius:.6f} mm, arms {', '.join(f'{a:.6f}' for a in d.arms)} mm,\nendstops "
+               f"{', '.join(f'{e:.6f}' for e in d.endstops)} mm, angles {', '.join(f'{a:.6f}' for a in d.angles)} deg."
+               "\n"
+               f"Exact parallelograms: effector joints {args.effector_radius:g} m from the tool point, rods "
+               f"{args.rod_spacing:g} m apart (assumed).")
+    unit.add_text("--robot-out", delta_toml(robot, comment))
+    unit.add_text("--out", delta_campaign_csv(printer, robot.step_distances))
+    _warn(printer.warnings)
+    unit.commit()
+    p = printer.probe
+    print(f"read {args.config}: kinematics delta, delta_radius {d.radius:.6f} mm, print_radius "
+          f"{printer.print_radius:g} mm, step distances {', '.join(f'{s:.6g}' for s in d.step_distances)} mm")
+    print(f"wrote {args.robot_out} (delta {name!r}) and {args.out}: {len(p.heights)} probed heights, "
+          f"{len(p.manual)} manual heights, {len(p.distances)} distances")
+    return 0
+
+
+def cmd_export_klipper(args):
+    """``gcal export R.toml --format klipper``: Klipper's reduced model fitted to a delta, and what it leaves."""
+    from gcal.estimation.klipper_fit import project_to_klipper
+    from gcal.io.delta_files import is_delta_file, read_delta_robot
+    from gcal.io.klipper_export import klipper_block
+    from gcal.model.klipper_delta import Unreachable
+    if args.units != "mm":
+        raise GcalInputError("--units: Klipper's settings are in mm; give --units mm or leave it out")
+    if not is_delta_file(args.robot):
+        raise GcalInputError(f"{args.robot}: --format klipper exports a delta robot file "
+                             "(architecture = \"delta\"); Klipper drives no other kind of robot gcal models")
+    robot = read_delta_robot(args.robot)
+    unit = OutputUnit(inputs={"ROBOT.toml (the robot file being exported)": args.robot})
+    unit.expect_file("--out", args.out)
+    try:
+        proj = project_to_klipper(robot)
+    except Unreachable as exc:
+        raise GcalInputError(f"{args.robot}: {exc}") from None
+    if not proj.fit.converged:
+        print(f"gcal: error: Klipper's model did not converge on {args.robot} ({proj.fit.message}); "
+              "nothing was written", file=sys.stderr)
+        return 3
+    um = 1e3
+    unit.add_text("--out", klipper_block(proj.fit.model, robot.name, robot.print_radius * 1e3, proj.n_points,
+                                         proj.height_error_max * um, proj.height_error_rms * um,
+                                         proj.xy_error_max * um))
+    unit.commit()
+    m = proj.fit.model
+    print(f"wrote {args.out} (klipper, {robot.name}): delta_radius {m.radius:.6f} mm, arms "
+          f"{', '.join(f'{a:.6f}' for a in m.arms)} mm, endstops {', '.join(f'{e:.6f}' for e in m.endstops)} mm")
+    print(f"what Klipper's model cannot express, over print_radius {robot.print_radius * 1e3:g} mm "
+          f"({proj.n_points} points on the bed): bed-height error {proj.height_error_max * um:.2f} µm max, "
+          f"{proj.height_error_rms * um:.2f} µm RMS; xy error {proj.xy_error_max * um:.2f} µm max")
+    return 0
