@@ -76,9 +76,10 @@ def test_the_robot_file_reads_back_exactly(tmp_path):
     for field in ("rail_points", "rail_directions", "offsets", "strokes", "carriage_joints", "effector_joints",
                   "rod_lengths", "bed_point", "bed_normal", "probe_offset", "step_distances"):
         assert np.array_equal(getattr(robot, field), getattr(built, field)), field
-    assert (ROOT / "robots" / "delta_printer.toml").exists()
-    shipped = read_delta_robot(ROOT / "robots" / "delta_printer.toml")
-    assert np.array_equal(shipped.rod_lengths, built.rod_lengths) and shipped.name == "delta_printer"
+    shipped = read_delta_robot(ROOT / "robots" / "delta_printer.toml")      # the import of examples/klipper/printer.cfg
+    assert shipped.name == "delta_printer"
+    for field in ("rail_points", "carriage_joints", "effector_joints", "rod_lengths", "strokes", "step_distances"):
+        assert np.array_equal(getattr(shipped, field), getattr(built, field)), field
 
 
 def test_a_conflict_is_a_warning_and_the_main_value_wins(tmp_path, capsys):

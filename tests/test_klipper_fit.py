@@ -90,3 +90,22 @@ def test_least_squares_is_not_worse_than_the_search():
 def test_too_few_equations_is_refused():
     with pytest.raises(ValueError, match="cannot determine"):
         fit_reduced(NOMINAL, Observations(heights=HEIGHTS[:5], height_stable=STABLE[:5]), BASIC)
+
+
+def test_nees_of_the_basic_fit_over_200_trials():
+    """σ from the covariance is honest: the mean NEES of 200 simulated 37-point fits is inside its 99.9 % interval."""
+    from benchmarks.klipper_descent import simulated_case
+    from gcal.estimation.chi2 import quantile
+    nominal, truth, _, _ = simulated_case(21)
+    truth = truth.with_vector(("arm_a", "arm_b", "arm_c"), nominal.arms)
+    rng = np.random.default_rng(21)
+    xy = np.vstack([default_points(50.0), disc_points(50.0, 30, rng)])
+    stable = truth.stable_position(np.column_stack([xy, np.zeros(len(xy))]))
+    trials, k, nees = 200, len(BASIC), []
+    for _ in range(trials):
+        obs = Observations(heights=rng.normal(0.0, 0.02, len(xy)), height_stable=stable, height_sigma=0.02)
+        fit = fit_reduced(nominal, obs, BASIC, noise_known=True)
+        e = fit.model.vector(BASIC) - truth.vector(BASIC)
+        nees.append(e @ np.linalg.solve(fit.covariance, e))
+    low, high = quantile(0.0005, trials * k) / trials, quantile(0.9995, trials * k) / trials
+    assert low <= np.mean(nees) <= high, (np.mean(nees), low, high)
