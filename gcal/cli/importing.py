@@ -83,13 +83,15 @@ def _import_klipper(args):
     name = args.name or Path(args.config).stem
     if len(name) > 200 or any(ord(ch) < 32 for ch in name):
         raise GcalInputError("--name: must be one line of at most 200 characters")
-    try:
-        robot = from_klipper(printer.delta, name, printer.print_radius * MM, args.effector_radius, args.rod_spacing,
-                             probe_offset=(printer.probe_offset[0] * MM, printer.probe_offset[1] * MM, 0.0))
-        if len(printer.probe.heights):
-            printer.delta.position(printer.probe.height_stable)       # every saved point must be reachable
-    except Unreachable as exc:
-        raise GcalInputError(f"{args.config}: {exc}") from None
+    robot = from_klipper(printer.delta, name, printer.print_radius * MM, args.effector_radius, args.rod_spacing,
+                         probe_offset=(printer.probe_offset[0] * MM, printer.probe_offset[1] * MM, 0.0))
+    data = printer.probe
+    for kind, stable in (("height", data.height_stable), ("manual_height", data.manual_stable),
+                         ("distance", data.distance_stable[0]), ("distance", data.distance_stable[1])):
+        try:
+            printer.delta.position(stable)                         # every saved point must be reachable
+        except Unreachable as exc:
+            raise GcalInputError(f"{args.config}: [delta_calibrate] saved {kind} positions: {exc}") from None
     d = printer.delta
     comment = (f"Imported by gcal import klipper from {Path(args.config).name}: Klipper's reduced model with\n"
                f"delta_radius {d.radius:.6f} mm, arms {', '.join(f'{a:.6f}' for a in d.arms)} mm,\nendstops "

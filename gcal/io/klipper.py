@@ -14,7 +14,7 @@ import numpy as np
 
 from gcal.errors import GcalInputError
 from gcal.io.klipper_config import PrinterConfigFile, Setting, read_printer_config
-from gcal.model.klipper_delta import DEFAULT_ANGLES, TOWERS, KlipperDelta
+from gcal.model.klipper_delta import DEFAULT_ANGLES, TOWERS, KlipperDelta, Unreachable
 
 ROTARY_ANGLES = (30.0, 150.0, 270.0)     # Klipper's default arm angles of a rotary delta
 KINEMATICS = ("delta", "rotary_delta")
@@ -213,7 +213,10 @@ def _linear(v: _Values) -> KlipperDelta:
         distance = v.number(sec, "rotation_distance", above=(0.0, "0"),
                             why=" (the carriage travel per motor turn, mm)")
         steps.append(distance / _steps_per_rotation(v, sec))
-    return KlipperDelta(radius, angles, lengths["arm_length"], endstops, tuple(steps))
+    try:
+        return KlipperDelta(radius, angles, lengths["arm_length"], endstops, tuple(steps))
+    except Unreachable as exc:
+        raise GcalInputError(f"{v.config.path}: [stepper_a|b|c] angle: {exc}") from None
 
 
 def _rotary(v: _Values) -> RotaryDelta:

@@ -56,6 +56,10 @@ class KlipperDelta:
         object.__setattr__(self, "radius", float(self.radius))
         if not all(a > self.radius for a in self.arms):
             raise Unreachable(f"every arm_length must exceed delta_radius {self.radius:g}, got {self.arms}")
+        t = self.towers()
+        u, w = t[1] - t[0], t[2] - t[0]
+        if not abs(u[0] * w[1] - u[1] * w[0]) > 1e-6 * self.radius ** 2:
+            raise Unreachable(f"the tower angles {self.angles} put the three towers on one line")
 
     # --- the towers --------------------------------------------------------------------------------
     def towers(self) -> np.ndarray:
