@@ -109,3 +109,17 @@ def test_nees_of_the_basic_fit_over_200_trials():
         nees.append(e @ np.linalg.solve(fit.covariance, e))
     low, high = quantile(0.0005, trials * k) / trials, quantile(0.9995, trials * k) / trials
     assert low <= np.mean(nees) <= high, (np.mean(nees), low, high)
+
+
+def test_noise_interval_covers_the_true_noise_as_stated():
+    from gcal.estimation.klipper_fit import dof_for_noise_within, noise_interval
+    rng = np.random.default_rng(4)
+    for dof in (1, 3, 10):
+        low, high = noise_interval(dof)
+        ratio = np.sqrt(dof / rng.chisquare(dof, 200_000))          # σ/σ̂ for unit σ
+        covered = np.mean((ratio >= low) & (ratio <= high))
+        assert abs(covered - 0.95) <= 4 * np.sqrt(0.95 * 0.05 / 200_000)
+    need = dof_for_noise_within(0.2)
+    for dof, inside in ((need - 1, False), (need, True)):
+        low, high = noise_interval(dof)
+        assert (low >= 0.8 and high <= 1.2) == inside

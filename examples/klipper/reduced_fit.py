@@ -9,7 +9,7 @@ fit's own residuals (docs/klipper.md).
 """
 import sys
 
-from gcal.estimation.klipper_fit import Observations, fit_reduced, klipper_weights
+from gcal.estimation.klipper_fit import Observations, dof_for_noise_within, fit_reduced, klipper_weights, noise_interval
 from gcal.io.klipper import read_klipper_printer
 from gcal.model.klipper_delta import BASIC, EXTENDED
 
@@ -19,6 +19,10 @@ def show(title, fit):
     for name, value, std in zip(fit.names, fit.model.vector(fit.names), fit.std):
         print(f"  {name:13s} {value:12.6f} ± {std:.6f}")
     print(f"  Σ squared height errors {fit.height_sse:.3e} mm²")
+    low, high = noise_interval(fit.dof)
+    need = dof_for_noise_within(0.2) + len(fit.names)
+    print(f"  the noise, so every σ, comes from {fit.dof} degree(s) of freedom: the true σ is {low:.2f} to "
+          f"{high:.2f} times these (95 %); {need} measurements would bring that within 20 %")
 
 
 def main(path):

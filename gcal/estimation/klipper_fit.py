@@ -224,3 +224,25 @@ def _reduced_start(robot) -> KlipperDelta:
         raise Unreachable(f"robot {robot.name!r}: its rods are shorter than its tower radius")
     endstops = heights - np.sqrt(arms ** 2 - radius ** 2)
     return KlipperDelta(radius, tuple(angles), tuple(arms), tuple(endstops), (1.0, 1.0, 1.0))
+
+
+def noise_interval(dof: int, level: float = 0.95) -> tuple[float, float]:
+    """How well a fit's own noise estimate knows the noise: the true σ lies in ``[a, b]·σ̂`` with probability ``level``.
+
+    ``σ̂² = χ²/dof`` with ``χ² ~ σ²·χ²(dof)``, so ``σ/σ̂ = √(dof/χ²)``.
+    """
+    from gcal.estimation.chi2 import quantile
+    if dof < 1:
+        raise ValueError(f"noise_interval: needs at least one degree of freedom, got {dof}")
+    tail = (1.0 - level) / 2.0
+    return float(np.sqrt(dof / quantile(1.0 - tail, dof))), float(np.sqrt(dof / quantile(tail, dof)))
+
+
+def dof_for_noise_within(fraction: float = 0.2, level: float = 0.95) -> int:
+    """The fewest degrees of freedom for which :func:`noise_interval` lies within ``1 ± fraction``."""
+    dof = 1
+    while True:
+        low, high = noise_interval(dof, level)
+        if low >= 1.0 - fraction and high <= 1.0 + fraction:
+            return dof
+        dof += 1
