@@ -151,3 +151,12 @@ def test_outputs_are_all_or_nothing(tmp_path, capsys):
                  "--out", str(tmp_path / "adir")])
     assert code == 2 and "--out" in capsys.readouterr().err
     assert not (tmp_path / "r.toml").exists()
+
+
+def test_the_probe_offset_comes_from_the_probe_section(tmp_path):
+    cfg = tmp_path / "printer.cfg"
+    cfg.write_text((EXAMPLES / "printer.cfg").read_text().replace(
+        "[delta_calibrate]\n", "[probe]\npin: ^PH6\nx_offset: 25\ny_offset: -3.5\nz_offset: 1.2\n\n[delta_calibrate]\n", 1))
+    code, robot, _ = _import(tmp_path, cfg)
+    assert code == 0
+    assert np.array_equal(read_delta_robot(robot).probe_offset, [0.025, -0.0035, 0.0])
