@@ -19,8 +19,8 @@ import numpy as np
 
 from gcal.model.klipper_delta import KlipperDelta, Unreachable
 
-# How much Klipper prefers a distance to a height: its weight on the squared height errors is
-# (number of distances) / (MEASURE_WEIGHT · number of probed heights), applied only when there are distances.
+# Klipper's balance of its two kinds of data: with distances present, each squared height error counts
+# (distances) / (0.5 · heights) times as much as a squared distance error (klipper_weights).
 KLIPPER_MEASURE_WEIGHT = 0.5
 MAX_ITERATIONS = 200
 
