@@ -1,12 +1,14 @@
 """``gcal import``: lab data as instruments write it, made into a gcal campaign.
 
-One subcommand per kind of source (``gcal import tracker``); each reads its
-files, checks everything, and writes one campaign CSV through
+One subcommand per kind of source: ``gcal import tracker`` (here) and
+``gcal import klipper`` (:mod:`gcal.cli.klipper`); each reads its files,
+checks everything, and writes its outputs through
 :class:`gcal.io.files.OutputUnit` (all or nothing). Another source is one
-more ``_add_<source>`` and ``_import_<source>`` here.
+more subcommand and its function.
 """
 import argparse
 
+from gcal.cli.klipper import add_klipper, import_klipper
 from gcal.io.campaign import campaign_csv
 from gcal.errors import GcalInputError
 from gcal.factors.registry import infer_method
@@ -17,7 +19,8 @@ from gcal.io.tracker_pairing import DEFAULT_ID_PATTERN, JOINS
 
 TRACKER_EXAMPLE = ("example:\n  gcal import tracker --points leica.csv --readings readings.csv --coverage-factor 2 "
                    "--out campaign.csv")
-IMPORT_EXAMPLE = "example:\n  gcal import tracker --points leica.csv --readings readings.csv --out campaign.csv"
+IMPORT_EXAMPLE = ("examples:\n  gcal import tracker --points leica.csv --readings readings.csv --out campaign.csv\n"
+                  "  gcal import klipper printer.cfg --robot-out printer.toml --out probes.csv")
 
 
 def _positive(text):
@@ -32,8 +35,9 @@ def _positive(text):
 
 def add_import(sub, parser_class, formatter_class, command):
     """The ``gcal import`` command and its subcommands (docs/cli.md); ``command(name)`` makes a ``run``."""
-    q = sub.add_parser("import", help="make a campaign CSV from instrument exports and the controller's readings")
-    q.set_defaults(run=lambda args: q.error("say what to import: gcal import tracker …"))
+    q = sub.add_parser("import", help="make gcal's campaign (and robot file) from other tools' files: laser-tracker "
+                                      "exports, a delta printer's Klipper configuration")
+    q.set_defaults(run=lambda args: q.error("say what to import: gcal import tracker … or gcal import klipper …"))
     sources = q.add_subparsers(dest="source", parser_class=parser_class, metavar="SOURCE")
     t = sources.add_parser("tracker", help="laser-tracker point exports (Leica, SpatialAnalyzer, any CSV) and the "
                                            "controller's readings file")
@@ -69,6 +73,7 @@ def add_import(sub, parser_class, formatter_class, command):
                    help=f"k of the exports' expanded uncertainties U = k·σ: each coordinate's σ is U/k "
                         f"(default {DEFAULT_COVERAGE:g}, Leica's U(95))")
     t.set_defaults(run=command("import"))
+    add_klipper(sources, command, formatter_class)
     for parser in (q, t):
         parser.formatter_class = formatter_class
     q.epilog, t.epilog = IMPORT_EXAMPLE, TRACKER_EXAMPLE
@@ -79,7 +84,9 @@ def cmd_import(args):
     """``gcal import SOURCE``: the campaign CSV, written whole, or nothing and exit status 2."""
     if args.source == "tracker":
         return _import_tracker(args)
-    raise GcalInputError("say what to import: gcal import tracker …")
+    if args.source == "klipper":
+        return import_klipper(args)
+    raise GcalInputError("say what to import: gcal import tracker … or gcal import klipper …")
 
 
 def _import_tracker(args):

@@ -272,10 +272,11 @@ def _add_export(sub):
     """The ``gcal export`` subcommand and its flags (docs/cli.md)."""
     q = sub.add_parser("export", help="write a robot file for a motion controller (LinuxCNC genhexkins, or JSON)")
     q.add_argument("robot", metavar="ROBOT.toml", help="robot TOML file to export, e.g. the --robot-out of calibrate")
-    q.add_argument("--format", required=True, choices=("linuxcnc", "json"),
+    q.add_argument("--format", required=True, choices=("linuxcnc", "json", "klipper"),
                    help="linuxcnc: HAL setp lines for genhexkins, with the INI values of the home and the joints as #ini "
                         "comment lines; "
-                        "json: a flat, versioned file (required)")
+                        "json: a flat, versioned file; klipper: a delta's [printer] and [stepper_*] settings to "
+                        "paste into printer.cfg (required)")
     q.add_argument("--units", choices=("mm", "m"), default="mm",
                    help="length unit of the exported numbers, the machine's linear unit (default mm)")
     q.add_argument("--out", required=True, help="file to write (required)")
