@@ -11,6 +11,7 @@ from gcal.cli import main
 from gcal.errors import GcalInputError
 from gcal.factors import keys
 from gcal.factors.leg_length import make_leg_length_factor
+from gcal.io.delta_files import read_delta_robot
 from gcal.model import kinematics
 from gcal.model.legs import LEG_TYPES, leg_type
 from gcal.model.robot import TABLE_1, load_robot, save_robot
@@ -20,12 +21,18 @@ from tests.factors.jacobians import assert_jacobians_match_numerical, unit_noise
 ROBOTS = Path(__file__).resolve().parent.parent / "robots"
 HEXAGLIDE = load_robot(ROBOTS / "hexaglide.toml")
 ROTARY = load_robot(ROBOTS / "rotary_hexapod.toml")
-NEW = {"pus": HEXAGLIDE, "rus": ROTARY}
+DELTA_FILE = read_delta_robot(ROBOTS / "delta_printer.toml")
+DELTA = DELTA_FILE.robot()     # six pss rods, two per carriage
+NEW = {"pus": HEXAGLIDE, "rus": ROTARY, "pss": DELTA}
 H = 1e-6   # central-difference step (m, rad): truncation ~H² and rounding ~1e-16/H, both below 1e-9
 
 
 def _poses(robot, n=20, seed=0):
-    return sample_poses(robot, n, np.random.default_rng(seed))
+    rng = np.random.default_rng(seed)
+    if robot is DELTA:     # a delta's effector has three degrees of freedom: tool points in its printable disc
+        tool = np.column_stack([rng.uniform(-0.05, 0.05, (n, 2)), rng.uniform(0.0, 0.1, n)])
+        return DELTA_FILE.readings_at(tool)[1], tool
+    return sample_poses(robot, n, rng)
 
 
 def _central(f, x, h=H):
@@ -39,13 +46,13 @@ def _central(f, x, h=H):
 
 
 def test_the_registry_lists_the_three_types_and_refuses_others():
-    assert list(LEG_TYPES) == ["ups", "pus", "rus"]
+    assert list(LEG_TYPES) == ["ups", "pus", "rus", "pss"]
     with pytest.raises(GcalInputError, match="unknown architecture 'delta'"):
         leg_type("delta")
     assert LEG_TYPES["ups"].fixed_base_joint and not LEG_TYPES["pus"].fixed_base_joint
 
 
-@pytest.mark.parametrize("arch", ["pus", "rus"])
+@pytest.mark.parametrize("arch", ["pus", "rus", "pss"])
 def test_the_reading_closes_the_leg_and_its_branch_moves_the_reading(arch):
     robot = NEW[arch]
     R, t = _poses(robot)
@@ -57,7 +64,7 @@ def test_the_reading_closes_the_leg_and_its_branch_moves_the_reading(arch):
     assert np.all(legs.transmission(robot.base, robot.leg_parameters, s, p) > 0.1)   # not the other branch's pose
 
 
-@pytest.mark.parametrize("arch", ["pus", "rus"])
+@pytest.mark.parametrize("arch", ["pus", "rus", "pss"])
 def test_attachment_and_rod_jacobians_match_central_differences(arch):
     robot = NEW[arch]
     legs, x = robot.leg_type, robot.leg_parameters
@@ -83,7 +90,7 @@ def test_attachment_and_rod_jacobians_match_central_differences(arch):
         np.testing.assert_allclose(Hl[1][:, i], num[:, 3], atol=1e-9)
 
 
-@pytest.mark.parametrize("arch", ["pus", "rus"])
+@pytest.mark.parametrize("arch", ["pus", "rus", "pss"])
 def test_reading_jacobians_match_central_differences(arch):
     robot = NEW[arch]
     legs, x, A0, qoff = robot.leg_type, robot.leg_parameters, robot.base, robot.offsets
@@ -108,7 +115,7 @@ def test_reading_jacobians_match_central_differences(arch):
             np.testing.assert_allclose(d_x[k, i], _central(lambda v: at(extra=v), x[i].copy()), atol=1e-8)
 
 
-@pytest.mark.parametrize("arch", ["pus", "rus"])
+@pytest.mark.parametrize("arch", ["pus", "rus", "pss"])
 def test_the_leg_factor_matches_gtsams_numerical_derivative(arch):
     robot = NEW[arch]
     layout = robot.layout()
@@ -123,7 +130,7 @@ def test_the_leg_factor_matches_gtsams_numerical_derivative(arch):
                                                   keys.GEOMETRY: g})
 
 
-@pytest.mark.parametrize("arch", ["pus", "rus"])
+@pytest.mark.parametrize("arch", ["pus", "rus", "pss"])
 def test_the_direct_kinematics_recovers_the_poses_from_home(arch):
     robot = NEW[arch]
     R, t = _poses(robot, 50, seed=4)
@@ -145,7 +152,7 @@ def test_ups_closure_equals_the_leg_length_equation():
     np.testing.assert_allclose(np.linalg.norm(A - p, axis=-1), ell, atol=1e-15)
 
 
-@pytest.mark.parametrize("arch", ["pus", "rus"])
+@pytest.mark.parametrize("arch", ["pus", "rus", "pss"])
 def test_robot_file_round_trip(arch, tmp_path):
     robot = NEW[arch]
     save_robot(robot, tmp_path / "r.toml")
@@ -165,7 +172,7 @@ def test_a_robot_file_without_architecture_is_ups(tmp_path):
 HEX_TEXT = (ROBOTS / "hexaglide.toml").read_text()
 ROT_TEXT = (ROBOTS / "rotary_hexapod.toml").read_text()
 BAD = {
-    "unknown architecture": (HEX_TEXT.replace('"pus"', '"delta"'), ["'architecture'", "delta", "ups, pus, rus"]),
+    "unknown architecture": (HEX_TEXT.replace('"pus"', '"delta"'), ["'architecture'", "delta", "ups, pus, rus, pss"]),
     "missing rail": ("\n".join(l for l in HEX_TEXT.splitlines() if not l.startswith("rail")), ["missing", "'rail'"]),
     "missing stroke": ("\n".join(l for l in HEX_TEXT.splitlines() if not l.startswith("stroke")), ["'stroke'"]),
     "leg_length for a pus": (HEX_TEXT.replace("stroke =", "leg_length ="), ["'stroke'"]),

@@ -72,7 +72,7 @@ def _import_klipper(args):
     from gcal.io.delta_files import delta_campaign_csv, delta_toml
     from gcal.io.klipper import read_klipper_printer
     from gcal.model.klipper_delta import Unreachable
-    from gcal.model.linear_delta import MM, from_klipper
+    from gcal.model.delta import MM, from_klipper
     printer = read_klipper_printer(args.config)
     unit = OutputUnit(inputs={"printer.cfg": args.config})
     unit.expect_file("--robot-out", args.robot_out)

@@ -187,7 +187,7 @@ def disc_grid(radius: float, rings: int = 8) -> np.ndarray:
 def project_to_klipper(robot, rings: int = 8) -> Projection:
     """Fit Klipper's 10 geometry numbers (radius, three angles, arms, endstops) to ``robot``'s tool positions.
 
-    ``robot``: a :class:`gcal.model.linear_delta.LinearDelta`. The tool is
+    ``robot``: a :class:`gcal.model.delta.LinearDelta`. The tool is
     put on the bed at the points of :func:`disc_grid` over ``print_radius``;
     the full model gives the readings (with the effector's tilt); the reduced
     model is fitted to the tool's bed-frame position at those readings, all

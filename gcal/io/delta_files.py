@@ -1,6 +1,6 @@
 """The linear delta's robot file and campaign (docs/files.md, "Delta robot file" and "Delta campaign").
 
-:func:`delta_toml` writes a :class:`gcal.model.linear_delta.LinearDelta`,
+:func:`delta_toml` writes a :class:`gcal.model.delta.LinearDelta`,
 :func:`read_delta_robot` reads one back with one-line errors naming the file
 and key, and :func:`delta_campaign_csv` writes the campaign of Klipper's
 saved probe data. Metres and radians, as every gcal file.
@@ -12,7 +12,8 @@ import numpy as np
 
 from gcal.errors import GcalInputError
 from gcal.io.paths import read_input
-from gcal.model.linear_delta import LinearDelta
+from gcal.model.delta import LinearDelta
+from gcal.model.legs.pss import tilts_from_file
 
 CARRIAGES = ("a", "b", "c")
 MAX_FILE_BYTES = 1_000_000
@@ -114,6 +115,10 @@ def _carriage(c, where):
     _keys(c, _CARRIAGE, _CARRIAGE - {"name", "offset"}, where)
     point = _array(c["rail_point"], (3,), f"{where} rail_point")
     direction = _array(c["rail_direction"], (3,), f"{where} rail_direction", unit=True)
+    try:
+        tilts_from_file(direction[None], "rail_direction")
+    except GcalInputError as exc:
+        raise GcalInputError(f"{where} {str(exc).replace(' row 1', '')}") from None
     offset = _array([c.get("offset", 0.0)], (1,), f"{where} offset")[0]
     stroke = _array(c["stroke"], (2,), f"{where} stroke")
     if not stroke[0] < stroke[1]:

@@ -121,10 +121,11 @@ def _find_home_pose(robot: Robot):
 
 
 def _find_home_closures(robot: Robot, steps: int = 2000):
-    """The home pose of a leg type other than ``ups``: the lowest height whose mean ``s_i`` is mid-range.
+    """The home pose of a leg type other than ``ups``: the nearest height to the base whose mean ``s_i`` is mid-range.
 
     The mean stroke need not grow with the height (a crank turns back), so the heights are scanned
-    upwards and the first crossing of mid-range is bisected.
+    upwards and the first crossing of mid-range is bisected; when none is above the base (a delta's
+    effector hangs below its carriages), the heights are scanned downwards the same way.
     """
     base_c, plat_c = robot.base.mean(axis=0), robot.platform.mean(axis=0)
     lo_s, hi_s = robot.leg_length
@@ -138,13 +139,16 @@ def _find_home_closures(robot: Robot, steps: int = 2000):
         s = strokes(np.repeat(np.eye(3)[None], len(t), axis=0), t, robot) - mid_s
         return (wrap_angle(s) if robot.leg_type.angular else s).mean(axis=1)
 
-    h = np.linspace(0.0, 4.0 * reach, steps)
-    f = excess(h)
-    jump = np.abs(f[1:] - f[:-1]) < 1.0       # not the wrap of an angle across a half turn from mid-range
-    cross = np.flatnonzero(np.isfinite(f[:-1]) & np.isfinite(f[1:]) & (np.sign(f[:-1]) != np.sign(f[1:])) & jump)
+    for side in (1.0, -1.0):                  # above the base first; a delta's effector hangs below it
+        h = side * np.linspace(0.0, 4.0 * reach, steps)
+        f = excess(h)
+        jump = np.abs(f[1:] - f[:-1]) < 1.0   # not the wrap of an angle across a half turn from mid-range
+        cross = np.flatnonzero(np.isfinite(f[:-1]) & np.isfinite(f[1:]) & (np.sign(f[:-1]) != np.sign(f[1:])) & jump)
+        if cross.size:
+            break
     if not cross.size:
-        raise GcalInputError(f"robot {robot.name!r}: no height of the level platform above the base puts the "
-                             f"legs' mean {robot.leg_type.coordinate} mid-range of {list(robot.leg_length)}")
+        raise GcalInputError(f"robot {robot.name!r}: no height of the level platform above or below the base puts "
+                             f"the legs' mean {robot.leg_type.coordinate} mid-range of {list(robot.leg_length)}")
     a, b = h[cross[0]], h[cross[0] + 1]
     fa = f[cross[0]]
     for _ in range(100):

@@ -36,9 +36,13 @@ class Pus(LegType):
             return f"'rod' entry {int(np.argmin(x[:, 2])) + 1} must be a positive length"
         return None
 
+    def rail_direction(self, x, H=None):
+        """The unit rail directions ``u_i`` ``(L, 3)`` of the chart in ``x[:, :2]``; ``H`` receives ``du/dx[:, :2]``."""
+        return direction(x[:, 0], x[:, 1], H)
+
     def attachment(self, x, s, H=None):
         Hu = [] if H is not None else None
-        u = direction(x[:, 0], x[:, 1], Hu)                    # (L, 3)
+        u = self.rail_direction(x, Hu)                         # (L, 3)
         s = np.asarray(s, dtype=float)
         f = s[..., None] * u
         if H is not None:
@@ -52,7 +56,7 @@ class Pus(LegType):
 
     def stroke(self, A0, x, p):
         """``s = u·(p − A0) − √(ℓ² − d²)``: the carriage behind the joint's foot on the rail (module docstring)."""
-        u = direction(x[:, 0], x[:, 1])
+        u = self.rail_direction(x)
         w = p - A0
         along = np.einsum("...i,...i->...", w, u)
         disc = x[:, 2] ** 2 - (np.einsum("...i,...i->...", w, w) - along ** 2)

@@ -1,25 +1,34 @@
-"""A linear delta as its robot file describes it (docs/files.md, "Delta robot file"; docs/model.md, "Linear delta").
+"""The linear delta on the leg-type seam (docs/model.md, "Linear delta"; docs/files.md, "Delta robot file").
 
 Three carriages ``c`` on straight rails, ``A_c(q) = rail_point_c + (q_c +
 offset_c)·rail_direction_c``; each carries two rods of fixed length, rod
 ``j`` from the ball joint ``A_c(q) + carriage_joint_cj`` (base frame) to the
 effector's ball joint ``T·effector_joint_cj`` (effector frame, origin at the
-tool point). The effector is a full pose ``T = (R, p)``: six closures
-``‖A_c(q_c) + carriage_joint_cj − R·effector_joint_cj − p‖ = length_cj``
-for three readings. When each carriage's two rods form an exact
-parallelogram with the effector, ``R`` stays the identity and the delta is
-Klipper's reduced model.
+tool point). The effector is a full pose ``T = (R, p)``. On the seam
+(:mod:`gcal.model.legs`) the delta is six ``pss`` legs (:meth:`LinearDelta.robot`):
+rod ``j`` of carriage ``c`` is leg ``2c + j`` with ``A0 = rail_point_c +
+carriage_joint_cj``, the carriage's rail and offset, its own rod length, and
+platform joint ``effector_joint_cj``; legs ``2c`` and ``2c + 1`` share the
+reading ``q_c`` (:func:`leg_readings`). When each carriage's two rods form an
+exact parallelogram with the effector, ``R`` stays the identity and the
+delta is Klipper's reduced model.
 
-This module holds what gcal needs before the delta architecture is built on
-the leg-type seam: the geometry, the readings that put the tool at given
-points (with the effector's tilt), and the build from Klipper's model.
+The direct kinematics (:meth:`LinearDelta.tool_at`) is the seam's
+Gauss-Newton on the six closures; the readings that put the tool at given
+points (:meth:`LinearDelta.readings_at`, the export's projection) solve the
+same six closures for ``q`` and ``R`` at a fixed tool point.
 """
 from dataclasses import dataclass
 
 import numpy as np
 
+from gcal.model import kinematics
+from gcal.model.legs.pss import PSS, tilts_from_file
+from gcal.model.robot import Robot
 from gcal.model.klipper_delta import KlipperDelta, Unreachable
 from gcal.model.lie import expmap, skew
+
+CARRIAGE_OF_LEG = np.repeat(np.arange(3), 2)    # leg 2c + j rides on carriage c
 
 MM = 1e-3
 CLOSURE_TOLERANCE = 1e-13    # m: Newton on the six closures stops below this
@@ -44,30 +53,48 @@ class LinearDelta:
     print_radius: float            # the printable disc's radius about the bed point, m
     step_distances: np.ndarray | None = None   # (3,) m per motor step, when known (Klipper's stable positions)
 
-    def carriage_points(self, q) -> np.ndarray:
-        """(n, 3, 2, 3) the carriage-side joints at readings ``q`` (n, 3)."""
-        q = np.atleast_2d(q)
-        s = q + self.offsets
-        a = self.rail_points + s[..., None] * self.rail_directions          # (n, 3, 3)
-        return a[:, :, None, :] + self.carriage_joints
+    def robot(self) -> Robot:
+        """The delta on the seam: six ``pss`` legs, rod ``j`` of carriage ``c`` as leg ``2c + j`` (module docstring).
+
+        The seam has one stroke for every leg: the union of the carriages' strokes.
+        """
+        c = CARRIAGE_OF_LEG
+        tilts = tilts_from_file(self.rail_directions[c], "rail_direction")
+        return Robot(name=self.name, base=(self.rail_points[:, None, :] + self.carriage_joints).reshape(6, 3),
+                     platform=self.effector_joints.reshape(6, 3), offsets=self.offsets[c],
+                     leg_length=(float(self.strokes[:, 0].min()), float(self.strokes[:, 1].max())),
+                     architecture=PSS.name,
+                     leg_parameters=np.column_stack([tilts, self.rod_lengths.reshape(6)]))
 
     def closure(self, q, R, p, jacobian=False):
-        """Rod residuals ``‖A − R·e − p‖ − ℓ`` (n, 6) and, with ``jacobian``, their derivatives (n, 6, 6)
-        by ``[q_a, q_b, q_c, ω]`` (ω a right rotation increment of ``R``)."""
-        joints = self.carriage_points(q).reshape(-1, 6, 3)
-        e = self.effector_joints.reshape(6, 3)
-        v = joints - np.einsum("nij,kj->nki", R, e) - p[:, None, :]
-        length = np.linalg.norm(v, axis=2)
-        r = length - self.rod_lengths.reshape(6)
+        """Rod residuals ``‖A(q) − R·e − p‖ − ℓ`` (n, 6) of the seam's closure (:meth:`LegType.closure`) and,
+        with ``jacobian``, their derivatives (n, 6, 6) by ``[q_a, q_b, q_c, ω]`` (ω a right rotation increment
+        of ``R``): ``∂c/∂q_c = ŵ·∂A/∂s`` on carriage ``c``'s two rods, ``∂c/∂ω = ŵᵀ·R·[e]×``."""
+        robot = self.robot()
+        x, s = robot.leg_parameters, leg_readings(q) + robot.offsets
+        joints = kinematics.platform_points(R, p, robot.platform)
+        r = PSS.closure(robot.base, x, s, joints)
         if not jacobian:
             return r
-        vhat = v / length[..., None]
+        Hf = []
+        w = robot.base + PSS.attachment(x, s, Hf) - joints
+        w_hat = w / np.linalg.norm(w, axis=-1, keepdims=True)
         jac = np.zeros(r.shape + (6,))
-        u = np.repeat(self.rail_directions, 2, axis=0)                        # (6, 3) each rod's rail
+        along = np.einsum("nki,nki->nk", w_hat, Hf[0])
         for k in range(6):
-            jac[:, k, k // 2] = vhat[:, k] @ u[k]
-        jac[:, :, 3:] = np.einsum("nki,nij,kjl->nkl", vhat, R, skew_stack(e))  # d(−R e)/dω = R [e]×
+            jac[:, k, CARRIAGE_OF_LEG[k]] = along[:, k]
+        jac[:, :, 3:] = np.einsum("nki,nij,kjl->nkl", w_hat, R, skew_stack(robot.platform))
         return r, jac
+
+    def tool_at(self, q, tol: float = 1e-13):
+        """The direct kinematics: effector rotations (n, 3, 3), tool points (n, 3) and ``converged`` (n,) at
+        readings ``q`` (n, 3), by the seam's Gauss-Newton on the six closures
+        (:func:`gcal.model.kinematics.direct_kinematics`), started at the untilted effector of
+        :func:`untilted_tool`."""
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        start = untilted_tool(self, q)
+        R0 = np.repeat(np.eye(3)[None], len(q), axis=0)
+        return kinematics.direct_kinematics(leg_readings(q), self.robot(), R0, start, tol=tol)
 
     def readings_at(self, tool) -> tuple[np.ndarray, np.ndarray]:
         """Readings (n, 3) and effector rotations (n, 3, 3) that put the tool point at ``tool`` (n, 3).
@@ -90,14 +117,12 @@ class LinearDelta:
         raise Unreachable(f"the closure of {self.name!r} did not converge at some tool points")
 
     def _untilted_readings(self, p) -> np.ndarray:
-        target = p[:, None, None, :] + self.effector_joints - self.carriage_joints - self.rail_points[:, None, :]
-        u = self.rail_directions[:, None, :]
-        along = np.einsum("ncji,cji->ncj", target, np.broadcast_to(u, (3, 2, 3)))
-        across2 = np.einsum("ncji,ncji->ncj", target, target) - along ** 2
-        rise2 = self.rod_lengths ** 2 - across2
-        if np.any(rise2 < 0):
+        """(n, 3) each carriage's mean of its two rods' closed-form readings (:meth:`Pss.stroke`) at a level effector."""
+        robot = self.robot()
+        s = PSS.stroke(robot.base, robot.leg_parameters, p[:, None, :] + robot.platform)
+        if np.any(np.isnan(s)):
             raise Unreachable(f"some tool points are out of reach of the rods of {self.name!r}")
-        return np.mean(along - np.sqrt(rise2), axis=2) - self.offsets
+        return s.reshape(len(p), 3, 2).mean(axis=2) - self.offsets
 
     def bed_frame(self) -> tuple[np.ndarray, np.ndarray]:
         """Rotation (3, 3, columns x, y, z of the bed in the base frame) and origin of the bed frame."""
@@ -107,6 +132,39 @@ class LinearDelta:
             x = np.array([0.0, 1.0, 0.0]) - z[1] * z
         x = x / np.linalg.norm(x)
         return np.column_stack([x, np.cross(z, x), z]), np.asarray(self.bed_point, dtype=float)
+
+
+def leg_readings(q) -> np.ndarray:
+    """(n, 6) the six legs' readings of the carriages' readings ``q`` (n, 3): one reading drives two rods."""
+    return np.repeat(np.atleast_2d(np.asarray(q, dtype=float)), 2, axis=1)
+
+
+def untilted_tool(delta: LinearDelta, q) -> np.ndarray:
+    """(n, 3) the tool point at readings ``q`` (n, 3) were each carriage's rods one virtual rod to a level effector.
+
+    Exact for exact parallelograms, a start otherwise: the virtual rod of carriage ``c`` runs from
+    ``A_c(q) + mean_j carriage_joint_cj − mean_j effector_joint_cj`` with the mean length, and the tool is the
+    intersection of the three spheres on the side the rails point to (below the carriages).
+    """
+    s = np.atleast_2d(q) + delta.offsets
+    centres = (delta.rail_points + s[..., None] * delta.rail_directions
+               + delta.carriage_joints.mean(axis=1) - delta.effector_joints.mean(axis=1))   # (n, 3, 3)
+    radii = delta.rod_lengths.mean(axis=1)
+    c0, e1v, e2v = centres[:, 0], centres[:, 1] - centres[:, 0], centres[:, 2] - centres[:, 0]
+    d = np.linalg.norm(e1v, axis=1)
+    ex = e1v / d[:, None]
+    i = np.einsum("ni,ni->n", ex, e2v)
+    ey = e2v - i[:, None] * ex
+    j = np.linalg.norm(ey, axis=1)
+    ey = ey / j[:, None]
+    ez = np.cross(ex, ey)
+    ez = ez * np.sign(np.einsum("ni,i->n", ez, delta.rail_directions.mean(axis=0)))[:, None]
+    x = (radii[0] ** 2 - radii[1] ** 2 + d ** 2) / (2 * d)
+    y = (radii[0] ** 2 - radii[2] ** 2 + i ** 2 + j ** 2 - 2 * i * x) / (2 * j)
+    z2 = radii[0] ** 2 - x ** 2 - y ** 2
+    if np.any(z2 < 0):
+        raise Unreachable(f"some readings put the carriages of {delta.name!r} out of reach of their rods")
+    return c0 + x[:, None] * ex + y[:, None] * ey + np.sqrt(z2)[:, None] * ez
 
 
 def skew_stack(e) -> np.ndarray:
