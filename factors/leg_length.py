@@ -57,10 +57,41 @@ def predict_closure_readings(world_R_ee, world_t_ee, g, layout, H=None):
     return q
 
 
+PAIR_WEIGHT = 1e3
+# The two rods of one carriage (a delta's parallelogram) must close at the same carriage position: their
+# predicted readings' difference is a row weighted PAIR_WEIGHT times a reading, a constraint to 1e-3 of the
+# reading noise; it moves the estimate by about PAIR_WEIGHT⁻² = 1e-6 of σ from the exact constraint's.
+
+
+def paired_rows(x):
+    """Legs ``2c``, ``2c + 1`` on one actuator: rows ``(x_2c + x_2c+1)/2`` and ``PAIR_WEIGHT·(x_2c − x_2c+1)``.
+
+    ``x`` ``(n, L, …)``: errors or their Jacobians. The first is the carriage's one reading (its noise counted
+    once), the second the constraint that both rods close at the same carriage position.
+    """
+    a, b = x[:, 0::2], x[:, 1::2]
+    out = np.empty_like(x)
+    out[:, 0::2] = 0.5 * (a + b)
+    out[:, 1::2] = PAIR_WEIGHT * (a - b)
+    return out
+
+
+def shared_readings(q):
+    """``(n, L)``: each actuator's one reading (the first of its two legs' columns) on both its legs."""
+    return np.repeat(q[:, 0::2], 2, axis=1)
+
+
 def residual_leg_readings(world_R_ee, world_t_ee, g, layout, q):
-    """Error ``(n, L)`` = predicted − measured readings (wrapped for angles), with ``H_pose`` and ``H_geom``."""
+    """Error ``(n, L)`` = predicted − measured readings (wrapped for angles), with ``H_pose`` and ``H_geom``.
+
+    For a leg type whose actuator drives two rods (``rods_per_actuator == 2``) the rows are
+    :func:`paired_rows` of the legs' errors at the actuator's one reading.
+    """
     if layout.architecture != "ups":
         H = []
+        if layout.leg_type.rods_per_actuator == 2:
+            e = predict_closure_readings(world_R_ee, world_t_ee, g, layout, H) - shared_readings(q)
+            return paired_rows(e), paired_rows(H[0]), paired_rows(H[1])
         e = predict_closure_readings(world_R_ee, world_t_ee, g, layout, H) - q
         return (wrap_angle(e) if layout.leg_type.angular else e), H[0], H[1]
     H = []
@@ -114,7 +145,11 @@ class LegReadings(Measurement):
     def errors(self, problem, state):
         lay = problem.layout
         if lay.architecture != "ups":
-            e = predict_closure_readings(state.world_R_ee, state.world_t_ee, state.g, lay) - problem.campaign.q
+            q = problem.campaign.q
+            if lay.leg_type.rods_per_actuator == 2:
+                return [paired_rows(predict_closure_readings(state.world_R_ee, state.world_t_ee, state.g, lay)
+                                    - shared_readings(q))]
+            e = predict_closure_readings(state.world_R_ee, state.world_t_ee, state.g, lay) - q
             return [wrap_angle(e) if lay.leg_type.angular else e]
         e = predict_leg_readings(state.world_R_ee, state.world_t_ee, lay.base_points(state.g),
                                  lay.platform_points(state.g), lay.offsets(state.g)) - problem.campaign.q

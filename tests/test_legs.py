@@ -10,13 +10,13 @@ import pytest
 from gcal.cli import main
 from gcal.errors import GcalInputError
 from gcal.factors import keys
-from gcal.factors.leg_length import make_leg_length_factor
+from gcal.factors.leg_length import PAIR_WEIGHT, make_leg_length_factor
 from gcal.io.delta_files import read_delta_robot
 from gcal.model import kinematics
 from gcal.model.legs import LEG_TYPES, leg_type
 from gcal.model.robot import TABLE_1, load_robot, save_robot
 from gcal.simulation.sampling import sample_poses
-from tests.factors.jacobians import assert_jacobians_match_numerical, unit_noise
+from tests.factors.jacobians import ATOL, assert_jacobians_match_numerical, unit_noise
 
 ROBOTS = Path(__file__).resolve().parent.parent / "robots"
 HEXAGLIDE = load_robot(ROBOTS / "hexaglide.toml")
@@ -126,8 +126,10 @@ def test_the_leg_factor_matches_gtsams_numerical_derivative(arch):
         g = robot.vector(layout) + rng.normal(scale=1e-3, size=layout.size)
         factor = make_leg_length_factor(keys.pose(0), keys.GEOMETRY, q[k] + rng.normal(scale=1e-3, size=6), layout,
                                         unit_noise(6))
+        # a delta's constraint rows are PAIR_WEIGHT times a reading: so are the numerical derivative's errors
         assert_jacobians_match_numerical(factor, {keys.pose(0): gtsam.Pose3(gtsam.Rot3(R[k]), t[k]),
-                                                  keys.GEOMETRY: g})
+                                                  keys.GEOMETRY: g},
+                                         atol=ATOL * (PAIR_WEIGHT if robot.leg_type.rods_per_actuator == 2 else 1))
 
 
 @pytest.mark.parametrize("arch", ["pus", "rus", "pss"])

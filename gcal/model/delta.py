@@ -97,32 +97,14 @@ class LinearDelta:
         return kinematics.direct_kinematics(leg_readings(q), self.robot(), R0, start, tol=tol)
 
     def readings_at(self, tool) -> tuple[np.ndarray, np.ndarray]:
-        """Readings (n, 3) and effector rotations (n, 3, 3) that put the tool point at ``tool`` (n, 3).
-
-        Newton on the six closures from the untilted effector, each carriage
-        above its effector joints (the branch of Klipper's model).
-        :class:`Unreachable` when the rods cannot reach or Newton fails.
-        """
+        """Readings (n, 3) and effector rotations (n, 3, 3) that put the tool point at ``tool`` (n, 3)
+        (:func:`paired_pose`). :class:`Unreachable` when the rods cannot reach or Newton fails."""
         p = np.atleast_2d(np.asarray(tool, dtype=float))
-        n = len(p)
-        R = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
-        q = self._untilted_readings(p)
-        for _ in range(MAX_NEWTON):
-            r, jac = self.closure(q, R, p, jacobian=True)
-            if np.max(np.abs(r)) <= CLOSURE_TOLERANCE:
-                return q, R
-            step = np.linalg.solve(jac, -r[..., None])[..., 0]
-            q = q + step[:, :3]
-            R = np.einsum("nij,njk->nik", R, np.stack([expmap(w) for w in step[:, 3:]]))
-        raise Unreachable(f"the closure of {self.name!r} did not converge at some tool points")
-
-    def _untilted_readings(self, p) -> np.ndarray:
-        """(n, 3) each carriage's mean of its two rods' closed-form readings (:meth:`Pss.stroke`) at a level effector."""
-        robot = self.robot()
-        s = PSS.stroke(robot.base, robot.leg_parameters, p[:, None, :] + robot.platform)
-        if np.any(np.isnan(s)):
-            raise Unreachable(f"some tool points are out of reach of the rods of {self.name!r}")
-        return s.reshape(len(p), 3, 2).mean(axis=2) - self.offsets
+        R, q, ok = paired_pose(self.robot(), p)
+        if not ok.all():
+            raise Unreachable(f"some tool points are out of reach of the rods of {self.name!r}, or their "
+                              "closures did not converge")
+        return q[:, 0::2], R
 
     def bed_frame(self) -> tuple[np.ndarray, np.ndarray]:
         """Rotation (3, 3, columns x, y, z of the bed in the base frame) and origin of the bed frame."""
@@ -132,6 +114,50 @@ class LinearDelta:
             x = np.array([0.0, 1.0, 0.0]) - z[1] * z
         x = x / np.linalg.norm(x)
         return np.column_stack([x, np.cross(z, x), z]), np.asarray(self.bed_point, dtype=float)
+
+
+def paired_pose(robot: Robot, tool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Effector rotations (n, 3, 3), leg readings (n, L) and ``ok`` (n,) with the tool point at ``tool`` (n, 3).
+
+    ``robot``: a seam robot whose actuators drive two rods each (``pss``). The three carriage positions
+    and the rotation are the unknowns of the six closures at a fixed tool point, solved by Newton from
+    the level effector with each carriage at its rods' mean closed-form reading (the carriage above its
+    effector joints, the branch of Klipper's model). Where no closure holds (out of reach, or no
+    convergence) ``ok`` is False and the rotation and readings are NaN.
+    """
+    p = np.atleast_2d(np.asarray(tool, dtype=float))
+    n, x, b = len(p), robot.leg_parameters, robot.platform
+    R = np.repeat(np.eye(3)[None], n, axis=0)
+    with np.errstate(invalid="ignore"):
+        s = np.repeat(PSS.stroke(robot.base, x, p[:, None, :] + b).reshape(n, -1, 2).mean(axis=2), 2, axis=1)
+    ok = np.all(np.isfinite(s), axis=1)
+    s[~ok] = 0.0
+    u = PSS.rail_direction(x)
+    done = np.zeros(n, dtype=bool)
+    for _ in range(MAX_NEWTON):
+        w = robot.base + s[..., None] * u - kinematics.platform_points(R, p, b)
+        length = np.linalg.norm(w, axis=-1)
+        r = length - x[:, 2]
+        done = np.max(np.abs(r), axis=1) <= CLOSURE_TOLERANCE
+        if np.all(done | ~ok):
+            break
+        w_hat = w / length[..., None]
+        jac = np.zeros((n, 6, 6))
+        along = w_hat @ u.T                                       # (n, L, L): ŵ_i·u_k, the diagonal is used
+        for k in range(6):
+            jac[:, k, CARRIAGE_OF_LEG[k]] = along[:, k, k]
+        jac[:, :, 3:] = np.einsum("nki,nij,kjl->nkl", w_hat, R, skew_stack(b))
+        go = ~done & ok
+        step = np.zeros((n, 6))
+        try:
+            step[go] = np.linalg.solve(jac[go], -r[go][..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            break
+        s = s + np.repeat(step[:, :3], 2, axis=1)
+        R = R @ expmap(step[:, 3:])
+    ok &= done
+    R[~ok], s[~ok] = np.nan, np.nan
+    return R, s - robot.offsets, ok
 
 
 def leg_readings(q) -> np.ndarray:

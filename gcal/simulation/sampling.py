@@ -17,6 +17,7 @@ from gcal.model import kinematics
 from gcal.errors import GcalInputError
 from gcal.factors.encoders import predict_ujoint_angles
 from gcal.model.lie import base_frame, expmap, rot_x, rot_y
+from gcal.model.delta import paired_pose
 from gcal.model.robot import Robot
 
 _MAX_DRAWS_PER_POSE = 200   # give up when fewer than 1 in 200 candidates is accepted
@@ -56,13 +57,18 @@ def sample_poses(robot: Robot, n: int, rng: np.random.Generator, workspace: Work
     """``n`` accepted poses drawn uniformly in the workspace box and angle ranges.
 
     Returns ``(world_R_ee (n, 3, 3), world_t_ee (n, 3))``. Orientations are
-    ``R_home·Rz(yaw)·Ry(pitch)·Rx(roll)`` (GTSAM's ``Rot3.Ypr`` order).
+    ``R_home·Rz(yaw)·Ry(pitch)·Rx(roll)`` (GTSAM's ``Rot3.Ypr`` order). A robot whose actuators drive two
+    rods each (a delta) has three degrees of freedom: the position is drawn in the box, and the orientation
+    is the one its paired rods give (:func:`gcal.model.delta.paired_pose`).
     """
     n = check_count(n, "n")
     R_home, t_home = kinematics.home_pose(robot)
     half = np.array(workspace.translation)
 
     def draw(m):
+        if robot.leg_type.rods_per_actuator == 2:   # a delta: the tool point is free, the rods set the rotation
+            t = t_home + rng.uniform(-half, half, (m, 3))
+            return paired_pose(robot, t)[0], t
         return _orientations(R_home, m, rng, workspace.rotation), t_home + rng.uniform(-half, half, (m, 3))
 
     return _rejection_sample(robot, n, draw, workspace, "sample_poses")
@@ -171,8 +177,10 @@ def _closures_accepted(robot: Robot, world_R_ee, world_t_ee, workspace: Workspac
     R, t = world_R_ee[rows], world_t_ee[rows]
     p = kinematics.platform_points(R, t, robot.platform)
     moving = robot.leg_type.transmission(robot.base, robot.leg_parameters, s[rows], p)
-    ok[rows] = np.all(moving >= MIN_TRANSMISSION, axis=1) & _well_conditioned(
-        kinematics.leg_jacobian(R, t, robot), workspace)
+    J = kinematics.leg_jacobian(R, t, robot)
+    if robot.leg_type.rods_per_actuator == 2:   # a delta: its three readings against the tool's translation
+        J = J[:, 0::2, 3:]
+    ok[rows] = np.all(moving >= MIN_TRANSMISSION, axis=1) & _well_conditioned(J, workspace)
     return ok
 
 

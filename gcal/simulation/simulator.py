@@ -71,7 +71,11 @@ def measure(robot: Robot, spec: MethodSpec, world_R_ee, world_t_ee, rng: np.rand
     if noise is not None and rng is None:
         raise GcalInputError("measure: noise needs a random generator 'rng'")
     q = kinematics.readings(R, t, robot)
-    q = q if noise is None else q + rng.normal(0.0, noise.q, q.shape)
+    k = robot.leg_type.rods_per_actuator
+    if k > 1:                 # one reading per actuator (its first rod's), in every rod's column
+        q = np.repeat(q[:, 0::k], k, axis=1)
+    if noise is not None:     # one noise per actuator, on every rod it drives
+        q = q + np.repeat(rng.normal(0.0, noise.q, (q.shape[0], q.shape[1] // k)), k, axis=1)
     fields = {}
     for m in with_field():     # in column order: the noise is drawn in the same order every time
         if m.fills(spec):

@@ -50,6 +50,7 @@ class LegType:
     coordinate: str = ""      # what s = q + qoff is, for messages: "leg length", "carriage position", …
     range_key: str = "stroke"  # the robot file's key for the reachable [min, max] of s
     file_keys: tuple[tuple[str, int], ...] = ()   # the robot file's per-leg keys and their numbers per leg
+    rods_per_actuator: int = 1  # 2: legs 2c and 2c + 1 ride on one actuator and read the same (a delta's carriage)
 
     def from_file(self, values: dict) -> np.ndarray:
         """The ``(L, k)`` parameters from the robot file's :attr:`file_keys` (``{key: (L, width)}`` arrays)."""

@@ -11,8 +11,10 @@ The closure, its Jacobians and the inverse kinematics are ``pus``'s with this ch
 carriage is on the ``−u_i`` side (above) of the foot of the perpendicular from ``T·B_i`` to the rail,
 ``s = u_i·(p − A0_i) − √(ℓ_i² − d_i²)``.
 
-A delta's carriage carries two such rods: two legs with the same rail, offset and reading (the robot
-file and :mod:`gcal.model.delta` say which legs share a carriage).
+A delta's carriage carries two such rods: legs ``2c`` and ``2c + 1`` ride on one carriage and take its one
+reading (:attr:`Pss.rods_per_actuator`; :mod:`gcal.model.delta`). A campaign gives that reading in both
+legs' columns; the leg factor counts its noise once and holds the two rods' closures at the same carriage
+position (:func:`gcal.factors.leg_length.paired_rows`).
 """
 import math
 
@@ -62,6 +64,7 @@ class Pss(Pus):
              LegParam("ty", "m/m", "rail tilt along y: metres across per metre down the rail"), ROD)
     joints = BALLS
     coordinate = "carriage travel"
+    rods_per_actuator = 2      # a delta's carriage carries a parallelogram of two rods
 
     def from_file(self, values):
         return np.column_stack([tilts_from_file(values["rail"], "rail"), values["rod"][:, 0]])

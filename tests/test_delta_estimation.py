@@ -1,0 +1,97 @@
+"""The linear delta in the estimation: one reading per carriage (its noise counted once), the sampled
+workspace, and identify's rank against a numerical rank of the closures solved for the pose."""
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+import gcal
+from gcal.arguments import as_noise, method_spec
+from gcal.estimation.chi2 import quantile
+from gcal.factors.leg_length import PAIR_WEIGHT, residual_leg_readings
+from gcal.io.delta_files import read_delta_robot
+from gcal.model import kinematics
+from gcal.model.delta import paired_pose
+from gcal.simulation.sampling import sample_poses
+from gcal.simulation.simulator import measure
+
+DELTA = read_delta_robot(Path(__file__).resolve().parent.parent / "robots" / "delta_printer.toml")
+
+
+def _perturbed(sigma, seed=3):
+    rng = np.random.default_rng(seed)
+    return replace(DELTA, rod_lengths=DELTA.rod_lengths + rng.normal(0, sigma, (3, 2)),
+                   carriage_joints=DELTA.carriage_joints + rng.normal(0, sigma, (3, 2, 3)),
+                   effector_joints=DELTA.effector_joints + rng.normal(0, sigma, (3, 2, 3)))
+
+
+def _tools(n, rng):
+    return np.column_stack([rng.uniform(-0.06, 0.06, (n, 2)), rng.uniform(0.0, 0.1, n)])
+
+
+def test_paired_pose_closes_the_six_rods_at_three_readings():
+    robot = _perturbed(3e-4).robot()
+    tool = _tools(30, np.random.default_rng(1))
+    R, q, ok = paired_pose(robot, tool)
+    assert ok.all()
+    np.testing.assert_array_equal(q[:, 0::2], q[:, 1::2])
+    assert kinematics.closure_miss(q, robot, R, tool).max() <= 1e-13
+    assert np.max(np.abs(R - np.eye(3))) > 1e-4           # unequal rods tilt the effector
+
+
+def test_sampled_delta_poses_are_reachable_with_one_reading_per_carriage():
+    robot = _perturbed(3e-4).robot()
+    R, t = sample_poses(robot, 40, np.random.default_rng(2))
+    q = kinematics.readings(R, t, robot)
+    # the closed-form reading of each rod: equal on a carriage to Newton's tolerance over the transmission
+    assert np.max(np.abs(q[:, 0::2] - q[:, 1::2])) <= 1e-12
+    lo, hi = robot.leg_length
+    assert np.all((q + robot.offsets >= lo) & (q + robot.offsets <= hi))
+
+
+def test_a_carriage_reading_is_one_measurement_whose_noise_is_counted_once():
+    truth = _perturbed(2e-4).robot()
+    rng = np.random.default_rng(4)
+    tool = _tools(300, rng)
+    R, _, ok = paired_pose(truth, tool)
+    assert ok.all()
+    noise = as_noise("q=2e-6,position=1e-5")
+    campaign = measure(truth, method_spec("position", 6, "pss"), R, tool, rng, noise)
+    np.testing.assert_array_equal(campaign.q[:, 0::2], campaign.q[:, 1::2])   # one noise on both rods
+    layout = truth.layout()
+    e, _, _ = residual_leg_readings(R, tool, truth.vector(layout), layout, campaign.q)
+    # at the truth the constraint rows hold to Newton's closure tolerance, weighted by PAIR_WEIGHT
+    assert np.max(np.abs(e[:, 1::2])) <= PAIR_WEIGHT * 1e-12
+    chi2 = float(np.sum((e[:, 0::2] / noise.q) ** 2))
+    dof = 3 * len(tool)                                   # three readings per configuration, not six
+    assert quantile(0.0005, dof) <= chi2 <= quantile(0.9995, dof), chi2
+
+
+def _numerical_position_rank(robot, n=40, seed=5, h=1e-6):
+    """Singular values (largest first) of d(tool point)/d(parameters) at fixed readings, by central
+    differences of the seam's direct kinematics (the closures solved for the pose), columns of unit norm."""
+    layout = robot.layout()
+    g0 = robot.vector(layout)
+    tool = _tools(n, np.random.default_rng(seed))
+    R, q, ok = paired_pose(robot, tool)
+    assert ok.all()
+
+    def tool_at(g):
+        R2, t2, converged = kinematics.direct_kinematics(q, robot.with_vector(layout, g), R, tool, tol=1e-15)
+        assert converged.all()
+        return t2.ravel()
+
+    J = np.column_stack([(tool_at(g0 + h * e) - tool_at(g0 - h * e)) / (2 * h) for e in np.eye(len(g0))])
+    s = np.linalg.svd(J / np.linalg.norm(J, axis=0), compute_uv=False)
+    return s / s[0]
+
+
+def test_identify_position_on_an_exact_delta_matches_the_numerical_rank():
+    robot = DELTA.robot()
+    s = _numerical_position_rank(robot)
+    rank = int(np.sum(s > 1e-7))
+    # a clean gap: the kept directions above 1e-5 of the largest, the rest at the differences' noise
+    # (rounding 1e-16/h over a 1e-5 column scale: below 1e-9)
+    assert s[rank - 1] > 1e-5 and s[rank] < 1e-9
+    ident = gcal.identify("position", robot)
+    assert ident.rank == rank == 32
