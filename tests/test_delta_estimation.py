@@ -95,3 +95,15 @@ def test_identify_position_on_an_exact_delta_matches_the_numerical_rank():
     assert s[rank - 1] > 1e-5 and s[rank] < 1e-9
     ident = gcal.identify("position", robot)
     assert ident.rank == rank == 32
+
+
+def test_the_probe_on_a_delta_measures_the_height_above_the_files_bed():
+    delta = replace(_perturbed(3e-4), probe_offset=np.array([0.025, -0.004, -0.002]),
+                    bed_point=np.array([0.01, -0.02, 0.003]),
+                    bed_normal=np.array([0.01, -0.02, 1.0]) / np.linalg.norm([0.01, -0.02, 1.0]))
+    robot = delta.robot()
+    R, t = sample_poses(robot, 20, np.random.default_rng(6))
+    campaign = measure(robot, method_spec("probe", 6, "pss"), R, t)
+    probe_point = np.einsum("nij,j->ni", R, delta.probe_offset) + t
+    expected = (probe_point - delta.bed_point) @ delta.bed_normal       # the file's plane, written directly
+    np.testing.assert_allclose(campaign.measurements["probe"][:, 0], expected, rtol=0, atol=1e-15)

@@ -129,13 +129,14 @@ ROBOT_TEXT = (ROOT / "robots" / "delta_printer.toml").read_text()
     ('architecture = "delta"\n', "", ["architecture"]),
     ("print_radius = 0.08", "print_radius = -1", ["print_radius"]),
     ("normal = [0.0, 0.0, 1.0]", "normal = [0.0, 0.0, 2.0]", ["[bed] normal", "unit"]),
+    ("normal = [0.0, 0.0, 1.0]", "normal = [1.0, 0.0, 0.0]", ["[bed] normal", "within 45° of +z"]),
     ("rail_direction = [0.0, 0.0, -1.0]", "rail_direction = [0.0, 0.0]", ["[[carriage]] 1 rail_direction"]),
     ("rail_direction = [0.0, 0.0, -1.0]", "rail_direction = [0.0, 0.0, 1.0]",
      ["[[carriage]] 1 'rail_direction' is more than 60° from the downward vertical"]),
     ("length = 0.333000032}", "length = 0.0}", ["rod 1 length", "positive"]),
     ("stroke = [0.0,", "stroke = [1.0,", ["stroke", "min < max"]),
     ("[probe]\noffset", "[probe]\nofset", ["[probe]", "missing key 'offset'"]),
-], ids=["no-architecture", "radius", "normal", "direction", "upwards", "rod", "stroke", "probe-key"])
+], ids=["no-architecture", "radius", "normal", "normal-sideways", "direction", "upwards", "rod", "stroke", "probe-key"])
 def test_malformed_delta_robot_files(tmp_path, capsys, old, new, words):
     assert old in ROBOT_TEXT
     path = tmp_path / "r.toml"

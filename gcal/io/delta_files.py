@@ -91,6 +91,9 @@ def delta_from_dict(data: dict, where: str) -> LinearDelta:
         k = _table(data, "klipper", where)
         _keys(k, {"step_distance"}, {"step_distance"}, f"{where}: [klipper]")
         steps = _array(k["step_distance"], (3,), f"{where}: [klipper] step_distance", positive=True)
+    normal = _array(bed["normal"], (3,), f"{where}: [bed] normal", unit=True)
+    if normal[2] < 0.5 ** 0.5:
+        raise GcalInputError(f"{where}: [bed] normal: must point up, within 45° of +z, got {list(normal)}")
     carriages = data["carriage"]
     if not isinstance(carriages, list) or len(carriages) != 3:
         raise GcalInputError(f"{where}: a delta has three [[carriage]] tables (a, b, c), got "
@@ -104,7 +107,7 @@ def delta_from_dict(data: dict, where: str) -> LinearDelta:
         offsets=np.array([p[2] for p in parts]), strokes=np.stack([p[3] for p in parts]),
         carriage_joints=np.stack([p[4] for p in parts]), effector_joints=np.stack([p[5] for p in parts]),
         rod_lengths=np.stack([p[6] for p in parts]), bed_point=_array(bed["point"], (3,), f"{where}: [bed] point"),
-        bed_normal=_array(bed["normal"], (3,), f"{where}: [bed] normal", unit=True),
+        bed_normal=normal,
         probe_offset=_array(probe["offset"], (3,), f"{where}: [probe] offset"), print_radius=float(radius),
         step_distances=steps)
 

@@ -64,7 +64,16 @@ class LinearDelta:
                      platform=self.effector_joints.reshape(6, 3), offsets=self.offsets[c],
                      leg_length=(float(self.strokes[:, 0].min()), float(self.strokes[:, 1].max())),
                      architecture=PSS.name,
-                     leg_parameters=np.column_stack([tilts, self.rod_lengths.reshape(6)]))
+                     leg_parameters=np.column_stack([tilts, self.rod_lengths.reshape(6)]),
+                     measured=self.probe_values())
+
+    def probe_values(self) -> dict:
+        """The probe measurement type's unknowns of this delta: its probe offset, and its bed as
+        ``z = bed_z + bed_tx·x + bed_ty·y`` (the plane through ``bed_point`` normal to ``bed_normal``)."""
+        b, n = self.bed_point, self.bed_normal
+        return {"probe_ox": float(self.probe_offset[0]), "probe_oy": float(self.probe_offset[1]),
+                "probe_oz": float(self.probe_offset[2]), "bed_z": float(b[2] + (n[0] * b[0] + n[1] * b[1]) / n[2]),
+                "bed_tx": float(-n[0] / n[2]), "bed_ty": float(-n[1] / n[2])}
 
     def closure(self, q, R, p, jacobian=False):
         """Rod residuals ``‖A(q) − R·e − p‖ − ℓ`` (n, 6) of the seam's closure (:meth:`LegType.closure`) and,

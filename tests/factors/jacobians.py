@@ -91,3 +91,27 @@ def assert_jacobians_match_numerical(factor, assignment, delta=DELTA, atol=ATOL)
 
 def _dim(value) -> int:
     return value.size if isinstance(value, np.ndarray) else value.dim()
+
+
+def assert_factors_equal_block(measurement, spec, sigma, residual, seed=3):
+    """The campaign's one Block of ``measurement`` equals its factors' errors and Jacobians, row by row.
+
+    A campaign of 8 configurations of Table 1 simulated for ``spec``, the geometry moved 1 mm off nominal;
+    ``residual(R, t, g, layout, measured)`` is the type's batched residual, ``sigma`` its noise.
+    """
+    from gcal.estimation.graph import Problem, initial_state
+    from gcal.io.noise import Noise
+    from gcal.simulation.simulator import simulate_campaign
+    campaign, _, _ = simulate_campaign(TABLE_1, spec, 8, np.random.default_rng(seed), noise=Noise())
+    problem = Problem(TABLE_1, campaign, spec.layout())
+    state = initial_state(problem)
+    state.g += np.random.default_rng(seed + 1).normal(scale=1e-3, size=state.g.size)
+    [block] = measurement.blocks(problem, state)
+    values = state.values()
+    for row, factor in zip(block.rows, measurement.factors(problem)):
+        A, b = factor.linearize(values).jacobian()
+        np.testing.assert_allclose(-b * sigma, block.error[row], rtol=0, atol=1e-14)
+        np.testing.assert_allclose(A * sigma, np.hstack([block.H_pose[row], block.H_geom[row]]), rtol=0, atol=1e-12)
+    e, _, _ = residual(state.world_R_ee, state.world_t_ee, state.g, problem.layout,
+                       campaign.measurements[measurement.field])
+    np.testing.assert_array_equal(e, block.error)

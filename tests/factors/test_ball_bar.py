@@ -19,8 +19,9 @@ from gcal.io.noise import Noise
 from gcal.model.parameters import FRAME_NAMES
 from gcal.model.robot import TABLE_1, load_robot
 from gcal.simulation.simulator import perturb_robot, simulate_campaign
-from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_linearization_consistent,
-                                     near_home_pose, perturbed_geometry, unit_noise, values_from)
+from tests.factors.jacobians import (assert_factors_equal_block, assert_jacobians_match_numerical,
+                                     assert_linearization_consistent, near_home_pose, perturbed_geometry, unit_noise,
+                                     values_from)
 
 SPEC = MethodSpec("ballbar")
 LAYOUT = SPEC.layout()
@@ -66,19 +67,7 @@ def test_error_is_the_distance_between_the_pivots_minus_the_reading(pose, g, d):
 
 def test_the_custom_factors_equal_the_batched_residual():
     """The campaign's Block equals the factors' errors and Jacobians, configuration by configuration."""
-    campaign, _, _ = simulate_campaign(TABLE_1, SPEC, 8, np.random.default_rng(3), noise=Noise())
-    problem = Problem(TABLE_1, campaign, LAYOUT)
-    state = initial_state(problem)
-    state.g += np.random.default_rng(4).normal(scale=1e-3, size=state.g.size)
-    [block] = MEASUREMENT.blocks(problem, state)
-    values = state.values()
-    for row, factor in zip(block.rows, MEASUREMENT.factors(problem)):
-        A, b = factor.linearize(values).jacobian()
-        np.testing.assert_allclose(-b * Noise().ballbar, block.error[row], rtol=0, atol=1e-14)
-        np.testing.assert_allclose(A * Noise().ballbar, np.hstack([block.H_pose[row], block.H_geom[row]]),
-                                   rtol=0, atol=1e-12)
-    e, _, _ = residual_bar_length(state.world_R_ee, state.world_t_ee, state.g, LAYOUT, campaign.measurements["ballbar"])
-    np.testing.assert_array_equal(e, block.error)
+    assert_factors_equal_block(MEASUREMENT, SPEC, Noise().ballbar, residual_bar_length)
 
 
 def test_a_campaign_file_keeps_its_ball_bar_column(tmp_path):

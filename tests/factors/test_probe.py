@@ -9,7 +9,7 @@ from gcal.estimation.calibration import calibrate
 from gcal.estimation.graph import Problem, initial_state
 from gcal.estimation.identifiability import identify_problem
 from gcal.factors import keys
-from gcal.factors.probe import BED, MEASUREMENT, OFFSET, make_probe_factor, predict_height, residual_height
+from gcal.factors.probe import BED, MEASUREMENT, OFFSET, make_probe_factor, residual_height
 from gcal.factors.registry import BY_NAME
 from gcal.io.campaign import read_campaign, write_campaign
 from gcal.io.methods import METHODS, MethodSpec
@@ -17,8 +17,9 @@ from gcal.io.noise import Noise
 from gcal.model.parameters import FRAME_NAMES
 from gcal.model.robot import TABLE_1, load_robot
 from gcal.simulation.simulator import perturb_robot, simulate_campaign
-from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_linearization_consistent,
-                                     near_home_pose, perturbed_geometry, unit_noise, values_from)
+from tests.factors.jacobians import (assert_factors_equal_block, assert_jacobians_match_numerical,
+                                     assert_linearization_consistent, near_home_pose, perturbed_geometry, unit_noise,
+                                     values_from)
 
 SPEC = MethodSpec("probe")
 LAYOUT = SPEC.layout()
@@ -61,19 +62,8 @@ def test_error_is_the_probe_points_height_above_the_bed_minus_the_reading(pose, 
 
 
 def test_the_custom_factors_equal_the_batched_residual():
-    campaign, _, _ = simulate_campaign(TABLE_1, SPEC, 8, np.random.default_rng(3), noise=Noise())
-    problem = Problem(TABLE_1, campaign, LAYOUT)
-    state = initial_state(problem)
-    state.g += np.random.default_rng(4).normal(scale=1e-3, size=state.g.size)
-    [block] = MEASUREMENT.blocks(problem, state)
-    values = state.values()
-    for row, factor in zip(block.rows, MEASUREMENT.factors(problem)):
-        A, b = factor.linearize(values).jacobian()
-        np.testing.assert_allclose(-b * Noise().probe, block.error[row], rtol=0, atol=1e-14)
-        np.testing.assert_allclose(A * Noise().probe, np.hstack([block.H_pose[row], block.H_geom[row]]),
-                                   rtol=0, atol=1e-12)
-    e, _, _ = residual_height(state.world_R_ee, state.world_t_ee, state.g, LAYOUT, campaign.measurements["probe"])
-    np.testing.assert_array_equal(e, block.error)
+    """The campaign's Block equals the factors' errors and Jacobians, configuration by configuration."""
+    assert_factors_equal_block(MEASUREMENT, SPEC, Noise().probe, residual_height)
 
 
 def test_a_campaign_file_keeps_its_probe_column(tmp_path):
