@@ -183,6 +183,9 @@ class Encoders(Measurement):
                                                diagonal(sigmas)))
         return out
 
+    def column_groups(self, n_legs):
+        return tuple((c,) for c in self.csv_columns(n_legs))   # angles may be given one by one
+
     def noise_key(self):
         return "angle"          # the key the inclinometers introduce: one σ for every angle sensor
 

@@ -107,6 +107,10 @@ class Measurement(ABC):
         """``{residual summary name: scalar equations}`` of the whole campaign."""
         return {self.name: int(self.equations(campaign).sum())}
 
+    def column_groups(self, n_legs: int) -> tuple[tuple[str, ...], ...]:
+        """The columns a row gives together or leaves empty together (most types: all of them)."""
+        return (self.csv_columns(n_legs),)
+
     def column_hint(self, n_legs: int) -> str:
         """Its columns, as an error message lists them."""
         return " ".join(self.csv_columns(n_legs))

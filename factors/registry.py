@@ -7,7 +7,7 @@ line below. The order of :data:`REGISTRY` is the order of the residual
 blocks of a configuration; :attr:`Measurement.column_rank` orders the CSV
 columns and the noise keys.
 """
-from gcal.factors import ball_bar, encoders, inclinometers, leg_length, locked_joint, pose, position
+from gcal.factors import ball_bar, encoders, inclinometers, leg_length, locked_joint, pose, position, reflectors
 from gcal.factors.measurement import Measurement, NoiseKey
 
 REGISTRY: tuple[Measurement, ...] = (
@@ -18,6 +18,7 @@ REGISTRY: tuple[Measurement, ...] = (
     encoders.MEASUREMENT,         # "encoder": U-joint encoder angles, §4.5
     locked_joint.MEASUREMENT,     # "lock": lock sets of a passive joint, §4.4
     ball_bar.MEASUREMENT,         # "ballbar": telescopic ball bar between a base and a platform pivot
+    reflectors.MEASUREMENT,       # "reflectors": several reflectors on the platform, each at an unknown place
 )
 
 BY_NAME: dict[str, Measurement] = {m.name: m for m in REGISTRY}

@@ -25,7 +25,7 @@ from gcal.estimation.calibration import CalibrationResult, Robust, Settings, cal
 from gcal.io.campaign import Campaign
 from gcal.errors import GcalInputError
 from gcal.io.controllers import export_text
-from gcal.factors import registry
+from gcal.factors import reflectors, registry
 from gcal.estimation.frame import registration
 from gcal.estimation.gauge import campaign_gauge
 from gcal.estimation.graph import REACH_MARGIN, Problem, check_reach, initial_state
@@ -85,7 +85,7 @@ def calibration_frame(frame: str | None, campaign: Campaign) -> bool:
     base frame, the paper's convention) or None: estimate when the campaign
     has measured positions or poses.
     """
-    measured = bool(campaign.has_position.any())
+    measured = bool(campaign.has_position.any()) or reflectors.MEASUREMENT.present(campaign)
     if frame is None:
         return measured
     if frame not in ("estimate", "base"):

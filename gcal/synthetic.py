@@ -69,8 +69,8 @@ def true_frames(method, instrument_frame=None, target_frame=None):
         raise GcalInputError("--target-frame needs --instrument-frame")
     if instrument_frame is None:
         return None, None
-    if spec.method not in ("position", "pose"):
-        raise GcalInputError(f"--instrument-frame is for methods that measure positions or poses, "
+    if spec.method not in ("position", "pose", "reflectors"):
+        raise GcalInputError(f"--instrument-frame is for methods that measure positions, poses or reflectors, "
                              f"not {spec.method!r}")
     if target_frame is not None and spec.method != "pose":
         raise GcalInputError("--target-frame is for method pose (a measured target pose)")

@@ -53,9 +53,9 @@ def identify_method(robot: Robot, spec: MethodSpec, n_configs: int | None = None
 
 def frame_layout(spec: MethodSpec):
     """``spec``'s layout with the instrument frame, and for the pose method the target frame."""
-    if spec.method not in ("pose", "position"):
+    if spec.method not in ("pose", "position", "reflectors"):
         raise GcalInputError(f"an instrument frame is estimated for methods that measure positions or poses "
-                             f"(position, pose), not {spec.method!r}; use --frame base")
+                             f"(position, pose, reflectors), not {spec.method!r}; use --frame base")
     return replace(spec.layout(), frame=True, target=spec.method == "pose")
 
 

@@ -43,7 +43,7 @@ def cmd_plan(args):
     from gcal.report.plan_plots import write_plots
     robot = load_robot(args.robot)
     spec = spec_of(args, robot.n_legs)
-    frame = args.frame or ("estimate" if spec.method in ("position", "pose") else "base")   # as calibrate's
+    frame = args.frame or ("estimate" if spec.method in ("position", "pose", "reflectors") else "base")   # as calibrate's
     if frame == "estimate":
         method_layout(spec, frame=True)      # position and pose only
     if args.workspace is not None and args.candidates is not None:

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gcal.errors import GcalInputError
+from gcal.factors import reflectors
 from gcal.model.lie import Frames, chart, expmap, inverse, logmap, quaternion_to_matrix, rot_x, rot_y
 
 # Points closer than this (m) count as one. A point cloud is collinear when its second
@@ -116,7 +117,9 @@ def registration(robot, campaign, target: bool = False, what="registration") -> 
     """
     from gcal.estimation.graph import check_reach   # graph imports this module
     from gcal.model.kinematics import direct_kinematics
-    rows = np.flatnonzero(campaign.has_pose if target else campaign.has_position)
+    points = not target and not campaign.has_position.any()    # reflectors alone: register their points
+    rows = np.flatnonzero(campaign.has_pose if target else
+                          reflectors.MEASUREMENT.row_mask(campaign) if points else campaign.has_position)
     if rows.size == 0:
         raise GcalInputError(f"{what}: the campaign has no measured " + ("poses" if target else "positions"))
     check_reach(robot, campaign)
@@ -124,6 +127,9 @@ def registration(robot, campaign, target: bool = False, what="registration") -> 
     if not ok.all():
         raise GcalInputError(f"{what}: the direct kinematic model of {robot.name!r} found no pose for configuration "
                              f"{int(rows[np.flatnonzero(~ok)[0]]) + 1}")
+    if points:
+        R_I, t_I = register_points(*reflectors.registration_points(robot, campaign, R, t, rows), what)
+        return Frames(R_I, t_I)
     if not target:
         R_I, t_I = register_points(t, campaign.position[rows], what)
         return Frames(R_I, t_I)

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from gcal.factors import keys
+from gcal.factors import keys, reflectors
 from gcal.io.campaign import Campaign
 from gcal.errors import GcalInputError
 from gcal.factors.locked_joint import MEASUREMENT as LOCKED, lock_dimension
@@ -66,7 +66,8 @@ class Problem:
         if self.campaign.has_alpha.any() and not self.layout.gamma:
             raise GcalInputError("the campaign has inclinometer angles (alpha1, alpha2): its layout needs gamma "
                                  "(Layout(gamma=True))")
-        if self.layout.frame and not self.campaign.has_position.any():
+        if self.layout.frame and not (self.campaign.has_position.any()
+                                      or reflectors.MEASUREMENT.present(self.campaign)):
             raise GcalInputError("a layout with an instrument frame needs measured positions or poses (px, py, pz)")
         needed = tuple(n for m in REGISTRY if m.parameters and m.present(self.campaign) for n in m.layout_names())
         missing = tuple(n for n in needed if n not in self.layout.measured)

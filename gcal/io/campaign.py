@@ -269,8 +269,9 @@ def _read_measurements(rows, col, where: str, n_legs: int) -> dict:
         names = m.csv_columns(n_legs)
         values[m.field] = numbers(rows, col, names, where, m.column_bound, lambda c, u=m.units: u)
     for m in with_field():
-        if m.field != "encoders":                # encoder angles may be given one by one
-            all_or_none(values[m.field], m.csv_columns(n_legs), where)
+        names = m.csv_columns(n_legs)
+        for group in m.column_groups(n_legs):    # e.g. encoder angles one by one, a reflector's x, y, z together
+            all_or_none(values[m.field][:, [names.index(c) for c in group]], group, where)
     position, orientation = values["position"], values["orientation"]
     lonely = np.isfinite(orientation).all(axis=1) & ~np.isfinite(position).all(axis=1)
     if lonely.any():

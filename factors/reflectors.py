@@ -1,0 +1,193 @@
+"""Several reflectors on the platform: ``p_jk = R_I·(R_k·e_j + t_k) + t_I`` (m), their measured positions.
+
+A laser tracker measures the centre of each reflector ``j`` of
+:data:`N_REFLECTORS` fixed on the platform, at ``e_j`` in ``F_E``; each
+reflector's position is three extra unknowns of the geometry
+(``r<j>_x r<j>_y r<j>_z``), placed among the method parameters. A
+configuration measures any of them (CSV columns ``r<j>_px r<j>_py r<j>_pz``,
+metres, given together or left empty). Three reflectors not on one line
+give the full pose from positions alone.
+
+In ``F_-1`` (the paper's convention, ``--frame base``) ``R_I = I, t_I = 0``;
+measured by an instrument in its own frame (``--frame estimate``), the
+instrument's chart parameters (:mod:`gcal.estimation.frame`) enter as for a
+measured position. Nominal reflector positions come from the robot file's
+table ``[reflectors]`` (``r1 = [x, y, z]`` … in ``F_E``); left out, reflector
+``j`` sits 2 cm above the S-joint centre of leg ``2j − 1`` (legs 1, 3, 5).
+
+The reflectors' unknown positions absorb a rigid motion of ``F_E``: moving
+every ``e_j`` and every ``B_i`` by ``D⁻¹`` and every pose by ``·D`` changes
+no reading. So the method identifies six parameters fewer than the full
+pose would, plus the ``3·N_REFLECTORS`` reflector coordinates.
+"""
+import numpy as np
+
+from gcal.errors import GcalInputError
+from gcal.factors import keys
+from gcal.factors._custom import frame_jacobian, frame_of, pose_geometry_factor
+from gcal.factors.ball_bar import _point
+from gcal.factors.measurement import Block, Measurement, Parameter, add_noise, diagonal, fill
+from gcal.model.lie import skew
+
+N_REFLECTORS = 3
+HEIGHT = 0.02       # m: the default reflector's height above its S-joint centre, along z of F_E
+
+
+def reflector_names(j: int) -> tuple[str, str, str]:
+    """The geometry names of reflector ``j`` (1-based): ``e_j`` in ``F_E``, m."""
+    return (f"r{j}_x", f"r{j}_y", f"r{j}_z")
+
+
+def reflector_columns(j: int) -> tuple[str, str, str]:
+    """The campaign columns of reflector ``j`` (1-based)."""
+    return (f"r{j}_px", f"r{j}_py", f"r{j}_pz")
+
+
+def predict_reflector(instrument_R_base, instrument_t_base, world_R_ee, world_t_ee, ee_p_reflector, H=None):
+    """The reflector's position as measured, ``R_I·(R_k·e + t_k) + t_I``, ``(n, 3)`` m.
+
+    ``instrument_R_base (3, 3)``, ``instrument_t_base (3,)``, ``world_R_ee
+    (n, 3, 3)``, ``world_t_ee (n, 3)``, ``ee_p_reflector (3,)``. ``H``
+    receives ``[d/dξ (n, 3, 6), d/dζ_I (n, 3, 6), d/de (n, 3, 3)]``, with
+    ``ξ = [ω, v]`` the pose's right perturbation and ``ζ_I`` the body
+    perturbation ``instrument_T_base·Exp(ζ_I)``.
+    """
+    q = world_R_ee @ ee_p_reflector + world_t_ee                  # the reflector in F_-1
+    p = q @ instrument_R_base.T + instrument_t_base
+    if H is not None:
+        n = world_R_ee.shape[0]
+        R_IP = instrument_R_base @ world_R_ee
+        d_xi = np.concatenate([-R_IP @ skew(ee_p_reflector), R_IP], axis=-1)
+        d_zeta = np.concatenate([-instrument_R_base @ skew(q), np.broadcast_to(instrument_R_base, (n, 3, 3))],
+                                axis=-1)
+        H[:] = [d_xi, d_zeta, R_IP]
+    return p
+
+
+def residual_reflector(world_R_ee, world_t_ee, g, layout, origin, j, measured):
+    """Error ``(n, 3)`` = predicted − measured position of reflector ``j``, ``H_pose (n, 3, 6)``, ``H_geom (n, 3, P)``.
+
+    ``origin``: the :class:`gcal.model.lie.Frames` of the charts (used when ``layout.frame``).
+    """
+    (R_I, t_I, C_I), _ = frame_of(layout, g, origin)
+    idx = layout.indices(reflector_names(j))
+    H = []
+    e = predict_reflector(R_I, t_I, world_R_ee, world_t_ee, g[idx], H) - measured
+    n = e.shape[0]
+    H_geom = frame_jacobian(layout, 3, H[1], C_I, np.zeros((n, 3, 6)), None)
+    H_geom[:, :, idx] = H[2]
+    return e, H[0], H_geom
+
+
+def make_reflector_factor(pose_key, geometry_key, j, measured, layout, origin, noise_model):
+    """Factor on (``Pose3``, geometry) for reflector ``j``'s measured position ``measured`` ``(3,)`` m."""
+    p = np.asarray(measured, dtype=float)[None]
+    return pose_geometry_factor(noise_model, pose_key, geometry_key,
+                                lambda R, t, g: residual_reflector(R, t, g, layout, origin, j, p))
+
+
+class Reflectors(Measurement):
+    """The measured positions of the reflectors, each where it was measured."""
+
+    def _columns(self, j):
+        return slice(3 * (j - 1), 3 * j)
+
+    def measured_mask(self, campaign) -> np.ndarray:
+        """``(n, N_REFLECTORS)`` bool: reflector ``j`` measured at configuration ``k``."""
+        values = campaign.measurements[self.field].reshape(campaign.n, N_REFLECTORS, 3)
+        return np.all(np.isfinite(values), axis=2)
+
+    def row_mask(self, campaign):
+        return self.measured_mask(campaign).any(axis=1)
+
+    def equations(self, campaign):
+        return 3 * self.measured_mask(campaign).sum(axis=1)
+
+    def column_groups(self, n_legs):
+        return tuple(reflector_columns(j) for j in range(1, N_REFLECTORS + 1))
+
+    def noise_key(self):
+        return "position"       # the tracker's σ of a measured point, as for the F_E origin
+
+    def _rows(self, campaign):
+        mask = self.measured_mask(campaign)
+        return [(j, np.flatnonzero(mask[:, j - 1])) for j in range(1, N_REFLECTORS + 1) if mask[:, j - 1].any()]
+
+    def blocks(self, problem, state):
+        c, out = problem.campaign, []
+        for j, rows in self._rows(c):
+            measured = c.measurements[self.field][rows, self._columns(j)]
+            out.append(Block(self.name, rows, *residual_reflector(state.world_R_ee[rows], state.world_t_ee[rows],
+                                                                  state.g, problem.layout, problem.frame_origin, j,
+                                                                  measured), problem.noise.position,
+                             sigmas=self.block_sigmas(problem, rows, _sigma_names(j))))
+        return out
+
+    def factors(self, problem):
+        c, out = problem.campaign, []
+        for j, rows in self._rows(c):
+            for k, sigmas in zip(rows, self.factor_sigmas(problem, rows, _sigma_names(j))):
+                out.append(make_reflector_factor(keys.pose(k), keys.GEOMETRY, j,
+                                                 c.measurements[self.field][k, self._columns(j)], problem.layout,
+                                                 problem.frame_origin, diagonal(sigmas)))
+        return out
+
+    def nominal_parameters(self, base, platform):
+        out = {}
+        for j in range(1, N_REFLECTORS + 1):
+            out |= dict(zip(reflector_names(j), platform[(2 * j - 2) % len(platform)] + [0.0, 0.0, HEIGHT]))
+        return out
+
+    def read_robot_table(self, table, where):
+        allowed = {f"r{j}" for j in range(1, N_REFLECTORS + 1)}
+        if not isinstance(table, dict) or set(table) - allowed:
+            raise GcalInputError(f"{where} must hold only {', '.join(sorted(allowed))} = [x, y, z] (m, in F_E)")
+        values = {}
+        for key in sorted(table):
+            values |= dict(zip(reflector_names(int(key[1:])), _point(table[key], f"{where} {key!r}")))
+        return values
+
+    def robot_table_toml(self, values):
+        lines = [f"r{j} = [{', '.join(repr(float(values[n])) for n in reflector_names(j))}]"
+                 for j in range(1, N_REFLECTORS + 1) if all(n in values for n in reflector_names(j))]
+        return "\n".join([f"[{self.robot_table}]"] + lines) if lines else ""
+
+    def simulate(self, robot, world_R_ee, world_t_ee, which, rng=None, noise=None, frames=None, spec=None):
+        """Every reflector's position, in the instrument frame of ``frames`` (its target frame is not used)."""
+        values = robot.measured_values()
+        R_I, t_I = (np.eye(3), np.zeros(3)) if frames is None else (frames.instrument_R_base, frames.instrument_t_base)
+        p = np.concatenate([predict_reflector(R_I, t_I, world_R_ee, world_t_ee,
+                                              np.array([values[n] for n in reflector_names(j)]))
+                            for j in range(1, N_REFLECTORS + 1)], axis=1)
+        return fill(which, add_noise(p, rng, noise, "position"))
+
+
+def _sigma_names(j):
+    return tuple("sigma_" + c for c in reflector_columns(j))
+
+
+def registration_points(robot, campaign, world_R_ee, world_t_ee, rows):
+    """``(nominal (m, 3), measured (m, 3))``: every measured reflector at ``rows``, as ``robot`` puts it in ``F_-1``.
+
+    ``world_R_ee``, ``world_t_ee``: ``robot``'s poses at ``rows``; for a rigid registration of the instrument frame.
+    """
+    values = robot.measured_values()
+    mask = MEASUREMENT.measured_mask(campaign)[rows]
+    data = campaign.measurements[MEASUREMENT.field][rows].reshape(len(rows), N_REFLECTORS, 3)
+    nominal, measured = [], []
+    for j in range(1, N_REFLECTORS + 1):
+        e = np.array([values[n] for n in reflector_names(j)])
+        at = mask[:, j - 1]
+        nominal.append(world_R_ee[at] @ e + world_t_ee[at])
+        measured.append(data[at, j - 1])
+    return np.concatenate(nominal), np.concatenate(measured)
+
+
+MEASUREMENT = Reflectors(
+    name="reflectors", field="reflectors",
+    columns=tuple(c for j in range(1, N_REFLECTORS + 1) for c in reflector_columns(j)), units="m", bound=1e4,
+    noise=(), methods=(("reflectors", ""),), label="reflector positions", display_units="µm", display_scale=1e6,
+    column_rank=7,
+    parameters=tuple(Parameter(n, "m", f"reflector {j} on the platform, in F_E")
+                     for j in range(1, N_REFLECTORS + 1) for n in reflector_names(j)),
+    robot_table="reflectors")
