@@ -5,18 +5,20 @@ or its CSV, noise as a :class:`Noise` or its ``--noise`` text, a method as a
 :class:`MethodSpec` or its description (``"locked U1,S4"``).
 """
 from gcal.io.campaign import Campaign, read_campaign
+from gcal.io.reading_units import DEFAULT as DEFAULT_UNITS, ReadingUnits
 from gcal.errors import GcalInputError
 from gcal.io.methods import MethodSpec
 from gcal.io.noise import Noise
 from gcal.model.robot import Robot, load_robot
 
 
-def load_campaign(path, n_legs: int = 6) -> Campaign:
+def load_campaign(path, n_legs: int = 6, units: ReadingUnits = DEFAULT_UNITS) -> Campaign:
     """Read and check a campaign CSV (columns in docs/files.md) of a robot with ``n_legs`` legs.
 
+    ``units``: the unit of its leg readings and encoder angles (:class:`gcal.io.reading_units.ReadingUnits`).
     Errors name the file, row and column.
     """
-    return read_campaign(path, n_legs)
+    return read_campaign(path, n_legs, units)
 
 
 def as_robot(robot) -> Robot:

@@ -3,7 +3,7 @@ import os
 import sys
 from pathlib import Path
 
-from gcal.cli.common import check_memory, json_text, progress_bar
+from gcal.cli.common import check_memory, json_text, progress_bar, reading_units
 from gcal.cli.printing import print_calibration
 from gcal.errors import GcalInputError
 from gcal.io.files import OutputUnit
@@ -27,7 +27,7 @@ def cmd_calibrate(args):
         raise GcalInputError("--report-frame needs --plots DIR, the figures it is for")
     robot = load_robot(args.robot)
     report_frame = parse_report_frame(args.report_frame, robot.n_legs)
-    campaign = load_campaign(args.data, robot.n_legs)
+    campaign = load_campaign(args.data, robot.n_legs, reading_units(args))
     noise = Noise.parse(args.noise)
     setup = setup_calibration(campaign, robot, noise=noise, method=args.method, frame=args.frame,
                               encoder_offsets=args.encoder_offsets, holdout=args.holdout, seed=args.seed,

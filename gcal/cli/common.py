@@ -95,3 +95,23 @@ def truth_path(args) -> str:
     if args.truth is not None:
         return args.truth
     return str(Path(args.out).parent / (Path(args.out).stem + ".truth.toml"))
+
+
+def add_reading_units(q, encoders: bool = True) -> None:
+    """The flags that say what a file's leg readings (and encoder angles) are written in (docs/files.md)."""
+    from gcal.io.reading_units import LEG_UNITS
+    q.add_argument("--leg-units", choices=LEG_UNITS, default="m",
+                   help="the unit of the leg readings q1…qn and their sigma_q<i>: m, mm, or motor steps "
+                        "(with --steps-per-metre) (default m)")
+    q.add_argument("--steps-per-metre", type=float, metavar="S",
+                   help="--leg-units steps: motor steps per metre of leg length, steps/m (one step is 1/S m; default: none)")
+    if encoders:
+        q.add_argument("--counts-per-turn", type=int, metavar="N",
+                       help="encoder angles theta<j>_<i> are raw counts, N a turn, read as 2π·count/N and "
+                            "wrapped to (−π, π] (default: radians, in (−π, π] or [0, 2π))")
+
+
+def reading_units(args):
+    """The :class:`gcal.io.reading_units.ReadingUnits` of :func:`add_reading_units`'s flags."""
+    from gcal.io.reading_units import from_options
+    return from_options(args.leg_units, args.steps_per_metre, getattr(args, "counts_per_turn", None))

@@ -7,6 +7,7 @@ more ``_add_<source>`` and ``_import_<source>`` here.
 """
 import argparse
 
+from gcal.cli.common import add_reading_units, reading_units
 from gcal.io.campaign import campaign_csv
 from gcal.errors import GcalInputError
 from gcal.factors.registry import infer_method
@@ -40,7 +41,9 @@ def add_import(sub, parser_class, formatter_class, command):
     t.add_argument("--points", action="append", required=True, metavar="EXPORT",
                    help="a tracker export file; give --points again for several, read in the order given (required)")
     t.add_argument("--readings", required=True,
-                   help="the controller's CSV: q1 … qn in m on every row, optional config and time columns (required)")
+                   help="the controller's CSV: q1 … qn on every row (in --leg-units), optional config and time "
+                        "columns (required)")
+    add_reading_units(t, encoders=False)
     t.add_argument("--out", required=True, help="campaign CSV to write (required)")
     t.add_argument("--format", choices=("auto",) + FORMATS, default="auto",
                    help="leica: a Leica-style CSV export; sa: a SpatialAnalyzer ASCII point export; csv: any CSV, "
@@ -89,7 +92,7 @@ def _import_tracker(args):
     inputs = {f"--points {p}": p for p in args.points} | {"--readings": args.readings}
     unit = OutputUnit(inputs=inputs)
     unit.expect_file("--out", args.out)
-    readings = read_readings(args.readings)
+    readings = read_readings(args.readings, reading_units(args))
     fmt = "csv" if column_map else args.format
     tables = [read_points(p, fmt, scalar=args.scalar, length_units=args.length_units, column_map=column_map)
               for p in args.points]

@@ -5,7 +5,7 @@ import sys
 from gcal import __version__
 from gcal.io.campaign import MAX_CONFIGURATIONS
 from gcal.cli.importing import add_import
-from gcal.cli.common import FRAME_CHOICES, MAX_ROBOT_ERROR, MAX_SEED, MAX_TRIALS, spec_of
+from gcal.cli.common import FRAME_CHOICES, MAX_ROBOT_ERROR, MAX_SEED, MAX_TRIALS, add_reading_units, spec_of
 from gcal.errors import GcalInputError
 from gcal.estimation.graph import REACH_MARGIN
 from gcal.io.methods import METHODS
@@ -190,6 +190,7 @@ def _add_calibrate(sub):
     q.add_argument("--noise-scale", choices=("stated", "estimate"), default="stated",
                    help="stated: σ follows --noise as given; estimate: σ is multiplied by the a-posteriori noise "
                         "scale √(χ²/dof) (default stated)")
+    add_reading_units(q)
     q.add_argument("--max-iterations", type=int, default=100,
                    help="most Levenberg-Marquardt iterations (default 100)")
     q.add_argument("--plots", help="directory to write the figures into, PNG (default: none)")

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from gcal.io.campaign_sigmas import check_sigma_arrays, is_sigma_column, read_sigmas, sigma_columns
+from gcal.io.reading_units import DEFAULT as DEFAULT_UNITS, ReadingUnits
 from gcal.io.csv_table import all_or_none, check_columns, check_rows, numbers, read_table, show_cell, unit_quaternions
 from gcal.errors import GcalInputError
 from gcal.factors.encoders import encoder_column
@@ -222,8 +223,12 @@ def known_columns(n_legs: int = N_LEGS) -> dict[str, object]:
     return {c: m for m in REGISTRY for c in m.csv_columns(n_legs)}
 
 
-def read_campaign(path: str | Path, n_legs: int = N_LEGS) -> Campaign:
+def read_campaign(path: str | Path, n_legs: int = N_LEGS, units: ReadingUnits = DEFAULT_UNITS) -> Campaign:
     """Read a campaign CSV (columns in docs/files.md) of a robot with ``n_legs`` legs.
+
+    ``units``: what the leg readings and encoder angles are written in
+    (:mod:`gcal.io.reading_units`; default metres and radians, an angle in
+    ``[π, 2π)`` wrapped).
 
     Bad files raise one :class:`GcalInputError`. The message names the file,
     the row (1 = first configuration, after the header), the column and the
@@ -236,6 +241,7 @@ def read_campaign(path: str | Path, n_legs: int = N_LEGS) -> Campaign:
     check_columns(header, BY_NAME["q"].csv_columns(n_legs), where, f"leg readings q1…q{n_legs} are required")
     _check_header(header, known, where, n_legs)
     col = check_rows(header, rows, where)
+    rows = units.convert(header, rows, where)
     q = numbers(rows, col, BY_NAME["q"].csv_columns(n_legs), where, lambda c: known[c].column_bound(c),
                 lambda c: known[c].units, required="leg readings are required on every row")
     measurements = _read_measurements(rows, col, where, n_legs)

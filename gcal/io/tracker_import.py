@@ -17,6 +17,7 @@ import numpy as np
 
 from gcal.io.campaign import Campaign, MAX_CONFIGURATIONS, MAX_FILE_BYTES, known_columns
 from gcal.io.campaign_sigmas import is_sigma_column, read_sigmas
+from gcal.io.reading_units import DEFAULT as DEFAULT_UNITS, ReadingUnits
 from gcal.io.csv_table import check_columns, check_rows, numbers, read_table
 from gcal.errors import GcalInputError
 from gcal.io.noise import MAX_SIGMA, MIN_SIGMA
@@ -53,8 +54,11 @@ class ImportSummary:
     sigma_range: tuple[float, float] | None   # smallest and largest σ of a coordinate, m
 
 
-def read_readings(path) -> Readings:
-    """The readings file: a CSV with ``q1 … qn`` (m, n ≥ 6) on every row, optional ``config`` and ``time``."""
+def read_readings(path, units: ReadingUnits = DEFAULT_UNITS) -> Readings:
+    """The readings file: a CSV with ``q1 … qn`` (m, n ≥ 6) on every row, optional ``config`` and ``time``.
+
+    ``units``: the unit of ``q1 … qn`` and ``sigma_q<i>`` (:mod:`gcal.io.reading_units`; default metres).
+    """
     where = f"readings file {path}"
     header, rows = read_table(path, where, MAX_FILE_BYTES, MAX_CONFIGURATIONS)
     legs = sorted(int(h[1:]) for h in header if re.fullmatch(r"q[1-9][0-9]*", h))
@@ -65,6 +69,7 @@ def read_readings(path) -> Readings:
     names = tuple(f"q{i}" for i in range(1, n_legs + 1))
     check_columns(header, names, where, f"leg readings q1…q{n_legs} are required")
     col = check_rows(header, rows, where)
+    rows = units.convert(header, rows, where)
     known = known_columns(n_legs)
     for h in header:
         if (h in known and h not in names) or h in CARRIED:
