@@ -87,3 +87,23 @@ def frame_jacobian(layout, n_rows: int, H_instrument, C_instrument, H_target, C_
     if layout.target:
         H_geom[:, :, layout.target_slice] = H_target @ C_target
     return H_geom
+
+
+def add_drift(layout, g, clock, error, H_geom):
+    """A measured point that drifts: ``error + τ·d`` and ``H_geom`` with ``τ·I`` in the drift columns.
+
+    ``clock`` ``(n,)``: each row's ``τ`` (hours or kelvin, :mod:`gcal.estimation.drift`); ``d``:
+    ``g[layout.drift_slice]``, in the measured frame's axes. ``error (n, 3)``, ``H_geom (n, 3, P)``
+    (a read-only zero ``H_geom`` is replaced). Unchanged without ``layout.drift``.
+    """
+    if not layout.drift:
+        return error, H_geom
+    tau = np.asarray(clock, dtype=float)
+    H = np.array(H_geom)
+    H[:, :, layout.drift_slice] = tau[:, None, None] * np.eye(3)
+    return error + tau[:, None] * g[layout.drift_slice], H
+
+
+def rows_clock(problem, rows) -> np.ndarray:
+    """The drift clock ``τ`` ``(len(rows),)`` of ``rows`` (``problem.drift_clock``); zeros without a drift."""
+    return problem.drift_clock[rows] if problem.layout.drift else np.zeros(len(rows))

@@ -12,8 +12,8 @@ vector.
 import numpy as np
 
 from gcal.factors import keys
-from gcal.factors._custom import (custom_factor, frame_jacobian, frame_of, no_geometry, pose_arrays,
-                                  pose_geometry_factor)
+from gcal.factors._custom import (add_drift, custom_factor, frame_jacobian, frame_of, no_geometry, pose_arrays,
+                                  pose_geometry_factor, rows_clock)
 from gcal.factors.measurement import Measurement, NoiseKey, add_noise, diagonal, fill
 from gcal.model.lie import skew
 
@@ -67,6 +67,28 @@ def residual_position_in_frame(world_R_ee, world_t_ee, g, layout, origin, instru
     return e, H[0], frame_jacobian(layout, 3, H[1], C_I, H[2], C_T)
 
 
+def residual_measured_position(world_R_ee, world_t_ee, g, layout, origin, measured, clock):
+    """Error ``(n, 3)``, ``H_pose``, ``H_geom (n, 3, P)`` of positions in the layout's frame, drifting with ``clock``.
+
+    In the instrument frame when ``layout.frame``, else in ``F_-1``; with
+    ``layout.drift`` the points move by ``τ·d`` (``clock`` ``(n,)``, :func:`add_drift`).
+    """
+    if layout.frame:
+        e, H_pose, H_geom = residual_position_in_frame(world_R_ee, world_t_ee, g, layout, origin, measured)
+    else:
+        e, H_pose = residual_position(world_R_ee, world_t_ee, measured)
+        H_geom = no_geometry(e.shape + (layout.size,))
+    e, H_geom = add_drift(layout, g, clock, e, H_geom)
+    return e, H_pose, H_geom
+
+
+def make_drifting_position_factor(pose_key, geometry_key, measured, layout, origin, tau, noise_model):
+    """Factor on (``Pose3``, geometry) of a position measured at clock ``tau`` (hours or kelvin), drifting."""
+    p, clock = np.asarray(measured, dtype=float)[None], np.array([float(tau)])
+    return pose_geometry_factor(noise_model, pose_key, geometry_key,
+                                lambda R, t, g: residual_measured_position(R, t, g, layout, origin, p, clock))
+
+
 def make_position_factor(pose_key, world_p_measured, noise_model):
     """Factor on one ``Pose3``; ``world_p_measured`` ``(3,)`` metres in ``F_-1``."""
     p = np.asarray(world_p_measured, dtype=float)[None]
@@ -103,20 +125,21 @@ class Position(Measurement):
         return campaign.has_position & ~campaign.has_pose
 
     def residual(self, problem, state, rows):
-        lay = problem.layout
         R, t, measured = state.world_R_ee[rows], state.world_t_ee[rows], problem.campaign.position[rows]
-        if lay.frame:
-            return residual_position_in_frame(R, t, state.g, lay, problem.frame_origin, measured)
-        e, Hp = residual_position(R, t, measured)
-        return e, Hp, no_geometry(e.shape + (lay.size,))
+        return residual_measured_position(R, t, state.g, problem.layout, problem.frame_origin, measured,
+                                          rows_clock(problem, rows))
 
     def touches_geometry(self, layout):
-        return bool(layout.frame)    # in F_-1 a position measures the pose alone
+        return bool(layout.frame or layout.drift)    # in F_-1 a position measures the pose alone
 
     def factors(self, problem):
         c, lay = problem.campaign, problem.layout
         rows = np.flatnonzero(self.row_mask(c))
         models = [diagonal(s) for s in self.factor_sigmas(problem, rows)]
+        if lay.drift:
+            return [make_drifting_position_factor(keys.pose(k), keys.GEOMETRY, c.position[k], lay, problem.frame_origin,
+                                                  tau, model)
+                    for k, tau, model in zip(rows, rows_clock(problem, rows), models)]
         if lay.frame:
             return [make_position_in_frame_factor(keys.pose(k), keys.GEOMETRY, c.position[k], lay,
                                                   problem.frame_origin, model) for k, model in zip(rows, models)]

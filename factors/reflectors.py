@@ -24,7 +24,7 @@ import numpy as np
 
 from gcal.errors import GcalInputError
 from gcal.factors import keys
-from gcal.factors._custom import frame_jacobian, frame_of, pose_geometry_factor
+from gcal.factors._custom import add_drift, frame_jacobian, frame_of, pose_geometry_factor, rows_clock
 from gcal.factors.ball_bar import _point
 from gcal.factors.measurement import Block, Measurement, Parameter, add_noise, diagonal, fill
 from gcal.model.lie import skew
@@ -64,10 +64,11 @@ def predict_reflector(instrument_R_base, instrument_t_base, world_R_ee, world_t_
     return p
 
 
-def residual_reflector(world_R_ee, world_t_ee, g, layout, origin, j, measured):
+def residual_reflector(world_R_ee, world_t_ee, g, layout, origin, j, measured, clock=None):
     """Error ``(n, 3)`` = predicted − measured position of reflector ``j``, ``H_pose (n, 3, 6)``, ``H_geom (n, 3, P)``.
 
     ``origin``: the :class:`gcal.model.lie.Frames` of the charts (used when ``layout.frame``).
+    ``clock``: ``(n,)`` drift clock of the rows, with ``layout.drift`` (:func:`gcal.factors._custom.add_drift`).
     """
     (R_I, t_I, C_I), _ = frame_of(layout, g, origin)
     idx = layout.indices(reflector_names(j))
@@ -76,14 +77,15 @@ def residual_reflector(world_R_ee, world_t_ee, g, layout, origin, j, measured):
     n = e.shape[0]
     H_geom = frame_jacobian(layout, 3, H[1], C_I, np.zeros((n, 3, 6)), None)
     H_geom[:, :, idx] = H[2]
+    e, H_geom = add_drift(layout, g, np.zeros(n) if clock is None else clock, e, H_geom)
     return e, H[0], H_geom
 
 
-def make_reflector_factor(pose_key, geometry_key, j, measured, layout, origin, noise_model):
-    """Factor on (``Pose3``, geometry) for reflector ``j``'s measured position ``measured`` ``(3,)`` m."""
-    p = np.asarray(measured, dtype=float)[None]
+def make_reflector_factor(pose_key, geometry_key, j, measured, layout, origin, noise_model, tau=0.0):
+    """Factor on (``Pose3``, geometry) for reflector ``j``'s measured position ``measured`` ``(3,)`` m at clock ``tau``."""
+    p, clock = np.asarray(measured, dtype=float)[None], np.array([float(tau)])
     return pose_geometry_factor(noise_model, pose_key, geometry_key,
-                                lambda R, t, g: residual_reflector(R, t, g, layout, origin, j, p))
+                                lambda R, t, g: residual_reflector(R, t, g, layout, origin, j, p, clock))
 
 
 class Reflectors(Measurement):
@@ -119,17 +121,19 @@ class Reflectors(Measurement):
             measured = c.measurements[self.field][rows, self._columns(j)]
             out.append(Block(self.name, rows, *residual_reflector(state.world_R_ee[rows], state.world_t_ee[rows],
                                                                   state.g, problem.layout, problem.frame_origin, j,
-                                                                  measured), problem.noise.position,
+                                                                  measured, rows_clock(problem, rows)),
+                             problem.noise.position,
                              sigmas=self.block_sigmas(problem, rows, _sigma_names(j))))
         return out
 
     def factors(self, problem):
         c, out = problem.campaign, []
         for j, rows in self._rows(c):
-            for k, sigmas in zip(rows, self.factor_sigmas(problem, rows, _sigma_names(j))):
+            clock, sigmas_of = rows_clock(problem, rows), self.factor_sigmas(problem, rows, _sigma_names(j))
+            for k, tau, sigmas in zip(rows, clock, sigmas_of):
                 out.append(make_reflector_factor(keys.pose(k), keys.GEOMETRY, j,
                                                  c.measurements[self.field][k, self._columns(j)], problem.layout,
-                                                 problem.frame_origin, diagonal(sigmas)))
+                                                 problem.frame_origin, diagonal(sigmas), tau))
         return out
 
     def nominal_parameters(self, base, platform):

@@ -26,6 +26,8 @@ from gcal.io.campaign import Campaign
 from gcal.errors import GcalInputError
 from gcal.io.controllers import export_text
 from gcal.factors import reflectors, registry
+from gcal.estimation.drift import check_drift
+from gcal.estimation.repeats import Repeats, repeated_configurations
 from gcal.estimation.frame import registration
 from gcal.estimation.gauge import campaign_gauge
 from gcal.estimation.graph import REACH_MARGIN, Problem, check_reach, initial_state
@@ -95,13 +97,15 @@ def calibration_frame(frame: str | None, campaign: Campaign) -> bool:
     return frame == "estimate"
 
 
-def calibration_layout(campaign: Campaign, frame: str | None = None, encoder_offsets: bool = False) -> Layout:
+def calibration_layout(campaign: Campaign, frame: str | None = None, encoder_offsets: bool = False,
+                       drift: str | None = None) -> Layout:
     """The parameters a calibration of ``campaign`` estimates.
 
     The 42 of the geometry, ``gamma`` when the campaign has inclinometer
     angles, the zero offsets ``t<j>off<i>`` of its measured encoder angles when
     ``encoder_offsets``, and the instrument frame (with the target frame when
-    it has full poses) as :func:`calibration_frame` decides from ``frame``.
+    it has full poses) as :func:`calibration_frame` decides from ``frame``, and with ``drift``
+    (``"time"`` or ``"temperature"``) the drift rate ``drift_x drift_y drift_z`` (:mod:`gcal.estimation.drift`).
     """
     if encoder_offsets and not campaign.encoder_mask.any():
         raise GcalInputError("--encoder-offsets: the campaign has no encoder angles")
@@ -110,7 +114,8 @@ def calibration_layout(campaign: Campaign, frame: str | None = None, encoder_off
     return Layout(gamma=bool(campaign.has_alpha.any()),
                   encoder_offsets=tuple(f"t{j + 1}off{i + 1}" for i, j in used),
                   measured=tuple(n for m in registry.present(campaign) for n in m.layout_names()),
-                  frame=estimated, target=estimated and bool(campaign.has_pose.any()), n_legs=campaign.n_legs)
+                  frame=estimated, target=estimated and bool(campaign.has_pose.any()), n_legs=campaign.n_legs,
+                  drift=drift is not None)
 
 
 def holdout_rows(campaign: Campaign, fraction: float, seed: int = 0) -> np.ndarray:
@@ -155,9 +160,15 @@ class Calibration:
         """Converged, and the residuals agree with the stated noise (the command's exit status 0)."""
         return self.result.trusted
 
+    @property
+    def repeats(self) -> Repeats | None:
+        """The campaign's repeated configurations and their spread (:mod:`gcal.estimation.repeats`), or None."""
+        return repeated_configurations(self.campaign, self.problem.noise)
+
     def to_json(self) -> dict:
         """``RESULT.json`` (keys in docs/files.md), with ``accuracy`` when rows were held out."""
         out = self.result.to_json()
+        out["repeats"] = None if self.repeats is None else self.repeats.to_json()
         if self.before is not None:
             out["accuracy"] = {"held_out": int(self.held_out.size),
                                "before": accuracy_json(self.before, nominal_label(self.before)),
@@ -212,7 +223,8 @@ class CalibrationSetup:
 def setup_calibration(campaign, robot=None, *, noise=None, method: str | None = None, frame: str | None = None,
                       encoder_offsets: bool = False, holdout: float = 0.0, seed: int = 0, robust: str | None = None,
                       max_iterations: int = 100, noise_scale: str = "stated", solver: str = "schur",
-                      reach_margin: float = REACH_MARGIN, order=None, gauge=None) -> CalibrationSetup:
+                      reach_margin: float = REACH_MARGIN, order=None, gauge=None,
+                      drift: str | None = None) -> CalibrationSetup:
     """Check the inputs of :func:`calibrate` and decide the layout and the held-out rows; no estimation yet."""
     robot, noise = as_robot(robot), as_noise(noise)
     campaign = campaign if isinstance(campaign, Campaign) else load_campaign(campaign, robot.n_legs)
@@ -228,10 +240,12 @@ def setup_calibration(campaign, robot=None, *, noise=None, method: str | None = 
     if encoder_offsets and not campaign.encoder_mask.any():
         raise GcalInputError("--encoder-offsets: the campaign has no encoder angles")
     check_reach(robot, campaign, reach_margin)
-    layout = calibration_layout(campaign, frame, encoder_offsets)
+    if drift is not None:
+        check_drift(campaign, drift)
+    layout = calibration_layout(campaign, frame, encoder_offsets, drift)
     held_out = holdout_rows(campaign, holdout, seed)
     train = campaign.subset(np.setdiff1d(np.arange(campaign.n), held_out))
-    return CalibrationSetup(Problem(robot, train, layout, noise, reach_margin=reach_margin), campaign, held_out,
+    return CalibrationSetup(Problem(robot, train, layout, noise, reach_margin=reach_margin, drift=drift), campaign, held_out,
                             inferred, robust, Settings(max_iterations=max_iterations), noise_scale, solver,
                             None if order is None else tuple(order), None if gauge is None else tuple(gauge))
 
@@ -252,7 +266,8 @@ def calibrate(campaign, robot=None, *, progress=None, **options) -> Calibration:
       ``robust`` (``"huber"`` or ``"cauchy"``); ``max_iterations``;
       ``noise_scale`` (``"stated"`` or ``"estimate"``); ``solver``
       (``"schur"`` or ``"gtsam"``); ``reach_margin`` (m); ``order``; ``gauge`` (names of the
-      parameters to hold instead of those the campaign's information leaves undetermined; checked admissible).
+      parameters to hold instead of those the campaign's information leaves undetermined; checked admissible);
+      ``drift``: ``"time"`` or ``"temperature"``, also estimate a linear drift of the measured points.
 
     ``progress``: optional callable ``(iteration, cost)``. A run that did not
     converge or whose fit disagrees with the noise is returned, not raised:

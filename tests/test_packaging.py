@@ -106,7 +106,7 @@ LAYERS = (
     ("analysis", ("gcal.analysis",)),
     ("planning", ("gcal.planning",)),
     ("report", ("gcal.report",)),
-    ("api", ("gcal.api", "gcal.arguments", "gcal.synthetic", "gcal.tracker_samples")),
+    ("api", ("gcal.api", "gcal.arguments", "gcal.synthetic", "gcal.tracker_samples", "gcal.drift_samples")),
     ("cli", ("gcal.cli", "gcal.__main__")),
 )
 

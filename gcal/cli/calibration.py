@@ -4,7 +4,7 @@ import sys
 from pathlib import Path
 
 from gcal.cli.common import check_memory, json_text, progress_bar, reading_units
-from gcal.cli.printing import print_calibration
+from gcal.cli.printing import print_calibration, print_repeats
 from gcal.errors import GcalInputError
 from gcal.io.files import OutputUnit
 from gcal.io.noise import Noise
@@ -32,7 +32,7 @@ def cmd_calibrate(args):
     setup = setup_calibration(campaign, robot, noise=noise, method=args.method, frame=args.frame,
                               encoder_offsets=args.encoder_offsets, holdout=args.holdout, seed=args.seed,
                               robust=args.robust, max_iterations=args.max_iterations, noise_scale=args.noise_scale,
-                              solver=args.solver, reach_margin=args.reach_margin,
+                              solver=args.solver, reach_margin=args.reach_margin, drift=args.drift,
                               gauge=None if args.gauge is None else [n.strip() for n in args.gauge.split(",") if n.strip()])
     check_memory(campaign.n, "calibrate")
     # 2. outputs: checked before the work
@@ -53,6 +53,7 @@ def cmd_calibrate(args):
         _add_report(unit, args, fit, noise, report_frame)
     unit.commit()
     print_calibration(result, fit.before, fit.after)
+    print_repeats(fit.repeats)
     if args.plots:
         print(f"wrote {len(os.listdir(unit.path('--plots')))} files to {args.plots}")
     for flag, path in (("--out", args.out), ("--robot-out", args.robot_out)):

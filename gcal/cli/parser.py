@@ -190,6 +190,10 @@ def _add_calibrate(sub):
     q.add_argument("--noise-scale", choices=("stated", "estimate"), default="stated",
                    help="stated: σ follows --noise as given; estimate: σ is multiplied by the a-posteriori noise "
                         "scale √(χ²/dof) (default stated)")
+    q.add_argument("--drift", choices=("time", "temperature"),
+                   help="also estimate a linear drift of the measured points in the instrument frame, m per hour "
+                        "(time: the tracker_time or time column) or m per kelvin (temperature: temperature_c) "
+                        "(default: none)")
     add_reading_units(q)
     q.add_argument("--max-iterations", type=int, default=100,
                    help="most Levenberg-Marquardt iterations (default 100)")

@@ -197,3 +197,14 @@ def print_paper_table(rows, summary, out=None):
         print(f"{row.section:<8}{ident['method']:<36}{ident['rank']:>5}{row.rank:>7}{ident['condition_number']:>9.0f}"
               f"{row.paper_condition:>7.0f}{gap:>7}  "
               f"{' '.join(ident['non_identifiable']) or 'none'}", file=out)
+
+
+def print_repeats(repeats) -> None:
+    """One line on the repeated configurations (:class:`gcal.estimation.repeats.Repeats`), if any."""
+    if repeats is None:
+        return
+    per = "h" if repeats.hours is not None else "row"
+    verdict = "more than the stated noise" if repeats.exceeds_noise else "within the stated noise"
+    print(f"repeats      {len(repeats.rows)} measurements of {len(repeats.groups)} repeated configuration(s): "
+          f"spread {math.sqrt(repeats.chi2 / max(repeats.dof, 1)):.3g}× the noise ({verdict}), "
+          f"{np.linalg.norm(repeats.rate) * 1e6:.3g} µm/{per}, {repeats.drift * 1e6:.3g} µm over the campaign")

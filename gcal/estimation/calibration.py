@@ -12,6 +12,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from gcal.estimation.repeats import drift_advice
 from gcal.estimation.chi2 import cdf as chi2_cdf, sf as chi2_sf
 from gcal.errors import GcalInputError
 from gcal.factors.registry import BY_NAME
@@ -318,7 +319,8 @@ def goodness_of_fit(problem: Problem, blocks: list[Block], free: np.ndarray,
     if scale > hi:
         advice.append(f"residuals are {scale:.3g}× larger than the stated noise: check --noise, the robot file, "
                       "or outliers")
-        advice += _likely_causes(problem, blocks, robust, by_type)
+        drifted = None if problem.layout.drift else drift_advice(problem.campaign, problem.noise)
+        advice += [drifted] if drifted else _likely_causes(problem, blocks, robust, by_type)
     elif scale < lo:
         advice.append(f"residuals are {1 / scale:.3g}× smaller than the stated noise: σ is too pessimistic; give "
                       "--noise closer to the sensors' noise, or --noise-scale estimate")

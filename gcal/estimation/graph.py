@@ -16,6 +16,7 @@ one whitened Jacobian block per configuration. :func:`gaussian_graph` turns
 those blocks into a ``gtsam.GaussianFactorGraph``: the linearization of
 :func:`build_graph` (the tests check they are equal), at a fraction of the cost.
 """
+import functools
 from dataclasses import dataclass, field
 
 import gtsam
@@ -27,6 +28,7 @@ from gcal.errors import GcalInputError
 from gcal.factors.locked_joint import MEASUREMENT as LOCKED, lock_dimension
 from gcal.factors.measurement import CHUNK, Block, in_chunks
 from gcal.factors.registry import BY_NAME, REGISTRY
+from gcal.estimation.drift import drift_clock
 from gcal.estimation.frame import world_pose_of_measured
 from gcal.model.kinematics import direct_kinematics, retract
 from gcal.model.lie import Frames, expmap, quaternion_to_matrix
@@ -54,6 +56,12 @@ class Problem:
     # (gcal.estimation.calibration.calibrate replaces it by a registration of the nominal robot).
     frame_origin: Frames | None = None
     reach_margin: float = REACH_MARGIN   # m allowed beyond the nominal stroke (see check_reach)
+    drift: str | None = None             # "time", "temperature": what the drift of layout.drift is linear in
+
+    @functools.cached_property
+    def drift_clock(self) -> np.ndarray:
+        """``(n,)`` hours or kelvin since the first row (:mod:`gcal.estimation.drift`); zeros without a drift."""
+        return drift_clock(self.campaign, self.drift)
 
     def __post_init__(self):
         if not (isinstance(self.reach_margin, (int, float)) and 0 <= self.reach_margin <= 1.0):

@@ -60,6 +60,8 @@ BASE_FRAME_NAMES = base_frame_names(N_LEGS)
 # Chart coordinates δ = [ω, v] (rad, m) of the instrument frame and of the measured target frame.
 INSTRUMENT_FRAME_NAMES = ("frame_rx", "frame_ry", "frame_rz", "frame_x", "frame_y", "frame_z")
 TARGET_FRAME_NAMES = ("target_rx", "target_ry", "target_rz", "target_x", "target_y", "target_z")
+# A linear drift of the measured points, in the instrument frame's axes: m per hour or m per kelvin.
+DRIFT_NAMES = ("drift_x", "drift_y", "drift_z")
 
 
 def check_leg_count(n_legs, what: str = "number of legs") -> int:
@@ -86,6 +88,7 @@ class Layout:
     frame: bool = False                      # True: positions and poses are measured in an instrument frame
     target: bool = False                     # True: a measured pose is that of a target frame on the platform
     n_legs: int = N_LEGS                     # legs of the robot (6 for the paper's)
+    drift: bool = False                      # True: measured points drift linearly in time or temperature
 
     def __post_init__(self):
         object.__setattr__(self, "n_legs", check_leg_count(self.n_legs))
@@ -111,7 +114,8 @@ class Layout:
     def method_names(self) -> tuple[str, ...]:
         """The parameters after the geometry names, in storage order (also their priority order)."""
         return ((("gamma",) if self.gamma else ()) + tuple(self.encoder_offsets) + tuple(self.measured)
-                + (INSTRUMENT_FRAME_NAMES if self.frame else ()) + (TARGET_FRAME_NAMES if self.target else ()))
+                + (INSTRUMENT_FRAME_NAMES if self.frame else ()) + (TARGET_FRAME_NAMES if self.target else ())
+                + (DRIFT_NAMES if self.drift else ()))
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -182,6 +186,11 @@ class Layout:
     def target_slice(self) -> slice | None:
         """Storage slice of the target frame's chart ``[ω, v]``, or None."""
         return self._slice(TARGET_FRAME_NAMES) if self.target else None
+
+    @property
+    def drift_slice(self) -> slice | None:
+        """Storage slice of the drift rate ``drift_x drift_y drift_z``, or None."""
+        return self._slice(DRIFT_NAMES) if self.drift else None
 
     def _slice(self, names) -> slice:
         start = self.names.index(names[0])

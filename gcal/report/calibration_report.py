@@ -21,6 +21,8 @@ from gcal.io.noise import Noise
 from gcal.model.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES, is_angle
 from gcal.report.html import _esc, _figure, _img, _page, _png
 from gcal.report.frames import displayed, frame_name, gauge_html, poses_html
+from gcal.report.repeat_plots import repeat_figure
+from gcal.estimation.repeats import repeated_configurations
 from gcal.model.robot import Robot
 
 
@@ -87,6 +89,9 @@ def calibration_figures(result, problem: Problem, before=None, after=None, held_
                               after, method, name)
         figs["error_map"] = fig
 
+    repeats = repeated_configurations(problem.campaign, problem.noise)
+    if repeats is not None:
+        figs["repeats"] = repeat_figure(repeats, _figure(11.0, 4.4), f"{method}, {name}")
     q = (held_out_campaign if held_out_campaign is not None else problem.campaign).q[0]
     fig = _figure(7.5, 7.0)
     plots.plot_robot_3d(fig.add_subplot(projection="3d"), result.nominal, shown.robot, q, method)
@@ -252,7 +257,7 @@ def _accuracy_rows(before, after) -> str:
 
 
 CALIBRATION_FILES = ("estimates.png", "correlation.png", "residuals.png", "accuracy.png", "error_map.png",
-                     "robot_3d.png", "report.html")   # what calibration_report may write
+                     "robot_3d.png", "repeats.png", "report.html")   # what calibration_report may write
 
 
 def calibration_report(out_dir, result, problem: Problem, before=None, after=None, held_out_campaign=None,
@@ -348,7 +353,8 @@ def calibration_page(result, problem: Problem, pngs: dict, before=None, after=No
                 "residuals": "Standardised residuals per measurement type",
                 "accuracy": "Held-out accuracy before and after",
                 "error_map": "Position error over the sampled workspace",
-                "robot_3d": "Nominal robot and the calibration's corrections"}
+                "robot_3d": "Nominal robot and the calibration's corrections",
+                "repeats": "Repeated configurations against time and temperature"}
     figures = "".join(f'<h3 id="fig-{stem}">{captions[stem]}</h3>\n{_img(png, captions[stem])}\n'
                       for stem, png in pngs.items())
     contents = " · ".join(f'<a href="#fig-{stem}">{captions[stem].lower()}</a>' for stem in pngs)
