@@ -163,3 +163,17 @@ def test_bad_units_exit_2_with_one_line(cli, tmp_path, encoder_campaign, case):
     code, _, err = cli("calibrate", "--data", data, *flags, "--out", tmp_path / "R.json")
     assert_one_line_error(code, err, *words)
     assert not (tmp_path / "R.json").exists()
+
+
+@pytest.mark.parametrize("flags, words", [(("--leg-units", "steps"), ["--steps-per-metre"]),
+                                          (("--leg-units", "steps", "--steps-per-metre", "-1"), ["--steps-per-metre"]),
+                                          (("--counts-per-turn", "100"), ["unrecognized arguments"])])
+def test_import_tracker_refuses_bad_unit_flags(cli, tmp_path, flags, words):
+    """The readings file has no encoder angles: --counts-per-turn is not an import flag."""
+    campaign, _ = simulate_tracker_campaign(TABLE_1, 10, seed=2)
+    (tmp_path / "leica.csv").write_text(leica_export(campaign), encoding="utf-8")
+    (tmp_path / "readings.csv").write_text(readings_csv(campaign))
+    code, _, err = cli("import", "tracker", "--points", tmp_path / "leica.csv", "--readings", tmp_path / "readings.csv",
+                       *flags, "--out", tmp_path / "c.csv")
+    assert_one_line_error(code, err, *words)
+    assert not (tmp_path / "c.csv").exists()
