@@ -10,7 +10,7 @@ import json
 import numpy as np
 import pytest
 
-from gcal.api import calibrate, calibration_layout
+from gcal.api import calibration_layout
 from gcal.drift_samples import RATE, drifting_campaign
 from gcal.estimation.graph import Problem, initial_state
 from gcal.estimation.repeats import TOLERANCE, repeat_groups, repeated_configurations

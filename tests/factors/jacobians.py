@@ -91,3 +91,21 @@ def assert_jacobians_match_numerical(factor, assignment, delta=DELTA, atol=ATOL)
 
 def _dim(value) -> int:
     return value.size if isinstance(value, np.ndarray) else value.dim()
+
+
+def method_identifiability(spec, method: str):
+    """What ``spec`` identifies on Table 1: its default number of configurations, seed 0, legs exact."""
+    from gcal.estimation.graph import Problem, initial_state
+    from gcal.estimation.identifiability import identify_problem
+    from gcal.simulation.simulator import simulate_campaign
+    campaign, R, t = simulate_campaign(TABLE_1, spec, spec.default_configurations(), np.random.default_rng(0))
+    problem = Problem(TABLE_1, campaign, spec.layout())
+    return identify_problem(problem, initial_state(problem, guess=(R, t)), method=method)
+
+
+def assert_within_4_sigma(result, truth, layout, names):
+    """Every parameter ``names`` of the calibration ``result`` has a σ and is within 4σ of the robot ``truth``."""
+    idx = layout.indices(names)
+    z = (result.estimate[idx] - truth.vector(layout)[idx]) / result.std[idx]
+    assert np.all(result.std[idx] > 0)
+    assert np.abs(z).max() < 4, dict(zip(names, np.round(z, 2)))

@@ -11,7 +11,7 @@ from gcal.estimation.identifiability import identify_problem
 from gcal.errors import GcalInputError
 from gcal.factors import keys
 from gcal.factors.reflectors import (MEASUREMENT, N_REFLECTORS, make_reflector_factor, reflector_columns,
-                                     reflector_names, residual_reflector)
+                                     reflector_names)
 from gcal.factors.registry import BY_NAME
 from gcal.io.campaign import read_campaign, write_campaign
 from gcal.io.methods import METHODS, MethodSpec
@@ -23,7 +23,8 @@ from gcal.model.robot import TABLE_1, load_robot
 from gcal.simulation.simulator import measure, perturb_robot, simulate_campaign
 from tests.conftest import assert_one_line_error
 from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_linearization_consistent,
-                                     near_home_pose, perturbed_geometry, unit_noise, values_from)
+                                     assert_within_4_sigma, method_identifiability, near_home_pose, perturbed_geometry, unit_noise,
+                                     values_from)
 
 SPEC = MethodSpec("reflectors")
 LAYOUT = SPEC.layout()
@@ -141,9 +142,7 @@ def test_the_rank_equals_a_numerical_full_jacobian_rank(layout, expected):
 
 @functools.cache
 def identifiability():
-    campaign, R, t = simulate_campaign(TABLE_1, SPEC, SPEC.default_configurations(), np.random.default_rng(0))
-    problem = Problem(TABLE_1, campaign, LAYOUT)
-    return identify_problem(problem, initial_state(problem, guess=(R, t)), method="reflectors")
+    return method_identifiability(SPEC, "reflectors")
 
 
 def test_three_reflectors_recover_the_geometry_within_4_sigma():
@@ -156,10 +155,8 @@ def test_three_reflectors_recover_the_geometry_within_4_sigma():
     assert not campaign.has_position.any()
     result = calibrate(Problem(TABLE_1, campaign, LAYOUT, Noise()), method="reflectors")
     assert result.converged and result.trusted, (result.message, result.fit)
+    assert_within_4_sigma(result, truth, LAYOUT, ident.identifiable)
     idx = LAYOUT.indices(ident.identifiable)
-    z = (result.estimate[idx] - truth.vector(LAYOUT)[idx]) / result.std[idx]
-    assert np.all(result.std[idx] > 0)
-    assert np.abs(z).max() < 4, dict(zip(ident.identifiable, np.round(z, 2)))
     # The estimate moved: the nominal is many σ from the truth.
     assert np.abs((TABLE_1.vector(LAYOUT)[idx] - truth.vector(LAYOUT)[idx]) / result.std[idx]).max() > 10
 
@@ -182,9 +179,7 @@ def test_in_an_instrument_frame_the_frame_and_geometry_are_recovered():
     error = np.r_[logmap(true_frame.instrument_R_base.T @ frame.rotation),
                   true_frame.instrument_R_base.T @ (frame.translation - true_frame.instrument_t_base)]
     assert np.abs(error / frame.std).max() < 4, np.round(error / frame.std, 2)
-    idx = layout.indices(free)
-    z = (result.estimate[idx] - truth.vector(layout)[idx]) / result.std[idx]
-    assert np.abs(z).max() < 4, dict(zip(free, np.round(z, 2)))
+    assert_within_4_sigma(result, truth, layout, free)
 
 
 def test_a_campaign_file_keeps_its_reflector_columns_and_refuses_a_partial_one(tmp_path):
