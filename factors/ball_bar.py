@@ -95,7 +95,7 @@ class BallBar(Measurement):
         values = {}
         for key, names in (("base", BASE_PIVOT), ("platform", PLATFORM_PIVOT)):
             if key in table:
-                values |= dict(zip(names, _point(table[key], f"{where} {key!r}")))
+                values |= dict(zip(names, checked_point(table[key], f"{where} {key!r}")))
         return values
 
     def robot_table_toml(self, values):
@@ -111,7 +111,7 @@ class BallBar(Measurement):
         return fill(which, add_noise(d[:, None], rng, noise, "ballbar"))
 
 
-def _point(value, where):
+def checked_point(value, where):
     """Three finite numbers within ±:data:`MAX_COORDINATE` m."""
     if (not isinstance(value, list) or len(value) != 3
             or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)):

@@ -225,3 +225,14 @@ def print_paper_table(rows, summary, out=None):
               f"{_cell(ident['condition_number'], '.0f', 9)}{_cell(row.paper_condition, '.0f', 7)}"
               f"{_cell(gap_text(ident['rank_gap_decades']), '', 7)}  "
               f"{' '.join(ident['non_identifiable']) or 'none'}", file=out)
+
+
+def print_repeats(repeats) -> None:
+    """One line on the repeated configurations (:class:`gcal.estimation.repeats.Repeats`), if any."""
+    if repeats is None:
+        return
+    per = "h" if repeats.hours is not None else "row"
+    verdict = "more than the stated noise" if repeats.exceeds_noise else "within the stated noise"
+    print(f"repeats      {len(repeats.rows)} measurements of {len(repeats.groups)} repeated configuration(s): "
+          f"spread {math.sqrt(repeats.chi2 / max(repeats.dof, 1)):.3g}× the noise ({verdict}), "
+          f"{np.linalg.norm(repeats.rate) * 1e6:.3g} µm/{per}, {repeats.drift * 1e6:.3g} µm over the campaign")

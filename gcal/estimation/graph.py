@@ -16,17 +16,19 @@ one whitened Jacobian block per configuration. :func:`gaussian_graph` turns
 those blocks into a ``gtsam.GaussianFactorGraph``: the linearization of
 :func:`build_graph` (the tests check they are equal), at a fraction of the cost.
 """
+import functools
 from dataclasses import dataclass, field
 
 import gtsam
 import numpy as np
 
-from gcal.factors import keys
+from gcal.factors import keys, reflectors
 from gcal.io.campaign import Campaign
 from gcal.errors import GcalInputError
 from gcal.factors.locked_joint import MEASUREMENT as LOCKED, lock_dimension
 from gcal.factors.measurement import CHUNK, Block, in_chunks
 from gcal.factors.registry import BY_NAME, REGISTRY
+from gcal.estimation.drift import drift_clock
 from gcal.estimation.frame import world_pose_of_measured
 from gcal.model.kinematics import closure_miss, direct_kinematics, in_reach, readings, retract
 from gcal.model.lie import Frames, expmap, quaternion_to_matrix
@@ -58,6 +60,12 @@ class Problem:
     # (gcal.estimation.calibration.calibrate replaces it by a registration of the nominal robot).
     frame_origin: Frames | None = None
     reach_margin: float = REACH_MARGIN   # m allowed beyond the nominal stroke (see check_reach)
+    drift: str | None = None             # "time", "temperature": what the drift of layout.drift is linear in
+
+    @functools.cached_property
+    def drift_clock(self) -> np.ndarray:
+        """``(n,)`` hours or kelvin since the first row (:mod:`gcal.estimation.drift`); zeros without a drift."""
+        return drift_clock(self.campaign, self.drift)
 
     def __post_init__(self):
         if not (isinstance(self.reach_margin, (int, float)) and 0 <= self.reach_margin <= 1.0):
@@ -70,7 +78,8 @@ class Problem:
         if self.campaign.has_alpha.any() and not self.layout.gamma:
             raise GcalInputError("the campaign has inclinometer angles (alpha1, alpha2): its layout needs gamma "
                                  "(Layout(gamma=True))")
-        if self.layout.frame and not self.campaign.has_position.any():
+        if self.layout.frame and not (self.campaign.has_position.any()
+                                      or reflectors.MEASUREMENT.present(self.campaign)):
             raise GcalInputError("a layout with an instrument frame needs measured positions or poses (px, py, pz)")
         needed = tuple(n for m in REGISTRY if m.parameters and m.present(self.campaign) for n in m.layout_names())
         missing = tuple(n for n in needed if n not in self.layout.measured)

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from gcal.io.campaign_sigmas import check_sigma_arrays, is_sigma_column, read_sigmas, sigma_columns
+from gcal.io.reading_units import DEFAULT as DEFAULT_UNITS, ReadingUnits
 from gcal.io.csv_table import all_or_none, check_columns, check_rows, numbers, read_table, show_cell, unit_quaternions
 from gcal.errors import GcalInputError
 from gcal.factors.encoders import encoder_column
@@ -223,8 +224,12 @@ def known_columns(n_legs: int = N_LEGS) -> dict[str, object]:
     return {c: m for m in REGISTRY for c in m.csv_columns(n_legs)}
 
 
-def read_campaign(path: str | Path, n_legs: int = N_LEGS) -> Campaign:
+def read_campaign(path: str | Path, n_legs: int = N_LEGS, units: ReadingUnits = DEFAULT_UNITS) -> Campaign:
     """Read a campaign CSV (columns in docs/files.md) of a robot with ``n_legs`` legs.
+
+    ``units``: what the leg readings and encoder angles are written in
+    (:mod:`gcal.io.reading_units`; default metres and radians, an angle in
+    ``[π, 2π)`` wrapped).
 
     Bad files raise one :class:`GcalInputError`. The message names the file,
     the row (1 = first configuration, after the header), the column and the
@@ -238,6 +243,7 @@ def read_campaign(path: str | Path, n_legs: int = N_LEGS) -> Campaign:
     _check_header(header, known, where, n_legs)
     _check_groups(header, known, where, n_legs)
     col = check_rows(header, rows, where)
+    rows = units.convert(header, rows, where)
     q = numbers(rows, col, BY_NAME["q"].csv_columns(n_legs), where, lambda c: known[c].column_bound(c),
                 lambda c: known[c].units, required="leg readings are required on every row")
     measurements = _read_measurements(rows, col, where, n_legs)
@@ -295,8 +301,9 @@ def _read_measurements(rows, col, where: str, n_legs: int) -> dict:
         values[m.field] = numbers(rows, col, names, where, m.column_bound, lambda c, u=m.units: u)
         m.check_values(values[m.field], where)
     for m in with_field():
-        if m.field != "encoders":                # encoder angles may be given one by one
-            all_or_none(values[m.field], m.csv_columns(n_legs), where)
+        names = m.csv_columns(n_legs)
+        for group in m.column_groups(n_legs):    # e.g. encoder angles one by one, a reflector's x, y, z together
+            all_or_none(values[m.field][:, [names.index(c) for c in group]], group, where)
     position, orientation = values["position"], values["orientation"]
     lonely = np.isfinite(orientation).all(axis=1) & ~np.isfinite(position).all(axis=1)
     if lonely.any():
