@@ -43,7 +43,8 @@ from gcal.cli.parser import build_parser, parse_args  # noqa: E402
 from gcal.cli.simulation import cmd_montecarlo, cmd_simulate  # noqa: E402
 from gcal.cli.recovery import recover_before_reading  # noqa: E402
 from gcal.errors import GcalInputError  # noqa: E402
-from gcal.io.signals import EXIT_STATUS, MESSAGE, Terminated, exit_process, handling_termination  # noqa: E402
+from gcal.io.signals import (EXIT_STATUS, MESSAGE, Terminated, exit_by_signal, exit_process,  # noqa: E402
+                              handling_termination)
 
 # The commands: ``gcal <name>`` runs ``cmd_<name>`` of this module (looked up when it runs, gcal.cli.parser).
 __all__ = ["main", "run", "build_parser", "parse_args", "cmd_identify", "cmd_simulate", "cmd_calibrate", "cmd_montecarlo",
@@ -141,13 +142,17 @@ def _load_libraries(args) -> None:
 
 def run() -> None:
     """The ``gcal`` program: :func:`main`, then the end of the process (a signal there too is one line, 130/143)."""
-    exit_process(main())
+    try:
+        code = main(then_exit=True)
+    except KeyboardInterrupt:           # a Ctrl-C after main's own handling of it, before the exit's
+        exit_by_signal(signal.SIGINT)
+    exit_process(code)
 
 
-def main(argv=None) -> int:
+def main(argv=None, *, then_exit: bool = False) -> int:
     """Run one ``gcal`` command; returns the exit status (0, 2 bad input, 3 untrusted result, 130 Ctrl-C,
-    143 SIGTERM)."""
-    with handling_termination():
+    143 SIGTERM). ``then_exit``: the process ends right after (:func:`run`)."""
+    with handling_termination(then_exit):
         return _main(argv)
 
 

@@ -65,8 +65,13 @@ _OWNER = [0]
 
 
 @contextmanager
-def handling_termination():
-    """SIGTERM raises :class:`Terminated` in the main thread inside the block (nothing changes elsewhere)."""
+def handling_termination(then_exit: bool = False):
+    """SIGTERM raises :class:`Terminated` in the main thread inside the block (nothing changes elsewhere).
+
+    ``then_exit``: the process ends right after the block (:func:`exit_process`), so SIGTERM is left
+    printing one line and exiting 143 rather than put back to its default, which would kill the process
+    by the signal in the moment between the two.
+    """
     if not _in_main_thread() or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
         yield
         return
@@ -75,12 +80,17 @@ def handling_termination():
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, before)
+        signal.signal(signal.SIGTERM, _exit_by if then_exit else before)
+
+
+def exit_by_signal(signum: int) -> None:
+    """One line and the signal's exit status (130 or 143), at once and with no clean-up."""
+    os.write(2, (MESSAGE[signum] + "\n").encode())
+    os._exit(EXIT_STATUS[signum])
 
 
 def _exit_by(signum, frame):
-    os.write(2, (MESSAGE[signum] + "\n").encode())
-    os._exit(EXIT_STATUS[signum])
+    exit_by_signal(signum)
 
 
 def exit_process(code: int) -> None:
@@ -90,9 +100,12 @@ def exit_process(code: int) -> None:
     interpreter's own teardown would put the default dispositions back before
     it ends, so a Ctrl-C then would kill the process by the signal.
     """
-    for s in HELD:
-        if signal.getsignal(s) is not signal.SIG_IGN:
-            signal.signal(s, _exit_by)
+    try:
+        for s in HELD:
+            if signal.getsignal(s) is not signal.SIG_IGN:
+                signal.signal(s, _exit_by)
+    except KeyboardInterrupt:           # a Ctrl-C before the line above took SIGINT over
+        exit_by_signal(signal.SIGINT)
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
