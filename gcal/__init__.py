@@ -1,4 +1,4 @@
-"""gcal: geometric calibration of Stewart-Gough robots with GTSAM factor graphs.
+"""gcal: geometric calibration of parallel robots with GTSAM factor graphs.
 
 The public API (:mod:`gcal.api`; README, "Python API")::
 
