@@ -6,15 +6,14 @@ exist, their bounds and units come from the measurement registry
 (:mod:`gcal.factors.registry`). Missing measurements are NaN in the arrays
 (an empty cell in the CSV).
 """
-import csv
-import io
 import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from gcal.csv_table import all_or_none, check_columns, check_rows, numbers, read_table, show_cell, unit_quaternions
+from gcal.csv_table import (all_or_none, check_columns, check_rows, csv_text, integers, numbers, read_table,
+                             unit_quaternions)
 from gcal.errors import GcalInputError
 from gcal.factors.encoders import encoder_column
 from gcal.factors.registry import BY_NAME, REGISTRY, with_field
@@ -188,13 +187,24 @@ def lock_sets_of(lock, lock_set, n_legs: int) -> dict[int, tuple[str, int, np.nd
     return sets
 
 
+def _names_a_joint(label: str, n_legs: int) -> bool:
+    try:
+        parse_lock_label(label, n_legs)
+    except GcalInputError:
+        return False
+    return True
+
+
 def validate_locks(campaign: Campaign, where: str) -> None:
     """Lock columns given together, labels naming joints, one joint and at least two rows per set."""
-    for i, (label, s) in enumerate(zip(campaign.lock, campaign.lock_set)):
-        if (label == "") != (s < 0):
-            raise GcalInputError(f"{where} row {i + 1}: 'lock' and 'lock_set' must be given together")
-        if label:
-            parse_lock_label(label, campaign.n_legs)
+    labels = np.asarray(campaign.lock, dtype=object)
+    apart = np.flatnonzero((labels == "") != (campaign.lock_set < 0))
+    wrong = [label for label in set(campaign.lock) - {""} if not _names_a_joint(label, campaign.n_legs)]
+    named = np.flatnonzero(np.isin(labels, wrong)) if wrong else np.empty(0, dtype=int)
+    if apart.size and (not named.size or apart[0] <= named[0]):
+        raise GcalInputError(f"{where} row {apart[0] + 1}: 'lock' and 'lock_set' must be given together")
+    if named.size:
+        parse_lock_label(campaign.lock[named[0]], campaign.n_legs)
     for s in np.unique(campaign.lock_set[campaign.lock_set >= 0]):
         rows = np.flatnonzero(campaign.lock_set == s)
         labels = {campaign.lock[r].upper() for r in rows}
@@ -225,16 +235,17 @@ def read_campaign(path: str | Path, n_legs: int = N_LEGS) -> Campaign:
     """
     path = Path(path)
     where = f"campaign file {path}"
-    header, rows = read_table(path, where, MAX_FILE_BYTES, MAX_CONFIGURATIONS)
+    table = read_table(path, where, MAX_FILE_BYTES, MAX_CONFIGURATIONS)
+    header = table.header
     known = known_columns(n_legs)
     check_columns(header, BY_NAME["q"].csv_columns(n_legs), where, f"leg readings q1…q{n_legs} are required")
     _check_header(header, known, where, n_legs)
-    col = check_rows(header, rows, where)
-    q = numbers(rows, col, BY_NAME["q"].csv_columns(n_legs), where, lambda c: known[c].column_bound(c),
+    check_rows(table, where)
+    q = numbers(table, BY_NAME["q"].csv_columns(n_legs), where, lambda c: known[c].column_bound(c),
                 lambda c: known[c].units, required="leg readings are required on every row")
-    measurements = _read_measurements(rows, col, where, n_legs)
-    lock, lock_set = _read_locks(rows, col, where, n_legs)
-    extra = {h: [r[col[h]] for r in rows] for h in header if h not in known}
+    measurements = _read_measurements(table, where, n_legs)
+    lock, lock_set = _read_locks(table, where, n_legs)
+    extra = {h: table.raw(h) for h in header if h not in known}
     campaign = Campaign(q=q, measurements=measurements, lock=lock, lock_set=lock_set, extra=extra)
     validate_locks(campaign, where)
     return campaign
@@ -252,12 +263,12 @@ def _check_header(header, known, where: str, n_legs: int) -> None:
                                  f"{hints}; names are exact and lower case)")
 
 
-def _read_measurements(rows, col, where: str, n_legs: int) -> dict:
+def _read_measurements(table, where: str, n_legs: int) -> dict:
     """The registered fields' columns, each all given or all empty on a row; orientations unit, with a position."""
     values = {}
     for m in with_field():
         names = m.csv_columns(n_legs)
-        values[m.field] = numbers(rows, col, names, where, m.column_bound, lambda c, u=m.units: u)
+        values[m.field] = numbers(table, names, where, m.column_bound, lambda c, u=m.units: u)
     for m in with_field():
         if m.field != "encoders":                # encoder angles may be given one by one
             all_or_none(values[m.field], m.csv_columns(n_legs), where)
@@ -269,28 +280,24 @@ def _read_measurements(rows, col, where: str, n_legs: int) -> dict:
     return values
 
 
-def _read_locks(rows, col, where: str, n_legs: int) -> tuple[tuple[str, ...], np.ndarray]:
+def _read_locks(table, where: str, n_legs: int) -> tuple[tuple[str, ...], np.ndarray]:
     """The ``lock`` labels and ``lock_set`` ids (``""`` and -1 outside lock sets)."""
-    n = len(rows)
-    lock = tuple(r[col["lock"]].strip() if "lock" in col else "" for r in rows)
+    n = table.n
+    lock = tuple(table.text("lock")) if "lock" in table.header else ("",) * n
     lock_set = np.full(n, -1)
-    if ("lock" in col) != ("lock_set" in col):
+    if ("lock" in table.header) != ("lock_set" in table.header):
         raise GcalInputError(f"{where}: columns 'lock' and 'lock_set' must be given together")
-    if "lock_set" in col:
-        for i, r in enumerate(rows):
-            cell = r[col["lock_set"]].strip()
-            if cell == "":
-                continue
-            if not re.fullmatch(r"[0-9]{1,10}", cell) or int(cell) > MAX_LOCK_SET:
-                raise GcalInputError(f"{where} row {i + 1}: 'lock_set' must be an integer in 0…{MAX_LOCK_SET}, "
-                                     f"got {show_cell(cell)}")
-            lock_set[i] = int(cell)
-        for i, label in enumerate(lock):
-            if label:
-                try:
-                    parse_lock_label(label, n_legs)
-                except GcalInputError as exc:
-                    raise GcalInputError(f"{where} row {i + 1}: {exc}") from None
+    if "lock_set" in table.header:
+        lock_set = integers(table, "lock_set", where, MAX_LOCK_SET)
+        wrong = {}                                  # each distinct label parsed once
+        for label in sorted(set(lock) - {""}):
+            try:
+                parse_lock_label(label, n_legs)
+            except GcalInputError as exc:
+                wrong[label] = exc
+        if wrong:
+            i = next(i for i, label in enumerate(lock) if label in wrong)
+            raise GcalInputError(f"{where} row {i + 1}: {wrong[lock[i]]}") from None
     return lock, lock_set
 
 
@@ -307,20 +314,15 @@ def campaign_csv(campaign: Campaign) -> str:
             used = np.isfinite(campaign.measurements[m.field]).any(axis=0)
             columns |= {c: (m.field, j) for j, c in enumerate(m.csv_columns(n_legs)) if used[j]}
 
-    def cell(k, where, j):
+    def values(where, j):
         if where == "extra":
-            return campaign.extra[j][k]
+            return campaign.extra[j]
         if where == "lock":
-            return campaign.lock[k] if j == "lock" else ("" if campaign.lock_set[k] < 0 else str(campaign.lock_set[k]))
-        x = campaign.q[k, j] if where == "q" else campaign.measurements[where][k, j]
-        return "" if not np.isfinite(x) else repr(float(x))
+            return list(campaign.lock) if j == "lock" else \
+                np.where(campaign.lock_set < 0, "", campaign.lock_set.astype(str)).tolist()
+        return campaign.q[:, j] if where == "q" else campaign.measurements[where][:, j]
 
-    out = io.StringIO()
-    writer = csv.writer(out, lineterminator="\n")
-    writer.writerow(list(columns))
-    for k in range(campaign.n):
-        writer.writerow([cell(k, *columns[c]) for c in columns])
-    return out.getvalue()
+    return csv_text({c: values(*columns[c]) for c in columns})
 
 
 def write_campaign(campaign: Campaign, path: str | Path) -> None:

@@ -1,12 +1,21 @@
-"""Reading the CSV files of gcal (campaigns, plans, candidates): rows, columns and cells, with clear errors.
+"""Reading and writing the CSV files of gcal (campaigns, plans, candidates), with clear errors.
 
-Every error is one :class:`GcalInputError` naming the file (``where``), the
-row (1 = the first row after the header), the column and the value.
+Files are parsed by pyarrow's CSV reader (in C), every column as text, and
+checked column by column with pyarrow's compute kernels: no Python loop over
+the cells. Every error is one :class:`GcalInputError` naming the file
+(``where``), the row (1 = the first row after the header), the column and the
+value. A file the fast reader does not take as it comes (a quoted or empty
+header line, a row with the wrong number of cells, a quote it reads
+differently) is read again by Python's :mod:`csv` module, the reference for
+what the files mean, so that the message names the same row as before.
+
+pyarrow is imported on first use: a command that reads no CSV file does not
+pay for it.
 """
 import csv
 import io
 import math
-import re
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -14,12 +23,49 @@ import numpy as np
 from gcal.errors import GcalInputError
 from gcal.io_util import read_input
 
-NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
-NOT_FINITE = re.compile(r"[+-]?(nan|inf|infinity)", re.IGNORECASE)
+# The cells gcal takes as numbers, and the non-finite spellings it refuses with their own message
+# (RE2 syntax, applied to whole cells after trimming white space).
+NUMBER = r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$"
+NOT_FINITE = r"^[+-]?(nan|inf|infinity)$"
 
 
-def read_table(path: str | Path, where: str, max_bytes: int, max_rows: int) -> tuple[list[str], list[list[str]]]:
-    """``(header, rows)`` of a UTF-8 CSV file (a byte-order mark is accepted); blank rows are skipped.
+@dataclass(frozen=True)
+class Table:
+    """The cells of a CSV file, as text: ``header`` and one column of ``n`` cells per header entry.
+
+    ``columns`` holds pyarrow string arrays (blank rows already dropped);
+    ``rows`` is set instead when the file was read row by row by the csv
+    module, whose rows :func:`check_rows` checks and turns into columns.
+    """
+
+    header: list            # column names, white space trimmed
+    columns: list | None    # pyarrow.StringArray per header entry (None until check_rows for `rows`)
+    rows: list | None = None  # list of lists of str, from the csv module
+    _trimmed: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def n(self) -> int:
+        return len(self.rows) if self.columns is None else (len(self.columns[0]) if self.columns else 0)
+
+    def column(self, name: str):
+        """The cells of column ``name`` (its last occurrence), white space trimmed: a pyarrow string array."""
+        j = len(self.header) - 1 - self.header[::-1].index(name)
+        if j not in self._trimmed:
+            import pyarrow.compute as pc
+            self._trimmed[j] = pc.utf8_trim_whitespace(self.columns[j])
+        return self._trimmed[j]
+
+    def text(self, name: str) -> list[str]:
+        """The cells of column ``name``, white space trimmed, as Python strings."""
+        return self.column(name).to_pylist()
+
+    def raw(self, name: str) -> list[str]:
+        """The cells of column ``name`` exactly as the file has them."""
+        return self.columns[len(self.header) - 1 - self.header[::-1].index(name)].to_pylist()
+
+
+def read_table(path: str | Path, where: str, max_bytes: int, max_rows: int) -> Table:
+    """The :class:`Table` of a UTF-8 CSV file (a byte-order mark is accepted); blank rows are skipped.
 
     Refuses a file that is missing, too large, binary, not UTF-8, not CSV,
     empty, or with more than ``max_rows`` rows.
@@ -31,6 +77,70 @@ def read_table(path: str | Path, where: str, max_bytes: int, max_rows: int) -> t
         text = raw.decode("utf-8-sig")   # tolerate a spreadsheet's byte-order mark
     except UnicodeDecodeError as exc:
         raise GcalInputError(f"{where}: not a UTF-8 text file (byte {exc.start})") from None
+    if text == "":
+        raise GcalInputError(f"{where}: empty file")
+    body = raw[3:] if raw.startswith(b"\xef\xbb\xbf") else raw
+    first = body[:_line_end(body)]
+    table = None
+    if first.strip() and b'"' not in first:
+        header = [h.strip() for h in first.decode("utf-8").split(",")]
+        table = _arrow_table(body, header)
+    if table is None:
+        table = _csv_table(text, where, max_rows)
+    if table.n > max_rows:
+        raise GcalInputError(f"{where}: more than {max_rows} configurations")
+    return table
+
+
+def _line_end(data: bytes) -> int:
+    """Where the first line of ``data`` ends (its first \\n or \\r, or its length)."""
+    newline = data.find(b"\n")
+    newline = len(data) if newline < 0 else newline
+    cr = data.find(b"\r", 0, newline)
+    return newline if cr < 0 else cr
+
+
+def _arrow_table(body: bytes, header: list) -> Table | None:
+    """The rows after the header line, parsed by pyarrow; None where the csv module must decide."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    import pyarrow.csv as pcsv
+    names = [f"c{j}" for j in range(len(header))]
+    irregular = []
+
+    def on_invalid_row(row):            # a row of another length: fine if blank (skipped), else for csv
+        if any(cell.strip() for line in csv.reader(io.StringIO(row.text, newline="")) for cell in line):
+            irregular.append(row)
+            return "error"
+        return "skip"
+
+    try:
+        parsed = pcsv.read_csv(
+            pa.py_buffer(body),
+            read_options=pcsv.ReadOptions(column_names=names, skip_rows=1),
+            parse_options=pcsv.ParseOptions(invalid_row_handler=on_invalid_row),
+            convert_options=pcsv.ConvertOptions(column_types={c: pa.string() for c in names},
+                                                strings_can_be_null=False, quoted_strings_can_be_null=False))
+    except (pa.ArrowInvalid, UnicodeDecodeError):
+        return None
+    if irregular:
+        return None
+    columns = [parsed.column(c).combine_chunks() for c in names]
+    limit = csv.field_size_limit()      # the csv module refuses longer cells: let it word the message
+    if any((pc.max(pc.binary_length(c)).as_py() or 0) > limit for c in columns):
+        return None
+    trimmed = [pc.utf8_trim_whitespace(c) for c in columns]
+    blank = None                        # rows whose every cell is white space: skipped, as the csv route does
+    for t in trimmed:
+        blank = pc.equal(t, "") if blank is None else pc.and_(blank, pc.equal(t, ""))
+    if blank is not None and pc.any(blank).as_py():
+        keep = pc.invert(blank)
+        columns, trimmed = [pc.filter(c, keep) for c in columns], [pc.filter(t, keep) for t in trimmed]
+    return Table(header=header, columns=columns, _trimmed=dict(enumerate(trimmed)))
+
+
+def _csv_table(text: str, where: str, max_rows: int) -> Table:
+    """The file read row by row by the csv module (rows of any length; :func:`check_rows` checks them)."""
     reader = csv.reader(io.StringIO(text, newline=""))
     try:
         header = [h.strip() for h in next(reader)]
@@ -44,7 +154,7 @@ def read_table(path: str | Path, where: str, max_bytes: int, max_rows: int) -> t
         raise GcalInputError(f"{where}: empty file") from None
     except csv.Error as exc:
         raise GcalInputError(f"{where} line {reader.line_num}: not valid CSV ({exc})") from None
-    return header, rows
+    return Table(header=header, columns=None, rows=rows)
 
 
 def check_columns(header, required, where: str, why: str = "") -> None:
@@ -58,47 +168,94 @@ def check_columns(header, required, where: str, why: str = "") -> None:
         raise GcalInputError(f"{where}: duplicate column {', '.join(repr(c) for c in dupes)}")
 
 
-def check_rows(header, rows, where: str) -> dict[str, int]:
+def check_rows(table: Table, where: str) -> dict[str, int]:
     """At least one row, each with as many cells as the header; returns ``{column: index}``."""
-    if not rows:
+    if table.n == 0:
         raise GcalInputError(f"{where}: no configurations")
-    for i, r in enumerate(rows):
-        if len(r) != len(header):
-            raise GcalInputError(f"{where} row {i + 1}: {len(r)} cells, header has {len(header)}")
-    return {h: j for j, h in enumerate(header)}
+    if table.columns is None:
+        header = table.header
+        for i, r in enumerate(table.rows):
+            if len(r) != len(header):
+                raise GcalInputError(f"{where} row {i + 1}: {len(r)} cells, header has {len(header)}")
+        import pyarrow as pa
+        object.__setattr__(table, "columns", [pa.array(list(c), type=pa.string()) for c in zip(*table.rows)])
+    return {h: j for j, h in enumerate(table.header)}
 
 
-def numbers(rows, col: dict, names, where: str, bound=lambda name: math.inf, unit=lambda name: "",
+def numbers(table: Table, names, where: str, bound=lambda name: math.inf, unit=lambda name: "",
             required: str | None = None) -> np.ndarray:
-    """``(len(rows), len(names))`` floats of the columns ``names``; NaN for an empty cell or an absent column.
+    """``(table.n, len(names))`` floats of the columns ``names``; NaN for an empty cell or an absent column.
 
     A cell must be a plain decimal number within ``±bound(name)`` (in
     ``unit(name)``). ``required``: empty cells are refused, with this reason
-    (e.g. ``"leg readings are required on every row"``).
+    (e.g. ``"leg readings are required on every row"``). The first bad cell
+    of the first column that has one is reported.
     """
-    out = np.full((len(rows), len(names)), np.nan)
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    out = np.full((table.n, len(names)), np.nan)
     for j, name in enumerate(names):
-        if name not in col:
+        if name not in table.header:
             continue
-        limit, u = bound(name), unit(name)
-        shown_unit = f" {u}" if u else ""
-        for i, r in enumerate(rows):
-            cell = r[col[name]].strip()
-            if cell == "":
-                if required:
-                    raise GcalInputError(f"{where} row {i + 1}: empty {name!r}; {required}")
-                continue
-            if NOT_FINITE.fullmatch(cell):
-                raise GcalInputError(f"{where} row {i + 1}: {name!r} is {cell!r}; measurements must be finite "
-                                     "(leave the cell empty for 'not measured')")
-            if not NUMBER.fullmatch(cell):
-                raise GcalInputError(f"{where} row {i + 1}: {name!r} is not a number: {show_cell(cell)}")
-            value = float(cell)
-            if not abs(value) <= limit:
-                raise GcalInputError(f"{where} row {i + 1}: {name!r} is {show_cell(cell)}{shown_unit}; no robot "
-                                     f"gives that (expected within ±{limit:.4g}{shown_unit})")
-            out[i, j] = value
+        cells = table.column(name)
+        empty = _flags(pc.equal(cells, ""))
+        number = _flags(pc.match_substring_regex(cells, NUMBER))
+        values = _floats(pc.if_else(pa.array(number), cells, "nan"))
+        limit = bound(name)
+        with np.errstate(invalid="ignore"):
+            outside = number & ~(np.abs(values) <= limit)
+        bad = (empty & bool(required)) | (~number & ~empty) | outside
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise _cell_error(where, i, name, cells[i].as_py(), required, limit, unit(name))
+        out[number, j] = values[number]
     return out
+
+
+def integers(table: Table, name: str, where: str, largest: int) -> np.ndarray:
+    """``(table.n,)`` integers 0…``largest`` of column ``name`` (at most ten digits), -1 for an empty cell."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    cells = table.column(name)
+    empty = _flags(pc.equal(cells, ""))
+    digits = _flags(pc.match_substring_regex(cells, r"^[0-9]{1,10}$"))
+    values = pc.cast(pc.if_else(pa.array(digits), cells, "0"), pa.int64()).to_numpy(zero_copy_only=False)
+    bad = ~empty & (~digits | (values > largest))
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise GcalInputError(f"{where} row {i + 1}: {name!r} must be an integer in 0…{largest}, "
+                             f"got {show_cell(cells[i].as_py())}")
+    return np.where(digits, values, -1)
+
+
+def _floats(cells) -> np.ndarray:
+    """The float64 values of cells that are all numbers (or "nan"), each the double nearest its decimal."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    try:
+        return pc.cast(cells, pa.float64()).to_numpy(zero_copy_only=False)
+    except pa.ArrowInvalid:         # a spelling pyarrow's parser refuses and Python's accepts: Python decides
+        return np.array([float(c) for c in cells.to_pylist()])
+
+
+def _flags(array) -> np.ndarray:
+    return array.to_numpy(zero_copy_only=False).astype(bool)
+
+
+def _cell_error(where: str, i: int, name: str, cell: str, required, limit: float, u: str) -> GcalInputError:
+    """The message of a bad cell (row ``i`` + 1 of column ``name``), in the order the checks are made."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    shown_unit = f" {u}" if u else ""
+    if cell == "":
+        return GcalInputError(f"{where} row {i + 1}: empty {name!r}; {required}")
+    if pc.match_substring_regex(pa.array([cell]), NOT_FINITE, ignore_case=True)[0].as_py():
+        return GcalInputError(f"{where} row {i + 1}: {name!r} is {cell!r}; measurements must be finite "
+                              "(leave the cell empty for 'not measured')")
+    if not pc.match_substring_regex(pa.array([cell]), NUMBER)[0].as_py():
+        return GcalInputError(f"{where} row {i + 1}: {name!r} is not a number: {show_cell(cell)}")
+    return GcalInputError(f"{where} row {i + 1}: {name!r} is {show_cell(cell)}{shown_unit}; no robot "
+                          f"gives that (expected within ±{limit:.4g}{shown_unit})")
 
 
 def all_or_none(values: np.ndarray, names, where: str) -> None:
@@ -121,3 +278,41 @@ def unit_quaternions(quat: np.ndarray, names, where: str) -> None:
 def show_cell(cell: str) -> str:
     """A cell for a message: quoted, and cut short if long."""
     return repr(cell) if len(cell) <= 40 else repr(cell[:37] + "...") + f" ({len(cell)} characters)"
+
+
+# --- writing ----------------------------------------------------------------------------------------
+
+def csv_text(columns: dict) -> str:
+    """CSV text of ``{name: cells}``: float arrays (NaN or ±inf: an empty cell) or strings, all of one length.
+
+    Floats are written as the shortest decimal that reads back to the same
+    double (pyarrow's formatting: ``0.00001``, ``123456``, ``1.2345e+17``);
+    strings are quoted where the csv module would quote them (a comma, a
+    quote or a line break inside). Lines end in ``\\n``; the header is the
+    first line.
+    """
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    cells = []
+    for values in columns.values():
+        if isinstance(values, np.ndarray) and values.dtype.kind == "f":
+            values = np.ascontiguousarray(values, dtype=np.float64)
+            text = pc.cast(pa.array(values, mask=~np.isfinite(values)), pa.string())
+            cells.append(pc.fill_null(text, ""))
+        else:
+            cells.append(_quoted(pa.array(list(values), type=pa.string())))
+    head = io.StringIO()
+    csv.writer(head, lineterminator="\n").writerow(list(columns))
+    if not cells or len(cells[0]) == 0:
+        return head.getvalue()
+    lines = pc.binary_join_element_wise(*cells, ",") if len(cells) > 1 else cells[0]
+    body = pc.binary_join(pa.ListArray.from_arrays(pa.array([0, len(lines)], type=pa.int32()), lines), "\n")
+    return head.getvalue() + body[0].as_py() + "\n"
+
+
+def _quoted(text):
+    """String cells quoted as the csv module's minimal quoting does: where a comma, quote or line break is inside."""
+    import pyarrow.compute as pc
+    needs = pc.match_substring_regex(text, r'[,"\r\n]')
+    escaped = pc.binary_join_element_wise('"', pc.replace_substring(text, '"', '""'), '"', "")
+    return pc.if_else(needs, escaped, text)

@@ -12,8 +12,6 @@ exchange algorithm) and :mod:`gcal.plan_random` (the comparison with random
 campaigns). This module reads and writes the plan file and assembles the
 :class:`Plan`; the figures are in :mod:`gcal.plot_plan`.
 """
-import csv
-import io
 import math
 import time
 from dataclasses import dataclass, field
@@ -22,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from gcal.campaign import MAX_CONFIGURATIONS, MAX_FILE_BYTES, parse_lock_label
-from gcal.csv_table import check_columns, check_rows, numbers, read_table, unit_quaternions
+from gcal.csv_table import check_columns, check_rows, csv_text, numbers, read_table, unit_quaternions
 from gcal.design import frame_layout, identify_method
 from gcal.errors import GcalInputError
 from gcal.factors.encoders import predict_ujoint_angles
@@ -68,11 +66,11 @@ def read_targets(path, robot: Robot, spec: MethodSpec, *, need_q: bool, what: st
     """
     path = Path(path)
     where = f"{what} {path}"
-    header, rows = read_table(path, where, MAX_FILE_BYTES, MAX_CONFIGURATIONS)
+    table = read_table(path, where, MAX_FILE_BYTES, MAX_CONFIGURATIONS)
     qcols = q_columns(robot)
-    check_columns(header, TARGET_COLUMNS + (qcols if need_q else ()), where)
-    col = check_rows(header, rows, where)
-    target = numbers(rows, col, TARGET_COLUMNS, where, required="a target pose is required on every row")
+    check_columns(table.header, TARGET_COLUMNS + (qcols if need_q else ()), where)
+    col = check_rows(table, where)
+    target = numbers(table, TARGET_COLUMNS, where, required="a target pose is required on every row")
     t, quat = target[:, :3], target[:, 3:]
     unit_quaternions(quat, TARGET_COLUMNS[3:], where)
     R = quaternion_to_matrix(quat)
@@ -91,7 +89,7 @@ def read_targets(path, robot: Robot, spec: MethodSpec, *, need_q: bool, what: st
                              f"(leg Jacobian condition {cond[bad[0]]:.3g} ≥ {workspace.max_condition:g})")
     q = None
     if all(c in col for c in qcols):
-        q = numbers(rows, col, qcols, where, required="give the leg readings on every row or none")
+        q = numbers(table, qcols, where, required="give the leg readings on every row or none")
         nominal = readings(R, t, robot)
         off = np.argwhere(np.abs(q - nominal) > Q_TOLERANCE)
         if off.size:
@@ -101,27 +99,26 @@ def read_targets(path, robot: Robot, spec: MethodSpec, *, need_q: bool, what: st
                                  f"{Q_TOLERANCE * 1e6:g} µm; was the file made for another robot?")
     elif any(c in col for c in qcols):
         raise GcalInputError(f"{where}: give all of {', '.join(qcols)} or none")
-    lock, lock_set = _read_locks(where, rows, col, spec)
+    lock, lock_set = _read_locks(where, table, spec)
     candidates = Candidates(R, t, lock, lock_set, str(path))
     _check_lock_sets(where, robot, candidates)
-    config = [r[col["config"]].strip() for r in rows] if "config" in col else None
+    config = table.text("config") if "config" in col else None
     return candidates, q, config
 
 
-def _read_locks(where, rows, col, spec):
-    n = len(rows)
-    has = ("lock" in col, "lock_set" in col)
+def _read_locks(where, table, spec):
+    n = table.n
+    has = ("lock" in table.header, "lock_set" in table.header)
     if has[0] != has[1]:
         raise GcalInputError(f"{where}: columns 'lock' and 'lock_set' must be given together")
     if spec.method != "locked":
-        if has[0] and any(r[col["lock"]].strip() for r in rows):
+        if has[0] and any(table.text("lock")):
             raise GcalInputError(f"{where}: the file has lock sets but the method is {spec.method!r}")
         return ("",) * n, np.full(n, -1)
     if not has[0]:
         raise GcalInputError(f"{where}: method 'locked' needs the columns 'lock' and 'lock_set'")
     lock, ids = [], np.empty(n, dtype=int)
-    for i, r in enumerate(rows):
-        label, cell = r[col["lock"]].strip(), r[col["lock_set"]].strip()
+    for i, (label, cell) in enumerate(zip(table.text("lock"), table.text("lock_set"))):
         try:
             kind, leg = parse_lock_label(label, spec.n_legs)
         except GcalInputError as exc:
@@ -165,18 +162,13 @@ def _check_lock_sets(where, robot: Robot, c: Candidates):
 def plan_csv(plan: "Plan") -> str:
     """The plan file: ``config``, ``q1…``, ``target_*``, and ``lock lock_set`` for lock methods."""
     qcols = q_columns(plan.robot)
-    lock = plan.method.startswith("locked")
-    out = io.StringIO()
-    writer = csv.writer(out, lineterminator="\n")
-    writer.writerow(("config",) + qcols + TARGET_COLUMNS + (("lock", "lock_set") if lock else ()))
     quat = matrix_to_quaternion(plan.world_R_ee)
-    for k in range(len(plan.rows)):
-        row = [str(k + 1)] + [repr(float(x)) for x in plan.q[k]]
-        row += [repr(float(x)) for x in plan.world_t_ee[k]] + [repr(float(x)) for x in quat[k]]
-        if lock:
-            row += [plan.lock[k], str(int(plan.lock_set[k]))]
-        writer.writerow(row)
-    return out.getvalue()
+    columns = {"config": np.arange(1, len(plan.rows) + 1).astype(str).tolist()}
+    columns |= {c: plan.q[:, j] for j, c in enumerate(qcols)}
+    columns |= {c: x for c, x in zip(TARGET_COLUMNS, np.column_stack([plan.world_t_ee, quat]).T)}
+    if plan.method.startswith("locked"):
+        columns |= {"lock": list(plan.lock), "lock_set": np.asarray(plan.lock_set, dtype=int).astype(str).tolist()}
+    return csv_text(columns)
 
 
 # --- the plan ---------------------------------------------------------------------------------------

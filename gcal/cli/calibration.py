@@ -18,7 +18,6 @@ def cmd_calibrate(args):
     to be trusted.
     """
     from gcal.api import load_campaign, setup_calibration
-    from gcal.report import CALIBRATION_FILES
     # 1. options and inputs (the layout and the held-out rows are decided by gcal.api)
     if args.report and not args.plots:
         raise GcalInputError("--report needs --plots DIR to write the report into")
@@ -35,7 +34,9 @@ def cmd_calibrate(args):
     unit = OutputUnit(inputs={"--data": args.data, "--robot": args.robot})
     unit.expect_file("--out", args.out)
     unit.expect_file("--robot-out", args.robot_out)
-    unit.expect_dir("--plots", args.plots, allowed=lambda name: name in CALIBRATION_FILES)
+    if args.plots is not None:    # the figures' module loads matplotlib: only when figures are asked for
+        from gcal.report import CALIBRATION_FILES
+        unit.expect_dir("--plots", args.plots, allowed=lambda name: name in CALIBRATION_FILES)
     # 3. the work (calibrate() first checks that the training rows are enough for the method)
     with progress_bar(desc="calibrate", unit="iteration", delay=2.0) as bar:
         fit = setup.run(progress=lambda it, cost: bar.update(1))
