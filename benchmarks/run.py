@@ -320,6 +320,9 @@ def main(argv=None):
     ap.add_argument("--json", type=Path, help="also write the raw numbers here")
     ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
                     help="the time the tables and targets use: wall (default) or this process's CPU time")
+    ap.add_argument("--process", action="store_true",
+                    help="also time `gcal calibrate` as a whole process at the sizes among 1000,100000, beside the "
+                         "import floor and the same calibration in-process (benchmarks/process.py)")
     ap.add_argument("--worker", nargs=2, metavar=("METHOD", "N"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     unknown = [r for r in args.routes if r not in ROUTE_NAMES] + [m for m in args.methods
@@ -338,8 +341,14 @@ def main(argv=None):
     else:
         agreement = []
     results = run(args.methods, sizes, args.routes)
+    whole = [n for n in sizes if n in (1000, 100000)] if args.process else []
+    if whole:
+        from benchmarks import process
+        processes = process.measure(whole, repeats=3)
     seconds = time.perf_counter() - start
     print(report(results, agreement, args.routes, seconds, args.clock))
+    if whole:
+        print("\n`gcal calibrate` as a process (position campaign, `--frame base`):\n\n" + process.report(processes))
     if args.json:
         args.json.write_text(json.dumps({"agreement": agreement, "results": results, "seconds": seconds}, indent=1))
 
