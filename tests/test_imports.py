@@ -1,7 +1,7 @@
 """Each command loads only the libraries it uses: checked on ``sys.modules`` in a fresh interpreter.
 
 matplotlib (about a second to import) is for the commands and options that draw;
-scipy (for the χ² law) for the commands that compute a p-value or a quantile;
+scipy for the commands that compute a χ² quantile (gcal.chi2 computes the p-values itself);
 pyarrow (the CSV reader and writer) for the commands that read or write a campaign, plan
 or candidate file.
 """
@@ -46,9 +46,9 @@ def loaded_by(tmp_path, *argv):
     (["identify", "--method", "position"], 0, set()),
     (["identify", "--method", "encoders", "--configs", "300"], 0, set()),
     (["simulate", "--method", "position", "--configs", "50", "--out", "s.csv"], 0, {"pyarrow"}),
-    (["calibrate", "--data", CAMPAIGN, "--out", "r.json"], 0, {"scipy", "pyarrow"}),
-    (["calibrate", "--data", CAMPAIGN, "--out", "r.json", "--plots", "figures"], 0,
-     {"scipy", "pyarrow", "matplotlib"}),
+    (["calibrate", "--data", CAMPAIGN, "--out", "r.json"], 0, {"pyarrow"}),
+    (["calibrate", "--data", CAMPAIGN, "--out", "r.json", "--plots", "figures"], 0, {"pyarrow", "matplotlib"}),
+    (["montecarlo", "--method", "position", "--trials", "3", "--configs", "100"], 0, {"scipy"}),
     (["plan", "--method", "position", "--configs", "20", "--pool", "200", "--out", "plan.csv"], 0, {"pyarrow"}),
     (["export", ROOT / "robots" / "second_hexapod.toml", "--out", "robot.json", "--format", "json"], 0, set()),
 ])
