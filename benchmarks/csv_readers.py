@@ -18,21 +18,11 @@ import os
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 IMPORTS = {"pyarrow": "import pyarrow, pyarrow.csv, pyarrow.compute", "polars": "import polars",
            "pandas": "import pandas"}
 ENV = dict(os.environ, OPENBLAS_NUM_THREADS="1")
-
-
-def best(fn, repeats: int = 5) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
 
 
 def import_seconds(statement: str, repeats: int = 5) -> float:
@@ -74,6 +64,7 @@ def main(argv=None):
     ap.add_argument("--configs", type=int, default=100_000)
     args = ap.parse_args(argv)
     from benchmarks.common import make_case
+    from benchmarks.parts import best
     from gcal.campaign import write_campaign
     installed = [name for name in IMPORTS if importlib.util.find_spec(name) is not None]
     with tempfile.TemporaryDirectory(prefix="gcal-csv-") as tmp:
@@ -85,8 +76,8 @@ def main(argv=None):
             module = name.split(".")[0]
             version = sys.modules[module].__version__
             imported = import_seconds(IMPORTS[name]) if name in IMPORTS else float("nan")
-            text_s = best(as_text) if as_text else float("nan")
-            print(f"| {name} | {version} | {imported:.3f} s | {text_s:.3f} s | {best(as_float):.3f} s | "
+            text_s = best(as_text, 5) if as_text else float("nan")
+            print(f"| {name} | {version} | {imported:.3f} s | {text_s:.3f} s | {best(as_float, 5):.3f} s | "
                   f"{os.getloadavg()[0]:.2f} |", flush=True)
 
 

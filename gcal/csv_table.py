@@ -191,16 +191,13 @@ def numbers(table: Table, names, where: str, bound=lambda name: math.inf, unit=l
     (e.g. ``"leg readings are required on every row"``). The first bad cell
     of the first column that has one is reported.
     """
-    import pyarrow as pa
     import pyarrow.compute as pc
     out = np.full((table.n, len(names)), np.nan)
     for j, name in enumerate(names):
         if name not in table.header:
             continue
         cells = table.column(name)
-        empty = _flags(pc.equal(cells, ""))
-        number = _flags(pc.match_substring_regex(cells, NUMBER))
-        values = _floats(pc.if_else(pa.array(number), cells, "nan"))
+        number, empty, values = _parse(cells)
         limit = bound(name)
         with np.errstate(invalid="ignore"):
             outside = number & ~(np.abs(values) <= limit)
@@ -226,6 +223,32 @@ def integers(table: Table, name: str, where: str, largest: int) -> np.ndarray:
         raise GcalInputError(f"{where} row {i + 1}: {name!r} must be an integer in 0…{largest}, "
                              f"got {show_cell(cells[i].as_py())}")
     return np.where(digits, values, -1)
+
+
+def _parse(cells) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(number, empty, values)`` of trimmed cells: which are numbers, which empty, and the float64 values.
+
+    The usual column is cast in one pass (empty cells as "0"): the cells
+    pyarrow's parser reads as finite numbers are exactly those
+    :data:`NUMBER` matches (tests/test_csv_table.py checks every short
+    string of digits, signs, points, exponents and letters), so where the
+    cast succeeds with finite values only, every non-empty cell is a
+    number. Otherwise (a cell that is no number, a non-finite spelling, a
+    number too large for a double) the regular expression decides cell by
+    cell.
+    """
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    is_empty = pc.equal(cells, "")
+    empty = _flags(is_empty)
+    try:
+        values = pc.cast(pc.if_else(is_empty, "0", cells), pa.float64()).to_numpy(zero_copy_only=False)
+        if np.isfinite(values).all():
+            return ~empty, empty, values
+    except pa.ArrowInvalid:
+        pass
+    is_number = pc.match_substring_regex(cells, NUMBER)
+    return _flags(is_number), empty, _floats(pc.if_else(is_number, cells, "nan"))
 
 
 def _floats(cells) -> np.ndarray:

@@ -1,12 +1,14 @@
 """The CSV reader and writer: the same cells as Python's csv module, numbers that read back exactly."""
 import csv
 import io
+import itertools
 import math
+import re
 
 import numpy as np
 import pytest
 
-from gcal.csv_table import check_rows, csv_text, integers, numbers, read_table
+from gcal.csv_table import Table, _parse, check_rows, csv_text, integers, numbers, read_table
 from gcal.errors import GcalInputError
 
 WHERE = "test file"
@@ -124,3 +126,23 @@ def test_written_text_is_quoted_as_the_csv_module_quotes_it(tmp_path):
 
 def test_an_empty_column_set_writes_the_header_only():
     assert csv_text({"a": np.empty(0), "b": []}) == "a,b\n"
+
+
+def test_a_cell_is_a_number_exactly_when_the_pattern_says_so():
+    # Every string of up to four characters from digits, signs, point, exponent, space and two letters
+    # (11110 strings): accepted with float()'s value exactly where the reference pattern (ASCII digits)
+    # matches, and not a number everywhere else, whether or not the column also holds good numbers.
+    import pyarrow as pa
+    pattern = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?", re.ASCII)
+    alphabet = "01+-.eE xn"
+    strings = ["".join(p) for n in range(1, 5) for p in itertools.product(alphabet, repeat=n)]
+    strings = sorted({s.strip() for s in strings} - {""})
+    good = [s for s in strings if pattern.fullmatch(s)]
+    table = Table(header=["x"], columns=[pa.array(good)])
+    assert numbers(table, ("x",), WHERE).ravel().tolist() == [float(s) for s in good]
+    bad = sorted(set(strings) - set(good))
+    for cells in (bad, good[:50] + bad):
+        number, empty, _ = _parse(pa.array(cells))
+        assert not (number | empty)[-len(bad):].any() and number[:-len(bad)].all()
+    with pytest.raises(GcalInputError, match=r"^test file row 2: 'x' is "):
+        numbers(Table(header=["x"], columns=[pa.array(["1", "1e"])]), ("x",), WHERE)
