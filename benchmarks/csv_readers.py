@@ -75,9 +75,9 @@ def main(argv=None):
         for name, (as_text, as_float) in readers(path, installed).items():
             module = name.split(".")[0]
             version = sys.modules[module].__version__
-            imported = import_seconds(IMPORTS[name]) if name in IMPORTS else float("nan")
-            text_s = best(as_text, 5) if as_text else float("nan")
-            print(f"| {name} | {version} | {imported:.3f} s | {text_s:.3f} s | {best(as_float, 5):.3f} s | "
+            imported = f"{import_seconds(IMPORTS[name]):.3f} s" if name in IMPORTS else "—"
+            text_s = f"{best(as_text, 5):.3f} s" if as_text else "—"
+            print(f"| {name} | {version} | {imported} | {text_s} | {best(as_float, 5):.3f} s | "
                   f"{os.getloadavg()[0]:.2f} |", flush=True)
 
 
