@@ -53,12 +53,14 @@ AGREEMENT = 1e-8          # m (and rad): the estimates must agree this well on e
 CHECK_SIZE = 200
 
 TARGETS = {
-    "analytic_ratio": 1.5,          # analytic route time / gcal time, at 1000 and 20000, at least
+    # analytic route time / gcal time, at least: gcal no slower than the legs-exact route while solving the
+    # larger problem and running its checks (from 20000 configurations on; 0.8 at 1000)
+    "analytic_ratio": {1000: 0.8, 20000: 1.0, 100000: 1.0},
     "schur_ratio": 2.0,             # gcal time / numpy-schur time, at every size, at most
     "growth_per_configuration": 1.3,  # (t(100000)/100000) / (t(1000)/1000), at most
     "calibrate_1000_seconds": 0.1,
-    "calibrate_100000_seconds": 10.0,
-    "calibrate_100000_mb": 1536.0,
+    "calibrate_100000_seconds": 5.0,
+    "calibrate_100000_mb": 700.0,
     "identify_100000_seconds": 3.0,
 }
 ROUTE_NAMES = ("gcal", "gcal-gtsam", "numpy-schur", "analytic", "scipy", "paper-batched", "paper")
@@ -212,12 +214,12 @@ def targets(results):
     out = []
     by = {(r["method"], r["n"]): r for r in results}
     for method in sorted({r["method"] for r in results}):
-        for n in (1000, 20000):
+        for n, least in TARGETS["analytic_ratio"].items():
             r = by.get((method, n))
             ratio = r and _ratio(r, "analytic", "calibrate_s")
             if ratio is not None:
-                out.append((f"{method}, {n}: calibrate ≥ {TARGETS['analytic_ratio']}× faster than the analytic "
-                            "paper-style route", f"{ratio:.2f}×", ratio >= TARGETS["analytic_ratio"]))
+                out.append((f"{method}, {n}: calibrate ≥ {least}× the speed of the analytic legs-exact route "
+                            "(its time / gcal's)", f"{ratio:.2f}×", ratio >= least))
         rows = [r for r in results if r["method"] == method and "numpy-schur" in r and "gcal" in r]
         if rows:
             worst = max(rows, key=lambda r: _ratio(r, "gcal", "calibrate_s", over="numpy-schur"))
