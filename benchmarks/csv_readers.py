@@ -65,7 +65,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     from benchmarks.common import make_case
     from benchmarks.parts import best
-    from gcal.campaign import write_campaign
+    from gcal.io.campaign import write_campaign
     installed = [name for name in IMPORTS if importlib.util.find_spec(name) is not None]
     with tempfile.TemporaryDirectory(prefix="gcal-csv-") as tmp:
         path = Path(tmp) / "campaign.csv"

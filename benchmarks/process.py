@@ -8,7 +8,7 @@ position, seed 0) is written to a CSV file, then measured in one run:
 - **floor**: ``python -c "import numpy, gtsam"``, the start-up no gcal command can go below;
 - **process**: ``python -m gcal calibrate --data FILE --frame base --out r.json``, wall and CPU time of the
   process;
-- **read**: :func:`gcal.campaign.read_campaign` of the file, in-process, against ``numpy.loadtxt`` of it;
+- **read**: :func:`gcal.io.campaign.read_campaign` of the file, in-process, against ``numpy.loadtxt`` of it;
 - **in-process**: the calibration the command runs (:meth:`gcal.api.CalibrationSetup.run` on the file's
   campaign, the same options), best of the repeats, in a fresh process with everything imported.
 
@@ -54,7 +54,7 @@ def best_run(argv, repeats: int, cwd) -> tuple[float, float]:
 
 def write_campaign_file(n: int, directory: Path) -> Path:
     from benchmarks.common import make_case
-    from gcal.campaign import write_campaign
+    from gcal.io.campaign import write_campaign
     path = directory / f"position_{n}.csv"
     write_campaign(make_case("position", n).problem.campaign, path)
     return path
@@ -67,7 +67,7 @@ def in_process(path: str) -> dict:
 
     from benchmarks.common import timed
     from gcal.api import setup_calibration
-    from gcal.campaign import read_campaign
+    from gcal.io.campaign import read_campaign
     threadpool_limits(1, user_api="blas")
     read = timed(lambda: read_campaign(path))
     loadtxt = timed(lambda: np.loadtxt(path, delimiter=",", skiprows=1))

@@ -17,7 +17,7 @@ from gcal.factors import keys
 from gcal.factors._custom import custom_factor, pose_arrays, wrap_angle
 from gcal.factors.measurement import Block, Measurement, NoiseKey, diagonal
 from gcal.factors.encoders import predict_ujoint_angles, ujoint_geometry_jacobian
-from gcal.lie import base_frame, logmap, right_jacobian_inverse, rot_x, rot_y
+from gcal.model.lie import base_frame, logmap, right_jacobian_inverse, rot_x, rot_y
 
 
 def residual_locked_ujoint(world_R_ee, world_t_ee, g, layout, leg, set_theta):
@@ -109,6 +109,9 @@ class LockedJoint(Measurement):
 
     def row_mask(self, campaign):
         return campaign.lock_set >= 0
+
+    def sigma_columns(self, n_legs):
+        return ()               # a lock is no reading: its σ is --noise lock
 
     def equations_per_configuration(self, spec):
         return sum(lock_dimension(label[0]) for label in spec.locked) / len(spec.locked)

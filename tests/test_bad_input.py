@@ -15,12 +15,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcal.campaign import read_campaign, write_campaign
+from gcal.io.campaign import read_campaign, write_campaign
 from gcal.cli import main
-from gcal.methods import MethodSpec
-from gcal.noise import Noise
-from gcal.robot import TABLE_1, load_robot
-from gcal.simulate import simulate_campaign
+from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
+from gcal.model.robot import TABLE_1, load_robot
+from gcal.simulation.simulator import simulate_campaign
 
 ROOT = Path(__file__).resolve().parent.parent
 GOOD_ROBOT = TABLE_1.to_toml()
@@ -72,8 +72,7 @@ CALIBRATE = ["calibrate", "--data", "c.csv", "--out", "R.json", "--robot-out", "
 OUTPUT_CASES = {
     "parent is a file": (["calibrate", "--data", "c.csv", "--out", "file/R.json"], ["file", "not a directory"]),
     "out is a directory": (["calibrate", "--data", "c.csv", "--out", "sub"], ["--out sub", "is a directory"]),
-    "name too long": (["calibrate", "--data", "c.csv", "--out", "x" * 250], ["too long"]),
-    "name too long with its temporary": (["calibrate", "--data", "c.csv", "--out", "y" * 240], ["too long"]),
+    "name too long": (["calibrate", "--data", "c.csv", "--out", "x" * 256], ["too long", "at most 255 bytes"]),
     "a missing parent of a long name": (["calibrate", "--data", "c.csv", "--out", "z" * 300 + "/R.json"], ["too long"]),
     "/proc": (["calibrate", "--data", "c.csv", "--out", "/proc/R.json"], ["/proc"]),
     "/dev/null": (["identify", "--method", "pose", "--json", "/dev/null"], ["/dev"]),
@@ -178,7 +177,7 @@ ROBOT_CASES = {
                          ["'base'", "row 6, column 2"]),
     "TOML float overflow": (robot(offsets="[1e400, 0.85, 0.85, 0.85, 0.85, 0.85]"), ["'offsets'", "entry 1"]),
     "TOML integer beyond float": (robot(offsets=f"[{10**400}, 0.85, 0.85, 0.85, 0.85, 0.85]"), ["'offsets'"]),
-    "duplicate key": (GOOD_ROBOT + "gamma = 1.0\n", ["not valid TOML"]),
+    "duplicate key": (GOOD_ROBOT + "offsets = [0.85, 0.85, 0.85, 0.85, 0.85, 0.85]\n", ["not valid TOML"]),
     "unknown key": (robot(colour='"red"'), ["unknown key", "'colour'"]),
     "missing key": (robot(platform=None), ["missing key", "'platform'"]),
     "five base rows": (robot(base="[[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0.5, 1.5, 0]]"), ["'base'", "6 rows"]),
@@ -262,7 +261,7 @@ CAMPAIGN_CASES = {
     "missing column": (lambda t: t.replace("q5", "q5x", 1), ["missing column", "'q5'"]),
     "a short row": (lambda t: t.replace("\n", "\n1,2\n", 2).replace("\n1,2\n", "\n", 1), ["cells"]),
     "partial position": (lambda t: edit_cell(t, 2, "py", ""), ["row 2", "px, py, pz"]),
-    "lock without lock_set": (lambda t: add_column(t, "lock", lambda k: "U1"), ["'lock' and 'lock_set'"]),
+    "lock without lock_set": (lambda t: add_column(t, "lock", lambda k: "U1"), ["no column 'lock_set', which goes with 'lock'"]),
     "lock label naming no joint": (lambda t: add_column(add_column(t, "lock", lambda k: "U7"), "lock_set",
                                                         lambda k: "0"), ["U7", "names no joint"]),
     "lock set of one row": (lambda t: add_column(add_column(t, "lock", lambda k: "S2" if k == 0 else ""), "lock_set",

@@ -2,19 +2,20 @@
 import importlib
 import json
 import math
+import re
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from gcal.campaign import campaign_csv, read_campaign
+from gcal.io.campaign import campaign_csv, read_campaign
 from gcal.cli import main
-from gcal.methods import MethodSpec
-from gcal.noise import Noise
-from gcal.paper import PAPER_ROWS
-from gcal.parameters import Layout
-from gcal.robot import TABLE_1, load_robot
-from gcal.simulate import Workspace, perturb_robot, simulate_campaign
+from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
+from gcal.analysis.paper import PAPER_ROWS
+from gcal.model.parameters import Layout
+from gcal.model.robot import TABLE_1, load_robot
+from gcal.simulation.simulator import Workspace, perturb_robot, simulate_campaign
 from tests.conftest import ROOT, assert_one_line_error, identifiable, run_cli as run
 
 
@@ -206,7 +207,7 @@ def tracker_campaign(tmp_path_factory):
 
 def test_a_tracker_campaign_is_calibrated_in_the_robots_own_frame(tracker_campaign, tmp_path, capsys):
     import tomllib
-    from gcal.lie import logmap
+    from gcal.model.lie import logmap
     truth_file = tracker_campaign.with_suffix(".truth.toml")
     truth, true_frame = load_robot(truth_file), tomllib.loads(truth_file.read_text())["measurement_frame"]
     result, robot_out = tmp_path / "result.json", tmp_path / "cal.toml"
@@ -239,12 +240,20 @@ def test_a_tracker_campaign_is_calibrated_in_the_robots_own_frame(tracker_campai
     assert acc["after"]["position"]["rms"] < acc["before"]["position"]["rms"] / 20
 
 
-def test_base_frame_calibration_of_a_tracker_campaign_is_what_happened_before(tracker_campaign, tmp_path, capsys):
-    result = tmp_path / "result.json"
-    code, _, _ = run(capsys, "calibrate", "--data", tracker_campaign, "--frame", "base", "--holdout", "0.2",
-                     "--out", result)
+def test_base_frame_calibration_of_a_tracker_campaign_is_not_to_be_trusted(tracker_campaign, tmp_path, capsys):
+    """The base joints take up the tracker's pose and the fit agrees with the noise; the base's motion gives it
+    away: exit 3, the result written for diagnosis, no robot file."""
+    result, robot_out = tmp_path / "result.json", tmp_path / "robot.toml"
+    code, _, err = run(capsys, "calibrate", "--data", tracker_campaign, "--frame", "base", "--holdout", "0.2",
+                       "--out", result, "--robot-out", robot_out)
     data = json.loads(result.read_text())
-    assert code == 0 and "measurement_frame" not in data and data["accuracy"]["before"]["label"] == "nominal"
+    found = re.search(r"another frame \(the base would move ([\d.]+) m and turn ([\d.]+)°\): use --frame estimate", err)
+    assert code == 3 and found, err
+    # |(2, 0, 0.5)| = 2.06 m and 30°, give or take the joint errors' millimetres
+    assert abs(float(found.group(1)) - 2.06) < 0.01 and abs(float(found.group(2)) - 30) < 0.2
+    assert data["fit"]["consistent"] and not robot_out.exists()
+    assert data["frame_advice"] in err and data["frame_advice"].startswith("the measurements look like")
+    assert "measurement_frame" not in data and data["accuracy"]["before"]["label"] == "nominal"
     assert data["accuracy"]["before"]["position"]["rms"] > 1.0          # metres: the tracker's offset
 
 
@@ -351,7 +360,7 @@ def test_an_untrusted_calibration_exits_3_writes_its_json_and_no_robot_file(tmp_
 
 
 def test_a_nan_during_the_fit_exits_3_with_the_non_finite_status(tmp_path, capsys, monkeypatch):
-    calibrate_module = importlib.import_module("gcal.calibrate")   # the module; gcal.calibrate is the API
+    calibrate_module = importlib.import_module("gcal.estimation.calibration")
     data = _simulated_csv(tmp_path / "camp.csv", MethodSpec("position"), 100, 9)
     real, calls = calibrate_module.residual_blocks, []
 
@@ -401,3 +410,19 @@ def test_identify_json_is_written_for_every_method_of_the_paper_table(tmp_path, 
         assert data["rank_gap_decades"] > 8
     else:
         assert data["rank_gap_decades"] is None and "nothing dropped" in text
+
+
+def test_positions_in_millimetres_in_a_trackers_own_frame_are_named_as_millimetres(tmp_path, capsys):
+    """In an instrument frame the registration absorbs the size of the values; their spread still gives them away."""
+    data = tmp_path / "tracker.csv"
+    code, _, err = run(capsys, "simulate", "--method", "position", "--configs", "80", "--seed", "7",
+                       "--instrument-frame", "2.5,0,0.3,0,0,40", "--out", data)
+    assert code == 0, err
+    campaign = read_campaign(data)
+    in_mm = tmp_path / "tracker_mm.csv"
+    in_mm.write_text(campaign_csv(replace(campaign, measurements={**campaign.measurements,
+                                                                 "position": 1000 * campaign.position})))
+    code, _, err = run(capsys, "calibrate", "--data", in_mm, "--holdout", "0.25", "--out", tmp_path / "r.json")
+    lines = err.strip().splitlines()
+    assert code == 3 and len(lines) == 1 and "Traceback" not in err, err
+    assert "positions look like millimetres" in lines[0] and "give the positions in metres" in lines[0]

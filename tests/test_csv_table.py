@@ -6,10 +6,14 @@ import math
 import re
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
 import pytest
 
-from gcal.csv_table import Table, _parse, check_rows, csv_text, integers, numbers, read_table
+from gcal.io.csv_table import (CONTROL, Table, _may_hold_control, _parse, check_rows, csv_text, integers, numbers,
+                               read_table)
 from gcal.errors import GcalInputError
+from gcal.text import first_control
 
 WHERE = "test file"
 
@@ -33,7 +37,8 @@ def csv_module_rows(text):
     "a,b,c\r\n1,2,3\r\n4,5,6",                            # CRLF, no final line break
     "\ufeffa, b ,c\n1,2,3\n\n,,\n  ,\t, \n4,5,6\n\n",      # byte-order mark, blank rows of any length
     'a,b,c\n1,"x,y",3\n"4",5,"say ""hi"""\n',             # quoted cells
-    'a,b,c\n1,"two\nlines",3\n',                          # a line break inside a quoted cell
+    'a,b,c\n1,"two, three",3\n',                          # a comma inside a quoted cell
+    "a,b\n\t1\t, 2 \n",                                   # tabs and spaces around a cell
     '"a","b","c"\n1,2,3\n',                               # a quoted header
     "a,b,c\r1,2,3\r4,5,6\r",                              # old Mac line ends
 ])
@@ -44,6 +49,37 @@ def test_cells_are_those_of_the_csv_module(tmp_path, text):
     for j, name in enumerate(header):
         assert table.raw(name) == [r[j] for r in rows]
         assert table.text(name) == [r[j].strip() for r in rows]
+
+
+CONTROL_TAIL = "names and free text must be printable, on one line"
+
+
+@pytest.mark.parametrize("text, message", [
+    ('a,b,c\n1,"two\nlines",3\n', "row 1, column 'b': contains a line feed (U+000A) at character 4"),
+    ("a,b\n1,2\n3,x\ty\n", "row 2, column 'b': contains a tab (U+0009) at character 2"),
+    ("a,b\n1,2\u2028\n", "row 1, column 'b': contains a control character (U+2028) at character 2"),
+    ("a,b\n1,\x1b[2J\n\x07,2\n", "row 1, column 'b': contains an escape (U+001B) at character 1"),
+    ("a,b\n1,2\nx\x7f,2\n", "row 2, column 'a': contains a control character (U+007F) at character 2"),
+    ("a,b\x0cc\n1,2\n", "header, column 2: contains a control character (U+000C) at character 2"),
+])
+@pytest.mark.parametrize("quoted", [False, True])      # read by pyarrow, or (a quoted header) by the csv module
+def test_a_control_character_is_refused_naming_row_and_column(tmp_path, text, message, quoted):
+    if quoted:
+        head, _, body = text.partition("\n")
+        text = ",".join(f'"{h}"' for h in head.split(",")) + "\n" + body
+    with pytest.raises(GcalInputError) as exc:
+        table_of(tmp_path, text)
+    assert str(exc.value) == f"{WHERE} {message}; {CONTROL_TAIL}"
+
+
+def test_the_fast_control_checks_agree_with_gcal_text_on_every_character():
+    chars = [chr(c) for c in range(0x10000) if not 0xD800 <= c <= 0xDFFF]      # a lone surrogate is no UTF-8
+    refused = [first_control(ch) is not None for ch in chars]
+    flagged = pc.match_substring_regex(pa.array(chars), CONTROL).to_pylist()
+    assert flagged == refused and sum(refused) == 67        # C0, DEL, C1, U+2028, U+2029
+    # The byte scan flags every control character but the line ends (a quote: maybe a line end inside a cell).
+    scanned = [_may_hold_control(f"a,b\n1,x{ch}y\n".encode()) for ch in chars]
+    assert scanned == [r and ch not in "\n\r" or ch == '"' for ch, r in zip(chars, refused)]
 
 
 @pytest.mark.parametrize("text, message", [
@@ -118,10 +154,17 @@ def test_written_text_is_quoted_as_the_csv_module_quotes_it(tmp_path):
     writer.writerow(["label", "x"])
     writer.writerows([[s, str(k)] for k, s in enumerate(labels)])
     assert text == out.getvalue()
-    assert table_of(tmp_path, text).raw("label") == labels
-    # A carriage return is quoted too (the csv module, ending lines in \n, would not: the cell would not read back).
+    # A line break is written quoted, so that the file stays CSV; reading refuses it (no control characters).
+    with pytest.raises(GcalInputError, match=r"^test file row 4, column 'label': contains a line feed"):
+        table_of(tmp_path, text)
+    printable = [s for s in labels if "\n" not in s]
+    text = csv_text({"label": printable, "x": np.arange(len(printable), dtype=float)})
+    assert table_of(tmp_path, text).raw("label") == printable
+    # A carriage return is quoted too (the csv module, ending lines in \n, would not: the file would not be CSV).
     text = csv_text({"label": ["cr\rhere", "x"]})
-    assert text == 'label\n"cr\rhere"\nx\n' and table_of(tmp_path, text).raw("label") == ["cr\rhere", "x"]
+    assert text == 'label\n"cr\rhere"\nx\n'
+    with pytest.raises(GcalInputError, match=r"^test file row 1, column 'label': contains a carriage return"):
+        table_of(tmp_path, text)
 
 
 def test_an_empty_column_set_writes_the_header_only():
@@ -132,7 +175,6 @@ def test_a_cell_is_a_number_exactly_when_the_pattern_says_so():
     # Every string of up to four characters from digits, signs, point, exponent, space and two letters
     # (11110 strings): accepted with float()'s value exactly where the reference pattern (ASCII digits)
     # matches, and not a number everywhere else, whether or not the column also holds good numbers.
-    import pyarrow as pa
     pattern = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?", re.ASCII)
     alphabet = "01+-.eE xn"
     strings = ["".join(p) for n in range(1, 5) for p in itertools.product(alphabet, repeat=n)]

@@ -1,7 +1,7 @@
 """Each command loads only the libraries it uses: checked on ``sys.modules`` in a fresh interpreter.
 
 matplotlib (about a second to import) is for the commands and options that draw;
-scipy for the commands that compute a χ² quantile (gcal.chi2 computes the p-values itself);
+scipy for the commands that compute a χ² quantile (gcal.estimation.chi2 computes the p-values itself);
 pyarrow (the CSV reader and writer) for the commands that read or write a campaign, plan
 or candidate file.
 """

@@ -4,15 +4,15 @@ import json
 import numpy as np
 import pytest
 
-from gcal import plan as P
-from gcal.accuracy import accuracy
-from gcal.calibrate import calibrate
-from gcal.campaign import read_campaign
-from gcal.graph import Problem
-from gcal.noise import Noise
-from gcal.paper import identify_method
-from gcal.robot import TABLE_1, load_robot
-from gcal.simulate import measure, perturb_robot, sample_poses
+from gcal.planning import plan as P
+from gcal.analysis.accuracy import accuracy
+from gcal.estimation.calibration import calibrate
+from gcal.io.campaign import read_campaign
+from gcal.estimation.graph import Problem
+from gcal.io.noise import Noise
+from gcal.analysis.paper import identify_method
+from gcal.model.robot import TABLE_1, load_robot
+from gcal.simulation.simulator import measure, perturb_robot, sample_poses
 from tests.conftest import PLAN_SPECS as SPECS, assert_one_line_error as one_line_error, run_cli as run
 
 
@@ -61,7 +61,7 @@ def test_a_planned_campaign_calibrates_within_4_sigma_and_more_accurately_than_a
 def test_plan_cli_writes_the_plan_file_json_and_plots_and_simulate_measures_exactly_there(tmp_path, capsys):
     out, js, plots = tmp_path / "plan.csv", tmp_path / "plan.json", tmp_path / "plots"
     code, text, err = run(capsys, "plan", "--method", "position", "--configs", "24", "--pool", "600", "--criterion",
-                          "max-std", "--workers", "1", "--out", out, "--json", js, "--plots", plots)
+                          "max-std", "--workers", "1", "--frame", "base", "--out", out, "--json", js, "--plots", plots)
     assert code == 0, err
     assert "equivalent" in text and "largest σ" in text
     header = out.read_text().splitlines()[0].split(",")
@@ -115,7 +115,7 @@ def _write(path, header, rows):
 
 def _good_rows(n=40):
     R, t = sample_poses(TABLE_1, n, np.random.default_rng(8))
-    from gcal.lie import matrix_to_quaternion
+    from gcal.model.lie import matrix_to_quaternion
     return np.hstack([t, matrix_to_quaternion(R)])
 
 
@@ -137,8 +137,8 @@ def test_candidates_file_errors_name_file_row_and_column(tmp_path, capsys, mutat
 
 
 def test_candidates_file_q_must_match_the_nominal_robot(tmp_path, capsys):
-    from gcal.kinematics import readings
-    from gcal.lie import quaternion_to_matrix
+    from gcal.model.kinematics import readings
+    from gcal.model.lie import quaternion_to_matrix
     rows = _good_rows()
     q = readings(quaternion_to_matrix(rows[:, 3:]), rows[:, :3], TABLE_1)
     q[5, 2] += 1e-4
@@ -207,3 +207,76 @@ def test_plan_cli_frame_estimate_says_so_and_is_for_positions_and_poses_only(tmp
                            "--out", tmp_path / "x.csv")
         one_line_error(code, err, "--frame base", method)
     assert not (tmp_path / "x.csv").exists()
+
+
+def test_plan_and_calibrate_share_one_default_frame(tmp_path, capsys):
+    """Without --frame, plan predicts for the frame calibrate estimates by default: an instrument frame
+    for positions and poses, the base frame for the other methods."""
+    for method, frame in (("position", "estimate"), ("inclinometers", "base")):
+        js = tmp_path / f"{method}.json"
+        code, _, err = run(capsys, "plan", "--method", method, "--configs", "24", "--pool", "300", "--workers", "1",
+                           "--out", tmp_path / f"{method}.csv", "--json", js)
+        assert code == 0, err
+        assert json.loads(js.read_text())["frame"] == frame
+    from gcal.api import calibration_frame
+    campaign = read_campaign(_simulated(tmp_path, capsys))
+    assert calibration_frame(None, campaign) is True      # calibrate's default for positions: estimate
+
+
+def _simulated(tmp_path, capsys):
+    out = tmp_path / "campaign.csv"
+    assert run(capsys, "simulate", "--method", "position", "--configs", "20", "--out", out)[0] == 0
+    return out
+
+
+def test_plan_workspace_bounds_the_candidates(tmp_path, capsys):
+    from gcal.model.kinematics import home_pose
+    from gcal.model.lie import logmap
+    (tmp_path / "ws.toml").write_text("x = 0.05\ny = 0.04\nz = 0.03\nrot = 5\n")
+    R0, t0 = home_pose(TABLE_1)
+    for workspace in ("x=±0.05,y=0.04,z=±0.03,rot=5", str(tmp_path / "ws.toml")):
+        out, js = tmp_path / "plan.csv", tmp_path / "plan.json"
+        code, _, err = run(capsys, "plan", "--method", "position", "--configs", "20", "--pool", "300", "--workers",
+                           "1", "--workspace", workspace, "--out", out, "--json", js)
+        assert code == 0, err
+        assert "±50 mm x, ±40 mm y, ±30 mm z, ±5° roll/pitch/yaw" in json.loads(js.read_text())["candidates"]
+        planned, _, _ = P.read_targets(out, TABLE_1, SPECS["position"], need_q=True, what="plan")
+        shift = np.abs(planned.world_t_ee - t0)
+        # The plan file's numbers are written with 17 significant digits: exact to rounding.
+        assert np.all(shift <= np.array([0.05, 0.04, 0.03]) + 1e-12)
+        # Each of roll, pitch, yaw within 5°: the rotation angle from home within √3 · 5°.
+        angles = np.linalg.norm(logmap(np.swapaxes(planned.world_R_ee, 1, 2) @ R0), axis=1)
+        assert np.all(angles <= np.radians(5) * np.sqrt(3) + 1e-12)
+
+
+@pytest.mark.parametrize("value, words", [
+    ("x=abc", ["--workspace", "x", "non-negative"]),
+    ("x=-0.1", ["--workspace", "x", "non-negative"]),
+    ("rot=95", ["--workspace", "rot", "90"]),
+    ("w=0.1", ["--workspace", "unknown key", "'w'"]),
+    ("x=0.1,x=0.2", ["--workspace", "twice"]),
+    ("x", ["--workspace", "key=value"]),
+    ("condition=1", ["--workspace", "condition"]),
+    ("missing.toml", ["--workspace", "missing.toml", "no such file"]),
+    ("BAD", ["--workspace", "bad.toml", "unknown key"]),
+])
+def test_bad_workspace_exits_2_naming_the_flag(tmp_path, capsys, value, words):
+    (tmp_path / "bad.toml").write_text("x = 0.1\nspeed = 3\n")
+    value = str(tmp_path / "bad.toml") if value == "BAD" else value
+    out = tmp_path / "p.csv"
+    code, _, err = run(capsys, "plan", "--method", "position", "--configs", "20", "--workspace", value, "--out", out)
+    one_line_error(code, err, *words)
+    assert not out.exists()
+def test_a_plan_with_a_leg_reading_column_of_a_leg_the_robot_lacks_is_refused_as_a_campaign_is(tmp_path, capsys):
+    code, _, _ = run(capsys, "plan", "--method", "position", "--configs", "20", "--pool", "300",
+                     "--out", tmp_path / "plan.csv")
+    assert code == 0
+    rows = (tmp_path / "plan.csv").read_text().splitlines()
+    (tmp_path / "q7.csv").write_text("\n".join([rows[0] + ",q7"] + [r + ",0.1" for r in rows[1:]]) + "\n")
+    code, _, err = run(capsys, "simulate", "--method", "position", "--plan", tmp_path / "q7.csv",
+                       "--out", tmp_path / "c.csv")
+    one_line_error(code, err, str(tmp_path / "q7.csv"), "'q7'", "names no leg of this robot")
+    assert not (tmp_path / "c.csv").exists()
+    code, _, err = run(capsys, "plan", "--method", "position", "--configs", "5", "--candidates", tmp_path / "q7.csv",
+                       "--out", tmp_path / "p2.csv")
+    one_line_error(code, err, "'q7'")

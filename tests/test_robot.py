@@ -1,12 +1,14 @@
 """The robot description, its TOML file and its parameter vector."""
+import math
+import tomllib
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from gcal.errors import GcalInputError
-from gcal.parameters import Layout
-from gcal.robot import TABLE_1, load_robot, save_robot
+from gcal.model.parameters import Layout
+from gcal.model.robot import TABLE_1, load_robot, save_robot
 
 
 def assert_same_robot(a, b):
@@ -15,7 +17,7 @@ def assert_same_robot(a, b):
         np.testing.assert_array_equal(getattr(a, attr), getattr(b, attr), err_msg=attr)
 
 
-def perturbed_robot(seed, name="calibrated \"cell 2\" C:\\robots\ttab"):
+def perturbed_robot(seed, name="calibrated \"cell 2\" C:\\robots\\ [JOINT_0] <b>"):
     rng = np.random.default_rng(seed)
     return replace(TABLE_1, name=name,
                    base=TABLE_1.base + rng.normal(scale=1e-3, size=(6, 3)),
@@ -32,10 +34,12 @@ def test_toml_round_trip(tmp_path, robot):
     assert list(tmp_path.iterdir()) == [path]          # no temporary file left behind
 
 
-def test_toml_round_trip_keeps_a_name_with_a_newline(tmp_path):
+def test_a_name_with_a_newline_is_written_escaped_and_refused_when_read(tmp_path):
     robot = perturbed_robot(1, name="cell 2\nrecalibrated")
     save_robot(robot, tmp_path / "robot.toml")
-    assert_same_robot(load_robot(tmp_path / "robot.toml"), robot)
+    assert 'name = "cell 2\\u000Arecalibrated"' in (tmp_path / "robot.toml").read_text()    # one TOML line
+    with pytest.raises(GcalInputError, match="'name': contains a line feed"):
+        load_robot(tmp_path / "robot.toml")
 
 
 def test_no_file_means_table_1():
@@ -150,3 +154,30 @@ def test_with_vector_keeps_encoder_offsets_outside_the_layout():
     kept[1, 0] = False                                    # t1off2 is in the layout
     np.testing.assert_array_equal(new.encoder_offsets[kept], robot.encoder_offsets[kept])
     assert new.encoder_offsets[1, 0] == 0.0
+
+
+def _calibrated_file(tmp_path, method, **options):
+    import gcal
+    sim = gcal.simulate(method, seed=3, **options)
+    frame = {"frame": "base"} if method == "position" else {}
+    robot = gcal.calibrate(sim.campaign, **frame).robot
+    path = tmp_path / f"{method}.toml"
+    save_robot(robot, path)
+    return robot, path
+
+
+@pytest.mark.parametrize("method", ["position", "ballbar"])
+def test_a_calibration_without_inclinometers_or_encoders_writes_neither_gamma_nor_encoder_offsets(tmp_path, method):
+    robot, path = _calibrated_file(tmp_path, method)
+    data = tomllib.loads(path.read_text())
+    assert "gamma" not in data and "encoder_offsets" not in data
+    assert ("ballbar" in data) == (method == "ballbar")
+    back = load_robot(path)
+    assert back.gamma == robot.gamma == math.pi / 2 and not back.encoder_offsets.any()
+    np.testing.assert_array_equal(back.vector(Layout()), robot.vector(Layout()))
+
+
+def test_an_inclinometer_calibration_writes_the_gamma_it_estimated(tmp_path):
+    robot, path = _calibrated_file(tmp_path, "inclinometers")
+    assert robot.gamma != math.pi / 2 and tomllib.loads(path.read_text())["gamma"] == robot.gamma
+    assert load_robot(path).gamma == robot.gamma

@@ -6,9 +6,9 @@ from pathlib import Path
 from gcal.cli.common import check_memory, json_text, progress_bar
 from gcal.cli.printing import print_calibration
 from gcal.errors import GcalInputError
-from gcal.io_util import OutputUnit
-from gcal.noise import Noise
-from gcal.robot import load_robot
+from gcal.io.files import OutputUnit
+from gcal.io.noise import Noise
+from gcal.model.robot import load_robot
 
 
 def cmd_calibrate(args):
@@ -18,10 +18,14 @@ def cmd_calibrate(args):
     to be trusted.
     """
     from gcal.api import load_campaign, setup_calibration
+    from gcal.report.frames import parse_report_frame     # no matplotlib: the figures' module is loaded below
     # 1. options and inputs (the layout and the held-out rows are decided by gcal.api)
     if args.report and not args.plots:
         raise GcalInputError("--report needs --plots DIR to write the report into")
+    if args.report_frame is not None and not args.plots:
+        raise GcalInputError("--report-frame needs --plots DIR, the figures it is for")
     robot = load_robot(args.robot)
+    report_frame = parse_report_frame(args.report_frame, robot.n_legs)
     campaign = load_campaign(args.data, robot.n_legs)
     noise = Noise.parse(args.noise)
     setup = setup_calibration(campaign, robot, noise=noise, method=args.method, frame=args.frame,
@@ -35,7 +39,7 @@ def cmd_calibrate(args):
     unit.expect_file("--out", args.out)
     unit.expect_file("--robot-out", args.robot_out)
     if args.plots is not None:    # the figures' module loads matplotlib: only when figures are asked for
-        from gcal.report import CALIBRATION_FILES
+        from gcal.report.paper_report import CALIBRATION_FILES
         unit.expect_dir("--plots", args.plots, allowed=lambda name: name in CALIBRATION_FILES)
     # 3. the work (calibrate() first checks that the training rows are enough for the method)
     with progress_bar(desc="calibrate", unit="iteration", delay=2.0) as bar:
@@ -47,7 +51,7 @@ def cmd_calibrate(args):
     if args.robot_out and (result.trusted or args.force):    # an untrusted robot is not written (exit 3)
         unit.add_text("--robot-out", result.robot.to_toml())
     if args.plots:
-        _add_report(unit, args, fit, noise)
+        _add_report(unit, args, fit, noise, report_frame)
     unit.commit()
     print_calibration(result, fit.before, fit.after)
     if args.plots:
@@ -57,26 +61,27 @@ def cmd_calibrate(args):
             print(f"wrote {path}")
     if result.trusted:
         return 0
-    why = "; ".join(x for x in (None if result.converged else result.message, result.fit.advice) if x)
+    why = "; ".join(x for x in (None if result.converged else result.message, result.frame_advice,
+                                   result.fit.advice) if x)
     kept = (f"; {args.robot_out} not written (--force writes it)" if args.robot_out and not args.force else "")
     print(f"gcal: the calibration is not to be trusted: {why}{kept}", file=sys.stderr)
     return 3
 
 
-def _add_report(unit, args, fit, noise):
+def _add_report(unit, args, fit, noise, report_frame=None):
     """The figures (and with ``--report`` the HTML page) into ``--plots``, as part of the output unit."""
-    from gcal.report import calibration_report, provenance_of
+    from gcal.report.paper_report import calibration_report, provenance_of
     provenance = provenance_of({"campaign": args.data, "robot": args.robot}, noise, args.argv)
     held_out = fit.campaign.subset(fit.held_out) if fit.held_out.size else None
     unit.add_dir("--plots", lambda directory: calibration_report(
         directory, fit.result, fit.problem, fit.before, fit.after, held_out_campaign=held_out,
-        write_html=args.report, provenance=provenance))
+        write_html=args.report, provenance=provenance, report_frame=report_frame))
 
 
 def cmd_export(args):
     """``gcal export``: a robot file for a motion controller (LinuxCNC genhexkins, or JSON)."""
     from gcal.api import export
-    from gcal.export import source_of
+    from gcal.io.controllers import source_of
     robot_path = Path(args.robot)
     robot = load_robot(robot_path)
     unit = OutputUnit(inputs={"ROBOT.toml (the robot file being exported)": args.robot})

@@ -5,10 +5,12 @@ import time
 from gcal.cli.common import check_configurations, json_text, progress_bar, read_order, spec_of
 from gcal.cli.printing import print_identifiability, print_paper_table, print_plan
 from gcal.errors import GcalInputError
-from gcal.io_util import OutputUnit
-from gcal.noise import Noise
-from gcal.parallel import check_scheduler, check_workers
-from gcal.robot import load_robot
+from gcal.io.files import OutputUnit
+from gcal.io.noise import Noise
+from gcal.planning.parallel import check_scheduler, check_workers
+from gcal.model.robot import load_robot
+from gcal.simulation.workspace import parse_workspace
+from gcal.planning.scheduler import check_scheduler, probe
 
 
 def cmd_identify(args):
@@ -32,17 +34,21 @@ def cmd_identify(args):
     return 0
 
 
-PLAN_FILES = ("sigma_vs_configurations.png", "planned_poses.png")   # what gcal.plan.write_plots writes
+PLAN_FILES = ("sigma_vs_configurations.png", "planned_poses.png")   # what gcal.report.plan_plots.write_plots writes
 
 
 def cmd_plan(args):
     """``gcal plan``: choose the configurations to measure (optimal experiment design, docs/planning.md)."""
     from gcal.api import method_layout
-    from gcal.plan import CRITERIA, make_plan, plan_csv, read_targets, write_plots
+    from gcal.planning.plan import CRITERIA, make_plan, plan_csv, read_targets
     robot = load_robot(args.robot)
     spec = spec_of(args, robot.n_legs)
-    if args.frame == "estimate":
+    frame = args.frame or ("estimate" if spec.method in ("position", "pose") else "base")   # as calibrate's
+    if frame == "estimate":
         method_layout(spec, frame=True)      # position and pose only
+    if args.workspace is not None and args.candidates is not None:
+        raise GcalInputError("--workspace and --candidates exclude each other (the candidates are the workspace)")
+    workspace = parse_workspace(args.workspace)
     noise = Noise.parse(args.noise)
     if args.criterion not in CRITERIA:
         raise GcalInputError(f"--criterion must be one of {', '.join(CRITERIA)}, got {args.criterion!r}")
@@ -53,21 +59,26 @@ def cmd_plan(args):
     pool = args.pool if args.pool is not None else None
     if pool is not None and pool < args.configs:
         raise GcalInputError(f"--pool must be at least --configs ({args.configs}), got {pool}")
-    workers, scheduler = check_workers(args.workers), check_scheduler(args.scheduler)
+    workers, scheduler = check_workers(args.workers), check_scheduler(args.scheduler, args.scheduler_timeout)
     candidates = None
     if args.candidates is not None:
         candidates, _, _ = read_targets(args.candidates, robot, spec, need_q=False, what="candidates file")
-    unit = OutputUnit(inputs={"--robot": args.robot, "--candidates": args.candidates})
+    unit = OutputUnit(inputs={"--robot": args.robot, "--candidates": args.candidates,
+                              "--workspace": args.workspace if str(args.workspace).endswith(".toml") else None})
     unit.expect_file("--out", args.out)
     unit.expect_file("--json", args.json)
     unit.expect_dir("--plots", args.plots, allowed=lambda name: name in PLAN_FILES)
     kwargs = {} if pool is None else {"pool_size": pool}
+    if scheduler is not None:
+        probe(scheduler)                     # a scheduler that does not answer: refused before the work
     plan = make_plan(robot, spec, args.configs, candidates=candidates, criterion=args.criterion, noise=noise,
-                     seed=args.seed, workers=workers, scheduler=scheduler, frame=args.frame, **kwargs)
+                     seed=args.seed, workers=workers, scheduler=scheduler, frame=frame, workspace=workspace,
+                     **kwargs)
     unit.add_text("--out", plan_csv(plan))
     if args.json:
         unit.add_text("--json", json_text(plan.to_json()))
-    if args.plots:
+    if args.plots:                  # the figures' module loads matplotlib: only when figures are asked for
+        from gcal.report.plan_plots import write_plots
         unit.add_dir("--plots", lambda directory: write_plots(directory, plan))
     unit.commit()
     print_plan(plan)
@@ -81,8 +92,8 @@ def cmd_plan(args):
 
 def cmd_paper(args):
     """``gcal paper``: every row of the paper's table, as one HTML report with plots."""
-    from gcal.paper import PAPER_ROWS, paper_analysis
-    from gcal.report import paper_page
+    from gcal.analysis.paper import PAPER_ROWS, paper_analysis
+    from gcal.report.paper_report import paper_page
     robot = load_robot(args.robot)
     unit = OutputUnit(inputs={"--robot": args.robot})
     unit.expect_file("--out", args.out)

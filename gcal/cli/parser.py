@@ -3,12 +3,14 @@ import argparse
 import sys
 
 from gcal import __version__
-from gcal.campaign import MAX_CONFIGURATIONS
+from gcal.io.campaign import MAX_CONFIGURATIONS
+from gcal.cli.importing import add_import
 from gcal.cli.common import FRAME_CHOICES, MAX_ROBOT_ERROR, MAX_SEED, MAX_TRIALS, spec_of
 from gcal.errors import GcalInputError
-from gcal.graph import REACH_MARGIN
-from gcal.methods import METHODS
-from gcal.noise import Noise
+from gcal.estimation.graph import REACH_MARGIN
+from gcal.io.methods import METHODS
+from gcal.io.noise import Noise
+from gcal.planning.scheduler import DEFAULT_TIMEOUT as DEFAULT_SCHEDULER_TIMEOUT, MAX_TIMEOUT as MAX_SCHEDULER_TIMEOUT
 
 
 class _Parser(argparse.ArgumentParser):
@@ -108,6 +110,10 @@ def _parallel_options(q):
     q.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
     q.add_argument("--scheduler", help="run on a Dask cluster: address of its scheduler, tcp://HOST:PORT "
                                        "(default: none, local processes)")
+    q.add_argument("--scheduler-timeout", type=_real(1e-3, MAX_SCHEDULER_TIMEOUT, unit=" s"),
+                   default=DEFAULT_SCHEDULER_TIMEOUT, metavar="SECONDS",
+                   help="seconds that connecting to --scheduler may take: the connection, the handshake and the "
+                        f"first response, all within this deadline (default {DEFAULT_SCHEDULER_TIMEOUT:g})")
 
 
 def _add_identify(sub):
@@ -116,7 +122,7 @@ def _add_identify(sub):
     _method_options(q)
     q.add_argument("--robot", help="robot TOML file (default: the paper's Table 1 robot)")
     q.add_argument("--configs", type=CONFIGS,
-                   help="number of random configurations (default: about four equations per parameter)")
+                   help="number of random configurations (default: about four equations per parameter, eight for a single encoder angle)")
     q.add_argument("--seed", type=SEED, default=0, help="seed of the random configurations (default 0)")
     q.add_argument("--order", help="file with a priority order, every parameter name once, separated by spaces, "
                                    "commas or new lines (default: the paper's order, docs/model.md)")
@@ -135,7 +141,7 @@ def _add_simulate(sub):
     q.add_argument("--robot", help="nominal robot TOML file (default: the paper's Table 1 robot)")
     q.add_argument("--truth", help="where to write the true robot TOML (default: beside --out, .truth.toml)")
     q.add_argument("--configs", type=CONFIGS,
-                   help="number of configurations (default: about four equations per parameter)")
+                   help="number of configurations (default: about four equations per parameter, eight for a single encoder angle)")
     q.add_argument("--seed", type=SEED, default=0, help="seed of the true robot, the poses and the noise (default 0)")
     q.add_argument("--noise", help=NOISE_HELP)
     q.add_argument("--noise-free", action="store_true", help="write exact readings, no noise (default off)")
@@ -194,6 +200,11 @@ def _add_calibrate(sub):
     q.add_argument("--plots", help="directory to write the figures into, PNG (default: none)")
     q.add_argument("--report", action="store_true",
                    help="also write DIR/report.html, one self-contained page (needs --plots; default off)")
+    q.add_argument("--report-frame", metavar="robot|best-fit-base|best-fit:A1,A3,A5",
+                   help="the frame the figures and the report show the base joints in: the robot file's, or the "
+                        "best-fit frame of all (or the named) base joints, so that the joints that define the "
+                        "robot's frame do not look like large corrections; the robot file written is in the "
+                        "robot's own frame either way (needs --plots; default robot)")
     q.add_argument("--solver", choices=("schur", "gtsam"), default="schur",
                    help="linear solver of each step: schur, the poses eliminated in a batch and the reduced system "
                         "solved by GTSAM; gtsam, GTSAM's elimination of the whole graph (default schur)")
@@ -211,7 +222,7 @@ def _add_montecarlo(sub):
                    help="number of simulated campaigns (default 200)")
     q.add_argument("--robot", help="nominal robot TOML file (default: the paper's Table 1 robot)")
     q.add_argument("--configs", type=CONFIGS,
-                   help="configurations per trial (default: about four equations per parameter)")
+                   help="configurations per trial (default: about four equations per parameter, eight for a single encoder angle)")
     q.add_argument("--seed", type=SEED, default=0, help="seed of the first trial (default 0)")
     q.add_argument("--noise", help=NOISE_HELP)
     q.add_argument("--json", help="also write the result as JSON to this file (default: none)")
@@ -232,10 +243,15 @@ def _add_plan(sub):
                    help="d, a, e, o2, o4, o5, max-std or i, defined in docs/planning.md (default d)")
     q.add_argument("--noise", help=NOISE_HELP)
     q.add_argument("--seed", type=int, default=0, help="seed of the candidates and the search (default 0)")
-    q.add_argument("--frame", choices=FRAME_CHOICES, default="base",
-                   help="the calibration the prediction is for: base: positions and poses measured in the base "
-                        "frame, the paper's convention; estimate (methods position and pose): in an instrument's "
-                        "own frame, estimated as calibrate --frame estimate does (default base)")
+    q.add_argument("--frame", choices=FRAME_CHOICES,
+                   help="the calibration the prediction is for: estimate (methods position and pose): positions "
+                        "and poses in an instrument's own frame, estimated with the geometry; base: in the base "
+                        "frame, the paper's convention (default: as calibrate, estimate for methods position and "
+                        "pose, else base)")
+    q.add_argument("--workspace", metavar="x=H,y=H,z=H,rot=DEG | FILE.toml",
+                   help="where candidates are sampled, as half-ranges about the home pose: x, y, z in m and rot "
+                        "(roll, pitch and yaw) in degrees, a key left out keeps its default; or a TOML file with "
+                        "those keys (default x=0.15,y=0.15,z=0.12,rot=20)")
     _parallel_options(q)
     q.add_argument("--out", required=True, help="plan CSV to write (required)")
     q.add_argument("--json", help="also write the prediction as JSON to this file (default: none)")
@@ -257,7 +273,8 @@ def _add_export(sub):
     q = sub.add_parser("export", help="write a robot file for a motion controller (LinuxCNC genhexkins, or JSON)")
     q.add_argument("robot", metavar="ROBOT.toml", help="robot TOML file to export, e.g. the --robot-out of calibrate")
     q.add_argument("--format", required=True, choices=("linuxcnc", "json"),
-                   help="linuxcnc: HAL setp lines for genhexkins, with the INI values of the offsets as comments; "
+                   help="linuxcnc: HAL setp lines for genhexkins, with the INI values of the home and the joints as #ini "
+                        "comment lines; "
                         "json: a flat, versioned file (required)")
     q.add_argument("--units", choices=("mm", "m"), default="mm",
                    help="length unit of the exported numbers, the machine's linear unit (default mm)")
@@ -273,8 +290,9 @@ def build_parser():
     sub = p.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
     for add in (_add_identify, _add_simulate, _add_calibrate, _add_montecarlo, _add_plan, _add_paper, _add_export):
         add(sub)
+    add_import(sub, _Parser, _Formatter, _command)     # sets its own help formats and examples
     # Every --help ends with an example; the top level also gives the exit codes.
-    for parser in (p, *sub.choices.values()):
+    for parser in (p, *(q for name, q in sub.choices.items() if name != "import")):
         parser.formatter_class = _Formatter
         parser.epilog = EXAMPLES[None if parser is p else parser.prog.split()[-1]]
     return p

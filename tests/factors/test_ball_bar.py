@@ -4,23 +4,24 @@ import functools
 import numpy as np
 import pytest
 
-from gcal import keys
-from gcal.calibrate import calibrate
-from gcal.campaign import read_campaign, write_campaign
+from gcal.factors import keys
+from gcal.estimation.calibration import calibrate
+from gcal.io.campaign import read_campaign, write_campaign
 from gcal.errors import GcalInputError
 from gcal.factors.ball_bar import (BASE_PIVOT, MEASUREMENT, PLATFORM_PIVOT, make_ball_bar_factor, predict_bar_length,
                                    residual_bar_length)
 from gcal.factors.registry import BY_NAME
-from gcal.graph import Problem
-from gcal.identify import identify_problem
-from gcal.graph import initial_state
-from gcal.methods import METHODS, MethodSpec
-from gcal.noise import Noise
-from gcal.parameters import FRAME_NAMES
-from gcal.robot import TABLE_1, load_robot
-from gcal.simulate import perturb_robot, simulate_campaign
+from gcal.estimation.graph import Problem
+from gcal.estimation.identifiability import identify_problem
+from gcal.estimation.graph import initial_state
+from gcal.io.methods import METHODS, MethodSpec
+from gcal.io.noise import Noise
+from gcal.model.parameters import FRAME_NAMES
+from gcal.model.robot import TABLE_1, load_robot
+from gcal.simulation.simulator import perturb_robot, simulate_campaign
 from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_linearization_consistent,
                                      near_home_pose, perturbed_geometry, unit_noise, values_from)
+from tests.tolerances import ROUNDING
 
 SPEC = MethodSpec("ballbar")
 LAYOUT = SPEC.layout()
@@ -59,7 +60,7 @@ def test_error_is_the_distance_between_the_pivots_minus_the_reading(pose, g, d):
     assert_linearization_consistent(factor, assignment)
     p_b, p_e = g[LAYOUT.indices(BASE_PIVOT)], g[LAYOUT.indices(PLATFORM_PIVOT)]
     expected = np.linalg.norm(pose.transformFrom(p_e) - p_b) - d
-    np.testing.assert_allclose(factor.unwhitenedError(values_from(assignment)), [expected], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(factor.unwhitenedError(values_from(assignment)), [expected], rtol=0, atol=ROUNDING)
     R, t = pose.rotation().matrix()[None], pose.translation()[None]
     np.testing.assert_array_equal(predict_bar_length(R, t, p_b, p_e), predict_bar_length(R, t, p_b, p_e, H=[]))
 
@@ -74,7 +75,7 @@ def test_the_custom_factors_equal_the_batched_residual():
     values = state.values()
     for row, factor in zip(block.rows, MEASUREMENT.factors(problem)):
         A, b = factor.linearize(values).jacobian()
-        np.testing.assert_allclose(-b * Noise().ballbar, block.error[row], rtol=0, atol=1e-14)
+        np.testing.assert_allclose(-b * Noise().ballbar, block.error[row], rtol=0, atol=ROUNDING)
         np.testing.assert_allclose(A * Noise().ballbar, np.hstack([block.H_pose[row], block.H_geom[row]]),
                                    rtol=0, atol=1e-12)
     e, _, _ = residual_bar_length(state.world_R_ee, state.world_t_ee, state.g, LAYOUT, campaign.measurements["ballbar"])
@@ -156,3 +157,20 @@ def test_the_command_line_simulates_identifies_and_calibrates_a_ball_bar(cli, tm
     assert set(BASE_PIVOT) <= set(load_robot(robot_out).measured)
     code, _, err = cli("calibrate", "--data", data, "--method", "position", "--out", tmp_path / "P.json")
     assert code == 2 and "no columns" in err
+
+
+@pytest.mark.parametrize("length", ["0", "-0.5", "-0.0"])
+def test_a_zero_or_negative_ball_bar_length_is_bad_input_naming_file_row_and_column(tmp_path, capsys, length):
+    from tests.conftest import assert_one_line_error, run_cli
+    campaign, _, _ = simulate_campaign(TABLE_1, SPEC, 30, np.random.default_rng(6), noise=Noise())
+    write_campaign(campaign, tmp_path / "c.csv")
+    lines = (tmp_path / "c.csv").read_text().splitlines()
+    col = lines[0].split(",").index("ballbar")
+    row = next(k for k in range(1, len(lines)) if lines[k].split(",")[col] != "")
+    cells = lines[row].split(",")
+    cells[col] = length
+    lines[row] = ",".join(cells)
+    (tmp_path / "bad.csv").write_text("\n".join(lines) + "\n")
+    code, _, err = run_cli(capsys, "calibrate", "--data", tmp_path / "bad.csv", "--out", tmp_path / "R.json")
+    assert_one_line_error(code, err, str(tmp_path / "bad.csv"), f"row {row}", "'ballbar'", "positive")
+    assert not (tmp_path / "R.json").exists()
