@@ -8,6 +8,7 @@ import pytest
 
 from gcal.cli.printing import _cell, gap_text, print_calibration, print_montecarlo, print_paper_table
 from gcal.io.noise import Noise
+from gcal.model.robot import TABLE_1
 from gcal.analysis.paper import PAPER_ROWS
 
 HUGE = 102867278.41059218   # µm-sized values of the held-out table of a campaign in millimetres, ×1e6 below
@@ -26,7 +27,8 @@ def _numbers(line):
 
 def test_the_held_out_table_keeps_its_columns_apart_for_any_value():
     result = SimpleNamespace(
-        method="position", nominal=SimpleNamespace(name="r"), message="m", iterations=1, seconds=0.1,
+        method="position", nominal=SimpleNamespace(name="r"), robot=TABLE_1, message="m", iterations=1,
+        seconds=0.1,
         fit=SimpleNamespace(reduced_chi2=None, advice="a"), rank=1, names=("xA2",), identifiable=(True,),
         measurement_frame=None, target_frame=None, nominal_vector=np.array([1e6]), estimate=np.array([-2e6]),
         std=np.array([3e3]), residual_rms={}, downweighted=(), noise_scale_applied=False)
