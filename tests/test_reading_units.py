@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from gcal.errors import GcalInputError
+from gcal.io.csv_table import Table, check_rows
 from gcal.io.campaign import read_campaign, write_campaign
 from gcal.io.methods import MethodSpec
 from gcal.io.noise import Noise
@@ -62,18 +63,26 @@ def test_steps_and_angles_in_0_2pi_read_back_the_same_campaign(tmp_path, encoder
     assert (encoder_campaign.encoders[used] < 0).any()
 
 
+def _convert(units, header, rows):
+    """``units.convert`` on a table of ``rows``: the converted cells, row by row."""
+    table = Table(header=header, columns=None, rows=rows)
+    check_rows(table, "f")
+    out = units.convert(table, "f")
+    return [list(r) for r in zip(*(out.text(h) for h in header))]
+
+
 def test_counts_are_turned_into_wrapped_radians():
     units = ReadingUnits(counts_per_turn=COUNTS)
     header = ["q1", "theta1_1", "theta2_1", "sigma_theta1_1"]
     rows = [["1", str(COUNTS // 4), str(3 * COUNTS // 4), "2"], ["1", str(COUNTS // 2), "0", ""],
             ["1", str(-COUNTS // 4), str(COUNTS - 1), "1"]]
-    out = units.convert(header, rows, "f")
+    out = _convert(units, header, rows)
     values = [[float(c) if c else None for c in r] for r in out]
     assert values[0][1:] == [math.pi / 2, -math.pi / 2, 2 * 2 * math.pi / COUNTS]
     assert values[1][1:3] == [math.pi, 0.0]                       # half a turn stays +π
     assert values[2][1] == -math.pi / 2 and values[2][2] == pytest.approx(-2 * math.pi / COUNTS, abs=1e-15)
     assert values[1][3] is None                                   # an empty σ stays empty
-    assert ReadingUnits("mm").convert(["q1", "sigma_q1"], [["1500", "0.002"]], "f") == [["1.5", "2e-06"]]
+    assert _convert(ReadingUnits("mm"), ["q1", "sigma_q1"], [["1500", "0.002"]]) == [["1.5", "2e-06"]]
 
 
 def test_a_calibration_in_mm_and_counts_equals_the_one_in_metres(cli, tmp_path, encoder_campaign):

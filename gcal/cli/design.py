@@ -41,7 +41,6 @@ def cmd_plan(args):
     """``gcal plan``: choose the configurations to measure (optimal experiment design, docs/planning.md)."""
     from gcal.api import method_layout
     from gcal.planning.plan import CRITERIA, make_plan, plan_csv, read_targets
-    from gcal.report.plan_plots import write_plots
     robot = load_robot(args.robot)
     spec = spec_of(args, robot.n_legs, robot.architecture)
     frame = args.frame or ("estimate" if spec.method in ("position", "pose", "reflectors") else "base")   # as calibrate's
@@ -78,7 +77,8 @@ def cmd_plan(args):
     unit.add_text("--out", plan_csv(plan))
     if args.json:
         unit.add_text("--json", json_text(plan.to_json()))
-    if args.plots:
+    if args.plots:                  # the figures' module loads matplotlib: only when figures are asked for
+        from gcal.report.plan_plots import write_plots
         unit.add_dir("--plots", lambda directory: write_plots(directory, plan))
     unit.commit()
     print_plan(plan)

@@ -39,27 +39,27 @@ def check_sigma_arrays(sigmas, n: int) -> dict:
     return out
 
 
-def read_sigmas(header, rows, col: dict, where: str, n_legs: int, beside_readings: bool = True) -> dict:
-    """The σ columns of the header, ``{name: (n,) m or rad}`` (NaN for an empty cell).
+def read_sigmas(table, where: str, n_legs: int, beside_readings: bool = True) -> dict:
+    """The σ columns of ``table`` (a :class:`gcal.io.csv_table.Table`), ``{name: (n,) m or rad}`` (NaN: empty).
 
     Each cell must lie in [:data:`gcal.io.noise.MIN_SIGMA`, :data:`gcal.io.noise.MAX_SIGMA`] and, with
     ``beside_readings`` (a campaign), sit beside a filled reading: a σ of something not measured on
     that row is refused, naming the row and column. A candidates file gives σ without readings.
     """
     known = sigma_columns(n_legs)
-    names = [h for h in header if h in known]
+    names = [h for h in table.header if h in known]
     if not names:
         return {}
-    values = numbers(rows, col, names, where, lambda c: MAX_SIGMA, lambda c: "m or rad")
+    values = numbers(table, names, where, lambda c: MAX_SIGMA, lambda c: "m or rad")
     out = {}
     for j, name in enumerate(names):
         given = np.isfinite(values[:, j])
         reading = known[name]
-        empty = given & np.array([beside_readings and (reading not in col or r[col[reading]].strip() == "")
-                                  for r in rows])
-        if empty.any():
-            raise GcalInputError(f"{where} row {int(np.flatnonzero(empty)[0]) + 1} column {name!r}: a σ for "
-                                 f"{reading!r}, which is empty on that row")
+        if beside_readings:
+            empty = given & (_empty(table, reading) if reading in table.header else True)
+            if empty.any():
+                raise GcalInputError(f"{where} row {int(np.flatnonzero(empty)[0]) + 1} column {name!r}: a σ for "
+                                     f"{reading!r}, which is empty on that row")
         small = given & ~(values[:, j] >= MIN_SIGMA)
         if small.any():
             k = int(np.flatnonzero(small)[0])
@@ -67,6 +67,12 @@ def read_sigmas(header, rows, col: dict, where: str, n_legs: int, beside_reading
                                  f"{MIN_SIGMA:g}, got {values[k, j]!r}")
         out[name] = values[:, j]
     return out
+
+
+def _empty(table, name: str) -> np.ndarray:
+    """``(table.n,)`` which cells of column ``name`` are empty (white space trimmed)."""
+    import pyarrow.compute as pc
+    return pc.equal(table.column(name), "").to_numpy(zero_copy_only=False).astype(bool)
 
 
 def rms_position_sigma(campaign, default: float) -> float:

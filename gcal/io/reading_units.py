@@ -16,10 +16,12 @@ refused (more than a turn: most likely the wrong ``N``).
 """
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from gcal.errors import GcalInputError
-from gcal.io.csv_table import NUMBER
+from gcal.io.csv_table import NUMBER as NUMBER_PATTERN
+
+NUMBER = re.compile(NUMBER_PATTERN)     # csv_table's pattern (RE2 for pyarrow, the same in Python)
 
 LEG_UNITS = ("m", "mm", "steps")
 MAX_STEPS_PER_METRE = 1e9      # 1 nm a step: no motor is finer
@@ -60,25 +62,31 @@ class ReadingUnits:
         """Metres and radians: cells pass unchanged, except encoder angles in ``[π, 2π)``, which are wrapped."""
         return self.legs == "m" and self.counts_per_turn is None
 
-    def convert(self, header, rows, where: str):
-        """``rows`` (lists of cells) with the leg and encoder columns in metres and wrapped radians.
+    def convert(self, table, where: str):
+        """``table`` (:class:`gcal.io.csv_table.Table`, its rows checked) with the leg and encoder columns in
+        metres and wrapped radians.
 
         Cells that are empty or not numbers are left as they are, for the
         reader to refuse with its usual message. Raises :class:`GcalInputError`
         naming ``where``, the row and the column for an angle outside the
-        accepted range.
+        accepted range. Leg readings already in metres are left untouched.
         """
-        jobs = [(j, h) for j, h in enumerate(header) if _LEG.fullmatch(h) or _ANGLE.fullmatch(h)]
+        import pyarrow as pa
+        jobs = [h for h in dict.fromkeys(table.header)
+                if (_LEG.fullmatch(h) and self.metres_per_leg_unit != 1.0) or _ANGLE.fullmatch(h)]
         if not jobs:
-            return rows
-        out = [list(r) for r in rows]
-        for j, name in jobs:
-            for i, r in enumerate(out):
-                cell = r[j].strip() if j < len(r) else ""
+            return table
+        columns = list(table.columns)
+        for name in jobs:
+            out = []
+            for i, cell in enumerate(table.text(name)):
                 if not cell or not NUMBER.fullmatch(cell):
-                    continue
-                r[j] = repr(self._value(float(cell), name, f"{where} row {i + 1}"))
-        return out
+                    out.append(cell)
+                else:
+                    out.append(repr(self._value(float(cell), name, f"{where} row {i + 1}")))
+            j = len(table.header) - 1 - table.header[::-1].index(name)
+            columns[j] = pa.array(out, type=pa.string())
+        return replace(table, columns=columns, _trimmed={})
 
     def _value(self, x: float, name: str, where: str) -> float:
         if _LEG.fullmatch(name):

@@ -60,7 +60,8 @@ def read_readings(path, units: ReadingUnits = DEFAULT_UNITS) -> Readings:
     ``units``: the unit of ``q1 … qn`` and ``sigma_q<i>`` (:mod:`gcal.io.reading_units`; default metres).
     """
     where = f"readings file {path}"
-    header, rows = read_table(path, where, MAX_FILE_BYTES, MAX_CONFIGURATIONS)
+    table = read_table(path, where, MAX_FILE_BYTES, MAX_CONFIGURATIONS)
+    header = table.header
     legs = sorted(int(h[1:]) for h in header if re.fullmatch(r"q[1-9][0-9]*", h))
     n_legs = legs[-1] if legs else 0
     if not MIN_LEGS <= n_legs <= MAX_LEGS:
@@ -68,8 +69,8 @@ def read_readings(path, units: ReadingUnits = DEFAULT_UNITS) -> Readings:
                              f"found {n_legs} q columns")
     names = tuple(f"q{i}" for i in range(1, n_legs + 1))
     check_columns(header, names, where, f"leg readings q1…q{n_legs} are required")
-    col = check_rows(header, rows, where)
-    rows = units.convert(header, rows, where)
+    col = check_rows(table, where)
+    table = units.convert(table, where)
     known = known_columns(n_legs)
     for h in header:
         if (h in known and h not in names) or h in CARRIED:
@@ -77,14 +78,14 @@ def read_readings(path, units: ReadingUnits = DEFAULT_UNITS) -> Readings:
                                  "the readings file holds the controller's readings")
         if is_sigma_column(h) and not re.fullmatch(r"sigma_q[1-9][0-9]*", h):
             raise GcalInputError(f"{where}: column {h!r}; the readings file may give only sigma_q<i>")
-    q = numbers(rows, col, names, where, lambda c: 1e4, lambda c: "m", required="leg readings are required on every row")
-    sigmas = read_sigmas(header, rows, col, where, n_legs)
-    config = tuple(r[col["config"]] for r in rows) if "config" in col else None
+    q = numbers(table, names, where, lambda c: 1e4, lambda c: "m", required="leg readings are required on every row")
+    sigmas = read_sigmas(table, where, n_legs)
+    config = tuple(table.raw("config")) if "config" in col else None
     time = None
     if "time" in col:
-        time = np.array([parse_time(r[col["time"]], f"{where} row {i + 1} column 'time'")[0]
-                         for i, r in enumerate(rows)])
-    extra = {h: [r[col[h]] for r in rows] for h in header if h not in known and h not in sigmas}
+        time = np.array([parse_time(cell, f"{where} row {i + 1} column 'time'")[0]
+                         for i, cell in enumerate(table.raw("time"))])
+    extra = {h: table.raw(h) for h in header if h not in known and h not in sigmas}
     return Readings(where, q, config, time, extra, sigmas)
 
 

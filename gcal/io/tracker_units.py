@@ -11,7 +11,7 @@ import math
 import re
 from datetime import datetime
 
-from gcal.io.csv_table import NOT_FINITE, NUMBER, show_cell
+from gcal.io.csv_table import NOT_FINITE as _NOT_FINITE, NUMBER as _NUMBER, show_cell
 from gcal.errors import GcalInputError
 
 LENGTH_UNITS = {"mm": 1e-3, "millimeter": 1e-3, "millimeters": 1e-3, "millimetre": 1e-3, "millimetres": 1e-3,
@@ -26,6 +26,8 @@ AMBIENT = {"temperature_c": (("°c", "c", "degc", "deg c"), "air temperature, °
 TILT = "tilt_rad"          # a Leica export's Tilt, converted to radians and carried as this column
 RECORDED = tuple(AMBIENT) + (TILT,)   # what the instrument recorded besides the point, carried into the campaign
 MAX_COORDINATE = 1e4      # m: no tracker measures farther
+NUMBER = re.compile(_NUMBER)       # csv_table's patterns (RE2 for pyarrow, the same in Python)
+NOT_FINITE = re.compile(_NOT_FINITE, re.IGNORECASE)
 _HEADER = re.compile(r"^(?P<name>.*?)\s*(?:\[(?P<unit>[^\]]*)\])?\s*$")
 _TIME_FORMATS = ("%d.%m.%Y %H:%M:%S.%f", "%d.%m.%Y %H:%M:%S", "%Y-%m-%d %H:%M:%S.%f", "%Y-%m-%d %H:%M:%S")
 
