@@ -33,10 +33,20 @@ def predict_leg_readings(world_R_ee, world_t_ee, base_p_a, ee_p_b, offset, H=Non
     return length - offset
 
 
+def leg_columns(layout) -> np.ndarray:
+    """``(L, k)`` the geometry columns a leg's reading depends on: ``A_i``, ``B_i``, ``qoff_i``, its own parameters."""
+    extra = len(layout.leg_type.extra) if layout.architecture != "ups" else 0
+    idx = np.arange(layout.size)
+    return np.array([np.r_[idx[layout.base_slice(i)], idx[layout.platform_slice(i)], layout.offset_index(i),
+                           [layout.leg_parameter_index(j, i) for j in range(extra)]]
+                     for i in range(layout.n_legs)], dtype=int)
+
+
 def predict_closure_readings(world_R_ee, world_t_ee, g, layout, H=None):
     """The readings ``(n, L)`` that legs of ``layout.leg_type`` give at the poses; angles wrapped.
 
-    If ``H`` is a list it receives ``[dq/dξ (n, L, 6), H_geom (n, L, P)]``.
+    If ``H`` is a list it receives ``[dq/dξ (n, L, 6), values (n, L, k)]``, the non-zeros of the
+    geometry Jacobian at the columns :func:`leg_columns`.
     """
     legs, x, b = layout.leg_type, layout.leg_parameters(g), layout.platform_points(g)
     p = np.swapaxes(world_R_ee @ b.T, 1, 2) + world_t_ee[:, None, :]
@@ -46,19 +56,13 @@ def predict_closure_readings(world_R_ee, world_t_ee, g, layout, H=None):
         d_p, d_a, d_x = Hq
         wR = d_p @ world_R_ee                                              # dq/dp·R
         d_xi = np.concatenate([-np.cross(wR, b), wR], axis=-1)             # dp/dξ = [−R[b]×, R]
-        H_geom = geometry_columns(layout.n_legs, q.shape[0], layout.size)
-        for i in range(layout.n_legs):
-            H_geom[:, i, layout.base_slice(i)] = d_a[:, i]
-            H_geom[:, i, layout.platform_slice(i)] = wR[:, i]
-            H_geom[:, i, layout.offset_index(i)] = -1.0
-            for j in range(d_x.shape[-1]):
-                H_geom[:, i, layout.leg_parameter_index(j, i)] = d_x[:, i, j]
-        H[:] = [d_xi, H_geom]
+        H[:] = [d_xi, np.concatenate([d_a, wR, np.full(q.shape + (1,), -1.0), d_x], axis=-1)]
     return q
 
 
-def residual_leg_readings(world_R_ee, world_t_ee, g, layout, q):
-    """Error ``(n, L)`` = predicted − measured readings (wrapped for angles), with ``H_pose`` and ``H_geom``."""
+def compact_leg_readings(world_R_ee, world_t_ee, g, layout, q):
+    """Error ``(n, L)`` = predicted − measured readings (wrapped for angles), ``H_pose``, and the geometry
+    Jacobian's non-zeros ``(n, L, k)`` at the columns :func:`leg_columns`."""
     if layout.architecture != "ups":
         H = []
         e = predict_closure_readings(world_R_ee, world_t_ee, g, layout, H) - q
@@ -67,11 +71,16 @@ def residual_leg_readings(world_R_ee, world_t_ee, g, layout, q):
     e = predict_leg_readings(world_R_ee, world_t_ee, layout.base_points(g), layout.platform_points(g),
                              layout.offsets(g), H) - q
     d_xi, d_a, d_b = H
+    return e, d_xi, np.concatenate([d_a, d_b, np.full(e.shape + (1,), -1.0)], axis=-1)
+
+
+def residual_leg_readings(world_R_ee, world_t_ee, g, layout, q):
+    """Error ``(n, L)`` = predicted − measured readings (wrapped for angles), with ``H_pose`` and the dense ``H_geom``."""
+    e, d_xi, values = compact_leg_readings(world_R_ee, world_t_ee, g, layout, q)
+    cols = leg_columns(layout)
     H_geom = geometry_columns(layout.n_legs, e.shape[0], layout.size)
     for i in range(layout.n_legs):
-        H_geom[:, i, layout.base_slice(i)] = d_a[:, i]
-        H_geom[:, i, layout.platform_slice(i)] = d_b[:, i]
-        H_geom[:, i, layout.offset_index(i)] = -1.0
+        H_geom[:, i, cols[i]] = values[:, i]
     return e, d_xi, H_geom
 
 
@@ -107,10 +116,11 @@ class LegReadings(Measurement):
 
     def blocks(self, problem, state):
         lay, g = problem.layout, state.g
-        legs = in_chunks(lambda R, t, q: residual_leg_readings(R, t, g, lay, q),
+        legs = in_chunks(lambda R, t, q: compact_leg_readings(R, t, g, lay, q),
                          state.world_R_ee, state.world_t_ee, problem.campaign.q)
         rows = np.arange(problem.campaign.n)
-        return [Block(self.name, rows, *legs, problem.noise.q, sigmas=self.block_sigmas(problem, rows))]
+        return [Block(self.name, rows, *legs, problem.noise.q, sigmas=self.block_sigmas(problem, rows),
+                      geom_cols=leg_columns(lay), n_geom=lay.size)]
 
     def errors(self, problem, state):
         lay = problem.layout

@@ -40,18 +40,83 @@ class Parameter:
 
 @dataclass
 class Block:
-    """Residuals of one measurement type at the configurations ``rows``."""
+    """Residuals of one measurement type at the configurations ``rows``.
+
+    The geometry Jacobian is kept dense, ``geom (n_b, m, P)``, or compact: with
+    ``geom_cols (m, k)`` the geometry column of each of a row's ``k`` non-zeros,
+    ``geom (n_b, m, k)`` holds their values (a leg's row touches its own 7 or so
+    of ``P`` columns). The methods below read either form; :attr:`H_geom` is the
+    dense array, built on demand, for the consumers that are not in the LM loop.
+    """
 
     kind: str                  # the measurement type's name (:attr:`Measurement.name`)
     rows: np.ndarray           # (n_b,) configuration indices
     error: np.ndarray          # (n_b, m) unwhitened error
     H_pose: np.ndarray         # (n_b, m, 6)
-    H_geom: np.ndarray         # (n_b, m, P)
+    geom: np.ndarray           # (n_b, m, P) dense, or (n_b, m, k) the values at geom_cols
     sigma: float               # noise standard deviation of every row (NaN when the rows differ, see row_sigmas)
     lock: int = -1             # lock set id (kind "lock"), else -1
     H_lock: np.ndarray | None = None   # (n_b, m, d) for kind "lock"
-    geometry: bool = True      # False: H_geom is zero (a measurement of the pose alone)
+    geometry: bool = True      # False: the geometry Jacobian is zero (a measurement of the pose alone)
     sigmas: np.ndarray | None = None   # (n_b, m) σ of each residual from the campaign's σ columns; None: all from noise
+    geom_cols: np.ndarray | None = None   # (m, k) int: the geometry columns of geom; None: geom is dense
+    n_geom: int = 0            # P, when compact
+
+    @property
+    def compact(self) -> bool:
+        return self.geom_cols is not None
+
+    @property
+    def H_geom(self) -> np.ndarray:
+        """The dense geometry Jacobian ``(n_b, m, P)`` (a new array when compact)."""
+        if not self.compact:
+            return self.geom
+        return self.geom_free(np.arange(self.n_geom))
+
+    def _slots(self, free):
+        """``(row, slot, place)`` of the non-zeros whose column is in ``free``, ``place`` its index there."""
+        at = np.full(self.n_geom, -1)
+        at[np.asarray(free, dtype=int)] = np.arange(len(free))
+        place = at[self.geom_cols]
+        row, slot = np.nonzero(place >= 0)
+        return row, slot, place[row, slot]
+
+    def geom_free(self, free, rows=None) -> np.ndarray:
+        """The geometry Jacobian ``(n_b, m, len(free))`` at the columns ``free`` (of the block's ``rows`` index)."""
+        values = self.geom if rows is None else self.geom[rows]
+        if not self.compact:
+            return values[..., free]
+        out = np.zeros(values.shape[:2] + (len(free),))
+        row, slot, place = self._slots(free)
+        np.add.at(out, (slice(None), row, place), values[:, row, slot])
+        return out
+
+    def whiten_geom_into(self, out, scale, rows, free, runs) -> None:
+        """``geom[rows]`` at the columns ``free`` times ``scale (n, m, 1)`` into ``out (n, m, len(free))``.
+
+        ``runs``: ``free`` as runs of consecutive columns ``(first, stop, at)`` (the dense form copies by run).
+        """
+        values = self.geom[rows]
+        if not self.compact:
+            for first, stop, at in runs:
+                np.multiply(values[..., first:stop], scale, out=out[..., at:at + stop - first])
+            return
+        out[:] = 0.0
+        row, slot, place = self._slots(free)
+        out[:, row, place] = values[:, row, slot] * scale[:, row, 0]
+
+    def geom_finite(self) -> bool:
+        return bool(np.isfinite(self.geom).all())
+
+    def geom_gradient(self, r, s):
+        """``(Jᵀr, Σ J²)`` per geometry column ``(P,)`` of the whitened rows: ``r`` whitened errors, ``s`` the scale."""
+        if not self.compact:
+            H = self.geom.reshape(-1, self.geom.shape[-1])
+            return H.T @ (r * s).ravel(), (H * H).T @ (s * s).ravel()
+        cols = np.broadcast_to(self.geom_cols, self.geom.shape).ravel()
+        g = np.bincount(cols, (self.geom * (r * s)[..., None]).ravel(), self.n_geom)
+        c = np.bincount(cols, (self.geom**2 * (s * s)[..., None]).ravel(), self.n_geom)
+        return g, c
 
 
 @dataclass(frozen=True)

@@ -318,13 +318,15 @@ def _stack_group(blocks, scales, where, parts, free, lock_dims, damping):
     top = 0
     for i in parts:
         b, scale, rows = blocks[i], scales[i], where[i]
-        H_pose, H_geom, error, H_lock = b.H_pose, b.H_geom, b.error, b.H_lock
+        H_pose, error, H_lock, H_geom = b.H_pose, b.error, b.H_lock, None
         if not np.array_equal(rows, np.arange(len(b.rows))):
-            H_pose, H_geom, error, scale = H_pose[rows], H_geom[rows], error[rows], scale[rows]
+            H_pose, error, scale = H_pose[rows], error[rows], scale[rows]
             H_lock = None if H_lock is None else H_lock[rows]
+            H_geom = b.geom_free(free, rows)
+        H_geom = b.geom_free(free) if H_geom is None else H_geom
         rr = slice(top, top + error.shape[1])
         np.multiply(H_pose, scale[..., None], out=A_pose[:, rr])
-        np.multiply(H_geom[..., free], scale[..., None], out=A_geom[:, rr])
+        np.multiply(H_geom, scale[..., None], out=A_geom[:, rr])
         np.multiply(-error, scale, out=rhs[:, rr])
         if i == lock:
             np.multiply(H_lock, scale[..., None], out=A_lock[:, rr])

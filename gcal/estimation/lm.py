@@ -217,7 +217,7 @@ def _stationary(grad: float, cost: float, blocks: list[Block], settings: Setting
 def _finite(blocks: list[Block]) -> bool:
     """Every residual and Jacobian entry finite (``H_geom`` of a pose-only measurement is zero by definition)."""
     return all(np.isfinite(b.error).all() and np.isfinite(b.H_pose).all()
-               and (not b.geometry or np.isfinite(b.H_geom).all())
+               and (not b.geometry or b.geom_finite())
                and (b.H_lock is None or np.isfinite(b.H_lock).all()) for b in blocks)
 
 
@@ -250,10 +250,10 @@ def scaled_gradient(problem: Problem, blocks: list[Block], free: np.ndarray, wei
         A = b.H_pose * s[..., None]
         g_pose[b.rows] += np.einsum("nmi,nm->ni", A, r)
         c_pose[b.rows] += np.einsum("nmi,nmi->ni", A, A)
-        if b.geometry:                                 # every column at once: one pass over H_geom
-            H = b.H_geom.reshape(-1, b.H_geom.shape[-1])
-            g_geom += H.T @ (r * s).ravel()
-            c_geom += (H * H).T @ (s * s).ravel()
+        if b.geometry:                                 # every column at once: one pass over the geometry Jacobian
+            g, c = b.geom_gradient(r, s)
+            g_geom += g
+            c_geom += c
         if b.H_lock is not None:
             A = b.H_lock * s[..., None]
             g_lock[b.lock] = g_lock.get(b.lock, 0.0) + np.einsum("nmi,nm->i", A, r)

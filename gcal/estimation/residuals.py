@@ -97,7 +97,7 @@ def leverages(result, noise) -> list[np.ndarray]:
         sig = row_sigmas(b, noise)
         e = b.error / sig
         A = b.H_pose / sig[..., None]
-        G = b.H_geom[:, :, free] / sig[..., None]
+        G = b.geom_free(free) / sig[..., None]
         for j, k in enumerate(b.rows):
             B = np.zeros((e.shape[1], n_global))
             B[:, :free.size] = G[j]

@@ -106,9 +106,7 @@ def _whiten_into(A_p, A_r, problem: Problem, b: Block, cols: Columns, sl: slice,
     # Positions and poses in the base frame measure the pose alone (H_geom is zero, Block.geometry
     # False); in an instrument frame they depend on the frame's chart columns.
     if b.geometry:
-        H = b.H_geom[sl]
-        for first, stop, at in cols.runs:
-            np.multiply(H[..., first:stop], scale, out=A_r[..., at:at + stop - first])
+        b.whiten_geom_into(A_r[..., :cols.n_free], scale, sl, cols.free, cols.runs)
     if b.lock >= 0:
         nf = cols.n_free
         np.multiply(b.H_lock[sl], scale, out=A_r[..., nf:nf + cols.lock_dims[b.lock]])

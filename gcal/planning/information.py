@@ -84,7 +84,7 @@ def _chunk_information(item, *, robot, spec, layout, free, scale, noise, frame_o
             raise ValueError("_chunk_information: every measurement must be taken at every configuration of a chunk")
         w = (1.0 / row_sigmas(b, noise))[..., None]
         pose.append(b.H_pose * w)
-        geom.append(b.H_geom[..., free] * w * scale)
+        geom.append(b.geom_free(free) * w * scale)
         lock_rows.append(b.H_lock * w if b.kind == "lock" else np.zeros(b.error.shape + (d,)))
     A_pose = np.concatenate(pose, axis=1)
     A_rest = np.concatenate([np.concatenate(geom, axis=1), np.concatenate(lock_rows, axis=1)], axis=2)
