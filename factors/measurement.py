@@ -68,10 +68,12 @@ class Block:
 
     @property
     def H_geom(self) -> np.ndarray:
-        """The dense geometry Jacobian ``(n_b, m, P)`` (a new array when compact)."""
+        """The dense geometry Jacobian ``(n_b, m, P)``; when compact, a new read-only array (write into :attr:`geom`)."""
         if not self.compact:
             return self.geom
-        return self.geom_free(np.arange(self.n_geom))
+        dense = self.geom_free(np.arange(self.n_geom))
+        dense.flags.writeable = False
+        return dense
 
     def _slots(self, free):
         """``(row, slot, place)`` of the non-zeros whose column is in ``free``, ``place`` its index there."""

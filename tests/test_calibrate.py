@@ -220,7 +220,7 @@ def test_a_nan_in_a_jacobian_gives_the_non_finite_status_and_no_nan_in_the_json(
         blocks = real(problem, state)
         calls.append(1)
         if len(calls) > 1:                      # every evaluation after the first
-            blocks[0].H_geom[0, 0, 3] = np.nan
+            blocks[0].geom[0, 0, 3] = np.nan        # the stored Jacobian, dense or compact
         return blocks
     monkeypatch.setattr(calibrate_module, "residual_blocks", poisoned)
     result = calibrate(problem, method="position")
