@@ -90,7 +90,10 @@ class Block:
             return values[..., free]
         out = np.zeros(values.shape[:2] + (len(free),))
         row, slot, place = self._slots(free)
-        np.add.at(out, (slice(None), row, place), values[:, row, slot])
+        if np.unique(row * len(free) + place).size == row.size:     # a column at most once per row
+            out[:, row, place] = values[:, row, slot]
+        else:                                                        # repeated columns add up
+            np.add.at(out, (slice(None), row, place), values[:, row, slot])
         return out
 
     def whiten_geom_into(self, out, scale, rows, free, runs) -> None:

@@ -125,3 +125,19 @@ def test_the_schur_reduction_from_the_compact_block_equals_the_dense_one(arch, m
         a = (compact.normal if elimination == "cholesky" else compact.root)[s]
         b = (dense.normal if elimination == "cholesky" else dense.root)[s]
         assert np.array_equal(a, b)
+
+
+def test_a_column_named_twice_in_a_row_adds_up():
+    problem, state = _problem("ups", n=5)
+    _, legs = _legs(problem, state)
+    cols = legs.geom_cols.copy()
+    cols[0, 1] = cols[0, 0]                          # leg 1's second value lands on its first column
+    twice = replace(legs, geom_cols=cols)
+    H = twice.H_geom
+    assert np.array_equal(H[:, 0, cols[0, 0]], legs.geom[:, 0, 0] + legs.geom[:, 0, 1])
+    free = np.arange(problem.layout.size)
+    out = np.empty(legs.error.shape + (free.size,))
+    twice.whiten_geom_into(out, np.ones(legs.error.shape + (1,)), slice(None), free, schur._runs(free))
+    assert np.array_equal(out, H)
+    g, _ = twice.geom_gradient(np.ones(legs.error.shape), np.ones(legs.error.shape))
+    assert np.allclose(g, H.sum(axis=(0, 1)), rtol=1e-14, atol=1e-14 * np.abs(H).sum())
