@@ -15,7 +15,7 @@ import pytest
 
 from gcal.estimation import schur
 from gcal.estimation.graph import Problem, initial_state, residual_blocks
-from gcal.estimation.lm import _finite, scaled_gradient
+from gcal.estimation.lm import scaled_gradient
 from gcal.factors.leg_length import leg_columns, predict_closure_readings, predict_leg_readings
 from gcal.io.methods import MethodSpec
 from gcal.io.noise import Noise
@@ -87,7 +87,7 @@ def test_every_consumer_reads_the_compact_block_as_the_dense_one(arch):
     rows = np.array([0, 3, 4, 17])
     assert np.array_equal(legs.geom_free(free), dense.geom_free(free))
     assert np.array_equal(legs.geom_free(free, rows), dense.geom_free(free, rows))
-    runs = schur._runs(free)
+    runs = schur.columns(problem, free).runs
     scale = rng.uniform(0.5, 2.0, legs.error.shape)[..., None]
     out_c, out_d = np.full(legs.error.shape + (free.size,), np.nan), np.full(legs.error.shape + (free.size,), np.nan)
     legs.whiten_geom_into(out_c, scale, slice(None), free, runs)
@@ -102,9 +102,9 @@ def test_every_consumer_reads_the_compact_block_as_the_dense_one(arch):
     swapped = [dense if b is legs else b for b in blocks]
     assert np.isclose(scaled_gradient(problem, blocks, free), scaled_gradient(problem, swapped, free),
                       rtol=1e-12, atol=0.0)
-    assert _finite(blocks) and _finite(swapped)
+    assert legs.geom_finite() and dense.geom_finite()
     legs.geom[2, 1, 3] = np.nan
-    assert not _finite(blocks)
+    assert not legs.geom_finite()
 
 
 @pytest.mark.parametrize("arch,method", [("ups", "position"), ("ups", "encoders"), ("pus", "pose"),
@@ -137,7 +137,8 @@ def test_a_column_named_twice_in_a_row_adds_up():
     assert np.array_equal(H[:, 0, cols[0, 0]], legs.geom[:, 0, 0] + legs.geom[:, 0, 1])
     free = np.arange(problem.layout.size)
     out = np.empty(legs.error.shape + (free.size,))
-    twice.whiten_geom_into(out, np.ones(legs.error.shape + (1,)), slice(None), free, schur._runs(free))
+    twice.whiten_geom_into(out, np.ones(legs.error.shape + (1,)), slice(None), free,
+                          schur.columns(problem, free).runs)
     assert np.array_equal(out, H)
     g, _ = twice.geom_gradient(np.ones(legs.error.shape), np.ones(legs.error.shape))
     assert np.allclose(g, H.sum(axis=(0, 1)), rtol=1e-14, atol=1e-14 * np.abs(H).sum())
