@@ -30,7 +30,8 @@ from gcal.estimation.drift import check_drift
 from gcal.estimation.repeats import Repeats, repeated_configurations
 from gcal.estimation.frame import registration
 from gcal.estimation.gauge import campaign_gauge
-from gcal.estimation.graph import REACH_MARGIN, Problem, check_reach, initial_state
+from gcal.estimation.graph import Problem, initial_state
+from gcal.io.reach import REACH_MARGIN, check_reach
 from gcal.estimation.identifiability import Identifiability
 from gcal.model.kinematics import direct_kinematics, readings
 from gcal.io.methods import METHODS, MethodSpec

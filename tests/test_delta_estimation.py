@@ -107,3 +107,31 @@ def test_the_probe_on_a_delta_measures_the_height_above_the_files_bed():
     probe_point = np.einsum("nij,j->ni", R, delta.probe_offset) + t
     expected = (probe_point - delta.bed_point) @ delta.bed_normal       # the file's plane, written directly
     np.testing.assert_allclose(campaign.measurements["probe"][:, 0], expected, rtol=0, atol=1e-15)
+
+
+def test_the_paired_rows_geometry_jacobian_kept_compact_is_the_whole_one():
+    """A carriage's two rows touch both its rods' columns: the block's compact values at its columns, spread
+    over every column, equal central differences of the paired errors by every geometry parameter."""
+    from gcal.factors.leg_length import compact_leg_readings, leg_block_columns
+    truth = _perturbed(2e-4).robot()
+    tool = _tools(6, np.random.default_rng(8))
+    R, q, ok = paired_pose(truth, tool)
+    assert ok.all()
+    layout = truth.layout()
+    g = truth.vector(layout)
+    _, _, values = compact_leg_readings(R, tool, g, layout, q)
+    cols = leg_block_columns(layout)
+    assert values.shape[-1] == cols.shape[-1] == 2 * (cols.shape[-1] // 2)
+    dense = np.zeros(values.shape[:2] + (layout.size,))
+    for i in range(layout.n_legs):
+        np.add.at(dense[:, i], (slice(None), cols[i]), values[:, i])
+    h, numerical = 1e-6, np.zeros_like(dense)
+    for j in range(layout.size):
+        d = np.zeros(layout.size)
+        d[j] = h
+        numerical[..., j] = (residual_leg_readings(R, tool, g + d, layout, q)[0]
+                             - residual_leg_readings(R, tool, g - d, layout, q)[0]) / (2 * h)
+    # the constraint rows carry PAIR_WEIGHT: a central difference good to ~1e-9 of unit-scale derivatives
+    scale = np.maximum(1.0, np.abs(numerical).max(axis=-1, keepdims=True))
+    assert np.max(np.abs(dense - numerical) / scale) < 1e-6
+    np.testing.assert_array_equal(residual_leg_readings(R, tool, g, layout, q)[2], dense)

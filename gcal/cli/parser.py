@@ -7,7 +7,7 @@ from gcal.io.campaign import MAX_CONFIGURATIONS
 from gcal.cli.importing import add_import
 from gcal.cli.common import FRAME_CHOICES, MAX_ROBOT_ERROR, MAX_SEED, MAX_TRIALS, add_reading_units, spec_of
 from gcal.errors import GcalInputError
-from gcal.estimation.graph import REACH_MARGIN
+from gcal.io.reach import REACH_MARGIN
 from gcal.io.methods import METHODS
 from gcal.io.noise import Noise
 from gcal.planning.scheduler import DEFAULT_TIMEOUT as DEFAULT_SCHEDULER_TIMEOUT, MAX_TIMEOUT as MAX_SCHEDULER_TIMEOUT

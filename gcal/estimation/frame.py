@@ -115,7 +115,7 @@ def registration(robot, campaign, target: bool = False, what="registration") -> 
     registered (Kabsch); with ``target``, the full-pose rows give both the
     instrument and the target frame (:func:`register_poses`).
     """
-    from gcal.estimation.graph import check_reach   # graph imports this module
+    from gcal.io.reach import check_reach
     from gcal.model.kinematics import direct_kinematics
     points = not target and not campaign.has_position.any()    # reflectors alone: register their points
     rows = np.flatnonzero(campaign.has_pose if target else

@@ -30,18 +30,14 @@ from gcal.factors.measurement import CHUNK, Block, in_chunks
 from gcal.factors.registry import BY_NAME, REGISTRY
 from gcal.estimation.drift import drift_clock
 from gcal.estimation.frame import world_pose_of_measured
-from gcal.model.kinematics import closure_miss, direct_kinematics, in_reach, readings, retract
+from gcal.model.kinematics import closure_miss, direct_kinematics, readings, retract
 from gcal.model.lie import Frames, expmap, quaternion_to_matrix
 from gcal.io.noise import Noise
+from gcal.io.reach import REACH_MARGIN, check_reach
 from gcal.model.parameters import Layout
 from gcal.model.robot import Robot
 
 MEASUREMENT_TYPES = tuple(m.name for m in REGISTRY)   # the kinds of Block, in the order of a configuration's rows
-# How far (m) a leg length computed with the nominal offsets may lie outside the robot's stroke before the
-# readings are called out of reach. A robot that needs calibrating can be off by centimetres (a leg offset
-# mis-set by 2 cm is a real case), so the default is generous; readings of another robot, or in the wrong
-# unit, are off by much more and are still refused.
-REACH_MARGIN = 0.05
 # A robot other than the measured one may close no pose for readings taken near a singularity: for leg
 # types other than ups, such a configuration starts at the DKM's least-squares pose when it misses no
 # closure by more than this (m), and the calibration moves the geometry until it closes.
@@ -171,35 +167,6 @@ def initial_state(problem: Problem, robot: Robot | None = None, guess=None, pose
     return State(R, t, robot.vector(problem.layout), *LOCKED.initial_values(problem.lock_sets, R, t, robot))
 
 
-def check_reach(robot: Robot, campaign: Campaign, margin: float = REACH_MARGIN) -> None:
-    """Refuse leg readings the robot cannot produce.
-
-    A leg length ``q_i + qoff_i`` (nominal offsets) more than ``margin`` m
-    outside ``robot.leg_length`` raises :class:`GcalInputError` naming the
-    configuration, the leg and by how much.
-    """
-    if campaign.n_legs != robot.n_legs:
-        raise GcalInputError(f"the campaign has {campaign.n_legs} leg readings per configuration, robot "
-                             f"{robot.name!r} has {robot.n_legs} legs")
-    lo, hi = robot.leg_length
-    legs = campaign.q + robot.offsets                                   # (n, L) m (rad for a crank)
-    excess = in_reach(legs, robot)                                      # > 0: outside the stroke
-    out = np.argwhere(excess > margin)
-    if out.size:
-        k, i = (int(v) for v in out[0])
-        side = "too short" if legs[k, i] < lo else "too long"
-        if robot.leg_type.angular:
-            side = "beyond its range"
-        rows = len(np.unique(out[:, 0]))
-        u, mu = ("rad", "mrad") if robot.leg_type.angular else ("m", "mm")
-        raise GcalInputError(
-            f"configuration {k + 1}: leg {i + 1} reading q{i + 1} = {campaign.q[k, i]:.6g} {u} gives "
-            f"{robot.leg_type.coordinate} {legs[k, i]:.6g} {u}, {excess[k, i] * 1e3:.4g} {mu} {side}, outside the "
-            f"robot's reach [{lo:g}, {hi:g}] {u} by more than the {margin * 1e3:g} {mu} margin for miscalibration "
-            f"(--reach-margin); {rows} configuration{'s' if rows > 1 else ''} out of reach, by up to "
-            f"{excess.max() * 1e3:.4g} {mu}")
-
-
 # --- the reference graph -----------------------------------------------------------------------
 
 def build_graph(problem: Problem) -> gtsam.NonlinearFactorGraph:
@@ -327,13 +294,15 @@ def _stack_group(blocks, scales, where, parts, free, lock_dims, damping):
     top = 0
     for i in parts:
         b, scale, rows = blocks[i], scales[i], where[i]
-        H_pose, H_geom, error, H_lock = b.H_pose, b.H_geom, b.error, b.H_lock
+        H_pose, error, H_lock, H_geom = b.H_pose, b.error, b.H_lock, None
         if not np.array_equal(rows, np.arange(len(b.rows))):
-            H_pose, H_geom, error, scale = H_pose[rows], H_geom[rows], error[rows], scale[rows]
+            H_pose, error, scale = H_pose[rows], error[rows], scale[rows]
             H_lock = None if H_lock is None else H_lock[rows]
+            H_geom = b.geom_free(free, rows)
+        H_geom = b.geom_free(free) if H_geom is None else H_geom
         rr = slice(top, top + error.shape[1])
         np.multiply(H_pose, scale[..., None], out=A_pose[:, rr])
-        np.multiply(H_geom[..., free], scale[..., None], out=A_geom[:, rr])
+        np.multiply(H_geom, scale[..., None], out=A_geom[:, rr])
         np.multiply(-error, scale, out=rhs[:, rr])
         if i == lock:
             np.multiply(H_lock, scale[..., None], out=A_lock[:, rr])
