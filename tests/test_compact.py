@@ -21,7 +21,7 @@ from gcal.io.methods import MethodSpec
 from gcal.io.noise import Noise
 from gcal.model.robot import TABLE_1, load_robot
 from gcal.simulation.simulator import perturb_robot, simulate_campaign
-from tests.tolerances import EPS
+from tests.tolerances import EPS, ROUNDING, rounding
 
 ROBOTS = Path(__file__).resolve().parent.parent / "robots"
 ROBOT_FILES = {"ups": None, "pus": ROBOTS / "hexaglide.toml", "rus": ROBOTS / "rotary_hexapod.toml"}
@@ -141,4 +141,4 @@ def test_a_column_named_twice_in_a_row_adds_up():
                           schur.columns(problem, free).runs)
     assert np.array_equal(out, H)
     g, _ = twice.geom_gradient(np.ones(legs.error.shape), np.ones(legs.error.shape))
-    assert np.allclose(g, H.sum(axis=(0, 1)), rtol=1e-14, atol=1e-14 * np.abs(H).sum())
+    assert np.allclose(g, H.sum(axis=(0, 1)), rtol=ROUNDING, atol=ROUNDING * np.abs(H).sum())

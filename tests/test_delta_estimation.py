@@ -14,6 +14,7 @@ from gcal.model import kinematics
 from gcal.model.delta import paired_pose
 from gcal.simulation.sampling import sample_poses
 from gcal.simulation.simulator import measure
+from tests.tolerances import ROUNDING, rounding
 
 DELTA = read_delta_robot(Path(__file__).resolve().parent.parent / "robots" / "delta_printer.toml")
 
@@ -106,7 +107,7 @@ def test_the_probe_on_a_delta_measures_the_height_above_the_files_bed():
     campaign = measure(robot, method_spec("probe", 6, "pss"), R, t)
     probe_point = np.einsum("nij,j->ni", R, delta.probe_offset) + t
     expected = (probe_point - delta.bed_point) @ delta.bed_normal       # the file's plane, written directly
-    np.testing.assert_allclose(campaign.measurements["probe"][:, 0], expected, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(campaign.measurements["probe"][:, 0], expected, rtol=0, atol=ROUNDING)
 
 
 def test_the_paired_rows_geometry_jacobian_kept_compact_is_the_whole_one():

@@ -27,6 +27,7 @@ from gcal.simulation.simulator import simulate_campaign
 from tests.conftest import assert_one_line_error
 from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_linearization_consistent,
                                      near_home_pose, perturbed_geometry, unit_noise)
+from tests.tolerances import ROUNDING
 
 N, HOURS = 121, 2.0
 ORIGIN = Frames(expmap(np.array([0.1, -0.2, 0.7])), np.array([1.5, -0.4, 0.3]))
@@ -55,7 +56,7 @@ def test_the_factors_equal_the_batched_blocks_with_a_drift(measurement, method):
     campaign.extra["tracker_time"] = [f"2026-03-10T09:{10 + 3 * k:02d}:00" for k in range(campaign.n)]
     layout = calibration_layout(campaign, "estimate", drift="time")
     problem = Problem(TABLE_1, campaign, layout, frame_origin=ORIGIN, drift="time")
-    np.testing.assert_allclose(problem.drift_clock, np.arange(8) * 0.05, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(problem.drift_clock, np.arange(8) * 0.05, rtol=0, atol=ROUNDING)
     state = initial_state(problem)
     state.g += np.random.default_rng(4).normal(scale=1e-3, size=state.g.size)
     factors, values, sigma = measurement.factors(problem), state.values(), Noise().position
@@ -63,7 +64,7 @@ def test_the_factors_equal_the_batched_blocks_with_a_drift(measurement, method):
         assert np.abs(block.H_geom[:, :, layout.drift_slice]).max() > 0
         for row in range(block.rows.size):
             A, b = factors.pop(0).linearize(values).jacobian()
-            np.testing.assert_allclose(-b * sigma, block.error[row], rtol=0, atol=1e-13)
+            np.testing.assert_allclose(-b * sigma, block.error[row], rtol=0, atol=ROUNDING)
             np.testing.assert_allclose(A * sigma, np.hstack([block.H_pose[row], block.H_geom[row]]), rtol=0,
                                        atol=1e-12)
     assert not factors

@@ -40,7 +40,7 @@ from gcal.io.noise import Noise
 from gcal.analysis.paper import identify_method
 from gcal.model.robot import TABLE_1, save_robot
 from gcal.simulation.simulator import perturb_robot, simulate_campaign
-from tests.tolerances import ROUNDING
+from tests.tolerances import ROUNDING, rounding
 
 TOL = 1e-9          # in the exported unit
 HOME_TOL = 1e-4     # mm: genhexkins' iterative forward kinematics at homing (see the LinuxCNC test)
@@ -129,7 +129,7 @@ def test_rotation_convention_is_rz_ry_rx_in_degrees():
 def test_linuxcnc_file_reproduces_leg_lengths_and_readings(tmp_path, units, scale):
     robot = calibrated_robot()
     base, platform, home, limits = read_hal(_export(tmp_path, "linuxcnc", units).read_text())
-    np.testing.assert_allclose(limits, np.tile(np.array(robot.leg_length) * scale, (6, 1)), rtol=1e-15)
+    np.testing.assert_allclose(limits, np.tile(np.array(robot.leg_length) * scale, (6, 1)), rtol=ROUNDING)
     for pose in sample_poses():
         R, t = _gcal_pose(pose)
         joints = genhexkins_joints(base, platform, (*(np.array(pose[:3]) * scale), *pose[3:]))
@@ -147,7 +147,7 @@ def test_json_file_reproduces_leg_lengths(tmp_path):
     platform = np.array([j["platform"] for j in data["joints"]])
     offsets = np.array(data["offsets"])
     assert data["n_joints"] == len(data["joints"]) == 6 and [j["leg"] for j in data["joints"]] == [1, 2, 3, 4, 5, 6]
-    np.testing.assert_allclose(data["leg_length"], np.array(robot.leg_length) * 1e3, rtol=1e-15)
+    np.testing.assert_allclose(data["leg_length"], np.array(robot.leg_length) * 1e3, rtol=ROUNDING)
     for pose in sample_poses():
         R, t = _gcal_pose(pose)
         lengths = np.linalg.norm(base - (platform @ R[0].T + t[0] * 1e3), axis=1)
@@ -198,13 +198,13 @@ def test_linuxcnc_ini_values_home_inside_the_limits_at_the_exported_home_pose(tm
     assert all(set(ini[f"JOINT_{i}"]) == {"HOME_OFFSET", "HOME", "MIN_LIMIT", "MAX_LIMIT"} for i in range(6))
     home = np.array([float(ini[f"JOINT_{i}"]["HOME"]) for i in range(6)])
     assert np.all((limits[:, 0] <= home) & (home <= limits[:, 1]))
-    np.testing.assert_allclose(home_offset, robot.offsets * scale, rtol=1e-15)     # the switch: q = 0
+    np.testing.assert_allclose(home_offset, robot.offsets * scale, rtol=ROUNDING)     # the switch: q = 0
     # [TRAJ] HOME is the pose whose strut lengths are the joints' HOME, by genhexkins' own inverse kinematics.
     pose = [float(v) for v in ini["TRAJ"]["HOME"].split()]
     np.testing.assert_allclose(genhexkins_joints(base, platform, pose), home, rtol=0, atol=TOL)
     R, t = home_pose(robot)
     np.testing.assert_allclose(pose[:3], t * scale, rtol=0, atol=TOL)
-    np.testing.assert_allclose(rotation_from_abc(*pose[3:]), R, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(rotation_from_abc(*pose[3:]), R, rtol=0, atol=ROUNDING)
 
 
 def test_linuxcnc_comment_lines_never_read_as_values(tmp_path):

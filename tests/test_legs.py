@@ -17,6 +17,7 @@ from gcal.model.legs import LEG_TYPES, leg_type
 from gcal.model.robot import TABLE_1, load_robot, save_robot
 from gcal.simulation.sampling import sample_poses
 from tests.factors.jacobians import ATOL, assert_jacobians_match_numerical, unit_noise
+from tests.tolerances import ROUNDING, rounding
 
 ROBOTS = Path(__file__).resolve().parent.parent / "robots"
 HEXAGLIDE = load_robot(ROBOTS / "hexaglide.toml")
@@ -149,9 +150,9 @@ def test_ups_closure_equals_the_leg_length_equation():
     legs = TABLE_1.leg_type
     p = kinematics.platform_points(R, t, TABLE_1.platform)
     np.testing.assert_allclose(legs.reading(TABLE_1.base, TABLE_1.leg_parameters, TABLE_1.offsets, p),
-                               kinematics.readings(R, t, TABLE_1), atol=1e-15)
+                               kinematics.readings(R, t, TABLE_1), atol=ROUNDING)
     A, ell = kinematics.closure_ends(kinematics.readings(R, t, TABLE_1), TABLE_1)
-    np.testing.assert_allclose(np.linalg.norm(A - p, axis=-1), ell, atol=1e-15)
+    np.testing.assert_allclose(np.linalg.norm(A - p, axis=-1), ell, atol=ROUNDING)
 
 
 @pytest.mark.parametrize("arch", ["pus", "rus", "pss"])
@@ -161,7 +162,7 @@ def test_robot_file_round_trip(arch, tmp_path):
     again = load_robot(tmp_path / "r.toml")
     assert again.architecture == arch and again.leg_length == robot.leg_length
     for attr in ("base", "platform", "offsets", "leg_parameters"):
-        np.testing.assert_allclose(getattr(again, attr), getattr(robot, attr), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(getattr(again, attr), getattr(robot, attr), rtol=0, atol=ROUNDING)
 
 
 def test_a_robot_file_without_architecture_is_ups(tmp_path):

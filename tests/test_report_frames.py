@@ -24,6 +24,7 @@ from gcal.report.calibration_report import calibration_figures
 from gcal.report.frames import (_base_columns, _full_covariance, _moved_to_fit, _pose_values, displayed,
                                 largest_base_change, parse_report_frame, shown_poses)
 from gcal.model.robot import TABLE_1
+from tests.tolerances import ROUNDING, rounding
 
 TRACKER = "2.5,0,0,0,0,40"
 SAMPLES = 4000        # spread of a σ estimate from N samples: 1/√(2N) ≈ 1.1 %; checked to 6 %
@@ -67,8 +68,8 @@ def test_the_instrument_pose_is_shown_as_simulated_within_3_sigma(tracker):
     (pose,) = shown_poses(fit.result)
     R, t = pose_from_spec(TRACKER)
     true_R, true_t = np.array(truth["measurement_frame"]["rotation"]), np.array(truth["measurement_frame"]["translation"])
-    np.testing.assert_allclose(true_R, R, atol=1e-15)
-    np.testing.assert_allclose(true_t, t, atol=1e-15)
+    np.testing.assert_allclose(true_R, R, atol=ROUNDING)
+    np.testing.assert_allclose(true_t, t, atol=rounding(np.abs(true_t).max()))
     expected = np.array([*t, 0.0, 0.0, 40.0, *(-R.T @ t)])
     assert np.all(pose.std > 0)
     assert np.all(np.abs(pose.values - expected) <= 3 * pose.std), (pose.values - expected) / pose.std

@@ -20,6 +20,7 @@ from gcal.simulation.simulator import perturb_robot, simulate_campaign
 from tests.factors.jacobians import (assert_factors_equal_block, assert_jacobians_match_numerical,
                                      assert_linearization_consistent, near_home_pose, perturbed_geometry, unit_noise,
                                      values_from)
+from tests.tolerances import ROUNDING
 
 SPEC = MethodSpec("probe")
 LAYOUT = SPEC.layout()
@@ -58,7 +59,7 @@ def test_error_is_the_probe_points_height_above_the_bed_minus_the_reading(pose, 
     # the distance from p to the plane through (0, 0, z0) with normal (−tx, −ty, 1), written independently
     n = np.array([-tx, -ty, 1.0]) / np.linalg.norm([-tx, -ty, 1.0])
     expected = n @ (p - [0.0, 0.0, z0]) - h
-    np.testing.assert_allclose(factor.unwhitenedError(values_from({X: pose, G: g})), [expected], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(factor.unwhitenedError(values_from({X: pose, G: g})), [expected], rtol=0, atol=ROUNDING)
 
 
 def test_the_custom_factors_equal_the_batched_residual():

@@ -25,6 +25,7 @@ from tests.conftest import assert_one_line_error
 from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_linearization_consistent,
                                      assert_within_4_sigma, method_identifiability, near_home_pose, perturbed_geometry, unit_noise,
                                      values_from)
+from tests.tolerances import ROUNDING
 
 SPEC = MethodSpec("reflectors")
 LAYOUT = SPEC.layout()
@@ -69,7 +70,7 @@ def test_jacobians_match_numerical_in_an_instrument_frame(pose, g, p, j):
     t_I = ORIGIN.instrument_t_base + ORIGIN.instrument_R_base @ delta[3:]
     e = g[FRAME_LAYOUT.indices(reflector_names(j))]
     expected = R_I @ pose.transformFrom(e) + t_I - p
-    np.testing.assert_allclose(factor.unwhitenedError(values_from(assignment)), expected, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(factor.unwhitenedError(values_from(assignment)), expected, rtol=0, atol=ROUNDING)
 
 
 @pytest.mark.parametrize("layout", [LAYOUT, FRAME_LAYOUT], ids=["base", "instrument"])
@@ -90,7 +91,7 @@ def test_the_custom_factors_equal_the_batched_blocks(layout):
     for block in blocks:
         for row in range(block.rows.size):
             A, b = factors.pop(0).linearize(values).jacobian()
-            np.testing.assert_allclose(-b * sigma, block.error[row], rtol=0, atol=1e-13)
+            np.testing.assert_allclose(-b * sigma, block.error[row], rtol=0, atol=ROUNDING)
             np.testing.assert_allclose(A * sigma, np.hstack([block.H_pose[row], block.H_geom[row]]), rtol=0, atol=1e-12)
     assert not factors
 

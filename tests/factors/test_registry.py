@@ -12,6 +12,7 @@ from gcal.io.methods import METHODS, MethodSpec
 from gcal.io.noise import Noise
 from gcal.model.robot import TABLE_1
 from gcal.simulation.simulator import measure, sample_poses
+from tests.tolerances import ROUNDING, rounding
 
 
 def mixed_campaign():
@@ -84,5 +85,5 @@ def test_each_types_errors_without_jacobians_equal_its_blocks_errors():
         assert len(errors) == len(blocks), m.name
         for b, e in zip(blocks, errors):
             assert e.shape == b.error.shape and np.abs(b.error).max() > 1e-6
-            np.testing.assert_allclose(e, b.error, rtol=1e-14, atol=1e-16, err_msg=m.name)
+            np.testing.assert_allclose(e, b.error, rtol=ROUNDING, atol=rounding(np.abs(b.error).max()), err_msg=m.name)
     assert len(residual_errors(problem, state)) == len(residual_blocks(problem, state))
