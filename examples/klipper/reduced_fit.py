@@ -15,7 +15,9 @@ from gcal.model.klipper_delta import BASIC, EXTENDED
 
 
 def show(title, fit):
-    print(f"{title}: {fit.message}")
+    # the iteration count is left out: it depends on the build's rounding, the result does not
+    scale = f", noise scale {fit.noise_scale:.3g}" if fit.dof > 0 else ""
+    print(f"{title}: {fit.status}, cost {fit.cost:.6g}, {fit.dof} degrees of freedom{scale}")
     for name, value, std in zip(fit.names, fit.model.vector(fit.names), fit.std):
         print(f"  {name:13s} {value:12.6f} ± {std:.6f}")
     print(f"  Σ squared height errors {fit.height_sse:.3e} mm²")
