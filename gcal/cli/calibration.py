@@ -82,7 +82,7 @@ def _add_report(unit, args, fit, noise, report_frame=None):
 
 
 def cmd_export(args):
-    """``gcal export``: a robot file for a motion controller (LinuxCNC genhexkins, or JSON)."""
+    """``gcal export``: a robot file for a motion controller (LinuxCNC genhexkins, Klipper, or JSON)."""
     from gcal.api import export
     from gcal.io.controllers import source_of
     if args.format == "klipper":

@@ -275,7 +275,8 @@ def _add_paper(sub):
 
 def _add_export(sub):
     """The ``gcal export`` subcommand and its flags (docs/cli.md)."""
-    q = sub.add_parser("export", help="write a robot file for a motion controller (LinuxCNC genhexkins, or JSON)")
+    q = sub.add_parser("export", help="write a robot file for a motion controller (LinuxCNC genhexkins, Klipper, "
+                                      "or JSON)")
     q.add_argument("robot", metavar="ROBOT.toml", help="robot TOML file to export, e.g. the --robot-out of calibrate")
     q.add_argument("--format", required=True, choices=("linuxcnc", "json", "klipper"),
                    help="linuxcnc: HAL setp lines for genhexkins, with the INI values of the home and the joints as #ini "
@@ -290,7 +291,7 @@ def _add_export(sub):
 
 def build_parser():
     """The parser of every command; its ``--help`` texts are checked against docs/cli.md."""
-    p = _Parser(prog="gcal", description="Geometric calibration of Stewart-Gough robots on GTSAM factor graphs.")
+    p = _Parser(prog="gcal", description="Geometric calibration of parallel robots on GTSAM factor graphs.")
     p.add_argument("--version", action="version", version=f"gcal {__version__}",
                    help="print the version of gcal and exit")
     sub = p.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
