@@ -78,7 +78,9 @@ def _numerical_position_rank(robot, n=40, seed=5, h=1e-6):
     assert ok.all()
 
     def tool_at(g):
-        R2, t2, converged = kinematics.direct_kinematics(q, robot.with_vector(layout, g), R, tool, tol=1e-15)
+        # closed to the rounding of ~0.35 m rods (the default 1e-13 m would put 1e-7 of noise in the differences)
+        R2, t2, converged = kinematics.direct_kinematics(q, robot.with_vector(layout, g), R, tool,
+                                                         tol=rounding(0.35))
         assert converged.all()
         return t2.ravel()
 

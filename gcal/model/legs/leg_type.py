@@ -13,6 +13,7 @@ as ``xA<i> yA<i> zA<i>``, and ``x_i`` its own per-leg parameters
 ``B`` ``(L, 3)``, ``x`` ``(L, k)``, world points ``p`` ``(…, L, 3)``.
 """
 import math
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,8 +40,8 @@ class Joint:
     moves: bool       # True: its centre moves in the base frame when the actuator does
 
 
-class LegType:
-    """One leg architecture. Subclasses set the class attributes and the three functions of ``s``."""
+class LegType(ABC):
+    """One leg architecture. Subclasses set the class attributes and give the three functions of ``s``."""
 
     name: str = ""            # the robot file's architecture, e.g. "pus"
     title: str = ""           # one line for docs and messages
@@ -74,20 +75,20 @@ class LegType:
         """True when the base-side joint does not move with the actuator (locks and encoders need it)."""
         return not any(j.point == "A" and j.moves for j in self.joints)
 
+    @abstractmethod
     def attachment(self, x, s, H=None):
         """``f(x, s)`` ``(…, L, 3)`` with ``A(s) = A0 + f``; ``H`` receives ``[df/ds (…, L, 3), df/dx (…, L, 3, k)]``."""
-        raise NotImplementedError
 
+    @abstractmethod
     def rod(self, x, s, H=None):
         """``ℓ(x, s)`` ``(…, L)``; ``H`` receives ``[dℓ/ds (…, L), dℓ/dx (…, L, k)]``."""
-        raise NotImplementedError
 
+    @abstractmethod
     def stroke(self, A0, x, p):
         """The closed-form inverse kinematics: ``s`` ``(…, L)`` with the closure exact at world points ``p``.
 
         NaN where no ``s`` closes the leg (out of reach). The branch is the type's, stated in its docstring.
         """
-        raise NotImplementedError
 
     # --- the closure, shared by every type ----------------------------------------------------------
 
