@@ -12,6 +12,7 @@ from gcal.errors import GcalInputError
 from gcal.factors import keys
 from gcal.factors.leg_length import PAIR_WEIGHT, make_leg_length_factor
 from gcal.io.delta_files import read_delta_robot
+from gcal.io.rotary_delta_files import read_rotary_delta_robot
 from gcal.model import kinematics
 from gcal.model.legs import LEG_TYPES, leg_type
 from gcal.model.robot import TABLE_1, load_robot, save_robot
@@ -24,7 +25,9 @@ HEXAGLIDE = load_robot(ROBOTS / "hexaglide.toml")
 ROTARY = load_robot(ROBOTS / "rotary_hexapod.toml")
 DELTA_FILE = read_delta_robot(ROBOTS / "delta_printer.toml")
 DELTA = DELTA_FILE.robot()     # six pss rods, two per carriage
-NEW = {"pus": HEXAGLIDE, "rus": ROTARY, "pss": DELTA}
+ROTARY_DELTA_FILE = read_rotary_delta_robot(ROBOTS / "rotary_delta.toml")
+ROTARY_DELTA = ROTARY_DELTA_FILE.robot()     # six rss rods, two per crank
+NEW = {"pus": HEXAGLIDE, "rus": ROTARY, "pss": DELTA, "rss": ROTARY_DELTA}
 H = 1e-6   # central-difference step (m, rad): truncation ~H² and rounding ~1e-16/H, both below 1e-9
 
 
@@ -33,6 +36,9 @@ def _poses(robot, n=20, seed=0):
     if robot is DELTA:     # a delta's effector has three degrees of freedom: tool points in its printable disc
         tool = np.column_stack([rng.uniform(-0.05, 0.05, (n, 2)), rng.uniform(0.0, 0.1, n)])
         return DELTA_FILE.readings_at(tool)[1], tool
+    if robot is ROTARY_DELTA:
+        tool = np.column_stack([rng.uniform(-0.05, 0.05, (n, 2)), rng.uniform(0.0, 0.1, n)])
+        return ROTARY_DELTA_FILE.readings_at(tool)[1], tool
     return sample_poses(robot, n, rng)
 
 
@@ -47,13 +53,13 @@ def _central(f, x, h=H):
 
 
 def test_the_registry_lists_the_three_types_and_refuses_others():
-    assert list(LEG_TYPES) == ["ups", "pus", "rus", "pss"]
+    assert list(LEG_TYPES) == ["ups", "pus", "rus", "pss", "rss"]
     with pytest.raises(GcalInputError, match="unknown architecture 'delta'"):
         leg_type("delta")
     assert LEG_TYPES["ups"].fixed_base_joint and not LEG_TYPES["pus"].fixed_base_joint
 
 
-@pytest.mark.parametrize("arch", ["pus", "rus", "pss"])
+@pytest.mark.parametrize("arch", ["pus", "rus", "pss", "rss"])
 def test_the_reading_closes_the_leg_and_its_branch_moves_the_reading(arch):
     robot = NEW[arch]
     R, t = _poses(robot)
@@ -65,7 +71,7 @@ def test_the_reading_closes_the_leg_and_its_branch_moves_the_reading(arch):
     assert np.all(legs.transmission(robot.base, robot.leg_parameters, s, p) > 0.1)   # not the other branch's pose
 
 
-@pytest.mark.parametrize("arch", ["pus", "rus", "pss"])
+@pytest.mark.parametrize("arch", ["pus", "rus", "pss", "rss"])
 def test_attachment_and_rod_jacobians_match_central_differences(arch):
     robot = NEW[arch]
     legs, x = robot.leg_type, robot.leg_parameters
@@ -91,7 +97,7 @@ def test_attachment_and_rod_jacobians_match_central_differences(arch):
         np.testing.assert_allclose(Hl[1][:, i], num[:, 3], atol=1e-9)
 
 
-@pytest.mark.parametrize("arch", ["pus", "rus", "pss"])
+@pytest.mark.parametrize("arch", ["pus", "rus", "pss", "rss"])
 def test_reading_jacobians_match_central_differences(arch):
     robot = NEW[arch]
     legs, x, A0, qoff = robot.leg_type, robot.leg_parameters, robot.base, robot.offsets
@@ -116,7 +122,7 @@ def test_reading_jacobians_match_central_differences(arch):
             np.testing.assert_allclose(d_x[k, i], _central(lambda v: at(extra=v), x[i].copy()), atol=1e-8)
 
 
-@pytest.mark.parametrize("arch", ["pus", "rus", "pss"])
+@pytest.mark.parametrize("arch", ["pus", "rus", "pss", "rss"])
 def test_the_leg_factor_matches_gtsams_numerical_derivative(arch):
     robot = NEW[arch]
     layout = robot.layout()
@@ -133,7 +139,7 @@ def test_the_leg_factor_matches_gtsams_numerical_derivative(arch):
                                          atol=ATOL * (PAIR_WEIGHT if robot.leg_type.rods_per_actuator == 2 else 1))
 
 
-@pytest.mark.parametrize("arch", ["pus", "rus", "pss"])
+@pytest.mark.parametrize("arch", ["pus", "rus", "pss", "rss"])
 def test_the_direct_kinematics_recovers_the_poses_from_home(arch):
     robot = NEW[arch]
     R, t = _poses(robot, 50, seed=4)

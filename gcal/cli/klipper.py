@@ -41,7 +41,7 @@ def add_klipper(sources, command, formatter_class):
                    help=f"distance of the effector's ball joints from the tool point, m; Klipper's model does not "
                         f"need it (default {DEFAULT_EFFECTOR_RADIUS:g})")
     k.add_argument("--rod-spacing", type=_length, default=DEFAULT_ROD_SPACING,
-                   help=f"distance between the two rods of a carriage, m; Klipper's model does not need it "
+                   help=f"distance between the two rods of a carriage or crank, m; Klipper's model does not need it "
                         f"(default {DEFAULT_ROD_SPACING:g})")
     k.set_defaults(run=command("import"))
     k.formatter_class = formatter_class
@@ -65,12 +65,11 @@ def import_klipper(args):
     unit = OutputUnit(inputs={"printer.cfg": args.config})
     unit.expect_file("--robot-out", args.robot_out)
     unit.expect_file("--out", args.out)
-    if printer.kinematics != "delta":
-        raise GcalInputError(f"{args.config}: kinematics {printer.kinematics}: its keys are read and checked, but "
-                             "gcal's delta robot file describes linear deltas only so far; nothing was written")
     name = args.name or Path(args.config).stem
     if len(name) > 200 or any(ord(ch) < 32 for ch in name):
         raise GcalInputError("--name: must be one line of at most 200 characters")
+    if printer.kinematics == "rotary_delta":
+        return import_rotary(args, printer, unit, name)
     robot = from_klipper(printer.delta, name, printer.print_radius * MM, args.effector_radius, args.rod_spacing,
                          probe_offset=(printer.probe_offset[0] * MM, printer.probe_offset[1] * MM, 0.0))
     data = printer.probe
@@ -96,6 +95,48 @@ def import_klipper(args):
           f"{printer.print_radius:g} mm, step distances {', '.join(f'{s:.6g}' for s in d.step_distances)} mm")
     print(f"wrote {args.robot_out} (delta {name!r}) and {args.out}: {len(p.heights)} probed heights, "
           f"{len(p.manual)} manual heights, {len(p.distances)} distances")
+    return 0
+
+
+def import_rotary(args, printer, unit, name):
+    """The rotary delta's part of ``gcal import klipper``: its robot file and campaign (crank angles, rad)."""
+    from pathlib import Path
+
+    from gcal.io.delta_files import delta_campaign_csv
+    from gcal.io.rotary_delta_files import rotary_delta_toml
+    from gcal.model.delta import MM
+    from gcal.model.klipper_delta import Unreachable
+    from gcal.model.rotary_delta import from_klipper_rotary
+    k, data = printer.rotary, printer.probe
+    try:
+        robot = from_klipper_rotary(k, name, printer.print_radius * MM, args.effector_radius, args.rod_spacing,
+                                    probe_offset=(printer.probe_offset[0] * MM, printer.probe_offset[1] * MM, 0.0))
+    except Unreachable:
+        raise GcalInputError(f"{args.config}: [printer] print_radius: the arms cannot reach the bed at every point "
+                             f"of the printable disc of {printer.print_radius:g} mm") from None
+    for kind, stable in (("height", data.height_stable), ("manual_height", data.manual_stable),
+                         ("distance", data.distance_stable[0]), ("distance", data.distance_stable[1])):
+        try:
+            k.position(stable)                                     # every saved point must be reachable
+        except Unreachable as exc:
+            raise GcalInputError(f"{args.config}: [delta_calibrate] saved {kind} positions: {exc}") from None
+    comment = (f"Imported by gcal import klipper from {Path(args.config).name}: Klipper's rotary delta with\n"
+               f"shoulder_radius {k.shoulder_radius:.6f} mm, shoulder_height {k.shoulder_height:.6f} mm, upper arms "
+               f"{', '.join(f'{a:.6f}' for a in k.upper_arms)} mm,\nlower arms {', '.join(f'{a:.6f}' for a in k.lower_arms)}"
+               f" mm, endstops {', '.join(f'{e:.6f}' for e in k.endstops)} mm, angles "
+               f"{', '.join(f'{a:.6f}' for a in k.angles)} deg.\n"
+               f"Exact parallelograms: effector joints {args.effector_radius:g} m from the tool point, rods "
+               f"{args.rod_spacing:g} m apart along each crank axis (assumed).\n"
+               "Readings: the crank's turn up from its endstop angle, rad (minus steps since the endstop times "
+               "step_angle).")
+    unit.add_text("--robot-out", rotary_delta_toml(robot, comment))
+    unit.add_text("--out", delta_campaign_csv(printer, -robot.step_angles))
+    _warn(printer.warnings)
+    unit.commit()
+    print(f"read {args.config}: kinematics rotary_delta, shoulder_radius {k.shoulder_radius:.6f} mm, print_radius "
+          f"{printer.print_radius:g} mm, step angles {', '.join(f'{s:.6g}' for s in k.step_angles)} rad")
+    print(f"wrote {args.robot_out} (rotary delta {name!r}) and {args.out}: {len(data.heights)} probed heights, "
+          f"{len(data.manual)} manual heights, {len(data.distances)} distances")
     return 0
 
 

@@ -26,31 +26,33 @@ CAMPAIGN_COLUMNS = ("config", "q1", "q2", "q3", "probe_z", "tool_z", "distance",
                     "distance_q1", "distance_q2", "distance_q3")
 
 
-def _vec(v) -> str:
+def toml_vector(v) -> str:
+    """A TOML array of the floats of ``v``, each written exactly."""
     return "[" + ", ".join(repr(float(x)) for x in np.ravel(v)) + "]"
 
 
 def delta_toml(robot: LinearDelta, comment: str = "") -> str:
     """The robot file of ``robot`` (docs/files.md), optionally headed by ``comment`` lines."""
     lines = [f"# {line}" for line in comment.splitlines()]
-    lines += [f"name = {_string(robot.name)}", 'architecture = "delta"', f"print_radius = {robot.print_radius!r}", "",
-              "[bed]", f"point = {_vec(robot.bed_point)}", f"normal = {_vec(robot.bed_normal)}", "",
-              "[probe]", f"offset = {_vec(robot.probe_offset)}", ""]
+    lines += [f"name = {toml_string(robot.name)}", 'architecture = "delta"', f"print_radius = {robot.print_radius!r}", "",
+              "[bed]", f"point = {toml_vector(robot.bed_point)}", f"normal = {toml_vector(robot.bed_normal)}", "",
+              "[probe]", f"offset = {toml_vector(robot.probe_offset)}", ""]
     if robot.step_distances is not None:
-        lines += ["[klipper]", f"step_distance = {_vec(robot.step_distances)}", ""]
+        lines += ["[klipper]", f"step_distance = {toml_vector(robot.step_distances)}", ""]
     for c, name in enumerate(CARRIAGES):
-        lines += ["[[carriage]]", f'name = "{name}"', f"rail_point = {_vec(robot.rail_points[c])}",
-                  f"rail_direction = {_vec(robot.rail_directions[c])}", f"offset = {float(robot.offsets[c])!r}",
-                  f"stroke = {_vec(robot.strokes[c])}", "rods = ["]
+        lines += ["[[carriage]]", f'name = "{name}"', f"rail_point = {toml_vector(robot.rail_points[c])}",
+                  f"rail_direction = {toml_vector(robot.rail_directions[c])}", f"offset = {float(robot.offsets[c])!r}",
+                  f"stroke = {toml_vector(robot.strokes[c])}", "rods = ["]
         for j in range(2):
-            lines.append(f"  {{carriage_joint = {_vec(robot.carriage_joints[c, j])}, "
-                         f"effector_joint = {_vec(robot.effector_joints[c, j])}, "
+            lines.append(f"  {{carriage_joint = {toml_vector(robot.carriage_joints[c, j])}, "
+                         f"effector_joint = {toml_vector(robot.effector_joints[c, j])}, "
                          f"length = {float(robot.rod_lengths[c, j])!r}}},")
         lines += ["]", ""]
     return "\n".join(lines)
 
 
-def _string(s: str) -> str:
+def toml_string(s: str) -> str:
+    """``s`` as a TOML basic string."""
     return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
@@ -76,22 +78,22 @@ def is_delta_file(path) -> bool:
 
 def delta_from_dict(data: dict, where: str) -> LinearDelta:
     """The :class:`LinearDelta` of a parsed robot file."""
-    _keys(data, _TOP, {"architecture", "print_radius", "bed", "carriage"}, where)
+    check_keys(data, _TOP, {"architecture", "print_radius", "bed", "carriage"}, where)
     if data["architecture"] != "delta":
         raise GcalInputError(f"{where}: 'architecture' must be \"delta\" here, got {str(data['architecture'])[:40]!r}")
     name = data.get("name", "delta")
     if not isinstance(name, str) or len(name) > 200 or any(ord(ch) < 32 for ch in name):
         raise GcalInputError(f"{where}: 'name' must be one line of text of at most 200 characters")
-    bed = _table(data, "bed", where)
-    _keys(bed, {"point", "normal"}, {"point", "normal"}, f"{where}: [bed]")
-    probe = _table(data, "probe", where) if "probe" in data else {"offset": [0.0, 0.0, 0.0]}
-    _keys(probe, {"offset"}, {"offset"}, f"{where}: [probe]")
+    bed = table_of(data, "bed", where)
+    check_keys(bed, {"point", "normal"}, {"point", "normal"}, f"{where}: [bed]")
+    probe = table_of(data, "probe", where) if "probe" in data else {"offset": [0.0, 0.0, 0.0]}
+    check_keys(probe, {"offset"}, {"offset"}, f"{where}: [probe]")
     steps = None
     if "klipper" in data:
-        k = _table(data, "klipper", where)
-        _keys(k, {"step_distance"}, {"step_distance"}, f"{where}: [klipper]")
-        steps = _array(k["step_distance"], (3,), f"{where}: [klipper] step_distance", positive=True)
-    normal = _array(bed["normal"], (3,), f"{where}: [bed] normal", unit=True)
+        k = table_of(data, "klipper", where)
+        check_keys(k, {"step_distance"}, {"step_distance"}, f"{where}: [klipper]")
+        steps = checked_array(k["step_distance"], (3,), f"{where}: [klipper] step_distance", positive=True)
+    normal = checked_array(bed["normal"], (3,), f"{where}: [bed] normal", unit=True)
     if normal[2] < 0.5 ** 0.5:
         raise GcalInputError(f"{where}: [bed] normal: must point up, within 45° of +z, got {list(normal)}")
     carriages = data["carriage"]
@@ -106,24 +108,24 @@ def delta_from_dict(data: dict, where: str) -> LinearDelta:
         name=name, rail_points=np.stack([p[0] for p in parts]), rail_directions=np.stack([p[1] for p in parts]),
         offsets=np.array([p[2] for p in parts]), strokes=np.stack([p[3] for p in parts]),
         carriage_joints=np.stack([p[4] for p in parts]), effector_joints=np.stack([p[5] for p in parts]),
-        rod_lengths=np.stack([p[6] for p in parts]), bed_point=_array(bed["point"], (3,), f"{where}: [bed] point"),
+        rod_lengths=np.stack([p[6] for p in parts]), bed_point=checked_array(bed["point"], (3,), f"{where}: [bed] point"),
         bed_normal=normal,
-        probe_offset=_array(probe["offset"], (3,), f"{where}: [probe] offset"), print_radius=float(radius),
+        probe_offset=checked_array(probe["offset"], (3,), f"{where}: [probe] offset"), print_radius=float(radius),
         step_distances=steps)
 
 
 def _carriage(c, where):
     if not isinstance(c, dict):
         raise GcalInputError(f"{where}: must be a table")
-    _keys(c, _CARRIAGE, _CARRIAGE - {"name", "offset"}, where)
-    point = _array(c["rail_point"], (3,), f"{where} rail_point")
-    direction = _array(c["rail_direction"], (3,), f"{where} rail_direction", unit=True)
+    check_keys(c, _CARRIAGE, _CARRIAGE - {"name", "offset"}, where)
+    point = checked_array(c["rail_point"], (3,), f"{where} rail_point")
+    direction = checked_array(c["rail_direction"], (3,), f"{where} rail_direction", unit=True)
     try:
         tilts_from_file(direction[None], "rail_direction")
     except GcalInputError as exc:
         raise GcalInputError(f"{where} {str(exc).replace(' row 1', '')}") from None
-    offset = _array([c.get("offset", 0.0)], (1,), f"{where} offset")[0]
-    stroke = _array(c["stroke"], (2,), f"{where} stroke")
+    offset = checked_array([c.get("offset", 0.0)], (1,), f"{where} offset")[0]
+    stroke = checked_array(c["stroke"], (2,), f"{where} stroke")
     if not stroke[0] < stroke[1]:
         raise GcalInputError(f"{where} stroke: must be [min, max] with min < max, got {list(stroke)}")
     rods = c["rods"]
@@ -133,20 +135,22 @@ def _carriage(c, where):
     cj, ej, length = [], [], []
     for j, r in enumerate(rods):
         w = f"{where} rod {j + 1}"
-        _keys(r, _ROD, _ROD, w)
-        cj.append(_array(r["carriage_joint"], (3,), f"{w} carriage_joint"))
-        ej.append(_array(r["effector_joint"], (3,), f"{w} effector_joint"))
-        length.append(_array([r["length"]], (1,), f"{w} length", positive=True)[0])
+        check_keys(r, _ROD, _ROD, w)
+        cj.append(checked_array(r["carriage_joint"], (3,), f"{w} carriage_joint"))
+        ej.append(checked_array(r["effector_joint"], (3,), f"{w} effector_joint"))
+        length.append(checked_array([r["length"]], (1,), f"{w} length", positive=True)[0])
     return point, direction, offset, stroke, np.array(cj), np.array(ej), np.array(length)
 
 
-def _table(data, key, where):
+def table_of(data, key, where):
+    """``data[key]``, which must be a TOML table."""
     if not isinstance(data[key], dict):
         raise GcalInputError(f"{where}: '{key}' must be a table [{key}]")
     return data[key]
 
 
-def _keys(table, allowed, required, where):
+def check_keys(table, allowed, required, where):
+    """One line naming a missing key of ``required`` or a key outside ``allowed``."""
     missing = sorted(required - set(table))
     if missing:
         raise GcalInputError(f"{where}: missing key {', '.join(repr(k) for k in missing)}")
@@ -156,7 +160,8 @@ def _keys(table, allowed, required, where):
                              f"(expected {', '.join(sorted(allowed))})")
 
 
-def _array(value, shape, where, positive=False, unit=False) -> np.ndarray:
+def checked_array(value, shape, where, positive=False, unit=False) -> np.ndarray:
+    """``value`` as finite floats of ``shape`` (m, at most :data:`MAX_COORDINATE`), optionally positive or a unit vector."""
     try:
         a = np.array(value, dtype=float)
     except (TypeError, ValueError):

@@ -15,27 +15,15 @@ import numpy as np
 from gcal.errors import GcalInputError
 from gcal.io.klipper_config import PrinterConfigFile, Setting, read_printer_config
 from gcal.model.klipper_delta import DEFAULT_ANGLES, TOWERS, KlipperDelta, Unreachable
+from gcal.model.klipper_rotary import DEFAULT_ANGLES as ROTARY_ANGLES
+from gcal.model.klipper_rotary import KlipperRotaryDelta
 
-ROTARY_ANGLES = (30.0, 150.0, 270.0)     # Klipper's default arm angles of a rotary delta
 KINEMATICS = ("delta", "rotary_delta")
 MAX_LENGTH = 1e5                         # mm: no printer is 100 m tall; a larger number is a typo
 MAX_STEPS = 1e12                         # steps since an endstop
 MAX_SAVED = 999                          # Klipper reads height0 … height998 and so on
 _REQUIRED = object()
 _NUMBER = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")
-
-
-@dataclass(frozen=True)
-class RotaryDelta:
-    """A rotary delta's keys as Klipper reads them: mm, degrees, and radians per step."""
-
-    shoulder_radius: float
-    shoulder_height: float
-    angles: tuple            # (3,) arm angles
-    upper_arms: tuple        # (3,) upper_arm_length
-    lower_arms: tuple        # (3,) lower_arm_length
-    endstops: tuple          # (3,) position_endstop
-    step_angles: tuple       # (3,) radians of crank rotation per step
 
 
 @dataclass(frozen=True)
@@ -57,7 +45,7 @@ class KlipperPrinter:
     path: str
     kinematics: str                   # "delta" or "rotary_delta"
     delta: KlipperDelta | None        # the linear delta's reduced model (None for a rotary delta)
-    rotary: RotaryDelta | None        # the rotary delta's keys (None for a linear delta)
+    rotary: KlipperRotaryDelta | None  # the rotary delta's keys (None for a linear delta)
     print_radius: float               # mm, the printable disc (default delta_radius)
     minimum_z_position: float         # mm
     calibrate_radius: float | None    # [delta_calibrate] radius, mm (None without the section)
@@ -219,7 +207,7 @@ def _linear(v: _Values) -> KlipperDelta:
         raise GcalInputError(f"{v.config.path}: [stepper_a|b|c] angle: {exc}") from None
 
 
-def _rotary(v: _Values) -> RotaryDelta:
+def _rotary(v: _Values) -> KlipperRotaryDelta:
     shoulder_radius = v.number("printer", "shoulder_radius", above=(0.0, "0"),
                                why=" (Klipper requires it for a rotary delta)")
     shoulder_height = v.number("printer", "shoulder_height", above=(0.0, "0"),
@@ -234,8 +222,15 @@ def _rotary(v: _Values) -> RotaryDelta:
                                  "gear_ratio; rotation_distance may not be given")
         v.text(sec, "gear_ratio", why=" (a rotary delta's arms require it)")
         steps.append(2 * math.pi / _steps_per_rotation(v, sec))
-    return RotaryDelta(shoulder_radius, shoulder_height, angles, lengths["upper_arm_length"],
-                       lengths["lower_arm_length"], endstops, tuple(steps))
+    model = KlipperRotaryDelta(shoulder_radius, shoulder_height, angles, lengths["upper_arm_length"],
+                               lengths["lower_arm_length"], endstops, tuple(steps))
+    try:
+        model.abs_endstops()
+    except Unreachable:
+        raise GcalInputError(f"{v.config.path}: [stepper_a|b|c] position_endstop: the arms cannot put the nozzle "
+                             f"at the bed's centre at the endstop heights {', '.join(f'{e:g}' for e in endstops)} mm "
+                             "(below the shoulders, within reach of upper_arm_length and lower_arm_length)") from None
+    return model
 
 
 def _probe_data(v: _Values, warnings: list) -> ProbeData:

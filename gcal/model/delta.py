@@ -26,7 +26,7 @@ from gcal.model import kinematics
 from gcal.model.legs.pss import PSS, tilts_from_file
 from gcal.model.robot import Robot
 from gcal.model.klipper_delta import KlipperDelta, Unreachable
-from gcal.model.lie import expmap, skew
+from gcal.model.lie import expmap, skew, wrap_angle
 
 CARRIAGE_OF_LEG = np.repeat(np.arange(3), 2)    # leg 2c + j rides on carriage c
 
@@ -35,8 +35,72 @@ CLOSURE_TOLERANCE = 1e-13    # m: Newton on the six closures stops below this
 MAX_NEWTON = 30
 
 
+class PairedRods:
+    """What a delta with two rods per actuator shares, linear or rotary: its probe's unknowns, the six
+    closures and their Jacobian, the readings at given tool points and the bed frame. A subclass gives
+    :meth:`robot` (six legs of a type with ``rods_per_actuator == 2``) and the fields ``name``,
+    ``bed_point``, ``bed_normal`` and ``probe_offset``."""
+
+    def probe_values(self) -> dict:
+        """The probe measurement type's unknowns of this delta: its probe offset, and its bed as
+        ``z = bed_z + bed_tx·x + bed_ty·y`` (the plane through ``bed_point`` normal to ``bed_normal``)."""
+        b, n = self.bed_point, self.bed_normal
+        return {"probe_ox": float(self.probe_offset[0]), "probe_oy": float(self.probe_offset[1]),
+                "probe_oz": float(self.probe_offset[2]), "bed_z": float(b[2] + (n[0] * b[0] + n[1] * b[1]) / n[2]),
+                "bed_tx": float(-n[0] / n[2]), "bed_ty": float(-n[1] / n[2])}
+
+    def closure(self, q, R, p, jacobian=False):
+        """Rod residuals ``‖A(q) − R·e − p‖ − ℓ`` (n, 6) of the seam's closure (:meth:`LegType.closure`) and,
+        with ``jacobian``, their derivatives (n, 6, 6) by ``[q_a, q_b, q_c, ω]`` (ω a right rotation increment
+        of ``R``): ``∂c/∂q_c = ŵ·∂A/∂s`` on actuator ``c``'s two rods, ``∂c/∂ω = ŵᵀ·R·[e]×``."""
+        robot = self.robot()
+        x, s, legs = robot.leg_parameters, leg_readings(q) + robot.offsets, robot.leg_type
+        joints = kinematics.platform_points(R, p, robot.platform)
+        r = legs.closure(robot.base, x, s, joints)
+        if not jacobian:
+            return r
+        Hf = []
+        w = robot.base + legs.attachment(x, s, Hf) - joints
+        w_hat = w / np.linalg.norm(w, axis=-1, keepdims=True)
+        jac = np.zeros(r.shape + (6,))
+        along = np.einsum("nki,nki->nk", w_hat, Hf[0])
+        for k in range(6):
+            jac[:, k, CARRIAGE_OF_LEG[k]] = along[:, k]
+        jac[:, :, 3:] = np.einsum("nki,nij,kjl->nkl", w_hat, R, skew_stack(robot.platform))
+        return r, jac
+
+    def readings_at(self, tool) -> tuple[np.ndarray, np.ndarray]:
+        """Readings (n, 3) and effector rotations (n, 3, 3) that put the tool point at ``tool`` (n, 3)
+        (:func:`paired_pose`). :class:`Unreachable` when the rods cannot reach or Newton fails."""
+        p = np.atleast_2d(np.asarray(tool, dtype=float))
+        R, q, ok = paired_pose(self.robot(), p)
+        if not ok.all():
+            raise Unreachable(f"some tool points are out of reach of the rods of {self.name!r}, or their "
+                              "closures did not converge")
+        return q[:, 0::2], R
+
+    def bed_frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """Rotation (3, 3, columns x, y, z of the bed in the base frame) and origin of the bed frame."""
+        z = self.bed_normal / np.linalg.norm(self.bed_normal)
+        x = np.array([1.0, 0.0, 0.0]) - z[0] * z
+        if np.linalg.norm(x) < 1e-6:
+            x = np.array([0.0, 1.0, 0.0]) - z[1] * z
+        x = x / np.linalg.norm(x)
+        return np.column_stack([x, np.cross(z, x), z]), np.asarray(self.bed_point, dtype=float)
+
+    def tool_at(self, q, tol: float = 1e-13):
+        """The direct kinematics: effector rotations (n, 3, 3), tool points (n, 3) and ``converged`` (n,) at
+        readings ``q`` (n, 3), by the seam's Gauss-Newton on the six closures
+        (:func:`gcal.model.kinematics.direct_kinematics`), started at the untilted effector of
+        the subclass's ``untilted(q)``."""
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        start = self.untilted(q)
+        R0 = np.repeat(np.eye(3)[None], len(q), axis=0)
+        return kinematics.direct_kinematics(leg_readings(q), self.robot(), R0, start, tol=tol)
+
+
 @dataclass(frozen=True)
-class LinearDelta:
+class LinearDelta(PairedRods):
     """A linear delta in metres. ``c`` runs over the carriages a, b, c and ``j`` over each carriage's two rods."""
 
     name: str
@@ -67,94 +131,42 @@ class LinearDelta:
                      leg_parameters=np.column_stack([tilts, self.rod_lengths.reshape(6)]),
                      measured=self.probe_values())
 
-    def probe_values(self) -> dict:
-        """The probe measurement type's unknowns of this delta: its probe offset, and its bed as
-        ``z = bed_z + bed_tx·x + bed_ty·y`` (the plane through ``bed_point`` normal to ``bed_normal``)."""
-        b, n = self.bed_point, self.bed_normal
-        return {"probe_ox": float(self.probe_offset[0]), "probe_oy": float(self.probe_offset[1]),
-                "probe_oz": float(self.probe_offset[2]), "bed_z": float(b[2] + (n[0] * b[0] + n[1] * b[1]) / n[2]),
-                "bed_tx": float(-n[0] / n[2]), "bed_ty": float(-n[1] / n[2])}
-
-    def closure(self, q, R, p, jacobian=False):
-        """Rod residuals ``‖A(q) − R·e − p‖ − ℓ`` (n, 6) of the seam's closure (:meth:`LegType.closure`) and,
-        with ``jacobian``, their derivatives (n, 6, 6) by ``[q_a, q_b, q_c, ω]`` (ω a right rotation increment
-        of ``R``): ``∂c/∂q_c = ŵ·∂A/∂s`` on carriage ``c``'s two rods, ``∂c/∂ω = ŵᵀ·R·[e]×``."""
-        robot = self.robot()
-        x, s = robot.leg_parameters, leg_readings(q) + robot.offsets
-        joints = kinematics.platform_points(R, p, robot.platform)
-        r = PSS.closure(robot.base, x, s, joints)
-        if not jacobian:
-            return r
-        Hf = []
-        w = robot.base + PSS.attachment(x, s, Hf) - joints
-        w_hat = w / np.linalg.norm(w, axis=-1, keepdims=True)
-        jac = np.zeros(r.shape + (6,))
-        along = np.einsum("nki,nki->nk", w_hat, Hf[0])
-        for k in range(6):
-            jac[:, k, CARRIAGE_OF_LEG[k]] = along[:, k]
-        jac[:, :, 3:] = np.einsum("nki,nij,kjl->nkl", w_hat, R, skew_stack(robot.platform))
-        return r, jac
-
-    def tool_at(self, q, tol: float = 1e-13):
-        """The direct kinematics: effector rotations (n, 3, 3), tool points (n, 3) and ``converged`` (n,) at
-        readings ``q`` (n, 3), by the seam's Gauss-Newton on the six closures
-        (:func:`gcal.model.kinematics.direct_kinematics`), started at the untilted effector of
-        :func:`untilted_tool`."""
-        q = np.atleast_2d(np.asarray(q, dtype=float))
-        start = untilted_tool(self, q)
-        R0 = np.repeat(np.eye(3)[None], len(q), axis=0)
-        return kinematics.direct_kinematics(leg_readings(q), self.robot(), R0, start, tol=tol)
-
-    def readings_at(self, tool) -> tuple[np.ndarray, np.ndarray]:
-        """Readings (n, 3) and effector rotations (n, 3, 3) that put the tool point at ``tool`` (n, 3)
-        (:func:`paired_pose`). :class:`Unreachable` when the rods cannot reach or Newton fails."""
-        p = np.atleast_2d(np.asarray(tool, dtype=float))
-        R, q, ok = paired_pose(self.robot(), p)
-        if not ok.all():
-            raise Unreachable(f"some tool points are out of reach of the rods of {self.name!r}, or their "
-                              "closures did not converge")
-        return q[:, 0::2], R
-
-    def bed_frame(self) -> tuple[np.ndarray, np.ndarray]:
-        """Rotation (3, 3, columns x, y, z of the bed in the base frame) and origin of the bed frame."""
-        z = self.bed_normal / np.linalg.norm(self.bed_normal)
-        x = np.array([1.0, 0.0, 0.0]) - z[0] * z
-        if np.linalg.norm(x) < 1e-6:
-            x = np.array([0.0, 1.0, 0.0]) - z[1] * z
-        x = x / np.linalg.norm(x)
-        return np.column_stack([x, np.cross(z, x), z]), np.asarray(self.bed_point, dtype=float)
+    def untilted(self, q) -> np.ndarray:
+        """The direct kinematics' start (:func:`untilted_tool`)."""
+        return untilted_tool(self, q)
 
 
 def paired_pose(robot: Robot, tool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Effector rotations (n, 3, 3), leg readings (n, L) and ``ok`` (n,) with the tool point at ``tool`` (n, 3).
 
-    ``robot``: a seam robot whose actuators drive two rods each (``pss``). The three carriage positions
-    and the rotation are the unknowns of the six closures at a fixed tool point, solved by Newton from
-    the level effector with each carriage at its rods' mean closed-form reading (the carriage above its
-    effector joints, the branch of Klipper's model). Where no closure holds (out of reach, or no
+    ``robot``: a seam robot whose actuators drive two rods each (``pss`` carriages, ``rss`` cranks). The
+    three actuator coordinates and the rotation are the unknowns of the six closures at a fixed tool point,
+    solved by Newton from the level effector with each actuator at its rods' mean closed-form reading (the
+    leg type's branch: the carriage above its effector joints, the crank's elbow out, Klipper's). Where no
+    closure holds (out of reach, or no
     convergence) ``ok`` is False and the rotation and readings are NaN.
     """
     p = np.atleast_2d(np.asarray(tool, dtype=float))
-    n, x, b = len(p), robot.leg_parameters, robot.platform
+    n, x, b, legs = len(p), robot.leg_parameters, robot.platform, robot.leg_type
     R = np.repeat(np.eye(3)[None], n, axis=0)
     with np.errstate(invalid="ignore"):
-        s = np.repeat(PSS.stroke(robot.base, x, p[:, None, :] + b).reshape(n, -1, 2).mean(axis=2), 2, axis=1)
+        s = np.repeat(legs.stroke(robot.base, x, p[:, None, :] + b).reshape(n, -1, 2).mean(axis=2), 2, axis=1)
     ok = np.all(np.isfinite(s), axis=1)
     s[~ok] = 0.0
-    u = PSS.rail_direction(x)
     done = np.zeros(n, dtype=bool)
     for _ in range(MAX_NEWTON):
-        w = robot.base + s[..., None] * u - kinematics.platform_points(R, p, b)
+        Hf = []
+        w = robot.base + legs.attachment(x, s, Hf) - kinematics.platform_points(R, p, b)
         length = np.linalg.norm(w, axis=-1)
-        r = length - x[:, 2]
+        r = length - legs.rod(x, s)
         done = np.max(np.abs(r), axis=1) <= CLOSURE_TOLERANCE
         if np.all(done | ~ok):
             break
         w_hat = w / length[..., None]
         jac = np.zeros((n, 6, 6))
-        along = w_hat @ u.T                                       # (n, L, L): ŵ_i·u_k, the diagonal is used
+        along = np.einsum("nki,nki->nk", w_hat, Hf[0])            # ŵ·∂A/∂s of each rod (fixed rod lengths)
         for k in range(6):
-            jac[:, k, CARRIAGE_OF_LEG[k]] = along[:, k, k]
+            jac[:, k, CARRIAGE_OF_LEG[k]] = along[:, k]
         jac[:, :, 3:] = np.einsum("nki,nij,kjl->nkl", w_hat, R, skew_stack(b))
         go = ~done & ok
         step = np.zeros((n, 6))
@@ -166,7 +178,8 @@ def paired_pose(robot: Robot, tool) -> tuple[np.ndarray, np.ndarray, np.ndarray]
         R = R @ expmap(step[:, 3:])
     ok &= done
     R[~ok], s[~ok] = np.nan, np.nan
-    return R, s - robot.offsets, ok
+    q = s - robot.offsets
+    return R, (wrap_angle(q) if legs.angular else q), ok
 
 
 def leg_readings(q) -> np.ndarray:
@@ -184,7 +197,12 @@ def untilted_tool(delta: LinearDelta, q) -> np.ndarray:
     s = np.atleast_2d(q) + delta.offsets
     centres = (delta.rail_points + s[..., None] * delta.rail_directions
                + delta.carriage_joints.mean(axis=1) - delta.effector_joints.mean(axis=1))   # (n, 3, 3)
-    radii = delta.rod_lengths.mean(axis=1)
+    return spheres_meet(centres, delta.rod_lengths.mean(axis=1), delta.rail_directions.mean(axis=0), delta.name)
+
+
+def spheres_meet(centres, radii, down, name: str) -> np.ndarray:
+    """(n, 3) the intersection of three spheres about ``centres`` (n, 3, 3) of ``radii`` (3,) on the side of
+    ``down`` (3,) from their centres' plane. :class:`Unreachable` where they do not meet."""
     c0, e1v, e2v = centres[:, 0], centres[:, 1] - centres[:, 0], centres[:, 2] - centres[:, 0]
     d = np.linalg.norm(e1v, axis=1)
     ex = e1v / d[:, None]
@@ -193,12 +211,12 @@ def untilted_tool(delta: LinearDelta, q) -> np.ndarray:
     j = np.linalg.norm(ey, axis=1)
     ey = ey / j[:, None]
     ez = np.cross(ex, ey)
-    ez = ez * np.sign(np.einsum("ni,i->n", ez, delta.rail_directions.mean(axis=0)))[:, None]
+    ez = ez * np.sign(np.einsum("ni,i->n", ez, down))[:, None]
     x = (radii[0] ** 2 - radii[1] ** 2 + d ** 2) / (2 * d)
     y = (radii[0] ** 2 - radii[2] ** 2 + i ** 2 + j ** 2 - 2 * i * x) / (2 * j)
     z2 = radii[0] ** 2 - x ** 2 - y ** 2
     if np.any(z2 < 0):
-        raise Unreachable(f"some readings put the carriages of {delta.name!r} out of reach of their rods")
+        raise Unreachable(f"some readings put the actuators of {name!r} out of reach of their rods")
     return c0 + x[:, None] * ex + y[:, None] * ey + np.sqrt(z2)[:, None] * ez
 
 

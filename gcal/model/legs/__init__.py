@@ -8,12 +8,13 @@ from gcal.errors import GcalInputError
 from gcal.model.legs.leg_type import Joint, LegParam, LegType
 from gcal.model.legs.pss import PSS
 from gcal.model.legs.pus import PUS
+from gcal.model.legs.rss import RSS
 from gcal.model.legs.rus import RUS
 from gcal.model.legs.ups import UPS
 
 __all__ = ["LEG_TYPES", "Joint", "LegParam", "LegType", "leg_type"]
 
-LEG_TYPES: dict[str, LegType] = {t.name: t for t in (UPS, PUS, RUS, PSS)}
+LEG_TYPES: dict[str, LegType] = {t.name: t for t in (UPS, PUS, RUS, PSS, RSS)}
 
 
 def leg_type(name: str) -> LegType:
