@@ -10,7 +10,7 @@ from gcal.errors import GcalInputError
 from gcal.model import kinematics
 from gcal.model.delta import from_klipper, leg_readings, untilted_tool
 from gcal.model.legs.pss import down_direction, tilts_from_file
-from gcal.model.lie import expmap
+from tests.delta_checks import assert_closure_jacobian_matches_central_differences
 from tests.klipper_printer import SAVED
 
 EPS = np.finfo(float).eps
@@ -24,20 +24,9 @@ def _tilted(delta=0.3e-3):
 
 
 def test_closure_jacobian_against_central_differences():
-    robot = _tilted()
     rng = np.random.default_rng(5)
     tool = np.column_stack([rng.uniform(-0.06, 0.06, (6, 2)), rng.uniform(0.0, 0.05, 6)])
-    q, R = robot.readings_at(tool)
-    _, jac = robot.closure(q, R, tool, jacobian=True)
-    h = 1e-6
-    for k in range(6):
-        e = h * np.eye(6)[k]
-
-        def at(d):
-            return robot.closure(q + d[:3], np.einsum("nij,jk->nik", R, expmap(d[3:])), tool)
-        num = (at(e) - at(-e)) / (2 * h)
-        # truncation h²·|r'''| (m per unit³ below 1) and rounding 1 m·eps/h
-        assert np.max(np.abs(jac[:, :, k] - num)) <= h ** 2 + 16 * EPS / h
+    assert_closure_jacobian_matches_central_differences(_tilted(), tool)
 
 
 def test_exact_parallelograms_never_tilt_and_unequal_rods_do():

@@ -9,8 +9,8 @@ import pytest
 from gcal.cli import main
 from gcal.errors import GcalInputError
 from gcal.io.rotary_delta_files import read_rotary_delta_robot, rotary_delta_from_dict, rotary_delta_toml
-from gcal.model.lie import expmap
 from tests.conftest import ROOT
+from tests.delta_checks import assert_closure_jacobian_matches_central_differences
 
 DELTA = read_rotary_delta_robot(ROOT / "robots" / "rotary_delta.toml")
 CONFIG = ROOT / "examples" / "klipper" / "rotary_printer.cfg"
@@ -29,19 +29,7 @@ def _tilted(delta=0.3e-3):
 
 
 def test_closure_jacobian_by_the_readings_and_the_rotation_matches_central_differences():
-    robot = _tilted()
-    tool = _tools(6, 5)
-    q, R = robot.readings_at(tool)
-    _, jac = robot.closure(q, R, tool, jacobian=True)
-    h = 1e-6
-    for k in range(6):
-        e = h * np.eye(6)[k]
-
-        def at(d):
-            return robot.closure(q + d[:3], np.einsum("nij,jk->nik", R, expmap(d[3:])), tool)
-        num = (at(e) - at(-e)) / (2 * h)
-        # truncation h²·|r'''| (m per unit³ below 1) and rounding 1 m·eps/h
-        assert np.max(np.abs(jac[:, :, k] - num)) <= h ** 2 + 16 * EPS / h
+    assert_closure_jacobian_matches_central_differences(_tilted(), _tools(6, 5))
 
 
 def test_exact_parallelograms_never_tilt_and_unequal_rods_do():

@@ -59,13 +59,17 @@ def toml_string(s: str) -> str:
 def read_delta_robot(path, where: str | None = None) -> LinearDelta:
     """Read a delta robot file. :class:`GcalInputError` naming the file and key for anything it cannot use."""
     where = where or str(path)
+    return delta_from_dict(read_toml(path, where), where)
+
+
+def read_toml(path, where: str) -> dict:
+    """The parsed TOML of a robot file; one line naming the file when it is not UTF-8 TOML."""
     try:
-        data = tomllib.loads(read_input(path, where, MAX_FILE_BYTES).decode("utf-8"))
+        return tomllib.loads(read_input(path, where, MAX_FILE_BYTES).decode("utf-8"))
     except UnicodeDecodeError:
         raise GcalInputError(f"{where}: not a UTF-8 text file") from None
     except tomllib.TOMLDecodeError as exc:
         raise GcalInputError(f"{where}: not valid TOML ({exc})") from None
-    return delta_from_dict(data, where)
 
 
 def is_delta_file(path) -> bool:
@@ -78,10 +82,24 @@ def is_delta_file(path) -> bool:
 
 def delta_from_dict(data: dict, where: str) -> LinearDelta:
     """The :class:`LinearDelta` of a parsed robot file."""
-    check_keys(data, _TOP, {"architecture", "print_radius", "bed", "carriage"}, where)
-    if data["architecture"] != "delta":
-        raise GcalInputError(f"{where}: 'architecture' must be \"delta\" here, got {str(data['architecture'])[:40]!r}")
-    name = data.get("name", "delta")
+    shared, steps, carriages = shared_fields(data, where, "delta", _TOP, "carriage", "step_distance", "a delta")
+    parts = [_carriage(c, f"{where}: [[carriage]] {i + 1}") for i, c in enumerate(carriages)]
+    return LinearDelta(
+        rail_points=np.stack([p[0] for p in parts]), rail_directions=np.stack([p[1] for p in parts]),
+        offsets=np.array([p[2] for p in parts]), strokes=np.stack([p[3] for p in parts]),
+        carriage_joints=np.stack([p[4] for p in parts]), effector_joints=np.stack([p[5] for p in parts]),
+        rod_lengths=np.stack([p[6] for p in parts]), step_distances=steps, **shared)
+
+
+def shared_fields(data: dict, where: str, architecture: str, allowed: set, actuator: str, step_key: str,
+                  what: str) -> tuple[dict, np.ndarray | None, list]:
+    """What every delta robot file holds, checked: ``{name, bed_point, bed_normal, probe_offset, print_radius}``,
+    the ``[klipper]`` ``step_key`` array (None without it) and the three ``[[actuator]]`` tables."""
+    check_keys(data, allowed, {"architecture", "print_radius", "bed", actuator}, where)
+    if data["architecture"] != architecture:
+        raise GcalInputError(f"{where}: 'architecture' must be \"{architecture}\" here, "
+                             f"got {str(data['architecture'])[:40]!r}")
+    name = data.get("name", architecture)
     if not isinstance(name, str) or len(name) > 200 or any(ord(ch) < 32 for ch in name):
         raise GcalInputError(f"{where}: 'name' must be one line of text of at most 200 characters")
     bed = table_of(data, "bed", where)
@@ -91,27 +109,22 @@ def delta_from_dict(data: dict, where: str) -> LinearDelta:
     steps = None
     if "klipper" in data:
         k = table_of(data, "klipper", where)
-        check_keys(k, {"step_distance"}, {"step_distance"}, f"{where}: [klipper]")
-        steps = checked_array(k["step_distance"], (3,), f"{where}: [klipper] step_distance", positive=True)
+        check_keys(k, {step_key}, {step_key}, f"{where}: [klipper]")
+        steps = checked_array(k[step_key], (3,), f"{where}: [klipper] {step_key}", positive=True)
     normal = checked_array(bed["normal"], (3,), f"{where}: [bed] normal", unit=True)
     if normal[2] < 0.5 ** 0.5:
         raise GcalInputError(f"{where}: [bed] normal: must point up, within 45° of +z, got {list(normal)}")
-    carriages = data["carriage"]
-    if not isinstance(carriages, list) or len(carriages) != 3:
-        raise GcalInputError(f"{where}: a delta has three [[carriage]] tables (a, b, c), got "
-                             f"{len(carriages) if isinstance(carriages, list) else 'one'}")
-    parts = [_carriage(c, f"{where}: [[carriage]] {i + 1}") for i, c in enumerate(carriages)]
+    tables = data[actuator]
+    if not isinstance(tables, list) or len(tables) != 3:
+        raise GcalInputError(f"{where}: {what} has three [[{actuator}]] tables (a, b, c), got "
+                             f"{len(tables) if isinstance(tables, list) else 'one'}")
     radius = data["print_radius"]
     if isinstance(radius, bool) or not isinstance(radius, (int, float)) or not 0 < radius <= MAX_COORDINATE:
         raise GcalInputError(f"{where}: 'print_radius' must be a positive length in m, got {str(radius)[:40]!r}")
-    return LinearDelta(
-        name=name, rail_points=np.stack([p[0] for p in parts]), rail_directions=np.stack([p[1] for p in parts]),
-        offsets=np.array([p[2] for p in parts]), strokes=np.stack([p[3] for p in parts]),
-        carriage_joints=np.stack([p[4] for p in parts]), effector_joints=np.stack([p[5] for p in parts]),
-        rod_lengths=np.stack([p[6] for p in parts]), bed_point=checked_array(bed["point"], (3,), f"{where}: [bed] point"),
-        bed_normal=normal,
-        probe_offset=checked_array(probe["offset"], (3,), f"{where}: [probe] offset"), print_radius=float(radius),
-        step_distances=steps)
+    shared = {"name": name, "bed_point": checked_array(bed["point"], (3,), f"{where}: [bed] point"),
+              "bed_normal": normal, "probe_offset": checked_array(probe["offset"], (3,), f"{where}: [probe] offset"),
+              "print_radius": float(radius)}
+    return shared, steps, tables
 
 
 def _carriage(c, where):

@@ -8,14 +8,11 @@ Klipper's saved probe data is the linear delta's
 reading columns.
 """
 import math
-import tomllib
 
 import numpy as np
 
 from gcal.errors import GcalInputError
-from gcal.io.delta_files import (CARRIAGES, MAX_COORDINATE, MAX_FILE_BYTES, check_keys, checked_array, table_of,
-                                 toml_string, toml_vector)
-from gcal.io.paths import read_input
+from gcal.io.delta_files import CARRIAGES, check_keys, checked_array, read_toml, shared_fields, toml_string, toml_vector
 from gcal.model.legs.leg_type import direction_from_file
 from gcal.model.rotary_delta import RotaryDelta
 
@@ -49,58 +46,22 @@ def rotary_delta_toml(robot: RotaryDelta, comment: str = "") -> str:
 def read_rotary_delta_robot(path, where: str | None = None) -> RotaryDelta:
     """Read a rotary delta robot file. :class:`GcalInputError` naming the file and key for anything it cannot use."""
     where = where or str(path)
-    try:
-        data = tomllib.loads(read_input(path, where, MAX_FILE_BYTES).decode("utf-8"))
-    except UnicodeDecodeError:
-        raise GcalInputError(f"{where}: not a UTF-8 text file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise GcalInputError(f"{where}: not valid TOML ({exc})") from None
-    return rotary_delta_from_dict(data, where)
+    return rotary_delta_from_dict(read_toml(path, where), where)
 
 
 def is_rotary_delta_file(path) -> bool:
     """Whether a robot file says ``architecture = "rotary_delta"`` (False for anything that does not parse)."""
     try:
-        data = tomllib.loads(read_input(path, str(path), MAX_FILE_BYTES).decode("utf-8"))
-    except (GcalInputError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return read_toml(path, str(path)).get("architecture") == ARCHITECTURE
+    except GcalInputError:
         return False
-    return data.get("architecture") == ARCHITECTURE
 
 
 def rotary_delta_from_dict(data: dict, where: str) -> RotaryDelta:
     """The :class:`RotaryDelta` of a parsed robot file."""
-    check_keys(data, _TOP, {"architecture", "print_radius", "bed", "crank"}, where)
-    if data["architecture"] != ARCHITECTURE:
-        raise GcalInputError(f"{where}: 'architecture' must be \"{ARCHITECTURE}\" here, "
-                             f"got {str(data['architecture'])[:40]!r}")
-    name = data.get("name", "rotary_delta")
-    if not isinstance(name, str) or len(name) > 200 or any(ord(ch) < 32 for ch in name):
-        raise GcalInputError(f"{where}: 'name' must be one line of text of at most 200 characters")
-    bed = table_of(data, "bed", where)
-    check_keys(bed, {"point", "normal"}, {"point", "normal"}, f"{where}: [bed]")
-    probe = table_of(data, "probe", where) if "probe" in data else {"offset": [0.0, 0.0, 0.0]}
-    check_keys(probe, {"offset"}, {"offset"}, f"{where}: [probe]")
-    steps = None
-    if "klipper" in data:
-        k = table_of(data, "klipper", where)
-        check_keys(k, {"step_angle"}, {"step_angle"}, f"{where}: [klipper]")
-        steps = checked_array(k["step_angle"], (3,), f"{where}: [klipper] step_angle", positive=True)
-    normal = checked_array(bed["normal"], (3,), f"{where}: [bed] normal", unit=True)
-    if normal[2] < 0.5 ** 0.5:
-        raise GcalInputError(f"{where}: [bed] normal: must point up, within 45° of +z, got {list(normal)}")
-    cranks = data["crank"]
-    if not isinstance(cranks, list) or len(cranks) != 3:
-        raise GcalInputError(f"{where}: a rotary delta has three [[crank]] tables (a, b, c), got "
-                             f"{len(cranks) if isinstance(cranks, list) else 'one'}")
+    shared, steps, cranks = shared_fields(data, where, ARCHITECTURE, _TOP, "crank", "step_angle", "a rotary delta")
     parts = [_crank(c, f"{where}: [[crank]] {i + 1}") for i, c in enumerate(cranks)]
-    radius = data["print_radius"]
-    if isinstance(radius, bool) or not isinstance(radius, (int, float)) or not 0 < radius <= MAX_COORDINATE:
-        raise GcalInputError(f"{where}: 'print_radius' must be a positive length in m, got {str(radius)[:40]!r}")
-    return RotaryDelta(
-        name=name, **{key: np.stack([p[key] for p in parts]) for key in parts[0]},
-        bed_point=checked_array(bed["point"], (3,), f"{where}: [bed] point"), bed_normal=normal,
-        probe_offset=checked_array(probe["offset"], (3,), f"{where}: [probe] offset"), print_radius=float(radius),
-        step_angles=steps)
+    return RotaryDelta(**{key: np.stack([p[key] for p in parts]) for key in parts[0]}, step_angles=steps, **shared)
 
 
 def _crank(c, where) -> dict:
