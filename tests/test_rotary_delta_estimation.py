@@ -1,17 +1,23 @@
 """The rotary delta in the estimation: identify's rank against a numerical rank of the closures solved for the
-pose (position and probe), the rod shifts it cannot see and the uniform scaling a probe cannot see."""
+pose (position and probe), the rod shifts it cannot see, the uniform scaling a probe cannot see, and a known
+geometry recovered."""
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 import gcal
+from gcal.analysis.paper import identify_method
+from gcal.estimation.calibration import calibrate
+from gcal.estimation.graph import Problem
 from gcal.io.methods import MethodSpec
+from gcal.io.noise import Noise
 from gcal.io.rotary_delta_files import read_rotary_delta_robot
 from gcal.model import kinematics
 from gcal.model.delta import paired_pose
 from gcal.simulation.sampling import sample_poses
-from gcal.simulation.simulator import perturb_robot
+from gcal.simulation.simulator import perturb_robot, simulate_campaign
 from tests.tolerances import rounding
 
 DELTA = read_rotary_delta_robot(Path(__file__).resolve().parent.parent / "robots" / "rotary_delta.toml")
@@ -146,3 +152,28 @@ def test_with_the_cranks_perturbed_the_rod_shifts_become_weakly_visible():
     J = _jacobian(lambda g: poses(g)[1].ravel(), truth.vector(layout))
     seen = np.linalg.norm(J @ _rod_shifts(layout), axis=0) / np.max(np.linalg.norm(J, axis=0))
     assert 1e-7 < seen.max() < 1e-2
+
+
+def _parallel_truth(rng, sigma=5e-4):
+    """The robot file with each crank's radius, zero angle and two rods' length moved by ``sigma`` (m, rad),
+    the rods of a crank alike: the parallelograms stay exact and only parameters identify can see change."""
+    lengths = DELTA.rod_lengths + np.repeat(rng.normal(0, sigma, (3, 1)), 2, axis=1)
+    return replace(DELTA, crank_radii=DELTA.crank_radii + rng.normal(0, sigma, 3),
+                   offsets=DELTA.offsets + rng.normal(0, sigma, 3), rod_lengths=lengths).robot()
+
+
+def test_a_noise_free_position_campaign_recovers_a_known_geometry_to_1e_9():
+    spec = MethodSpec("position", architecture="rss")
+    ident = identify_method(ROBOT, spec)
+    layout = spec.layout()
+    rng = np.random.default_rng(12)
+    truth = _parallel_truth(rng)
+    campaign, _, _ = simulate_campaign(truth, spec, spec.default_configurations() * 3, rng, noise=None)
+    result = calibrate(Problem(ROBOT, campaign, layout, Noise()), method="position")
+    assert result.converged, result.message
+    idx = layout.indices(ident.identifiable)
+    error = result.robot.vector(layout)[idx] - truth.vector(layout)[idx]
+    lengths = np.array([n not in layout.angle_names() for n in np.array(layout.names)[idx]])
+    assert np.max(np.abs(error[lengths])) <= 1e-9 and np.max(np.abs(error[~lengths])) <= 1e-8
+    held = np.setdiff1d(np.arange(layout.size), idx)
+    np.testing.assert_array_equal(result.robot.vector(layout)[held], ROBOT.vector(layout)[held])
