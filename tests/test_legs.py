@@ -161,7 +161,7 @@ def test_ups_closure_equals_the_leg_length_equation():
     np.testing.assert_allclose(np.linalg.norm(A - p, axis=-1), ell, atol=ROUNDING)
 
 
-@pytest.mark.parametrize("arch", ["pus", "rus", "pss"])
+@pytest.mark.parametrize("arch", ["pus", "rus", "pss", "rss"])
 def test_robot_file_round_trip(arch, tmp_path):
     robot = NEW[arch]
     save_robot(robot, tmp_path / "r.toml")
