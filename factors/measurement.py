@@ -164,6 +164,9 @@ class Measurement(ABC):
     def check_values(self, values: np.ndarray, where: str) -> None:
         """Refuse (GcalInputError naming ``where``, the row and column) values this type cannot have; most: none."""
 
+    def check_given(self, values: np.ndarray, given: tuple[str, ...], where: str) -> None:
+        """Refuse a file whose columns ``given`` (of :meth:`csv_columns`) with ``values`` make no campaign; most: any."""
+
     def row_mask(self, campaign) -> np.ndarray:
         """``(n,)`` bool: the configurations that carry this measurement."""
         return np.all(np.isfinite(campaign.measurements[self.field]), axis=1)
@@ -245,6 +248,14 @@ class Measurement(ABC):
     def layout_names(self) -> tuple[str, ...]:
         """Names of :attr:`parameters`, as added to the parameter layout."""
         return tuple(p.name for p in self.parameters)
+
+    def used_layout_names(self, campaign) -> tuple[str, ...]:
+        """The names of :attr:`parameters` a calibration of ``campaign`` estimates (most types: all)."""
+        return self.layout_names()
+
+    def spec_layout_names(self, spec) -> tuple[str, ...]:
+        """The names of :attr:`parameters` method ``spec`` estimates (most types: all)."""
+        return self.layout_names()
 
     def nominal_parameters(self, base: np.ndarray, platform: np.ndarray) -> dict:
         """``{name: value}`` of :attr:`parameters` when the robot file does not give them."""

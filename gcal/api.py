@@ -114,7 +114,7 @@ def calibration_layout(campaign: Campaign, frame: str | None = None, encoder_off
     estimated = calibration_frame(frame, campaign)
     return Layout(gamma=bool(campaign.has_alpha.any()),
                   encoder_offsets=tuple(f"t{j + 1}off{i + 1}" for i, j in used),
-                  measured=tuple(n for m in registry.present(campaign) for n in m.layout_names()),
+                  measured=tuple(n for m in registry.present(campaign) for n in m.used_layout_names(campaign)),
                   frame=estimated, target=estimated and bool(campaign.has_pose.any()), n_legs=campaign.n_legs,
                   architecture=architecture, drift=drift is not None)
 

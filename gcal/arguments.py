@@ -52,7 +52,8 @@ def as_noise(noise) -> Noise:
 
 
 def method_spec(method, n_legs: int = 6, architecture: str = "ups") -> MethodSpec:
-    """A :class:`MethodSpec` from its description: ``"position"``, ``"locked U1,S4"``, ``"encoders 1.1,3.2"``.
+    """A :class:`MethodSpec` from its description: ``"position"``, ``"locked U1,S4"``, ``"encoders 1.1,3.2"``,
+    ``"reflectors 4"``.
 
     The inverse of :meth:`MethodSpec.describe`, for a robot of ``n_legs`` legs of type ``architecture``; a :class:`MethodSpec` is
     returned as it is.
@@ -65,4 +66,5 @@ def method_spec(method, n_legs: int = 6, architecture: str = "ups") -> MethodSpe
     name, _, options = method.strip().partition(" ")
     return MethodSpec.from_options(name, locked=options if name == "locked" else None,
                                    encoders=options if name == "encoders" else None, n_legs=n_legs,
-                                   architecture=architecture)
+                                   architecture=architecture,
+                                   reflectors=options if name == "reflectors" and options else None)

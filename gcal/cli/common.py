@@ -41,9 +41,9 @@ def progress_bar(total=None, desc="", unit="it", delay=0.0):
 
 
 def spec_of(args, n_legs: int = 6, architecture: str = "ups") -> MethodSpec:
-    """The method of ``--method``, ``--locked``, ``--encoders`` and ``--encoder-offsets``."""
+    """The method of ``--method``, ``--locked``, ``--encoders``, ``--encoder-offsets`` and ``--reflectors``."""
     return MethodSpec.from_options(args.method, args.locked, args.encoders, args.encoder_offsets, n_legs=n_legs,
-                                   architecture=architecture)
+                                   architecture=architecture, reflectors=getattr(args, "reflectors", None))
 
 
 def read_order(path, spec: MethodSpec, layout):

@@ -104,6 +104,8 @@ def _method_options(q, required=True):
                                       "(method encoders; default 1.1)")
     q.add_argument("--encoder-offsets", action="store_true",
                    help="also estimate the encoders' zero offsets t<j>off<i>, rad (not in the paper; default off)")
+    q.add_argument("--reflectors", type=int, metavar="N",
+                   help="reflectors on the platform, r1…rN, 3 to 12 (method reflectors; default 3)")
 
 
 def _parallel_options(q):

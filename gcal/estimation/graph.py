@@ -77,11 +77,13 @@ class Problem:
         if self.layout.frame and not (self.campaign.has_position.any()
                                       or reflectors.MEASUREMENT.present(self.campaign)):
             raise GcalInputError("a layout with an instrument frame needs measured positions or poses (px, py, pz)")
-        needed = tuple(n for m in REGISTRY if m.parameters and m.present(self.campaign) for n in m.layout_names())
+        needed = tuple(n for m in REGISTRY if m.parameters and m.present(self.campaign)
+                       for n in m.used_layout_names(self.campaign))
         missing = tuple(n for n in needed if n not in self.layout.measured)
         if missing:   # a measurement type's own unknowns (a ball bar's pivots) are always estimated with it
             raise GcalInputError(f"the campaign's measurements need the unknowns {', '.join(missing)} in the layout "
                                  f"(Layout(measured=...), as gcal.api.calibration_layout makes it)")
+        reflectors.check_robot_and_campaign(self.robot, self.campaign)
 
     @property
     def lock_sets(self):

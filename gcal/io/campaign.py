@@ -287,7 +287,8 @@ def _check_groups(header, known, where: str, n_legs: int) -> None:
     A missing one is named, with the unknown column that looks most like it
     (a typo such as ``p_z``), or else every unknown column.
     """
-    groups = [m.csv_columns(n_legs) for m in with_field() if m.field != "encoders"] + [LOCK_COLUMNS]
+    groups = [group for m in with_field() if m.field != "encoders" for group in m.column_groups(n_legs)] \
+        + [LOCK_COLUMNS]
     unknown = [h for h in header if h not in known]
     for names in groups:
         present = [c for c in names if c in header]
@@ -311,6 +312,7 @@ def _read_measurements(table, where: str, n_legs: int) -> dict:
         names = m.csv_columns(n_legs)
         values[m.field] = numbers(table, names, where, m.column_bound, lambda c, u=m.units: u)
         m.check_values(values[m.field], where)
+        m.check_given(values[m.field], tuple(c for c in names if c in table.header), where)
     for m in with_field():
         names = m.csv_columns(n_legs)
         for group in m.column_groups(n_legs):    # e.g. encoder angles one by one, a reflector's x, y, z together

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from gcal.io.campaign import parse_lock_label
 from gcal.errors import GcalInputError
 from gcal.factors import registry
+from gcal.factors.reflectors import DEFAULT_REFLECTORS, check_count
 from gcal.model.legs import leg_type
 from gcal.model.parameters import N_LEGS, Layout, check_leg_count
 
@@ -25,6 +26,7 @@ class MethodSpec:
     ``encoder_offsets``: also estimate the encoders' zero offsets (off by default).
     ``n_legs``: legs of the robot the method measures (joints and angles name legs 1…n_legs).
     ``architecture``: the type of its legs (:mod:`gcal.model.legs`), whose parameters the layout holds.
+    ``reflectors``: method ``reflectors`` measures the reflectors ``r1 … r<reflectors>`` (at least three).
     """
 
     method: str
@@ -33,11 +35,16 @@ class MethodSpec:
     encoder_offsets: bool = False
     n_legs: int = N_LEGS
     architecture: str = "ups"
+    reflectors: int = DEFAULT_REFLECTORS
 
     def __post_init__(self):
         object.__setattr__(self, "n_legs", check_leg_count(self.n_legs))
         if self.method not in METHODS:
             raise GcalInputError(f"unknown method {self.method!r}; expected one of {', '.join(METHODS)}")
+        if self.method == "reflectors":
+            check_count(self.reflectors, "method reflectors")
+        elif self.reflectors != DEFAULT_REFLECTORS:
+            raise GcalInputError(f"--reflectors is only for method 'reflectors', not {self.method!r}")
         legs = leg_type(self.architecture)
         if self.method in ("locked", "encoders") and not legs.fixed_base_joint:
             raise GcalInputError(f"method {self.method!r} is for U-joints fixed on the base; {legs.name!r} legs carry "
@@ -62,8 +69,10 @@ class MethodSpec:
     @classmethod
     def from_options(cls, method: str, locked: str | None = None, encoders: str | None = None,
                      encoder_offsets: bool = False, n_legs: int = N_LEGS,
-                     architecture: str = "ups") -> "MethodSpec":
-        """Parse the CLI's ``--locked U1,S4`` and ``--encoders 1.1,3.2``, with per-method defaults."""
+                     architecture: str = "ups", reflectors: int | str | None = None) -> "MethodSpec":
+        """Parse the CLI's ``--locked U1,S4``, ``--encoders 1.1,3.2`` and ``--reflectors 4``, with per-method defaults."""
+        if reflectors is not None and method != "reflectors":
+            raise GcalInputError(f"--reflectors is only for method 'reflectors', not {method!r}")
         if encoder_offsets and method != "encoders":
             raise GcalInputError(f"--encoder-offsets is only for method 'encoders', not {method!r}")
         if locked and method != "locked":
@@ -82,11 +91,16 @@ class MethodSpec:
                 pairs.append((int(leg), int(j)))
             return cls(method, encoders=tuple(pairs), encoder_offsets=encoder_offsets, n_legs=n_legs,
                        architecture=architecture)
+        if method == "reflectors" and reflectors is not None:
+            text = str(reflectors).strip()
+            if not text.isdigit():
+                raise GcalInputError(f"--reflectors: {text[:20]!r} is not a whole number of reflectors")
+            return cls(method, n_legs=n_legs, architecture=architecture, reflectors=int(text))
         return cls(method, n_legs=n_legs, architecture=architecture)
 
     def layout(self) -> Layout:
         offsets = tuple(f"t{j}off{leg}" for leg, j in self.encoders) if self.encoder_offsets else ()
-        measured = tuple(name for m in registry.serving(self.method) for name in m.layout_names())
+        measured = tuple(name for m in registry.serving(self.method) for name in m.spec_layout_names(self))
         return Layout(gamma=self.method == "inclinometers", encoder_offsets=offsets, measured=measured,
                       n_legs=self.n_legs, architecture=self.architecture)
 
@@ -129,4 +143,6 @@ class MethodSpec:
             return f"locked {','.join(self.locked)}"
         if self.method == "encoders":
             return "encoders " + ",".join(f"{leg}.{j}" for leg, j in self.encoders)
+        if self.method == "reflectors" and self.reflectors != DEFAULT_REFLECTORS:
+            return f"reflectors {self.reflectors}"
         return self.method

@@ -10,7 +10,7 @@ from gcal.estimation.graph import Problem, initial_state
 from gcal.estimation.identifiability import identify_problem
 from gcal.errors import GcalInputError
 from gcal.factors import keys
-from gcal.factors.reflectors import (MEASUREMENT, N_REFLECTORS, make_reflector_factor, reflector_columns,
+from gcal.factors.reflectors import (DEFAULT_REFLECTORS, MEASUREMENT, make_reflector_factor, reflector_columns,
                                      reflector_names)
 from gcal.factors.registry import BY_NAME
 from gcal.io.campaign import read_campaign, write_campaign
@@ -49,8 +49,8 @@ def factor_and_values(pose, g, p, j, layout):
 
 def test_registered_with_its_method_columns_and_unknowns():
     assert BY_NAME["reflectors"] is MEASUREMENT and "reflectors" in METHODS
-    assert LAYOUT.measured == tuple(n for j in range(1, N_REFLECTORS + 1) for n in reflector_names(j))
-    assert MEASUREMENT.columns[:3] == ("r1_px", "r1_py", "r1_pz") and N_REFLECTORS >= 3
+    assert LAYOUT.measured == tuple(n for j in range(1, DEFAULT_REFLECTORS + 1) for n in reflector_names(j))
+    assert MEASUREMENT.columns[:3] == ("r1_px", "r1_py", "r1_pz") and DEFAULT_REFLECTORS == 3
     assert MEASUREMENT.noise_key() == "position"
 
 
@@ -110,8 +110,9 @@ def closure_measurements(g, q, layout, origin=None):
         d = g[layout.frame_slice]
         R_I = origin.instrument_R_base @ expmap(d[:3])
         t_I = origin.instrument_t_base + origin.instrument_R_base @ d[3:]
+    numbers = sorted({int(n[1:].split("_")[0]) for n in layout.measured})
     points = [(np.einsum("nij,j->ni", R, g[layout.indices(reflector_names(j))]) + t) @ R_I.T + t_I
-              for j in range(1, N_REFLECTORS + 1)]
+              for j in numbers]
     return np.concatenate(points, axis=1).ravel()
 
 
@@ -210,7 +211,7 @@ def test_the_robot_file_table_gives_the_nominal_reflectors(tmp_path):
     np.testing.assert_allclose(g[LAYOUT.indices(reflector_names(2))], TABLE_1.platform[2] + [0, 0, 0.02])
     (tmp_path / "again.toml").write_text(robot.to_toml())
     assert load_robot(tmp_path / "again.toml").measured == robot.measured
-    for bad, words in (("r4 = [0, 0, 0]", "must hold only r1, r2, r3"), ("r1 = [0, 0]", "'r1' must be [x, y, z]")):
+    for bad, words in (("r13 = [0, 0, 0]", "must hold only r1 … r12"), ("r1 = [0, 0]", "'r1' must be [x, y, z]")):
         (tmp_path / "bad.toml").write_text(TABLE_1.to_toml() + f"[reflectors]\n{bad}\n")
         with pytest.raises(GcalInputError, match=words.replace("[", r"\[").replace("]", r"\]")):
             load_robot(tmp_path / "bad.toml")
