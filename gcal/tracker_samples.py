@@ -73,12 +73,51 @@ def leica_export(campaign: Campaign, *, decimals: int | None = None, coverage_fa
     """
     rows = []
     for k, when in enumerate(_times(campaign.n)):
-        p = campaign.position[k]
         u = [coverage_factor * campaign.sigmas[f"sigma_p{a}"][k] for a in "xyz"]
-        rows.append([*(_mm(v, decimals) for v in p), _mm(float(np.linalg.norm(u)), decimals),
-                     *(_mm(v, decimals) for v in u), "0.000", "", "", "", "", "", f"P{k + 1:03d}",
-                     f"{20.0 + 0.01 * k:.2f}", "1013.2", "41.0", "'" + when.strftime("%d.%m.%Y %H:%M:%S.%f")[:-3],
-                     "No", ""])
+        rows.append(_leica_row(campaign.position[k], u, f"P{k + 1:03d}", k, when, decimals))
+    return _text(rows, LEICA_HEADER)
+
+
+def _leica_row(p, u, target: str, k: int, when, decimals: int | None) -> list[str]:
+    """One point of a Leica-style export: position ``p`` and ``U(95)`` per axis ``u`` (m), configuration ``k``."""
+    return [*(_mm(v, decimals) for v in p), _mm(float(np.linalg.norm(u)), decimals),
+            *(_mm(v, decimals) for v in u), "0.000", "", "", "", "", "", target,
+            f"{20.0 + 0.01 * k:.2f}", "1013.2", "41.0", "'" + when.strftime("%d.%m.%Y %H:%M:%S.%f")[:-3], "No", ""]
+
+
+def simulate_reflector_campaign(robot: Robot, n: int, seed: int, reflectors: int = 4, *,
+                                sigma_range=(2e-6, 12e-6), instrument_frame: str = "2,0,0.5,0,0,30"):
+    """``(campaign, true robot)``: ``n`` configurations of ``reflectors`` reflectors in a tracker frame.
+
+    As :func:`simulate_tracker_campaign`, each point with its own σ (log-uniform
+    in ``sigma_range``); reflector ``j`` is hidden at every ``(j + 2)``-th
+    configuration (its cells empty), as a platform turning away hides some.
+    """
+    method = f"reflectors {reflectors}"
+    sim = simulate(method, robot, n_configs=n, seed=seed, instrument_frame=instrument_frame)
+    spec = MethodSpec("reflectors", reflectors=reflectors)
+    exact = measure(sim.truth, spec, sim.world_R_ee, sim.world_t_ee, frames=Frames(*sim.instrument_frame))
+    rng = np.random.default_rng([seed, 2])
+    sigmas = {}
+    for j in range(1, reflectors + 1):
+        sigma = np.exp(rng.uniform(np.log(sigma_range[0]), np.log(sigma_range[1]), n))
+        sigma[j % (j + 2)::j + 2] = np.nan
+        sigmas |= {f"sigma_r{j}_p{a}": sigma for a in "xyz"}
+    campaign = rescale_noise(exact, sim.campaign, Noise(), sigmas)
+    hidden = ~np.isfinite(np.column_stack([sigmas[f"sigma_r{j}_p{a}"] for j in range(1, reflectors + 1)
+                                           for a in "xyz"]))
+    campaign.measurements["reflectors"][:, :3 * reflectors][hidden] = np.nan
+    return campaign, sim.truth
+
+
+def leica_reflector_export(campaign: Campaign, *, coverage_factor: float = 2.0) -> str:
+    """The Leica-style CSV of a reflector campaign: one row per measured reflector, targets ``P001_R1…``, mm."""
+    rows = []
+    data = campaign.measurements["reflectors"].reshape(campaign.n, -1, 3)
+    for k, when in enumerate(_times(campaign.n)):
+        for j in np.flatnonzero(np.isfinite(data[k]).all(axis=1)) + 1:
+            u = [coverage_factor * campaign.sigmas[f"sigma_r{j}_p{a}"][k] for a in "xyz"]
+            rows.append(_leica_row(data[k, j - 1], u, f"P{k + 1:03d}_R{j}", k, when, None))
     return _text(rows, LEICA_HEADER)
 
 

@@ -72,6 +72,11 @@ def add_import(sub, parser_class, formatter_class, command):
     t.add_argument("--time-tolerance", type=_positive, default=DEFAULT_TIME_TOLERANCE,
                    help=f"largest time between a point and its reading, in seconds (default "
                         f"{DEFAULT_TIME_TOLERANCE:g})")
+    t.add_argument("--reflector-pattern", metavar="REGEX",
+                   help="several reflectors per configuration: a regular expression finding reflector j in each "
+                        "target name, its first group the number (e.g. '_R(\\d+)$' for P017_R2); the points become "
+                        "the columns r<j>_px r<j>_py r<j>_pz, paired by id or time (default: one point per "
+                        "configuration, px py pz)")
     t.add_argument("--coverage-factor", type=_positive, default=DEFAULT_COVERAGE,
                    help=f"k of the exports' expanded uncertainties U = k·σ: each coordinate's σ is U/k "
                         f"(default {DEFAULT_COVERAGE:g}, Leica's U(95))")
@@ -104,7 +109,8 @@ def _import_tracker(args):
     tables = [read_points(p, fmt, scalar=args.scalar, length_units=args.length_units, column_map=column_map)
               for p in args.points]
     campaign, summary = import_tracker(tables, readings, join=args.join, id_pattern=args.id_pattern,
-                                       time_tolerance=args.time_tolerance, coverage_factor=args.coverage_factor)
+                                       time_tolerance=args.time_tolerance, coverage_factor=args.coverage_factor,
+                                       reflector_pattern=args.reflector_pattern)
     unit.add_text("--out", campaign_csv(campaign))
     unit.commit()
     _print_import(args, campaign, summary)

@@ -85,6 +85,8 @@ class Campaign:
             value = np.array(given[name], dtype=float) if name in given else np.full(shape, np.nan)
             if name == "encoders" and value.shape == (n, n_legs, 2):
                 value = value.reshape(shape)
+            if name == "reflectors" and value.ndim == 2 and value.shape[0] == n and value.shape[1] < shape[1]:
+                value = np.pad(value, ((0, 0), (0, shape[1] - value.shape[1])), constant_values=np.nan)   # r1 … rk
             if value.shape != shape:
                 raise GcalInputError(f"campaign {name!r} must have shape {shape}, got {value.shape}")
             values[name] = value

@@ -23,7 +23,9 @@ from gcal.errors import GcalInputError
 from gcal.io.noise import MAX_SIGMA, MIN_SIGMA
 from gcal.model.parameters import MAX_LEGS, MIN_LEGS
 from gcal.io.tracker_exports import PointTable
-from gcal.io.tracker_pairing import DEFAULT_ID_PATTERN, Controller, Points, compile_pattern, pair
+from gcal.io.tracker_pairing import (DEFAULT_ID_PATTERN, Controller, Points, compile_pattern, pair,
+                                     readings_of_points)
+from gcal.factors.reflectors import MAX_REFLECTORS, check_count, reflector_columns
 from gcal.io.tracker_units import RECORDED, parse_time
 
 DEFAULT_COVERAGE = 2.0      # k of U(95) = k·σ: Leica's convention for a normal distribution
@@ -96,8 +98,8 @@ def merge_points(tables: list[PointTable]) -> Points:
                   time=np.concatenate([t.time for t in tables]))
 
 
-def _sigmas(u95: np.ndarray, k: float, where: tuple[str, ...]) -> dict:
-    """``sigma_px sigma_py sigma_pz`` = U(95)/k, each within gcal's limits of a standard deviation."""
+def _sigmas(u95: np.ndarray, k: float, where: tuple[str, ...], columns=("px", "py", "pz")) -> dict:
+    """``sigma_px sigma_py sigma_pz`` (or of ``columns``) = U(95)/k, each within gcal's limits of a standard deviation."""
     if not np.isfinite(u95).any():
         return {}
     sigma = u95 / k
@@ -106,15 +108,19 @@ def _sigmas(u95: np.ndarray, k: float, where: tuple[str, ...]) -> dict:
         i, j = (int(v) for v in np.argwhere(bad)[0])
         raise GcalInputError(f"{where[i]}: the {'xyz'[j]} uncertainty gives σ = U(95)/k = {sigma[i, j]:g} m, "
                              f"outside {MIN_SIGMA:g} … {MAX_SIGMA:g} m")
-    return {f"sigma_p{a}": sigma[:, j] for j, a in enumerate("xyz")}
+    return {f"sigma_{c}": sigma[:, j] for j, c in enumerate(columns)}
 
 
 def import_tracker(tables: list[PointTable], readings: Readings, *, join: str = "auto",
                    id_pattern: str = DEFAULT_ID_PATTERN, time_tolerance: float = DEFAULT_TIME_TOLERANCE,
-                   coverage_factor: float = DEFAULT_COVERAGE) -> tuple[Campaign, ImportSummary]:
+                   coverage_factor: float = DEFAULT_COVERAGE,
+                  reflector_pattern: str | None = None) -> tuple[Campaign, ImportSummary]:
     """The campaign of ``readings`` (in their order) with the point paired to each, and what was done.
 
     ``coverage_factor``: ``k`` in ``U(95) = k·σ`` of the exports' uncertainties.
+    ``reflector_pattern``: several reflectors per configuration; a regular expression whose first group
+    finds reflector ``j`` in each target name (e.g. ``_R(\\d+)$`` in ``P017_R2``): the points become
+    ``r<j>_px r<j>_py r<j>_pz`` (and their σ), paired as :func:`gcal.io.tracker_pairing.readings_of_points`.
     Raises :class:`GcalInputError` on any ambiguity of the pairing (:mod:`gcal.io.tracker_pairing`).
     """
     if not (np.isfinite(coverage_factor) and 0 < coverage_factor <= 10):
@@ -126,6 +132,9 @@ def import_tracker(tables: list[PointTable], readings: Readings, *, join: str = 
         raise GcalInputError(f"{bare}: no uncertainty columns, while {some_u[0]} has them; give every export "
                              "the same columns")
     controller = Controller(readings.source, readings.q.shape[0], readings.config, readings.time)
+    if reflector_pattern is not None:
+        return _import_reflectors(tables, readings, points, controller, join, compile_pattern(id_pattern),
+                                  time_tolerance, coverage_factor, _reflector_numbers(points, reflector_pattern))
     used, point = pair(points, controller, join, compile_pattern(id_pattern), time_tolerance)
     position = np.concatenate([t.position for t in tables])[point]
     quaternion = np.concatenate([t.quaternion for t in tables])[point]
@@ -150,4 +159,67 @@ def import_tracker(tables: list[PointTable], readings: Readings, *, join: str = 
     values = values[np.isfinite(values)]
     summary = ImportSummary(used, len(points.name), sum(len(t.deleted) for t in tables), coverage_factor,
                             (float(values.min()), float(values.max())) if values.size else None)
+    return campaign, summary
+
+
+def _reflector_numbers(points: Points, text: str) -> np.ndarray:
+    """Reflector ``j`` of each point, from the first group of ``--reflector-pattern`` in its target name."""
+    try:
+        pattern = re.compile(text, re.IGNORECASE)
+    except re.error as exc:
+        raise GcalInputError(f"--reflector-pattern {text[:40]!r}: not a regular expression ({exc})") from None
+    if pattern.groups < 1:
+        raise GcalInputError(f"--reflector-pattern {text[:40]!r}: needs a group around the number, e.g. _R(\\d+)$")
+    out = np.empty(len(points.name), dtype=int)
+    for k, name in enumerate(points.name):
+        found = pattern.search(name)
+        j = int(found.group(1)) if found and found.group(1) and found.group(1).isdigit() else 0
+        if not 1 <= j <= MAX_REFLECTORS:
+            raise GcalInputError(f"{points.where[k]}: target {name!r} names no reflector 1 … {MAX_REFLECTORS} "
+                                 f"(--reflector-pattern {text})")
+        out[k] = j
+    return out
+
+
+def _import_reflectors(tables, readings, points, controller, join, pattern, tolerance, coverage_factor, reflector):
+    """The campaign of several reflectors per configuration: each point in its reading's ``r<j>_*`` columns."""
+    if any(np.isfinite(t.quaternion).any() for t in tables):
+        raise GcalInputError(f"{tables[0].source}: quaternions with several reflectors per configuration; "
+                             "a reflector gives a position only")
+    numbers = sorted(set(reflector.tolist()))
+    check_count(len(numbers), "the exports' targets hold reflectors " + ", ".join(f"r{j}" for j in numbers))
+    used, reading = readings_of_points(points, controller, join, pattern, tolerance)
+    seen = {}
+    for k, (r, j) in enumerate(zip(reading.tolist(), reflector.tolist())):
+        if (r, j) in seen:
+            raise GcalInputError(f"{points.where[seen[r, j]]} and {points.where[k]}: two points of reflector r{j} "
+                                 f"for {controller.source} row {r + 1}, one expected")
+        seen[r, j] = k
+    m = readings.q.shape[0]
+    position = np.concatenate([t.position for t in tables])
+    u95 = np.concatenate([t.u95 for t in tables])
+    data, sigma_u = np.full((m, 3 * MAX_REFLECTORS), np.nan), np.full((m, 3 * MAX_REFLECTORS), np.nan)
+    for k, (r, j) in enumerate(zip(reading, reflector)):
+        data[r, 3 * (j - 1):3 * j], sigma_u[r, 3 * (j - 1):3 * j] = position[k], u95[k]
+    sigmas = dict(readings.sigmas)
+    for j in numbers:
+        at = [seen.get((r, j)) for r in range(m)]
+        where = tuple("" if k is None else points.where[k] for k in at)
+        sigmas |= _sigmas(sigma_u[:, 3 * (j - 1):3 * j], coverage_factor, where, reflector_columns(j))
+    first = [min(k for (r2, _), k in seen.items() if r2 == r) for r in range(m)]   # the first point of each row
+    extra = dict(readings.extra)
+    extra.setdefault("config", [str(i + 1) for i in range(m)])
+    extra["target"] = [" ".join(points.name[k] for (r2, _), k in sorted(seen.items()) if r2 == r) for r in range(m)]
+    stamps = [s for t in tables for s in t.time_text]
+    if any(stamps):
+        extra["tracker_time"] = [stamps[k] for k in first]
+    for key in RECORDED:
+        values = np.concatenate([t.ambient.get(key, np.full(t.n, np.nan)) for t in tables])[first]
+        if np.isfinite(values).any():
+            extra[key] = ["" if not np.isfinite(v) else repr(float(v)) for v in values]
+    campaign = Campaign(q=readings.q, extra=extra, sigmas=sigmas, reflectors=data)
+    given = np.concatenate([v for name, v in sigmas.items() if name.startswith("sigma_r")] or [np.empty(0)])
+    given = given[np.isfinite(given)]
+    summary = ImportSummary(used, len(points.name), sum(len(t.deleted) for t in tables), coverage_factor,
+                            (float(given.min()), float(given.max())) if given.size else None)
     return campaign, summary

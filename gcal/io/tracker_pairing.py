@@ -74,6 +74,19 @@ def by_id(points: Points, controller: Controller, pattern: re.Pattern) -> np.nda
             raise GcalInputError(f"{points.where[point_of[i]]} and {points.where[k]}: two points for "
                                  f"configuration {i}, one expected")
         point_of[i] = k
+    reading_of = _reading_rows(controller, pattern)
+    for i, k in point_of.items():
+        if i not in reading_of:
+            raise GcalInputError(f"{points.where[k]}: target {points.name[k]!r} is configuration {i}, which "
+                                 f"{controller.source} does not have")
+    for i, r in reading_of.items():
+        if i not in point_of:
+            raise GcalInputError(f"{controller.source} row {r + 1}: configuration {i} has no point in the exports")
+    return np.array([point_of[i] for i in sorted(reading_of, key=reading_of.get)])
+
+
+def _reading_rows(controller: Controller, pattern: re.Pattern) -> dict[int, int]:
+    """``{configuration id: row}`` of the readings' ``config`` column, each id once."""
     reading_of = {}
     for r, cell in enumerate(controller.config):
         text = cell.strip()
@@ -84,14 +97,7 @@ def by_id(points: Points, controller: Controller, pattern: re.Pattern) -> np.nda
         if i in reading_of:
             raise GcalInputError(f"{controller.source} rows {reading_of[i] + 1} and {r + 1}: configuration {i} twice")
         reading_of[i] = r
-    for i, k in point_of.items():
-        if i not in reading_of:
-            raise GcalInputError(f"{points.where[k]}: target {points.name[k]!r} is configuration {i}, which "
-                                 f"{controller.source} does not have")
-    for i, r in reading_of.items():
-        if i not in point_of:
-            raise GcalInputError(f"{controller.source} row {r + 1}: configuration {i} has no point in the exports")
-    return np.array([point_of[i] for i in sorted(reading_of, key=reading_of.get)])
+    return reading_of
 
 
 def by_order(points: Points, controller: Controller) -> np.ndarray:
@@ -106,6 +112,21 @@ def by_order(points: Points, controller: Controller) -> np.ndarray:
 
 def by_time(points: Points, controller: Controller, tolerance: float) -> np.ndarray:
     """Each point with the reading nearest in time, within ``tolerance`` s, and no other reading that close."""
+    reading = _nearest_readings(points, controller, tolerance)
+    first = {}
+    for k, r in enumerate(reading.tolist()):
+        if r in first:
+            raise GcalInputError(f"{points.where[first[r]]} and {points.where[k]}: two points for "
+                                 f"{controller.source} row {r + 1}, one expected")
+        first[r] = k
+    for r in range(controller.n):
+        if r not in first:
+            raise GcalInputError(f"{controller.source} row {r + 1}: no point within --time-tolerance {tolerance:g} s")
+    return np.array([first[r] for r in range(controller.n)])
+
+
+def _nearest_readings(points: Points, controller: Controller, tolerance: float) -> np.ndarray:
+    """The reading nearest in time to each point, within ``tolerance`` s and with no other reading that close."""
     if controller.time is None:
         raise GcalInputError(f"{controller.source}: no 'time' column; pairing by time needs one")
     missing = np.flatnonzero(~np.isfinite(points.time))
@@ -124,16 +145,46 @@ def by_time(points: Points, controller: Controller, tolerance: float) -> np.ndar
             raise GcalInputError(f"{points.where[k]}: {controller.source} rows {r + 1} and {int(order[1]) + 1} are "
                                  f"both within --time-tolerance {tolerance:g} s of it; which one is meant is not clear")
         reading[k] = r
-    first = {}
-    for k, r in enumerate(reading.tolist()):
-        if r in first:
-            raise GcalInputError(f"{points.where[first[r]]} and {points.where[k]}: two points for "
-                                 f"{controller.source} row {r + 1}, one expected")
-        first[r] = k
-    for r in range(controller.n):
-        if r not in first:
-            raise GcalInputError(f"{controller.source} row {r + 1}: no point within --time-tolerance {tolerance:g} s")
-    return np.array([first[r] for r in range(controller.n)])
+    return reading
+
+
+def readings_of_points(points: Points, controller: Controller, join: str, pattern: re.Pattern,
+                       tolerance: float) -> tuple[str, np.ndarray]:
+    """``(join used, reading row of every point)``, for several points (reflectors) per configuration.
+
+    By id or by time, as :func:`pair` (``auto``: id when every target holds
+    one, else time); row order cannot tell which points go together and is
+    refused. Every reading must get at least one point.
+    """
+    used = join
+    if join == "auto":
+        used = "id" if ids_available(points, controller, pattern) else "time"
+    if used == "order":
+        raise GcalInputError("several reflectors per configuration cannot be paired by row order; "
+                             "use --join id (a configuration id in every target name) or --join time")
+    if used == "time":
+        if controller.time is None and join == "auto":
+            raise GcalInputError(f"{controller.source}: several reflectors per configuration need a 'config' "
+                                 "column and a configuration id in every target name, or time stamps in both files")
+        reading = _nearest_readings(points, controller, tolerance)
+    else:
+        if controller.config is None:
+            raise GcalInputError(f"{controller.source}: no 'config' column; pairing by id needs one")
+        reading_of = _reading_rows(controller, pattern)
+        reading = np.empty(len(points.name), dtype=int)
+        for k, name in enumerate(points.name):
+            i = _point_id(name, pattern)
+            if i is None:
+                raise GcalInputError(f"{points.where[k]}: target {name!r} holds no configuration id "
+                                     f"(--id-pattern {pattern.pattern})")
+            if i not in reading_of:
+                raise GcalInputError(f"{points.where[k]}: target {name!r} is configuration {i}, which "
+                                     f"{controller.source} does not have")
+            reading[k] = reading_of[i]
+    lonely = np.setdiff1d(np.arange(controller.n), reading)
+    if lonely.size:
+        raise GcalInputError(f"{controller.source} row {int(lonely[0]) + 1}: no point in the exports")
+    return used, reading
 
 
 def choose_join(points: Points, controller: Controller, pattern: re.Pattern) -> str:
