@@ -218,6 +218,11 @@ def check_count(n: int, what: str) -> None:
                              f"(and gcal takes at most {MAX_REFLECTORS})")
 
 
+def placed(robot) -> tuple[int, ...]:
+    """The numbers ``j`` of the reflectors ``robot``'s file places (its ``[reflectors]`` table), ascending."""
+    return tuple(sorted({int(n[1:].split("_")[0]) for n in robot.measured if n in _ALL_NAMES}))
+
+
 def check_robot_and_campaign(robot, campaign) -> None:
     """Refuse a campaign whose reflectors cannot give the pose on ``robot``, or that ``robot`` places otherwise.
 
@@ -229,11 +234,12 @@ def check_robot_and_campaign(robot, campaign) -> None:
     if not numbers:
         return
     check_count(len(numbers), "the campaign measures " + ", ".join(f"r{j}" for j in numbers))
-    placed = sorted({int(n[1:].split("_")[0]) for n in robot.measured if n in _ALL_NAMES})
-    if placed and placed != list(numbers):
-        raise GcalInputError(f"robot {robot.name!r} places reflectors {', '.join(f'r{j}' for j in placed)} in "
-                             f"[reflectors], the campaign measures {', '.join(f'r{j}' for j in numbers)}: give the "
-                             "same reflectors in both (or leave the table out for the default places)")
+    where = placed(robot)
+    if where and where != numbers:
+        raise GcalInputError(f"robot {robot.name!r} places reflectors {', '.join(f'r{j}' for j in where)} in "
+                             f"[reflectors], the campaign measures {', '.join(f'r{j}' for j in numbers)} (a simulated one: "
+                             "--reflectors): give the same reflectors in both (or leave the table out for the "
+                             "default places)")
     values = robot.measured_values()
     points = np.array([[values[n] for n in reflector_names(j)] for j in numbers])
     s = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)

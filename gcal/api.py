@@ -20,7 +20,7 @@ import numpy as np
 
 from gcal.analysis.accuracy import Accuracy, accuracy, holdout_split, registered_accuracy
 from gcal.analysis.design import SIMULATED_REFERENCE
-from gcal.arguments import as_noise, as_robot, load_campaign, method_spec
+from gcal.arguments import as_noise, as_robot, load_campaign, method_spec, robot_method_spec
 from gcal.estimation.calibration import CalibrationResult, Robust, Settings, calibrate as _calibrate
 from gcal.io.campaign import Campaign
 from gcal.errors import GcalInputError
@@ -298,7 +298,7 @@ def identify(source, robot=None, *, n_configs: int | None = None, seed: int = 0,
     """
     robot = as_robot(robot)
     if isinstance(source, (str, MethodSpec)):
-        spec = method_spec(source, robot.n_legs, robot.architecture)
+        spec = robot_method_spec(source, robot)
         if encoder_offsets and spec.method != "encoders":
             raise GcalInputError(f"--encoder-offsets is only for method 'encoders', not {spec.method!r}")
         spec = replace(spec, encoder_offsets=spec.encoder_offsets or encoder_offsets)
@@ -368,7 +368,7 @@ def montecarlo(method, robot=None, *, trials: int = 200, n_configs: int | None =
     """
     from gcal.planning.monte_carlo import montecarlo as run_trials
     robot = as_robot(robot)
-    return run_trials(robot, method_spec(method, robot.n_legs, robot.architecture), trials, n_configs=n_configs,
+    return run_trials(robot, robot_method_spec(method, robot), trials, n_configs=n_configs,
                       seed=seed, noise=as_noise(noise), workers=workers, scheduler=scheduler, progress=progress)
 
 
@@ -381,6 +381,6 @@ def make_plan(method, robot=None, *, n_configs: int, criterion: str = "d", pool_
     """
     from gcal.planning.plan import DEFAULT_POOL, make_plan as search
     robot = as_robot(robot)
-    return search(robot, method_spec(method, robot.n_legs, robot.architecture), n_configs,
+    return search(robot, robot_method_spec(method, robot), n_configs,
                   pool_size=pool_size or DEFAULT_POOL, criterion=criterion, noise=as_noise(noise), seed=seed,
                   frame=frame, workers=workers, scheduler=scheduler)

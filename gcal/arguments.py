@@ -10,6 +10,7 @@ from dataclasses import fields
 from numbers import Real
 from gcal.io.reading_units import DEFAULT as DEFAULT_UNITS, ReadingUnits
 from gcal.errors import GcalInputError
+from gcal.factors import reflectors
 from gcal.io.methods import MethodSpec
 from gcal.io.noise import Noise
 from gcal.model.robot import Robot, load_robot
@@ -51,12 +52,13 @@ def as_noise(noise) -> Noise:
                     f"'q=2e-6,position=1e-5', got {type(noise).__name__}")
 
 
-def method_spec(method, n_legs: int = 6, architecture: str = "ups") -> MethodSpec:
+def method_spec(method, n_legs: int = 6, architecture: str = "ups", placed: tuple[int, ...] = ()) -> MethodSpec:
     """A :class:`MethodSpec` from its description: ``"position"``, ``"locked U1,S4"``, ``"encoders 1.1,3.2"``,
     ``"reflectors 4"``.
 
-    The inverse of :meth:`MethodSpec.describe`, for a robot of ``n_legs`` legs of type ``architecture``; a :class:`MethodSpec` is
-    returned as it is.
+    The inverse of :meth:`MethodSpec.describe`, for a robot of ``n_legs`` legs of type ``architecture``
+    whose file places the reflectors ``placed`` (their count is the default of ``"reflectors"``); a
+    :class:`MethodSpec` is returned as it is.
     """
     if isinstance(method, MethodSpec):
         return method
@@ -67,4 +69,9 @@ def method_spec(method, n_legs: int = 6, architecture: str = "ups") -> MethodSpe
     return MethodSpec.from_options(name, locked=options if name == "locked" else None,
                                    encoders=options if name == "encoders" else None, n_legs=n_legs,
                                    architecture=architecture,
-                                   reflectors=options if name == "reflectors" and options else None)
+                                   reflectors=options if name == "reflectors" and options else None, placed=placed)
+
+
+def robot_method_spec(method, robot) -> MethodSpec:
+    """:func:`method_spec` for ``robot``: its legs, their type, and the reflectors its file places."""
+    return method_spec(method, robot.n_legs, robot.architecture, reflectors.placed(robot))

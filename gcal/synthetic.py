@@ -7,7 +7,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from gcal.arguments import as_noise, as_robot, method_spec
+from gcal.arguments import as_noise, as_robot, method_spec, robot_method_spec
 from gcal.io.campaign import Campaign
 from gcal.errors import GcalInputError
 from gcal.estimation.frame import pose_from_spec, transform_toml
@@ -101,7 +101,7 @@ def simulate(method, robot=None, *, n_configs: int | None = None, seed: int = 0,
     target's frame in ``F_E``. ``progress``: optional callable ``(configurations)``.
     """
     robot = as_robot(robot)
-    spec = method_spec(method, robot.n_legs, robot.architecture)
+    spec = robot_method_spec(method, robot)
     noise = None if noise is False else as_noise(noise)
     instrument, target = true_frames(spec, instrument_frame, target_frame)
     n = spec.default_configurations() if n_configs is None else n_configs
@@ -129,7 +129,7 @@ def read_plan(path, method, robot=None):
     Returns ``(Candidates, q (K, n_legs), config ids or None)`` for :func:`simulate_plan`.
     """
     robot = as_robot(robot)
-    return read_targets(path, robot, method_spec(method, robot.n_legs, robot.architecture), need_q=True, what="plan file")
+    return read_targets(path, robot, robot_method_spec(method, robot), need_q=True, what="plan file")
 
 
 def simulate_plan(method, plan, robot=None, *, seed: int = 0, noise=None, length_error: float = 1e-3,
@@ -140,7 +140,7 @@ def simulate_plan(method, plan, robot=None, *, seed: int = 0, noise=None, length
     measurements are in the base frame.
     """
     robot = as_robot(robot)
-    spec = method_spec(method, robot.n_legs, robot.architecture)
+    spec = robot_method_spec(method, robot)
     noise = None if noise is False else as_noise(noise)
     candidates, q, config = plan
     rng = np.random.default_rng(seed)

@@ -45,6 +45,7 @@ def test_a_four_reflector_leica_export_calibrates_to_the_estimate_of_the_campaig
     assert code == 0, err
     assert "paired by configuration id" in printed and "method reflectors" in printed
     imported = read_campaign(tmp_path / "c.csv")
+    assert imported.extra["target"][:2] == ["P001_R1 P001_R2 P001_R3 P001_R4", "P002_R2 P002_R3 P002_R4"]
     a, b = campaign.measurements["reflectors"], imported.measurements["reflectors"]
     np.testing.assert_array_equal(np.isfinite(a), np.isfinite(b))
     np.testing.assert_allclose(b, a, rtol=1e-14, atol=0)

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 from gcal.errors import GcalInputError
+from gcal.factors import reflectors
 from gcal.io.files import read_input
 from gcal.io.methods import MethodSpec
 
@@ -40,10 +41,15 @@ def progress_bar(total=None, desc="", unit="it", delay=0.0):
     return tqdm(total=total, desc=desc, unit=unit, delay=delay, disable=not sys.stderr.isatty(), leave=False)
 
 
-def spec_of(args, n_legs: int = 6, architecture: str = "ups") -> MethodSpec:
-    """The method of ``--method``, ``--locked``, ``--encoders``, ``--encoder-offsets`` and ``--reflectors``."""
-    return MethodSpec.from_options(args.method, args.locked, args.encoders, args.encoder_offsets, n_legs=n_legs,
-                                   architecture=architecture, reflectors=getattr(args, "reflectors", None))
+def spec_of(args, robot=None) -> MethodSpec:
+    """The method of ``--method``, ``--locked``, ``--encoders``, ``--encoder-offsets`` and ``--reflectors``.
+
+    For ``robot`` (default: the paper's six-leg robot): its legs, and by default the reflectors its file places.
+    """
+    legs = {} if robot is None else {"n_legs": robot.n_legs, "architecture": robot.architecture,
+                                     "placed": reflectors.placed(robot)}
+    return MethodSpec.from_options(args.method, args.locked, args.encoders, args.encoder_offsets,
+                                   reflectors=getattr(args, "reflectors", None), **legs)
 
 
 def read_order(path, spec: MethodSpec, layout):

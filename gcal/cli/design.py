@@ -17,7 +17,7 @@ def cmd_identify(args):
     """``gcal identify``: the QR analysis of a method on random configurations of the nominal robot."""
     from gcal.api import identify, method_layout
     robot = load_robot(args.robot)
-    spec = spec_of(args, robot.n_legs, robot.architecture)
+    spec = spec_of(args, robot)
     frame = args.frame == "estimate"
     layout = method_layout(spec, frame)
     order = read_order(args.order, spec, layout)
@@ -42,7 +42,7 @@ def cmd_plan(args):
     from gcal.api import method_layout
     from gcal.planning.plan import CRITERIA, make_plan, plan_csv, read_targets
     robot = load_robot(args.robot)
-    spec = spec_of(args, robot.n_legs, robot.architecture)
+    spec = spec_of(args, robot)
     frame = args.frame or ("estimate" if spec.method in ("position", "pose", "reflectors") else "base")   # as calibrate's
     if frame == "estimate":
         method_layout(spec, frame=True)      # position and pose only

@@ -14,7 +14,7 @@ def cmd_simulate(args):
     """``gcal simulate``: a campaign and, beside it, the true robot it was measured on (both or neither)."""
     from gcal.api import simulate, true_frames
     robot = load_robot(args.robot)
-    spec = spec_of(args, robot.n_legs, robot.architecture)
+    spec = spec_of(args, robot)
     noise = Noise.parse(args.noise)
     instrument, target = true_frames(spec, args.instrument_frame or None, args.target_frame or None)
     if args.plan is not None and instrument is not None:
@@ -73,7 +73,7 @@ def cmd_montecarlo(args):
     from gcal.planning.monte_carlo import montecarlo
     from gcal.analysis.paper import identify_method
     robot = load_robot(args.robot)
-    spec = spec_of(args, robot.n_legs, robot.architecture)
+    spec = spec_of(args, robot)
     noise = Noise.parse(args.noise)
     check_configurations(args, spec, "montecarlo")
     n = spec.default_configurations() if args.configs is None else args.configs

@@ -69,8 +69,13 @@ class MethodSpec:
     @classmethod
     def from_options(cls, method: str, locked: str | None = None, encoders: str | None = None,
                      encoder_offsets: bool = False, n_legs: int = N_LEGS,
-                     architecture: str = "ups", reflectors: int | str | None = None) -> "MethodSpec":
-        """Parse the CLI's ``--locked U1,S4``, ``--encoders 1.1,3.2`` and ``--reflectors 4``, with per-method defaults."""
+                     architecture: str = "ups", reflectors: int | str | None = None,
+                     placed: tuple[int, ...] = ()) -> "MethodSpec":
+        """Parse the CLI's ``--locked U1,S4``, ``--encoders 1.1,3.2`` and ``--reflectors 4``, with per-method defaults.
+
+        ``placed``: the reflectors the robot file places; when they are ``r1 … rN``, method reflectors
+        without a count measures those ``N``.
+        """
         if reflectors is not None and method != "reflectors":
             raise GcalInputError(f"--reflectors is only for method 'reflectors', not {method!r}")
         if encoder_offsets and method != "encoders":
@@ -91,6 +96,9 @@ class MethodSpec:
                 pairs.append((int(leg), int(j)))
             return cls(method, encoders=tuple(pairs), encoder_offsets=encoder_offsets, n_legs=n_legs,
                        architecture=architecture)
+        if method == "reflectors" and reflectors is None and placed == tuple(range(1, len(placed) + 1)) \
+                and len(placed) >= DEFAULT_REFLECTORS:
+            reflectors = len(placed)
         if method == "reflectors" and reflectors is not None:
             text = str(reflectors).strip()
             if not text.isdigit():

@@ -140,9 +140,19 @@ def import_tracker(tables: list[PointTable], readings: Readings, *, join: str = 
     quaternion = np.concatenate([t.quaternion for t in tables])[point]
     u95 = np.concatenate([t.u95 for t in tables])[point]
     sigmas = readings.sigmas | _sigmas(u95, coverage_factor, tuple(points.where[k] for k in point))
+    extra = _carried(tables, readings, point, [points.name[k] for k in point])
+    fields = {"position": position}
+    if np.isfinite(quaternion).any():
+        fields["orientation"] = quaternion
+    campaign = Campaign(q=readings.q, extra=extra, sigmas=sigmas, **fields)
+    return campaign, _summary(used, points, tables, coverage_factor, sigmas, "sigma_p")
+
+
+def _carried(tables: list[PointTable], readings: Readings, point, targets: list[str]) -> dict:
+    """The readings' own columns, ``config`` and ``target``, and the tracker's time and air at each row's ``point``."""
     extra = dict(readings.extra)
     extra.setdefault("config", [str(i + 1) for i in range(readings.q.shape[0])])
-    extra["target"] = [points.name[k] for k in point]
+    extra["target"] = targets
     stamps = [s for t in tables for s in t.time_text]
     if any(stamps):
         extra["tracker_time"] = [stamps[k] for k in point]
@@ -150,26 +160,21 @@ def import_tracker(tables: list[PointTable], readings: Readings, *, join: str = 
         values = np.concatenate([t.ambient.get(key, np.full(t.n, np.nan)) for t in tables])[point]
         if np.isfinite(values).any():
             extra[key] = ["" if not np.isfinite(v) else repr(float(v)) for v in values]
-    fields = {"position": position}
-    if np.isfinite(quaternion).any():
-        fields["orientation"] = quaternion
-    campaign = Campaign(q=readings.q, extra=extra, sigmas=sigmas, **fields)
-    given = [sigmas[f"sigma_p{a}"] for a in "xyz" if f"sigma_p{a}" in sigmas]
+    return extra
+
+
+def _summary(used, points: Points, tables, coverage_factor: float, sigmas: dict, prefix: str) -> ImportSummary:
+    """What the import did; the σ range over the point σ columns (names starting ``prefix``)."""
+    given = [v for name, v in sigmas.items() if name.startswith(prefix)]
     values = np.concatenate(given) if given else np.empty(0)
     values = values[np.isfinite(values)]
-    summary = ImportSummary(used, len(points.name), sum(len(t.deleted) for t in tables), coverage_factor,
-                            (float(values.min()), float(values.max())) if values.size else None)
-    return campaign, summary
+    return ImportSummary(used, len(points.name), sum(len(t.deleted) for t in tables), coverage_factor,
+                         (float(values.min()), float(values.max())) if values.size else None)
 
 
 def _reflector_numbers(points: Points, text: str) -> np.ndarray:
     """Reflector ``j`` of each point, from the first group of ``--reflector-pattern`` in its target name."""
-    try:
-        pattern = re.compile(text, re.IGNORECASE)
-    except re.error as exc:
-        raise GcalInputError(f"--reflector-pattern {text[:40]!r}: not a regular expression ({exc})") from None
-    if pattern.groups < 1:
-        raise GcalInputError(f"--reflector-pattern {text[:40]!r}: needs a group around the number, e.g. _R(\\d+)$")
+    pattern = compile_pattern(text, "--reflector-pattern", "_R(\\d+)$")
     out = np.empty(len(points.name), dtype=int)
     for k, name in enumerate(points.name):
         found = pattern.search(name)
@@ -206,20 +211,10 @@ def _import_reflectors(tables, readings, points, controller, join, pattern, tole
         at = [seen.get((r, j)) for r in range(m)]
         where = tuple("" if k is None else points.where[k] for k in at)
         sigmas |= _sigmas(sigma_u[:, 3 * (j - 1):3 * j], coverage_factor, where, reflector_columns(j))
-    first = [min(k for (r2, _), k in seen.items() if r2 == r) for r in range(m)]   # the first point of each row
-    extra = dict(readings.extra)
-    extra.setdefault("config", [str(i + 1) for i in range(m)])
-    extra["target"] = [" ".join(points.name[k] for (r2, _), k in sorted(seen.items()) if r2 == r) for r in range(m)]
-    stamps = [s for t in tables for s in t.time_text]
-    if any(stamps):
-        extra["tracker_time"] = [stamps[k] for k in first]
-    for key in RECORDED:
-        values = np.concatenate([t.ambient.get(key, np.full(t.n, np.nan)) for t in tables])[first]
-        if np.isfinite(values).any():
-            extra[key] = ["" if not np.isfinite(v) else repr(float(v)) for v in values]
-    campaign = Campaign(q=readings.q, extra=extra, sigmas=sigmas, reflectors=data)
-    given = np.concatenate([v for name, v in sigmas.items() if name.startswith("sigma_r")] or [np.empty(0)])
-    given = given[np.isfinite(given)]
-    summary = ImportSummary(used, len(points.name), sum(len(t.deleted) for t in tables), coverage_factor,
-                            (float(given.min()), float(given.max())) if given.size else None)
-    return campaign, summary
+    first, names = [len(points.name)] * m, [[] for _ in range(m)]     # each row's first point, its targets by j
+    for (r, _), k in sorted(seen.items()):
+        first[r] = min(first[r], k)
+        names[r].append(points.name[k])
+    targets = [" ".join(row) for row in names]
+    campaign = Campaign(q=readings.q, extra=_carried(tables, readings, first, targets), sigmas=sigmas, reflectors=data)
+    return campaign, _summary(used, points, tables, coverage_factor, sigmas, "sigma_r")

@@ -37,14 +37,14 @@ class Controller:
     time: np.ndarray | None          # (m,) s, None without a 'time' column
 
 
-def compile_pattern(text: str) -> re.Pattern:
-    """The ``--id-pattern`` regular expression; its first group must be the configuration number."""
+def compile_pattern(text: str, flag: str = "--id-pattern", example: str = "P(\\d+)") -> re.Pattern:
+    """The regular expression of ``flag`` (``--id-pattern``); its first group must be the number it finds."""
     try:
         pattern = re.compile(text, re.IGNORECASE)
     except re.error as exc:
-        raise GcalInputError(f"--id-pattern {text[:40]!r}: not a regular expression ({exc})") from None
+        raise GcalInputError(f"{flag} {text[:40]!r}: not a regular expression ({exc})") from None
     if pattern.groups < 1:
-        raise GcalInputError(f"--id-pattern {text[:40]!r}: needs a group around the number, e.g. P(\\d+)")
+        raise GcalInputError(f"{flag} {text[:40]!r}: needs a group around the number, e.g. {example}")
     return pattern
 
 

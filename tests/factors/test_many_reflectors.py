@@ -1,5 +1,5 @@
 """Any number of reflectors: the rank for N = 3, 4, 5 against a numerical Jacobian, recovery with reflectors hidden,
-the batched blocks against the factors for N = 4, and every refusal as one exit-2 line."""
+and every refusal as one exit-2 line (the batched blocks against the factors for N = 4: test_reflectors.py)."""
 import functools
 import json
 
@@ -21,7 +21,6 @@ from gcal.simulation.simulator import perturb_robot, simulate_campaign
 from tests.conftest import assert_one_line_error
 from tests.factors.jacobians import assert_within_4_sigma, method_identifiability
 from tests.factors.test_reflectors import closure_measurements
-from tests.tolerances import ROUNDING
 
 ORIGIN = Frames(expmap(np.array([0.1, -0.2, 0.7])), np.array([1.5, -0.4, 0.3]))
 POSE_RANK = 42        # the pose method on Table 1: every geometry parameter
@@ -73,29 +72,6 @@ def test_four_reflectors_some_hidden_at_some_configurations_recover_the_geometry
     idx = spec(4).layout().indices(ident.identifiable)
     assert np.abs((TABLE_1.vector(spec(4).layout())[idx] - truth.vector(spec(4).layout())[idx])
                   / result.std[idx]).max() > 10       # the estimate moved many σ from the nominal
-
-
-@pytest.mark.parametrize("frame", [False, True], ids=["base", "instrument"])
-def test_the_custom_factors_equal_the_batched_blocks_for_four_reflectors(frame):
-    campaign, _, _ = simulate_campaign(TABLE_1, spec(4), 9, np.random.default_rng(3), noise=Noise())
-    data = campaign.measurements["reflectors"]
-    data[[1, 4], 3:6] = np.nan
-    data[[0, 4, 8], 9:12] = np.nan
-    layout = spec(4).layout()
-    layout = layout.__class__(measured=layout.measured, frame=True) if frame else layout
-    problem = Problem(TABLE_1, campaign, layout, frame_origin=ORIGIN if frame else None)
-    state = initial_state(problem)
-    state.g += np.random.default_rng(4).normal(scale=1e-3, size=state.g.size)
-    blocks = MEASUREMENT.blocks(problem, state)
-    assert [b.rows.size for b in blocks] == [9, 7, 9, 6]
-    factors, values, sigma = MEASUREMENT.factors(problem), state.values(), Noise().position
-    for block in blocks:
-        for row in range(block.rows.size):
-            A, b = factors.pop(0).linearize(values).jacobian()
-            np.testing.assert_allclose(-b * sigma, block.error[row], rtol=0, atol=ROUNDING)
-            np.testing.assert_allclose(A * sigma, np.hstack([block.H_pose[row], block.H_geom[row]]), rtol=0,
-                                       atol=1e-12)
-    assert not factors
 
 
 def test_the_default_places_of_more_reflectors_are_distinct_and_off_one_line():
@@ -212,3 +188,15 @@ def test_identify_simulate_montecarlo_and_plan_take_n_reflectors(cli, tmp_path, 
     assert code == 0, err
     header = (tmp_path / "c.csv").read_text().splitlines()[0].split(",")
     assert [c for c in header if c.startswith("r")] == [c for j in range(1, n + 1) for c in reflector_columns(j)]
+
+
+def test_a_robot_file_placing_four_reflectors_makes_four_the_default_count(cli, tmp_path):
+    robot = tmp_path / "four.toml"
+    robot.write_text(TABLE_1.to_toml() + "[reflectors]\nr1 = [0.1, 0.0, 0.05]\nr2 = [0.0, 0.3, 0.05]\n"
+                     "r3 = [-0.2, 0.1, 0.05]\nr4 = [0.0, -0.2, 0.05]\n")
+    code, printed, err = cli("identify", "--method", "reflectors", "--robot", robot)
+    assert code == 0 and f"rank              {POSE_RANK - 6 + 12}" in printed, err
+    code, _, err = cli("simulate", "--method", "reflectors", "--reflectors", 3, "--robot", robot,
+                       "--out", tmp_path / "c.csv")
+    assert_one_line_error(code, err, "r1, r2, r3, r4", "--reflectors")
+    assert not (tmp_path / "c.csv").exists()

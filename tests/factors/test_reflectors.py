@@ -73,20 +73,24 @@ def test_jacobians_match_numerical_in_an_instrument_frame(pose, g, p, j):
     np.testing.assert_allclose(factor.unwhitenedError(values_from(assignment)), expected, rtol=0, atol=ROUNDING)
 
 
-@pytest.mark.parametrize("layout", [LAYOUT, FRAME_LAYOUT], ids=["base", "instrument"])
-def test_the_custom_factors_equal_the_batched_blocks(layout):
-    """Some reflectors missing on some rows: one block per reflector, each equal to its factors."""
-    rng = np.random.default_rng(3)
-    campaign, _, _ = simulate_campaign(TABLE_1, SPEC, 9, rng, noise=Noise())
+@pytest.mark.parametrize("n, hidden, sizes", [(3, {1: [1, 4], 3: [4, 7]}, [7, 9, 7]),
+                                              (4, {2: [1, 4], 4: [0, 4, 8]}, [9, 7, 9, 6])], ids=["three", "four"])
+@pytest.mark.parametrize("frame", [False, True], ids=["base", "instrument"])
+def test_the_custom_factors_equal_the_batched_blocks(n, hidden, sizes, frame):
+    """Some reflectors missing on some rows (``hidden``: reflector → rows): one block per reflector, each equal
+    to its factors."""
+    spec = MethodSpec("reflectors", reflectors=n)
+    layout = spec.layout().__class__(measured=spec.layout().measured, frame=frame)
+    campaign, _, _ = simulate_campaign(TABLE_1, spec, 9, np.random.default_rng(3), noise=Noise())
     data = campaign.measurements["reflectors"]
-    data[[1, 4], 0:3] = np.nan          # reflector 1 not seen on rows 2 and 5
-    data[[4, 7], 6:9] = np.nan          # reflector 3 not seen on rows 5 and 8
-    problem = Problem(TABLE_1, campaign, layout, frame_origin=ORIGIN if layout.frame else None)
+    for j, rows in hidden.items():
+        data[rows, 3 * j - 3:3 * j] = np.nan
+    problem = Problem(TABLE_1, campaign, layout, frame_origin=ORIGIN if frame else None)
     state = initial_state(problem)
     state.g += np.random.default_rng(4).normal(scale=1e-3, size=state.g.size)
     blocks = MEASUREMENT.blocks(problem, state)
-    assert [b.rows.size for b in blocks] == [7, 9, 7]
-    assert MEASUREMENT.equations(campaign).sum() == 3 * 23
+    assert [b.rows.size for b in blocks] == sizes
+    assert MEASUREMENT.equations(campaign).sum() == 3 * sum(sizes)
     factors, values, sigma = MEASUREMENT.factors(problem), state.values(), Noise().position
     for block in blocks:
         for row in range(block.rows.size):
