@@ -228,7 +228,7 @@ def validate_locks(campaign: Campaign, where: str) -> None:
 MAX_CONFIGURATIONS = 1_000_000   # rows of a campaign file (and --configs): about 1 GB of arrays at most
 MAX_FILE_BYTES = 2**30            # 1 GiB: a million configurations with every column take about 300 MB
 MAX_LOCK_SET = 2**31 - 1
-_LOOKS_KNOWN = re.compile(r"(q\d+|theta\d+_\d+|alpha\d+|p[xyz]|q[wxyz]|lock|lock_set)", re.IGNORECASE)
+_LOOKS_KNOWN = re.compile(r"(q\d+|theta\d+_\d+|alpha\d+|p[xyz]|q[wxyz]|lock|lock_set|r\d+_p[xyz])", re.IGNORECASE)
 
 
 def known_columns(n_legs: int = N_LEGS) -> dict[str, object]:

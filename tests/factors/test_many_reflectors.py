@@ -116,6 +116,14 @@ def test_a_reflector_never_measured_is_refused_naming_its_columns(cli, tmp_path)
     assert_one_line_error(code, err, "never.csv", "r2", "r2_px", "no configuration")
 
 
+def test_a_thirteenth_reflector_is_refused_not_carried_along(cli, tmp_path):
+    path = tmp_path / "r13.csv"
+    lines = _campaign_lines()
+    path.write_text("\n".join([lines[0].replace("r4_px,r4_py,r4_pz", "r13_px,r13_py,r13_pz")] + lines[1:]) + "\n")
+    code, _, err = cli("calibrate", "--data", path, "--out", tmp_path / "R.json")
+    assert_one_line_error(code, err, "r13.csv", "'r13_px'", "j = 1 … 12")
+
+
 def test_reflectors_need_not_be_numbered_without_a_gap(cli, tmp_path):
     """r1, r3, r4: three reflectors, their unknowns r1, r3, r4."""
     data = _write(tmp_path / "gap.csv", _campaign_lines(), drop=reflector_columns(2))
