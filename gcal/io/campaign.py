@@ -85,6 +85,8 @@ class Campaign:
             value = np.array(given[name], dtype=float) if name in given else np.full(shape, np.nan)
             if name == "encoders" and value.shape == (n, n_legs, 2):
                 value = value.reshape(shape)
+            if name == "reflectors" and value.ndim == 2 and value.shape[0] == n and value.shape[1] < shape[1]:
+                value = np.pad(value, ((0, 0), (0, shape[1] - value.shape[1])), constant_values=np.nan)   # r1 … rk
             if value.shape != shape:
                 raise GcalInputError(f"campaign {name!r} must have shape {shape}, got {value.shape}")
             values[name] = value
@@ -226,7 +228,7 @@ def validate_locks(campaign: Campaign, where: str) -> None:
 MAX_CONFIGURATIONS = 1_000_000   # rows of a campaign file (and --configs): about 1 GB of arrays at most
 MAX_FILE_BYTES = 2**30            # 1 GiB: a million configurations with every column take about 300 MB
 MAX_LOCK_SET = 2**31 - 1
-_LOOKS_KNOWN = re.compile(r"(q\d+|theta\d+_\d+|alpha\d+|p[xyz]|q[wxyz]|lock|lock_set)", re.IGNORECASE)
+_LOOKS_KNOWN = re.compile(r"(q\d+|theta\d+_\d+|alpha\d+|p[xyz]|q[wxyz]|lock|lock_set|r\d+_p[xyz])", re.IGNORECASE)
 
 
 def known_columns(n_legs: int = N_LEGS) -> dict[str, object]:
@@ -287,7 +289,8 @@ def _check_groups(header, known, where: str, n_legs: int) -> None:
     A missing one is named, with the unknown column that looks most like it
     (a typo such as ``p_z``), or else every unknown column.
     """
-    groups = [m.csv_columns(n_legs) for m in with_field() if m.field != "encoders"] + [LOCK_COLUMNS]
+    groups = [group for m in with_field() if m.field != "encoders" for group in m.column_groups(n_legs)] \
+        + [LOCK_COLUMNS]
     unknown = [h for h in header if h not in known]
     for names in groups:
         present = [c for c in names if c in header]
@@ -311,6 +314,7 @@ def _read_measurements(table, where: str, n_legs: int) -> dict:
         names = m.csv_columns(n_legs)
         values[m.field] = numbers(table, names, where, m.column_bound, lambda c, u=m.units: u)
         m.check_values(values[m.field], where)
+        m.check_given(values[m.field], tuple(c for c in names if c in table.header), where)
     for m in with_field():
         names = m.csv_columns(n_legs)
         for group in m.column_groups(n_legs):    # e.g. encoder angles one by one, a reflector's x, y, z together

@@ -10,7 +10,7 @@ from gcal.estimation.graph import Problem, initial_state
 from gcal.estimation.identifiability import identify_problem
 from gcal.errors import GcalInputError
 from gcal.factors import keys
-from gcal.factors.reflectors import (MEASUREMENT, N_REFLECTORS, make_reflector_factor, reflector_columns,
+from gcal.factors.reflectors import (DEFAULT_REFLECTORS, MEASUREMENT, make_reflector_factor, reflector_columns,
                                      reflector_names)
 from gcal.factors.registry import BY_NAME
 from gcal.io.campaign import read_campaign, write_campaign
@@ -49,8 +49,8 @@ def factor_and_values(pose, g, p, j, layout):
 
 def test_registered_with_its_method_columns_and_unknowns():
     assert BY_NAME["reflectors"] is MEASUREMENT and "reflectors" in METHODS
-    assert LAYOUT.measured == tuple(n for j in range(1, N_REFLECTORS + 1) for n in reflector_names(j))
-    assert MEASUREMENT.columns[:3] == ("r1_px", "r1_py", "r1_pz") and N_REFLECTORS >= 3
+    assert LAYOUT.measured == tuple(n for j in range(1, DEFAULT_REFLECTORS + 1) for n in reflector_names(j))
+    assert MEASUREMENT.columns[:3] == ("r1_px", "r1_py", "r1_pz") and DEFAULT_REFLECTORS == 3
     assert MEASUREMENT.noise_key() == "position"
 
 
@@ -73,20 +73,24 @@ def test_jacobians_match_numerical_in_an_instrument_frame(pose, g, p, j):
     np.testing.assert_allclose(factor.unwhitenedError(values_from(assignment)), expected, rtol=0, atol=ROUNDING)
 
 
-@pytest.mark.parametrize("layout", [LAYOUT, FRAME_LAYOUT], ids=["base", "instrument"])
-def test_the_custom_factors_equal_the_batched_blocks(layout):
-    """Some reflectors missing on some rows: one block per reflector, each equal to its factors."""
-    rng = np.random.default_rng(3)
-    campaign, _, _ = simulate_campaign(TABLE_1, SPEC, 9, rng, noise=Noise())
+@pytest.mark.parametrize("n, hidden, sizes", [(3, {1: [1, 4], 3: [4, 7]}, [7, 9, 7]),
+                                              (4, {2: [1, 4], 4: [0, 4, 8]}, [9, 7, 9, 6])], ids=["three", "four"])
+@pytest.mark.parametrize("frame", [False, True], ids=["base", "instrument"])
+def test_the_custom_factors_equal_the_batched_blocks(n, hidden, sizes, frame):
+    """Some reflectors missing on some rows (``hidden``: reflector → rows): one block per reflector, each equal
+    to its factors."""
+    spec = MethodSpec("reflectors", reflectors=n)
+    layout = spec.layout().__class__(measured=spec.layout().measured, frame=frame)
+    campaign, _, _ = simulate_campaign(TABLE_1, spec, 9, np.random.default_rng(3), noise=Noise())
     data = campaign.measurements["reflectors"]
-    data[[1, 4], 0:3] = np.nan          # reflector 1 not seen on rows 2 and 5
-    data[[4, 7], 6:9] = np.nan          # reflector 3 not seen on rows 5 and 8
-    problem = Problem(TABLE_1, campaign, layout, frame_origin=ORIGIN if layout.frame else None)
+    for j, rows in hidden.items():
+        data[rows, 3 * j - 3:3 * j] = np.nan
+    problem = Problem(TABLE_1, campaign, layout, frame_origin=ORIGIN if frame else None)
     state = initial_state(problem)
     state.g += np.random.default_rng(4).normal(scale=1e-3, size=state.g.size)
     blocks = MEASUREMENT.blocks(problem, state)
-    assert [b.rows.size for b in blocks] == [7, 9, 7]
-    assert MEASUREMENT.equations(campaign).sum() == 3 * 23
+    assert [b.rows.size for b in blocks] == sizes
+    assert MEASUREMENT.equations(campaign).sum() == 3 * sum(sizes)
     factors, values, sigma = MEASUREMENT.factors(problem), state.values(), Noise().position
     for block in blocks:
         for row in range(block.rows.size):
@@ -110,8 +114,9 @@ def closure_measurements(g, q, layout, origin=None):
         d = g[layout.frame_slice]
         R_I = origin.instrument_R_base @ expmap(d[:3])
         t_I = origin.instrument_t_base + origin.instrument_R_base @ d[3:]
+    numbers = sorted({int(n[1:].split("_")[0]) for n in layout.measured})
     points = [(np.einsum("nij,j->ni", R, g[layout.indices(reflector_names(j))]) + t) @ R_I.T + t_I
-              for j in range(1, N_REFLECTORS + 1)]
+              for j in numbers]
     return np.concatenate(points, axis=1).ravel()
 
 
@@ -210,7 +215,7 @@ def test_the_robot_file_table_gives_the_nominal_reflectors(tmp_path):
     np.testing.assert_allclose(g[LAYOUT.indices(reflector_names(2))], TABLE_1.platform[2] + [0, 0, 0.02])
     (tmp_path / "again.toml").write_text(robot.to_toml())
     assert load_robot(tmp_path / "again.toml").measured == robot.measured
-    for bad, words in (("r4 = [0, 0, 0]", "must hold only r1, r2, r3"), ("r1 = [0, 0]", "'r1' must be [x, y, z]")):
+    for bad, words in (("r13 = [0, 0, 0]", "must hold only r1 … r12"), ("r1 = [0, 0]", "'r1' must be [x, y, z]")):
         (tmp_path / "bad.toml").write_text(TABLE_1.to_toml() + f"[reflectors]\n{bad}\n")
         with pytest.raises(GcalInputError, match=words.replace("[", r"\[").replace("]", r"\]")):
             load_robot(tmp_path / "bad.toml")
