@@ -61,6 +61,8 @@ class Block:
     sigmas: np.ndarray | None = None   # (n_b, m) σ of each residual from the campaign's σ columns; None: all from noise
     geom_cols: np.ndarray | None = None   # (m, k) int: the geometry columns of geom; None: geom is dense
     n_geom: int = 0            # P, when compact
+    partner: np.ndarray | None = None     # (n_b,) a second configuration of each row (kind "distance"), else None
+    H_partner: np.ndarray | None = None   # (n_b, m, 6) the Jacobian by the partner's pose
 
     @property
     def compact(self) -> bool:
@@ -167,6 +169,10 @@ class Measurement(ABC):
     def row_mask(self, campaign) -> np.ndarray:
         """``(n,)`` bool: the configurations that carry this measurement."""
         return np.all(np.isfinite(campaign.measurements[self.field]), axis=1)
+
+    def subset(self, values: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Its ``values`` at the configurations ``rows`` of a campaign (most types: those rows)."""
+        return values[rows]
 
     def present(self, campaign) -> bool:
         """True when any configuration of ``campaign`` carries it."""

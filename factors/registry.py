@@ -7,7 +7,7 @@ line below. The order of :data:`REGISTRY` is the order of the residual
 blocks of a configuration; :attr:`Measurement.column_rank` orders the CSV
 columns and the noise keys.
 """
-from gcal.factors import (ball_bar, encoders, inclinometers, leg_length, locked_joint, pose, position, probe,
+from gcal.factors import (ball_bar, distance, encoders, inclinometers, leg_length, locked_joint, pose, position, probe,
                           reflectors)
 from gcal.factors.measurement import Measurement, NoiseKey
 
@@ -21,6 +21,7 @@ REGISTRY: tuple[Measurement, ...] = (
     ball_bar.MEASUREMENT,         # "ballbar": telescopic ball bar between a base and a platform pivot
     probe.MEASUREMENT,            # "probe": a bed probe's trigger height above a bed plane
     reflectors.MEASUREMENT,       # "reflectors": several reflectors on the platform, each at an unknown place
+    distance.MEASUREMENT,         # "distance": between the tool points of two configurations
 )
 
 BY_NAME: dict[str, Measurement] = {m.name: m for m in REGISTRY}

@@ -105,6 +105,8 @@ def _stepped(blocks: list[Block], errors: list, step: Step) -> list[Block]:
     out = []
     for b, e in zip(blocks, errors):
         e = e + np.einsum("nmj,nj->nm", b.H_pose, step.pose[b.rows])
+        if b.partner is not None:
+            e = e + np.einsum("nmj,nj->nm", b.H_partner, step.pose[b.partner])
         if b.lock >= 0:
             e = e + b.H_lock @ step.lock[b.lock]
         out.append(replace(b, error=e))

@@ -28,18 +28,11 @@ def goodness_of_fit(problem: Problem, blocks: list[Block], free: np.ndarray,
     if not all_finite(blocks):
         return Fit(chi2=None, dof=0, reduced_chi2=None, noise_scale=None, p_value=None, consistent=False,
                    linear=False, advice="a residual or Jacobian is NaN or infinite: no fit to judge")
-    # Each pose's 6 unknowns take their share of the redundancy of its rows by leverage,
-    # h = aᵀ(Σ AᵀA)⁻¹a over the configuration's whitened pose rows a.
-    info = np.zeros((problem.campaign.n, 6, 6))
-    whitened = [b.H_pose * whitening_factors(problem, b, None)[..., None] for b in blocks]
-    for b, A in zip(blocks, whitened):
-        info[b.rows] += A.transpose(0, 2, 1) @ A
-    info_inv = _pose_inverse(info)
+    # Each pose's 6 unknowns take their share of the redundancy of its rows by leverage.
     chi2, m, by_type = 0.0, 0, {}                   # type -> (χ², redundancy after the poses)
-    for b, A in zip(blocks, whitened):
+    for b, leverage in zip(blocks, _pose_leverages(problem, blocks)):
         r = block_norms(problem, b)
         keep = np.ones(r.shape, bool) if robust is None else r <= 2.0 * robust.threshold
-        leverage = np.sum((A @ info_inv[b.rows]) * A, axis=-1)
         kind = "lock" if b.kind == "lock" else b.kind
         x, k = float(np.sum(r[keep] ** 2)), int(keep.sum()) * b.error.shape[1]
         chi2, m = chi2 + x, m + k
@@ -79,6 +72,36 @@ def goodness_of_fit(problem: Problem, blocks: list[Block], free: np.ndarray,
                       "configurations, or for a locked joint a second lock set")
     return Fit(chi2=chi2, dof=dof, reduced_chi2=reduced, noise_scale=scale, p_value=float(p), consistent=consistent,
                linear=linear, advice="; ".join(advice))
+
+
+def _pose_leverages(problem: Problem, blocks: list[Block]) -> list[np.ndarray]:
+    """Per block, ``(n_b, m)`` leverages ``h = aᵀ(Σ AᵀA)⁻¹a`` of its whitened rows ``a`` on the poses they touch.
+
+    The sum runs over a configuration's whitened pose rows; the two poses of a distance have one
+    12×12 information, inverted whole.
+    """
+    info = np.zeros((problem.campaign.n, 6, 6))
+    whitened = [b.H_pose * whitening_factors(problem, b, None)[..., None] for b in blocks]
+    partner = [None if b.partner is None else b.H_partner * whitening_factors(problem, b, None)[..., None]
+               for b in blocks]
+    for b, A, B in zip(blocks, whitened, partner):
+        info[b.rows] += A.transpose(0, 2, 1) @ A
+        if B is not None:
+            info[b.partner] += B.transpose(0, 2, 1) @ B
+    info_inv, pair_inv = _pose_inverse(info), {}
+    for i, (b, A, B) in enumerate(zip(blocks, whitened, partner)):
+        if B is not None:
+            pair = np.block([[info[b.rows], A.transpose(0, 2, 1) @ B], [B.transpose(0, 2, 1) @ A, info[b.partner]]])
+            pair_inv[i] = _pose_inverse(pair)
+            info_inv[b.rows], info_inv[b.partner] = pair_inv[i][:, :6, :6], pair_inv[i][:, 6:, 6:]
+    out = []
+    for i, (b, A, B) in enumerate(zip(blocks, whitened, partner)):
+        if B is None:
+            out.append(np.sum((A @ info_inv[b.rows]) * A, axis=-1))
+        else:
+            AB = np.concatenate([A, B], axis=-1)
+            out.append(np.sum((AB @ pair_inv[i]) * AB, axis=-1))
+    return out
 
 
 def _pose_inverse(info: np.ndarray) -> np.ndarray:

@@ -220,6 +220,8 @@ def gaussian_graph(problem: Problem, blocks: list[Block], free: np.ndarray, weig
     """
     n = problem.campaign.n
     lock_dims = {s: lock_dimension(kind) for s, (kind, _, _) in problem.lock_sets.items()}
+    pairs = [b for b in blocks if b.partner is not None]      # a distance: one factor on its two poses
+    blocks = [b for b in blocks if b.partner is None]
     scales = _row_scales(problem, blocks, weights)
     # A configuration's factor stacks the rows of its blocks in block order. Configurations
     # that are in the same blocks are whitened and stacked together in numpy (a group);
@@ -239,6 +241,8 @@ def gaussian_graph(problem: Problem, blocks: list[Block], free: np.ndarray, weig
             gfg.add(gtsam.JacobianFactor(keys.pose(k), A_pose[j], G, A_geom[j], rhs[j], model))
         else:
             gfg.add(gtsam.JacobianFactor(keys.pose(k), A_pose[j], G, A_geom[j], lock_key, A_lock[j], rhs[j], model))
+    for b, scale in zip(pairs, _row_scales(problem, pairs, weights)):
+        _add_pair_factors(gfg, b, scale, free)
     if damping > 0:
         _add_damping(gfg, keys.GEOMETRY, len(free), damping)
         for s, dim in lock_dims.items():
@@ -312,6 +316,15 @@ def _stack_group(blocks, scales, where, parts, free, lock_dims, damping):
         A_geom[:, top:] = 0.0
         rhs[:, top:] = 0.0
     return A_pose, A_geom, rhs, lock_key, A_lock, gtsam.noiseModel.Unit.Create(m)
+
+
+def _add_pair_factors(gfg, b: Block, scale, free):
+    """One whitened ``JacobianFactor`` on ``(X(k), X(j), G)`` per row of a block over two poses."""
+    A1, A2 = b.H_pose * scale[..., None], b.H_partner * scale[..., None]
+    A_geom, rhs = b.geom_free(free) * scale[..., None], -b.error * scale
+    unit = gtsam.noiseModel.Unit.Create(b.error.shape[1])
+    for i, (k, j) in enumerate(zip(b.rows.tolist(), b.partner.tolist())):
+        gfg.add(gtsam.JacobianFactor(keys.pose(k), A1[i], keys.pose(j), A2[i], keys.GEOMETRY, A_geom[i], rhs[i], unit))
 
 
 def _add_damping(gfg, key, dim, damping):

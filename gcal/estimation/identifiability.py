@@ -22,6 +22,7 @@ from gcal.estimation.graph import (Problem, State, gaussian_graph, initial_state
                         retract_state)
 from gcal.estimation.schur import tsqr
 from gcal.estimation.solve import marginal_information, one_blas_thread, solve_step
+from gcal.factors.distance import MEASUREMENT as DISTANCE
 
 # |R_jj| below this (columns of unit norm) means "depends on the columns before it".
 # Analytic Jacobians leave dropped columns near 1e-14 and kept ones above 1e-4.
@@ -66,6 +67,8 @@ def paper_observation_matrix(problem: Problem, state: State) -> np.ndarray:
             W = b.H_geom[rows] - b.H_pose[rows] @ K[b.rows[rows]]
         else:
             W = b.H_geom - b.H_pose @ (K if np.array_equal(b.rows, np.arange(n)) else K[b.rows])
+            if b.partner is not None:                              # a distance moves with both poses
+                W = W - b.H_partner @ K[b.partner]
         if b.kind == "lock":
             locked[b.lock] = (b.H_lock.reshape(-1, b.H_lock.shape[2]), W.reshape(-1, W.shape[2]))
         else:
@@ -92,7 +95,7 @@ def observation_root(problem: Problem, state: State) -> np.ndarray:
     lock sets is formed whole.
     """
     n = problem.campaign.n
-    if problem.lock_sets or n <= OBSERVATION_CHUNK:
+    if problem.lock_sets or n <= OBSERVATION_CHUNK or DISTANCE.present(problem.campaign):   # rows that tie poses
         return paper_observation_matrix(problem, state)
     parts = []
     for k0 in range(0, n, OBSERVATION_CHUNK):

@@ -218,7 +218,8 @@ def all_finite(blocks: list[Block]) -> bool:
     """Every residual and Jacobian entry finite (``H_geom`` of a pose-only measurement is zero by definition)."""
     return all(np.isfinite(b.error).all() and np.isfinite(b.H_pose).all()
                and (not b.geometry or b.geom_finite())
-               and (b.H_lock is None or np.isfinite(b.H_lock).all()) for b in blocks)
+               and (b.H_lock is None or np.isfinite(b.H_lock).all())
+               and (b.H_partner is None or np.isfinite(b.H_partner).all()) for b in blocks)
 
 
 def whitening_factors(problem: Problem, b: Block, weights) -> np.ndarray:
@@ -250,6 +251,10 @@ def scaled_gradient(problem: Problem, blocks: list[Block], free: np.ndarray, wei
         A = b.H_pose * s[..., None]
         g_pose[b.rows] += np.einsum("nmi,nm->ni", A, r)
         c_pose[b.rows] += np.einsum("nmi,nmi->ni", A, A)
+        if b.partner is not None:                      # a distance moves with its second pose too
+            B = b.H_partner * s[..., None]
+            np.add.at(g_pose, b.partner, np.einsum("nmi,nm->ni", B, r))
+            np.add.at(c_pose, b.partner, np.einsum("nmi,nmi->ni", B, B))
         if b.geometry:                                 # every column at once: one pass over the geometry Jacobian
             g, c = b.geom_gradient(r, s)
             g_geom += g

@@ -97,11 +97,17 @@ def _runs(free):
     return [(int(free[i]), int(free[j - 1]) + 1, int(i)) for i, j in zip(starts, stops)]
 
 
-def _whiten_into(A_p, A_r, problem: Problem, b: Block, cols: Columns, sl: slice, weight):
-    """Rows ``sl`` of block ``b``, whitened by σ and √w, into ``A_p (n_b, m, 6)`` and ``A_r (n_b, m, width)``."""
+def _scale(problem: Problem, b: Block, sl, weight):
+    """``(n_b, m, 1)`` whitening factors of the rows ``sl`` of block ``b``: 1/σ, times √w with robust weights."""
     scale = 1.0 / row_sigmas(b, problem.noise)[sl]
     scale = scale if weight is None else np.sqrt(weight[sl])[:, None] * scale
-    scale = scale[..., None]
+    return scale[..., None]
+
+
+def _whiten_into(A_p, A_r, problem: Problem, b: Block, cols: Columns, sl, weight):
+    """Rows ``sl`` (a slice or indices) of block ``b``, whitened by σ and √w, into ``A_p (n_b, m, 6)`` and
+    ``A_r (n_b, m, width)``."""
+    scale = _scale(problem, b, sl, weight)
     np.multiply(b.H_pose[sl], scale, out=A_p)
     # Positions and poses in the base frame measure the pose alone (H_geom is zero, Block.geometry
     # False); in an instrument frame they depend on the frame's chart columns.
@@ -153,31 +159,59 @@ def tsqr(X: np.ndarray) -> np.ndarray:
     return np.linalg.qr(X, mode="r") if X.shape[0] > X.shape[1] else X
 
 
-def _fill_chunk(A_p, A_r, problem: Problem, blocks, w, cols: Columns, k0: int, k1: int) -> None:
-    """Whitened rows of configurations ``k0:k1``, block after block, into ``A_p (c, m, 6)``, ``A_r (c, m, width)``.
+def _fill(A_p, A_r, problem: Problem, blocks, w, cols: Columns, ks: np.ndarray) -> None:
+    """Whitened rows of the configurations ``ks``, block after block, into ``A_p (c, m, 6)``, ``A_r (c, m, width)``.
 
     ``w``: each block's robust weights or None. Rows a configuration does not
     have are left as they are (zero).
     """
-    c = k1 - k0
+    c = len(ks)
     top = np.zeros(c, dtype=int)
     for b, wb in zip(blocks, w):
-        i0, i1 = np.searchsorted(b.rows, (k0, k1))
-        if i0 == i1:
+        pos = np.searchsorted(b.rows, ks)
+        hit = b.rows[np.minimum(pos, len(b.rows) - 1)] == ks
+        if not hit.any():
             continue
         rows = b.error.shape[1]
-        if i1 - i0 == c and np.all(top == top[0]):  # every configuration: write in place
+        if hit.all() and pos[-1] - pos[0] == c - 1 and np.all(top == top[0]):   # a run of the block: in place
             r = slice(top[0], top[0] + rows)
-            _whiten_into(A_p[:, r], A_r[:, r], problem, b, cols, slice(i0, i1), wb)
+            _whiten_into(A_p[:, r], A_r[:, r], problem, b, cols, slice(pos[0], pos[-1] + 1), wb)
             top += rows
             continue
-        part_p, part_r = np.zeros((i1 - i0, rows, 6)), np.zeros((i1 - i0, rows, cols.width))
-        _whiten_into(part_p, part_r, problem, b, cols, slice(i0, i1), wb)
-        at = b.rows[i0:i1] - k0
+        at = np.flatnonzero(hit)
+        part_p, part_r = np.zeros((at.size, rows, 6)), np.zeros((at.size, rows, cols.width))
+        _whiten_into(part_p, part_r, problem, b, cols, pos[at], wb)
         where = (at[:, None], top[at][:, None] + np.arange(rows))
         A_p[where] = part_p
         A_r[where] = part_r
         top[at] += rows
+
+
+def _eliminate(A_p, A_r, Kc, P, set_of, cols: Columns, damping, elimination, normal, root) -> None:
+    """Eliminate the poses of rows ``[A_p | A_r]`` (``A_p (c, m, d)``, ``d`` = 6 or 12 for a pair) into ``Kc``
+    ``(c, d, width)`` and ``P``, and add what is left to each group's factor (``normal``, ``root``)."""
+    A_pT = A_p.transpose(0, 2, 1)
+    np.matmul(spd_inverse(A_pT @ A_p + damping * np.eye(A_p.shape[-1])), A_pT @ A_r, out=Kc)
+    np.matmul(A_p, Kc, out=P)
+    np.subtract(A_r, P, out=P)                     # the residual rows of each configuration's best pose
+    c = len(set_of)
+    for s in cols.groups:
+        ks = np.flatnonzero(set_of == s) if cols.lock_dims else np.arange(c)
+        if ks.size == 0 or (s < 0 and cols.n_free == 0):   # no rows, or no unknown left in them
+            continue
+        g = cols.of_group(s)
+        parts = [P if ks.size == c else P[ks]]
+        if damping > 0:                             # the pose's damping rows: 0 − √λ·K
+            parts.append(Kc if ks.size == c else Kc[ks])
+        parts = [(X if not cols.lock_dims else X[..., g]).reshape(-1, len(g)) for X in parts]
+        if elimination == "qr":
+            scaled = parts[:1] + [np.sqrt(damping) * X for X in parts[1:]]
+            root.setdefault(s, []).append(tsqr(np.vstack(scaled)))
+        else:
+            M = parts[0].T @ parts[0]
+            if damping > 0:
+                M += damping * (parts[1].T @ parts[1])
+            normal[s] = normal.get(s, 0.0) + M
 
 
 def reduce_poses(problem: Problem, blocks, cols: Columns, weights, damping, elimination, back_substitution=True):
@@ -185,56 +219,75 @@ def reduce_poses(problem: Problem, blocks, cols: Columns, weights, damping, elim
 
     ``elimination``: ``"cholesky"`` sums the rows' normal matrices per group,
     ``"qr"`` their ``R`` factors. ``back_substitution``: also keep ``K (n, 6, width)``.
+    The two poses of a block over two configurations (a distance) are eliminated together (:func:`_reduce_pairs`).
     """
     n = problem.campaign.n
     w = [None if weights is None else weights.get(block_key(b)) for b in blocks]
+    pairs = [(b, wb) for b, wb in zip(blocks, w) if b.partner is not None]
+    w = [wb for b, wb in zip(blocks, w) if b.partner is None]
+    blocks = [b for b in blocks if b.partner is None]
     n_rows = np.zeros(n, dtype=int)
     for b in blocks:
         n_rows[b.rows] += b.error.shape[1]
     m = int(n_rows.max())
-    K = np.empty((n, 6, cols.width)) if back_substitution else None
+    K = np.empty((n, 6, cols.width)) if back_substitution or pairs else None
     normal, root = {}, {}
+    single = np.ones(n, dtype=bool)
+    for b, _ in pairs:
+        single[b.rows] = single[b.partner] = False
+    single = np.arange(n) if single.all() else np.flatnonzero(single)
     A_p = np.zeros((CHUNK, m, 6))                  # each configuration's rows [A_p | A_r], zero-padded
     A_r = np.zeros((CHUNK, m, cols.width))
     P = np.empty((CHUNK, m, cols.width))           # what is left of them once the pose is eliminated
     K_chunk = np.empty((CHUNK, 6, cols.width))
-    eye = damping * np.eye(6)
     # Where every block covers every configuration, each chunk overwrites the same entries: no zeroing.
     uniform = all(len(b.rows) == n for b in blocks)
-    for k0 in range(0, n, CHUNK):
-        k1 = min(n, k0 + CHUNK)
-        c = k1 - k0
+    for i0 in range(0, len(single), CHUNK):
+        ks = single[i0:i0 + CHUNK]
+        c = len(ks)
         if c < CHUNK:
             A_p, A_r, P, K_chunk = A_p[:c], A_r[:c], P[:c], K_chunk[:c]
-        if k0 and not uniform:
+        if i0 and not uniform:
             A_p[:] = 0.0
             A_r[:] = 0.0
-        _fill_chunk(A_p, A_r, problem, blocks, w, cols, k0, k1)
-        A_pT = A_p.transpose(0, 2, 1)
-        Kc = K[k0:k1] if back_substitution else K_chunk
-        np.matmul(spd_inverse(A_pT @ A_p + eye), A_pT @ A_r, out=Kc)
-        np.matmul(A_p, Kc, out=P)
-        np.subtract(A_r, P, out=P)                     # the residual rows of each configuration's best pose
-        set_of = cols.set_of[k0:k1]
-        for s in cols.groups:
-            ks = np.flatnonzero(set_of == s) if cols.lock_dims else np.arange(c)
-            if ks.size == 0 or (s < 0 and cols.n_free == 0):   # no rows, or no unknown left in them
-                continue
-            g = cols.of_group(s)
-            parts = [P if ks.size == c else P[ks]]
-            if damping > 0:                             # the pose's damping rows: 0 − √λ·K
-                parts.append(Kc if ks.size == c else Kc[ks])
-            parts = [(X if not cols.lock_dims else X[..., g]).reshape(-1, len(g)) for X in parts]
-            if elimination == "qr":
-                scaled = parts[:1] + [np.sqrt(damping) * X for X in parts[1:]]
-                root.setdefault(s, []).append(tsqr(np.vstack(scaled)))
-            else:
-                M = parts[0].T @ parts[0]
-                if damping > 0:
-                    M += damping * (parts[1].T @ parts[1])
-                normal[s] = normal.get(s, 0.0) + M
+        _fill(A_p, A_r, problem, blocks, w, cols, ks)
+        Kc = K[ks[0]:ks[-1] + 1] if back_substitution and c == ks[-1] - ks[0] + 1 else K_chunk
+        _eliminate(A_p, A_r, Kc, P, cols.set_of[ks], cols, damping, elimination, normal, root)
+        if back_substitution and Kc is K_chunk:
+            K[ks] = Kc
+    for b, wb in pairs:
+        _reduce_pairs(problem, blocks, w, b, wb, cols, m, damping, elimination, K, normal, root)
     root = {s: tsqr(np.vstack(parts)) for s, parts in root.items()}
-    return Reduced(cols, K, normal, root)
+    return Reduced(cols, K if back_substitution else None, normal, root)
+
+
+def _reduce_pairs(problem: Problem, blocks, w, pair: Block, w_pair, cols: Columns, m, damping, elimination, K,
+                  normal, root) -> None:
+    """Eliminate the two poses of each row of ``pair`` together: a 12-column pose block per pair.
+
+    A pair's rows are its first configuration's rows (columns ``ξ_k``), its second's (``ξ_j``) and the
+    pair's own row (both): ``[A_k 0; 0 A_j; a_k a_j]``, so the elimination is exact, as GTSAM's of the
+    whole graph. Their ``K`` (12 rows) gives each pose's back-substitution.
+    """
+    if cols.lock_dims:
+        raise GcalInputError("a distance between two configurations cannot be combined with lock sets")
+    n_pair, extra = len(pair.rows), pair.error.shape[1]
+    for i0 in range(0, n_pair, CHUNK):
+        sl = slice(i0, min(n_pair, i0 + CHUNK))
+        first, second = pair.rows[sl], pair.partner[sl]
+        c = len(first)
+        A_p, A_r = np.zeros((c, 2 * m + extra, 12)), np.zeros((c, 2 * m + extra, cols.width))
+        for half, ks in enumerate((first, second)):
+            order = np.argsort(ks)
+            part_p, part_r = np.zeros((c, m, 6)), np.zeros((c, m, cols.width))
+            _fill(part_p, part_r, problem, blocks, w, cols, ks[order])
+            A_p[order, half * m:(half + 1) * m, 6 * half:6 * half + 6] = part_p
+            A_r[order, half * m:(half + 1) * m] = part_r
+        _whiten_into(A_p[:, 2 * m:, :6], A_r[:, 2 * m:], problem, pair, cols, sl, w_pair)
+        A_p[:, 2 * m:, 6:] = pair.H_partner[sl] * _scale(problem, pair, sl, w_pair)
+        Kc = np.empty((c, 12, cols.width))
+        _eliminate(A_p, A_r, Kc, np.empty_like(A_r), np.full(c, -1), cols, damping, elimination, normal, root)
+        K[first], K[second] = Kc[:, :6], Kc[:, 6:]
 
 
 def back_substitute(red: Reduced, dg, lock, rhs: int = 0) -> Step:

@@ -166,7 +166,9 @@ class Campaign:
 
     def subset(self, rows) -> "Campaign":
         rows = np.asarray(rows)
-        return Campaign(q=self.q[rows], measurements={f: v[rows] for f, v in self.measurements.items()},
+        by_field = {m.field: m for m in with_field()}   # a distance's partner is counted anew
+        return Campaign(q=self.q[rows], measurements={f: by_field[f].subset(v, rows) if f in by_field else v[rows]
+                                                      for f, v in self.measurements.items()},
                         lock=tuple(self.lock[i] for i in rows), lock_set=self.lock_set[rows],
                         extra={k: [v[i] for i in rows] for k, v in self.extra.items()},
                         sigmas={k: v[rows] for k, v in self.sigmas.items()})

@@ -1,0 +1,267 @@
+"""Distance between two configurations' tool points: Jacobians, its campaign columns, the pair elimination
+against GTSAM's full elimination, recovery on a Stewart-Gough platform and what it adds on a delta."""
+from pathlib import Path
+
+import gtsam
+import numpy as np
+import pytest
+
+import gcal
+from gcal.api import calibration_layout
+from gcal.arguments import as_noise, method_spec
+from gcal.errors import GcalInputError
+from gcal.estimation.graph import Problem, build_graph, initial_state, residual_blocks
+from gcal.estimation.identifiability import identify_problem
+from gcal.estimation.solve import marginal_information, solve_step
+from gcal.factors import keys
+from gcal.factors.distance import MEASUREMENT, make_distance_factor, partners, residual_distance
+from gcal.factors.registry import BY_NAME
+from gcal.io.campaign import Campaign, read_campaign, write_campaign
+from gcal.io.delta_files import read_delta_robot
+from gcal.io.noise import Noise
+from gcal.model import kinematics
+from gcal.model.delta import paired_pose
+from gcal.model.robot import TABLE_1
+from gcal.simulation.simulator import measure, perturb_robot, simulate_campaign
+from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_linearization_consistent,
+                                     assert_within_4_sigma, near_home_pose, unit_noise, values_from)
+from tests.tolerances import ROUNDING, rounding
+
+X0, X1, G = keys.pose(0), keys.pose(1), keys.GEOMETRY
+DELTA = read_delta_robot(Path(__file__).resolve().parents[2] / "robots" / "delta_printer.toml")
+CONFIGURATIONS = [(near_home_pose(np.random.default_rng(s)), near_home_pose(np.random.default_rng(s + 100)),
+                   0.05 + 0.01 * s) for s in range(6)]
+
+
+def test_the_distance_is_registered_with_its_method_and_noise_key():
+    assert BY_NAME["distance"] is MEASUREMENT and Noise().distance == 2e-5
+    assert MEASUREMENT.parameters == ()
+
+
+@pytest.mark.parametrize("a, b, d", CONFIGURATIONS)
+def test_jacobians_of_both_poses_match_numerical(a, b, d):
+    factor = make_distance_factor(X0, X1, G, d, 4, unit_noise(1))
+    assert_jacobians_match_numerical(factor, {X0: a, X1: b, G: np.zeros(4)})
+    assert_linearization_consistent(factor, {X0: a, X1: b, G: np.zeros(4)})
+
+
+@pytest.mark.parametrize("a, b, d", CONFIGURATIONS)
+def test_error_is_the_tool_points_distance_minus_the_reading(a, b, d):
+    factor = make_distance_factor(X0, X1, G, d, 4, unit_noise(1))
+    expected = np.sqrt(np.sum((np.asarray(a.translation()) - np.asarray(b.translation())) ** 2)) - d
+    error = factor.unwhitenedError(values_from({X0: a, X1: b, G: np.zeros(4)}))
+    np.testing.assert_allclose(error, [expected], rtol=0, atol=ROUNDING)
+
+
+def _stewart_campaign(parts=("position", "distance"), n=40, truth=TABLE_1, noise=None, seed=0):
+    cs = [simulate_campaign(truth, method_spec(m, 6, "ups"), n, np.random.default_rng(seed + i), noise=noise)[0]
+          for i, m in enumerate(parts)]
+    return Campaign.concatenate(cs)
+
+
+def test_the_custom_factors_equal_the_batched_block():
+    c = _stewart_campaign()
+    problem = Problem(TABLE_1, c, calibration_layout(c, "base", False, "ups"))
+    state = initial_state(problem)
+    block = next(b for b in residual_blocks(problem, state) if b.kind == "distance")
+    graph, values = build_graph(problem), state.values()
+    found = 0
+    for i in range(graph.size()):
+        f = graph.at(i)
+        if len(f.keys()) != 3:
+            continue
+        k, j = (gtsam.Symbol(key).index() for key in f.keys()[:2])
+        row = int(np.flatnonzero(block.rows == k)[0])
+        assert block.partner[row] == j
+        lin = f.linearize(values)
+        A, b = lin.jacobian()
+        sigma = Noise().distance
+        np.testing.assert_allclose(A[:, :6] * sigma, block.H_pose[row], rtol=0, atol=ROUNDING)
+        np.testing.assert_allclose(A[:, 6:12] * sigma, block.H_partner[row], rtol=0, atol=ROUNDING)
+        np.testing.assert_allclose(-b * sigma, block.error[row], rtol=0, atol=ROUNDING)
+        found += 1
+    assert found == len(block.rows) == 20
+
+
+def test_simulated_distances_pair_each_even_row_with_the_next():
+    c = _stewart_campaign(("distance",), n=7)
+    rows, other = partners(c)
+    np.testing.assert_array_equal(rows, [0, 2, 4])
+    np.testing.assert_array_equal(other, [1, 3, 5])
+
+
+def test_a_campaign_file_keeps_its_distances_and_a_subset_counts_partners_anew(tmp_path):
+    c = _stewart_campaign(("distance",), n=6)
+    write_campaign(c, tmp_path / "c.csv")
+    assert {"distance", "distance_to"} <= set((tmp_path / "c.csv").read_text().splitlines()[0].split(","))
+    back = read_campaign(tmp_path / "c.csv")
+    np.testing.assert_array_equal(back.measurements["distance"], c.measurements["distance"])
+    sub = c.subset([5, 4, 1, 2, 3])           # row 4 now before its partner, row 2's kept, row 0's dropped
+    rows, other = partners(sub)
+    np.testing.assert_array_equal(rows, [1, 3])
+    np.testing.assert_array_equal(other, [0, 4])
+    np.testing.assert_array_equal(sub.measurements["distance"][[1, 3], 0], c.measurements["distance"][[4, 2], 0])
+
+
+@pytest.mark.parametrize("cells, fragment", [
+    (("0.05", "5"), "must be a non-zero whole number of rows"),
+    (("0.05", "0"), "must be a non-zero whole number of rows"),
+    (("0.05", "1.5"), "must be a non-zero whole number of rows"),
+    (("-0.05", "1"), "must be positive"),
+    (("0.05", ""), "go together"),
+])
+def test_bad_distance_cells_are_one_line_naming_the_row(tmp_path, cells, fragment):
+    c = _stewart_campaign(("distance",), n=4)
+    write_campaign(c, tmp_path / "c.csv")
+    lines = (tmp_path / "c.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    row = lines[3].split(",")
+    row[header.index("distance")], row[header.index("distance_to")] = cells
+    lines[3] = ",".join(row)
+    (tmp_path / "c.csv").write_text("\n".join(lines) + "\n")
+    with pytest.raises(GcalInputError, match="row 3") as info:
+        read_campaign(tmp_path / "c.csv")
+    assert fragment in str(info.value) and "\n" not in str(info.value)
+
+
+def test_a_configuration_in_two_distances_is_refused(tmp_path):
+    c = _stewart_campaign(("distance",), n=4)
+    write_campaign(c, tmp_path / "c.csv")
+    lines = (tmp_path / "c.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    row = lines[2].split(",")                       # row 2 is row 1's partner; make it measure to row 3 too
+    row[header.index("distance")], row[header.index("distance_to")] = "0.05", "1"
+    lines[2] = ",".join(row)
+    (tmp_path / "c.csv").write_text("\n".join(lines) + "\n")
+    with pytest.raises(GcalInputError, match="row 2 is already in the distance of row 1"):
+        read_campaign(tmp_path / "c.csv")
+
+
+def _linearized(robot, c, free=None, frame="base"):
+    problem = Problem(robot, c, calibration_layout(c, frame, False, robot.architecture))
+    if free is None:
+        free = np.flatnonzero(gcal.calibrate(c, robot, max_iterations=1, frame=frame).result.identifiable)
+    return problem, residual_blocks(problem, initial_state(problem)), free
+
+
+@pytest.mark.parametrize("damping", [0.0, 1e-3])
+def test_the_pair_elimination_gives_gtsams_step_of_the_whole_graph(damping):
+    """Poses of a distance eliminated together (12×12) and back-substituted: the step of GTSAM's QR
+    elimination of the whole linearized graph, on a well-conditioned Stewart-Gough campaign."""
+    truth = perturb_robot(TABLE_1, TABLE_1.layout(), TABLE_1.layout().names, np.random.default_rng(1))
+    problem, blocks, free = _linearized(TABLE_1, _stewart_campaign(truth=truth))
+    ref = solve_step(problem, blocks, free, damping=damping, solver="gtsam")
+    for elimination, factor in (("qr", 64), ("cholesky", 1e6)):   # Cholesky squares the condition number
+        step = solve_step(problem, blocks, free, damping=damping, elimination=elimination)
+        scale = np.abs(ref.geometry).max()
+        assert np.abs(step.geometry - ref.geometry).max() <= rounding(scale, factor * 1e3), elimination
+        assert np.abs(step.pose - ref.pose).max() <= rounding(np.abs(ref.pose).max(), factor * 1e3), elimination
+
+
+def test_eliminating_each_pose_alone_would_not_be_the_same_step():
+    """The test above can fail: dropping the coupling (each pose of a distance on its own) changes the step."""
+    from dataclasses import replace
+    truth = perturb_robot(TABLE_1, TABLE_1.layout(), TABLE_1.layout().names, np.random.default_rng(1))
+    problem, blocks, free = _linearized(TABLE_1, _stewart_campaign(truth=truth))
+    ref = solve_step(problem, blocks, free, solver="gtsam")
+    alone = [replace(b, partner=None, H_partner=None) for b in blocks]
+    step = solve_step(problem, alone, free, elimination="qr")
+    assert np.abs(step.geometry - ref.geometry).max() > 1e-6 * np.abs(ref.geometry).max()
+
+
+def _identify(robot, campaign):
+    """identify's QR analysis of a campaign (legs exact, at the nominal robot), without the design check."""
+    problem = Problem(robot, campaign, calibration_layout(campaign, None, False, robot.architecture))
+    return identify_problem(problem, initial_state(problem), method=gcal.infer_method(campaign))
+
+
+def _delta_campaign(robot, n=40, seed=3):
+    rng = np.random.default_rng(seed)
+    parts = []
+    for method in ("probe", "distance"):
+        tool = np.column_stack([rng.uniform(-0.06, 0.06, (n, 2)), np.zeros(n)])
+        R, _, ok = paired_pose(robot, tool)
+        assert ok.all()
+        parts.append(measure(robot, method_spec(method, 6, "pss"), R, tool))
+    return Campaign.concatenate(parts), parts[0]
+
+
+def test_on_a_delta_the_pair_elimination_gives_gtsams_marginal_information():
+    robot = DELTA.robot()
+    campaign = _delta_campaign(robot)[0]
+    layout = calibration_layout(campaign, None, False, robot.architecture)
+    free = layout.indices(_identify(robot, campaign).identifiable)
+    problem, blocks, free = _linearized(robot, campaign, free, frame=None)
+    W, W_ref = (marginal_information(problem, blocks, free, solver=s) for s in ("schur", "gtsam"))
+    M, M_ref = W.T @ W, W_ref.T @ W_ref
+    # QR on both routes: rounding of the whitened rows (σ 2e-6 m on ~0.3 m lengths) times the system's size
+    assert np.abs(M - M_ref).max() <= rounding(np.abs(M_ref).max(), 64 * len(free))
+
+
+@pytest.mark.parametrize("noise", [None, "q=2e-6,position=1e-5,distance=2e-5"])
+def test_distances_with_positions_recover_a_stewart_gough_geometry(noise):
+    """Ball-bar-like lengths between two configurations' tool points, with positions: noise-free to 1e-9 m,
+    noisy within 4σ, the parameters identify calls identifiable perturbed (the others are the gauge)."""
+    c0 = _stewart_campaign()
+    names = [n for n, i in zip(TABLE_1.layout().names, gcal.calibrate(c0, TABLE_1, max_iterations=1,
+                                                                      frame="base").result.identifiable) if i]
+    truth = perturb_robot(TABLE_1, TABLE_1.layout(), names, np.random.default_rng(2))
+    c = _stewart_campaign(truth=truth, noise=None if noise is None else as_noise(noise), n=60)
+    cal = gcal.calibrate(c, TABLE_1, frame="base", noise=noise)
+    r, layout = cal.result, cal.problem.layout
+    assert r.converged
+    if noise is None:
+        assert np.abs(r.estimate - truth.vector(layout)).max() <= 1e-9
+    else:
+        assert_within_4_sigma(r, truth, layout, names)
+
+
+def test_distances_alone_with_the_legs_are_not_enough_on_a_stewart_gough_and_identify_says_so():
+    """Lengths between tool points do not place the platform in the base frame: identify finds fewer
+    identifiable parameters than with positions."""
+    with_positions = gcal.identify(_stewart_campaign(), TABLE_1)
+    alone = gcal.identify(_stewart_campaign(("distance",), n=80), TABLE_1)
+    assert alone.rank < with_positions.rank
+
+
+def _numerical_rank(robot, campaign, h=1e-6):
+    """Singular values (largest first) of d(heights, distances)/d(parameters) at the campaign's readings,
+    by central differences of the seam's direct kinematics (closures solved for the poses), written here
+    from the heights' plane and the distances' norm, columns of unit norm."""
+    layout = calibration_layout(campaign, None, False, robot.architecture)
+    g0 = robot.vector(layout)
+    R0, t0, ok = kinematics.direct_kinematics(campaign.q, robot)
+    assert ok.all()
+    probe = np.isfinite(campaign.measurements["probe"][:, 0])
+    rows, other = partners(campaign)
+
+    def predict(g):
+        moved = robot.with_vector(layout, g)
+        R, t, converged = kinematics.direct_kinematics(campaign.q, moved, R0, t0, tol=rounding(0.35))
+        assert converged.all()
+        o = g[layout.indices(("probe_ox", "probe_oy", "probe_oz"))]
+        z0, tx, ty = g[layout.indices(("bed_z", "bed_tx", "bed_ty"))]
+        p = (R @ o + t)[probe]
+        heights = (p[:, 2] - z0 - tx * p[:, 0] - ty * p[:, 1]) / np.sqrt(1 + tx * tx + ty * ty)
+        return np.r_[heights, np.linalg.norm(t[rows] - t[other], axis=1)]
+
+    J = np.column_stack([(predict(g0 + h * e) - predict(g0 - h * e)) / (2 * h) for e in np.eye(len(g0))])
+    s = np.linalg.svd(J / np.maximum(np.linalg.norm(J, axis=0), 1e-300), compute_uv=False)
+    return s / s[0]
+
+
+def test_on_a_delta_identify_with_and_without_distances_equals_an_independent_numerical_rank():
+    """On the exact delta, 100 heights and 100 heights plus 50 distances: identify's rank equals the rank
+    of central differences of the closures solved for the poses (a gap of three decades and more). The
+    distances add no direction there (the rods' common shifts stay invisible to both), but they lift the
+    weakest identifiable direction by more than 10×."""
+    robot = DELTA.robot()
+    both, heights = _delta_campaign(robot, n=100)
+    weakest = {}
+    for name, campaign in (("heights", heights), ("both", both)):
+        s = _numerical_rank(robot, campaign)
+        rank = int(np.sum(s > 1e-8))
+        assert s[rank - 1] > 1e-7 and s[rank] < 1e-9, (name, s[rank - 2:rank + 2])
+        assert _identify(robot, campaign).rank == rank == 28, name
+        weakest[name] = s[rank - 1]
+    assert weakest["both"] > 10 * weakest["heights"]
