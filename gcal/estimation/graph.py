@@ -9,6 +9,7 @@ measured quantity; per lock set a shared variable ``L(s)``. Both it and
       L(s) ──locked──┐
                      X(k) ──legs── G(0)        (one X(k) per configuration)
       position/pose/inclinometers/encoders/ball bar ──┘
+      X(k) ──distance── X(j)                   (and G: a distance ties two poses)
 
 :func:`residual_blocks` evaluates the same residual functions for all
 configurations at once (numpy, no Python callback per factor) and returns

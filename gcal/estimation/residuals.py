@@ -56,7 +56,8 @@ def standardised_residuals(result, noise) -> dict:
     large leverage because each configuration's pose absorbs most of their
     noise; ``z = r / (σ √(1 − h))`` is then N(0, 1) for every type. The
     leverage is computed exactly from the block structure: the pose of
-    configuration ``k`` only touches its own rows ``A_k``, so
+    configuration ``k`` only touches its own rows ``A_k`` (the two poses of a
+    distance: their rows together, on both poses' 12 columns), so
     ``h = diag(A_k (A_kᵀA_k)⁻¹ A_kᵀ) + diag(C_k S⁻¹ C_kᵀ)`` with ``C_k`` the
     global columns projected off ``A_k`` and ``S = Σ C_kᵀC_k``. Robust
     weights are not applied. Rows with ``1 − h`` below 1e-9 (nothing to
@@ -92,18 +93,31 @@ def leverages(result, noise) -> list[np.ndarray]:
         if b.kind == "lock" and b.lock not in lock_cols:
             lock_cols[b.lock] = np.arange(n_global, n_global + b.H_lock.shape[2])
             n_global += b.H_lock.shape[2]
-    per_config = {}          # k -> [(kind label, block index, element offset, e_w, A, B)]
+    # The two poses of a distance are one group: their rows are projected on both poses' columns together.
+    leader, half = {}, {}
+    for b in result.blocks:
+        if b.partner is not None:
+            leader.update(zip(b.partner.tolist(), b.rows.tolist()))
+            half.update(dict.fromkeys(b.rows.tolist(), 0) | dict.fromkeys(b.partner.tolist(), 1))
+    per_config = {}          # group -> [(block index, element offset, e_w, A, B)]
     for bi, b in enumerate(result.blocks):
         sig = row_sigmas(b, noise)
         e = b.error / sig
         A = b.H_pose / sig[..., None]
+        A2 = None if b.partner is None else b.H_partner / sig[..., None]
         G = b.geom_free(free) / sig[..., None]
-        for j, k in enumerate(b.rows):
+        for j, k in enumerate(b.rows.tolist()):
             B = np.zeros((e.shape[1], n_global))
             B[:, :free.size] = G[j]
             if b.kind == "lock":
                 B[:, lock_cols[b.lock]] = b.H_lock[j] / sig[j][:, None]
-            per_config.setdefault(int(k), []).append((bi, j, e[j], A[j], B))
+            pose = A[j]
+            if k in half:                            # columns [ξ_first, ξ_second] of its pair
+                pose = np.zeros((e.shape[1], 12))
+                pose[:, 6 * half[k]:6 * half[k] + 6] = A[j]
+                if A2 is not None:
+                    pose[:, 6:] = A2[j]
+            per_config.setdefault(leader.get(k, k), []).append((bi, j, e[j], pose, B))
     S = np.zeros((n_global, n_global))
     projected = {}
     for k, parts in per_config.items():

@@ -20,6 +20,12 @@ the configurations outside the lock sets) are summed into one factor on
 of their blocked Householder QR (``"qr"``, :func:`tsqr`). :mod:`gcal.estimation.solve`
 hands these to GTSAM. The poses are back-substituted in a batch,
 ``ξ_k = −K_k·[δG; δL; −1]`` (:func:`back_substitute`).
+
+A block over two poses (a distance, ``Block.partner``) ties configuration
+``k`` to ``j``: given ``G`` they are no longer independent, so the pair is
+eliminated as one: its rows ``[A_k 0; 0 A_j; a_k a_j]`` with a 12-column pose
+block, and ``K`` of 12 rows split between the two (:func:`_reduce_pairs`).
+Each configuration is in at most one pair, so this is exact.
 """
 from dataclasses import dataclass
 from functools import cached_property

@@ -1,5 +1,6 @@
 """Distance between two configurations' tool points: Jacobians, its campaign columns, the pair elimination
 against GTSAM's full elimination, recovery on a Stewart-Gough platform and what it adds on a delta."""
+from dataclasses import replace
 from pathlib import Path
 
 import gtsam
@@ -160,7 +161,6 @@ def test_the_pair_elimination_gives_gtsams_step_of_the_whole_graph(damping):
 
 def test_eliminating_each_pose_alone_would_not_be_the_same_step():
     """The test above can fail: dropping the coupling (each pose of a distance on its own) changes the step."""
-    from dataclasses import replace
     truth = perturb_robot(TABLE_1, TABLE_1.layout(), TABLE_1.layout().names, np.random.default_rng(1))
     problem, blocks, free = _linearized(TABLE_1, _stewart_campaign(truth=truth))
     ref = solve_step(problem, blocks, free, solver="gtsam")
@@ -265,3 +265,37 @@ def test_on_a_delta_identify_with_and_without_distances_equals_an_independent_nu
         assert _identify(robot, campaign).rank == rank == 28, name
         weakest[name] = s[rank - 1]
     assert weakest["both"] > 10 * weakest["heights"]
+
+
+def test_leverages_of_a_campaign_with_distances_are_the_diagonal_of_its_dense_hat_matrix():
+    """The residuals' leverages with the poses of each distance projected together equal the diagonal of
+    ``J (JᵀJ)⁻¹ Jᵀ`` of the whole whitened Jacobian (every pose and the free geometry), assembled densely."""
+    from gcal.estimation.residuals import leverages
+    c = _stewart_campaign(n=20, noise=as_noise(""))
+    result = gcal.calibrate(c, TABLE_1, frame="base").result
+    problem = Problem(TABLE_1, c, calibration_layout(c, "base", False, "ups"))
+    free = np.flatnonzero(result.identifiable)
+    rows = []
+    for b in result.blocks:
+        sig = np.broadcast_to(1.0 / np.asarray(b.sigmas if b.sigmas is not None else
+                                               BY_NAME[b.kind].row_sigmas(problem.noise, b.error.shape[1])),
+                              b.error.shape)
+        for i, k in enumerate(b.rows):
+            J = np.zeros((b.error.shape[1], 6 * c.n + free.size))
+            J[:, 6 * k:6 * k + 6] = b.H_pose[i]
+            if b.partner is not None:
+                J[:, 6 * b.partner[i]:6 * b.partner[i] + 6] = b.H_partner[i]
+            J[:, 6 * c.n:] = b.geom_free(free)[i]
+            rows.append((b, i, J * sig[i][:, None]))
+    J = np.vstack([r[2] for r in rows])
+    Q, _ = np.linalg.qr(J)
+    dense = np.sum(Q ** 2, axis=1)
+    h = leverages(result, problem.noise)
+    found = np.concatenate([h[[id(x) for x in result.blocks].index(id(b))][i] for b, i, _ in rows])
+    assert any(b.kind == "distance" for b in result.blocks)
+    # two projections onto the same column space; leverages() solves S = CᵀC, which squares J's condition number
+    np.testing.assert_allclose(found, dense, rtol=0, atol=rounding(np.linalg.cond(J) ** 2))
+    alone = [replace(b, partner=None, H_partner=None) for b in result.blocks]   # each pose of a pair on its own
+    wrong = np.concatenate([leverages(replace(result, blocks=alone), problem.noise)[
+        [id(x) for x in result.blocks].index(id(b))][i] for b, i, _ in rows])
+    assert np.abs(wrong - dense).max() > 100 * rounding(np.linalg.cond(J) ** 2)
