@@ -154,5 +154,6 @@ class Distance(Measurement):
 MEASUREMENT = Distance(
     name="distance", field="distance", columns=("distance", "distance_to"), units="m", bound=1e4,
     noise=(NoiseKey("distance", 2e-5, "m", "distance between two configurations' tool points"),),
-    methods=(("distance", ""),), label="distances", display_units="µm", display_scale=1e6, column_rank=8)
+    methods=(("distance", ""),), label="distances", display_units="µm", display_scale=1e6, column_rank=8,
+    over_two_poses=True)
 

@@ -152,6 +152,7 @@ class Measurement(ABC):
     column_rank: int                 # place of its columns in a written CSV, and the order simulation draws noise
     parameters: tuple[Parameter, ...] = ()   # extra unknowns of the geometry it needs (in priority order)
     robot_table: str | None = None   # robot-file table holding the nominal values of ``parameters``
+    over_two_poses: bool = False     # a row ties two configurations (Block.partner): a distance
 
     # --- campaign --------------------------------------------------------------------------------
 

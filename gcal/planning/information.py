@@ -19,6 +19,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from gcal.analysis.design import frame_layout
+from gcal.errors import GcalInputError
+from gcal.factors import registry
 from gcal.estimation.graph import Problem, initial_state, residual_blocks, row_sigmas
 from gcal.model.kinematics import readings, solve_legs
 from gcal.model.lie import Frames
@@ -131,6 +133,10 @@ def candidate_information(robot: Robot, spec: MethodSpec, candidates: Candidates
     where a target sits on the platform does change what is measured, and so
     the prediction.
     """
+    two = [m.name for m in registry.serving(spec.method) if m.over_two_poses]
+    if two:
+        raise GcalInputError(f"method {spec.method!r} cannot be planned: a {two[0]} ties two configurations, and "
+                             "the planner weighs each candidate configuration on its own")
     layout = frame_layout(spec) if frame else spec.layout()
     free = layout.indices(sorted(names, key=layout.names.index))
     names = tuple(layout.names[j] for j in free)

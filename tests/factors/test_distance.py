@@ -19,6 +19,7 @@ from gcal.factors.distance import MEASUREMENT, make_distance_factor, partners, r
 from gcal.factors.registry import BY_NAME
 from gcal.io.campaign import Campaign, read_campaign, write_campaign
 from gcal.io.delta_files import read_delta_robot
+from gcal.io.methods import MethodSpec
 from gcal.io.noise import Noise
 from gcal.model import kinematics
 from gcal.model.delta import paired_pose
@@ -299,3 +300,48 @@ def test_leverages_of_a_campaign_with_distances_are_the_diagonal_of_its_dense_ha
     wrong = np.concatenate([leverages(replace(result, blocks=alone), problem.noise)[
         [id(x) for x in result.blocks].index(id(b))][i] for b, i, _ in rows])
     assert np.abs(wrong - dense).max() > 100 * rounding(np.linalg.cond(J) ** 2)
+
+
+def test_the_command_line_simulates_and_calibrates_distances_on_a_stewart_gough(cli, tmp_path):
+    """Distances alone with the legs, as a user runs it: the method read from the columns, a consistent fit,
+    and every parameter it calls identifiable within 4σ of the simulated truth."""
+    import json
+    from gcal.model.robot import load_robot
+    data, out = tmp_path / "d.csv", tmp_path / "R.json"
+    code, _, err = cli("simulate", "--method", "distance", "--seed", 4, "--out", data)
+    assert code == 0, err
+    code, printed, err = cli("calibrate", "--data", data, "--out", out)
+    assert code == 0, err
+    result = json.loads(out.read_text())
+    assert result["method"] == "distance" and result["status"] == "converged" and result["fit"]["consistent"]
+    assert set(result["residuals"]) == {"q", "distance"} and "distance" in printed and "µm" in printed
+    truth = load_robot(tmp_path / "d.truth.toml")
+    layout = TABLE_1.layout()
+    true = dict(zip(layout.names, truth.vector(layout)))
+    z = {n: (p["estimate"] - true[n]) / p["std"] for n, p in result["parameters"].items() if p["identifiable"]}
+    assert len(z) == result["rank"] == 33 and max(abs(v) for v in z.values()) < 4, z
+
+
+def test_a_partner_outside_the_campaign_is_one_line_at_the_command_line(capsys, tmp_path):
+    from tests.conftest import assert_one_line_error, run_cli
+    c = _stewart_campaign(("distance",), n=30)
+    write_campaign(c, tmp_path / "c.csv")
+    lines = (tmp_path / "c.csv").read_text().splitlines()
+    col = lines[0].split(",").index("distance_to")
+    cells = lines[5].split(",")
+    cells[col] = "-9"
+    lines[5] = ",".join(cells)
+    (tmp_path / "bad.csv").write_text("\n".join(lines) + "\n")
+    code, _, err = run_cli(capsys, "calibrate", "--data", tmp_path / "bad.csv", "--out", tmp_path / "R.json")
+    assert_one_line_error(code, err, str(tmp_path / "bad.csv"), "row 5", "'distance_to'")
+    assert not (tmp_path / "R.json").exists()
+
+
+def test_distances_with_lock_sets_and_the_planner_refuse_with_one_line(cli, tmp_path):
+    locked = simulate_campaign(TABLE_1, MethodSpec("locked", locked=("U1",)), 30, np.random.default_rng(1))[0]
+    c = Campaign.concatenate([locked, _stewart_campaign(("distance",), n=10)])
+    with pytest.raises(GcalInputError, match="cannot be combined with lock sets"):
+        gcal.calibrate(c, TABLE_1)
+    code, _, err = cli("plan", "--method", "distance", "--configs", 40, "--out", tmp_path / "p.csv")
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "ties two configurations" in err, err
+    assert not (tmp_path / "p.csv").exists()
