@@ -63,7 +63,12 @@ def partners(campaign) -> tuple[np.ndarray, np.ndarray]:
     """``(rows, partner rows)`` ``(m,)`` of the campaign's distances (0-based configuration indices)."""
     values = campaign.measurements["distance"]
     rows = np.flatnonzero(np.all(np.isfinite(values), axis=1))
-    return rows, rows + values[rows, 1].astype(int)
+    step = values[rows, 1]
+    other = rows + np.where(step == np.round(step), step, 0).astype(int)
+    bad = (step != np.round(step)) | (step == 0) | (other < 0) | (other >= campaign.n)
+    if bad.any() or np.unique(np.r_[rows, other]).size != 2 * rows.size:   # as read_campaign checks a file
+        MEASUREMENT.check_values(values, "campaign")
+    return rows, other
 
 
 class Distance(Measurement):

@@ -345,3 +345,11 @@ def test_distances_with_lock_sets_and_the_planner_refuse_with_one_line(cli, tmp_
     code, _, err = cli("plan", "--method", "distance", "--configs", 40, "--out", tmp_path / "p.csv")
     assert code == 2 and len(err.strip().splitlines()) == 1 and "ties two configurations" in err, err
     assert not (tmp_path / "p.csv").exists()
+
+
+def test_a_campaign_made_in_memory_is_checked_as_a_file_is():
+    c = _stewart_campaign(("distance",), n=6)
+    values = c.measurements["distance"].copy()
+    values[2] = [0.05, -1.0]                           # row 3 back to row 2, already row 1's partner
+    with pytest.raises(GcalInputError, match="campaign: row 3, column 'distance_to': row 2 is already"):
+        partners(Campaign(q=c.q, measurements={**c.measurements, "distance": values}))
