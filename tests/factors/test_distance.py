@@ -353,3 +353,15 @@ def test_a_campaign_made_in_memory_is_checked_as_a_file_is():
     values[2] = [0.05, -1.0]                           # row 3 back to row 2, already row 1's partner
     with pytest.raises(GcalInputError, match="campaign: row 3, column 'distance_to': row 2 is already"):
         partners(Campaign(q=c.q, measurements={**c.measurements, "distance": values}))
+
+
+def test_the_sigma_of_a_distance_calibration_is_honest_by_monte_carlo():
+    """Mean NEES of 24 trials of the distance method on a Stewart-Gough inside its exact 99.9 % interval, and
+    outside it were σ reported 15 % too small or too large (the check has the power to see that)."""
+    from gcal.planning.monte_carlo import montecarlo
+    mc = montecarlo(TABLE_1, MethodSpec("distance"), 24, seed=3)
+    lo, hi = mc.nees_bounds_999
+    assert mc.honest, (mc.mean_nees, lo, hi)
+    for sigma_factor in (0.85, 1.15):
+        mean = float(np.mean(mc.nees / sigma_factor ** 2))
+        assert not lo <= mean <= hi, (sigma_factor, mean, lo, hi)
