@@ -71,6 +71,24 @@ def partners(campaign) -> tuple[np.ndarray, np.ndarray]:
     return rows, other
 
 
+def paired_rows(q, distance, partner_q):
+    """Rows that give a distance with both configurations' readings (the delta campaign's ``distance`` and
+    ``distance_q1 …``) as gcal's campaign keeps them: each such row, then its partner on a row of its own.
+
+    ``q`` ``(n, k)``, ``distance`` ``(n,)`` (NaN: none), ``partner_q`` ``(n, k)``. Returns
+    ``(q (n + m, k), values (n + m, 2), source (n + m,))``: the readings, the ``distance, distance_to`` columns
+    (``distance_to = 1`` on a distance's row, NaN elsewhere) and the input row each output row comes from.
+    """
+    q, d, q2 = np.atleast_2d(q), np.asarray(distance, dtype=float), np.atleast_2d(partner_q)
+    has = np.isfinite(d)
+    source = np.repeat(np.arange(len(d)), np.where(has, 2, 1))
+    second = np.r_[False, source[1:] == source[:-1]]          # the partner row after its distance's row
+    values = np.full((len(source), 2), np.nan)
+    first = has[source] & ~second
+    values[first] = np.column_stack([d[source[first]], np.ones(int(first.sum()))])
+    return np.where(second[:, None], q2[source], q[source]), values, source
+
+
 class Distance(Measurement):
     """The distance between the tool points of two configurations."""
 

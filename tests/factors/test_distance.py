@@ -365,3 +365,45 @@ def test_the_sigma_of_a_distance_calibration_is_honest_by_monte_carlo():
     for sigma_factor in (0.85, 1.15):
         mean = float(np.mean(mc.nees / sigma_factor ** 2))
         assert not lo <= mean <= hi, (sigma_factor, mean, lo, hi)
+
+
+def test_klippers_saved_distances_pair_two_configurations_whose_tool_points_klipper_computes(tmp_path):
+    """``gcal import klipper`` writes each saved distance on one row with its second configuration's readings;
+    as gcal's campaign that is two configurations. At the imported printer the distance block's prediction is
+    the distance of Klipper's own nozzle positions for the two stable positions, to 1e-9 mm."""
+    import csv
+    from gcal.cli import main
+    from gcal.factors.distance import paired_rows
+    from gcal.model.delta import leg_readings
+    from tests.conftest import ROOT
+    from tests.klipper_printer import SAVED, STEP
+    robot_file, data = tmp_path / "printer.toml", tmp_path / "probes.csv"
+    assert main(["import", "klipper", str(ROOT / "examples" / "klipper" / "printer_analyzed.cfg"),
+                 "--robot-out", str(robot_file), "--out", str(data)]) == 0
+    rows = [r for r in csv.DictReader(data.open()) if r["distance"]]
+    q1 = np.array([[float(r[f"q{k}"]) for k in (1, 2, 3)] for r in rows])
+    q2 = np.array([[float(r[f"distance_q{k}"]) for k in (1, 2, 3)] for r in rows])
+    measured = np.array([float(r["distance"]) for r in rows])
+    q, values, source = paired_rows(q1, measured, q2)
+    np.testing.assert_array_equal(source, np.repeat(np.arange(len(rows)), 2))
+    delta = read_delta_robot(robot_file)
+    campaign = Campaign(q=leg_readings(q), measurements={"distance": values})
+    problem = Problem(delta.robot(), campaign, calibration_layout(campaign, None, False, "pss"))
+    R, t, ok = delta.tool_at(q)
+    assert ok.all()
+    block = next(b for b in residual_blocks(problem, initial_state(problem, guess=(R, t))) if b.kind == "distance")
+    mm = STEP * 1e-3
+    klipper = np.linalg.norm(SAVED.position(q1 / mm) - SAVED.position(q2 / mm), axis=1) * 1e-3
+    np.testing.assert_allclose(block.error[:, 0] + measured, klipper, rtol=0, atol=1e-12)
+
+
+def test_paired_rows_puts_each_partner_right_after_its_distance():
+    from gcal.factors.distance import paired_rows
+    q = np.array([[1.0, 1.0], [2.0, 2.0], [3.0, 3.0]])
+    q2 = np.array([[0.0, 0.0], [20.0, 20.0], [0.0, 0.0]])
+    out, values, source = paired_rows(q, [np.nan, 0.05, np.nan], q2)
+    np.testing.assert_array_equal(out, [[1, 1], [2, 2], [20, 20], [3, 3]])
+    np.testing.assert_array_equal(source, [0, 1, 1, 2])
+    np.testing.assert_array_equal(values, [[np.nan, np.nan], [0.05, 1.0], [np.nan, np.nan], [np.nan, np.nan]])
+    np.testing.assert_array_equal(partners(Campaign(q=np.repeat(out, 3, axis=1), measurements={"distance": values})),
+                                  ([1], [2]))
