@@ -1,7 +1,6 @@
 """Distance between two configurations' tool points: Jacobians, its campaign columns, the pair elimination
-against GTSAM's full elimination, recovery on a Stewart-Gough platform and what it adds on a delta."""
+against GTSAM's full elimination, leverages, recovery on a Stewart-Gough platform (the delta: test_distance_delta.py)."""
 from dataclasses import replace
-from pathlib import Path
 
 import gtsam
 import numpy as np
@@ -12,25 +11,20 @@ from gcal.api import calibration_layout
 from gcal.arguments import as_noise, method_spec
 from gcal.errors import GcalInputError
 from gcal.estimation.graph import Problem, build_graph, initial_state, residual_blocks
-from gcal.estimation.identifiability import identify_problem
 from gcal.estimation.solve import marginal_information, solve_step
 from gcal.factors import keys
-from gcal.factors.distance import MEASUREMENT, make_distance_factor, partners, residual_distance
+from gcal.factors.distance import MEASUREMENT, make_distance_factor, partners
 from gcal.factors.registry import BY_NAME
 from gcal.io.campaign import Campaign, read_campaign, write_campaign
-from gcal.io.delta_files import read_delta_robot
 from gcal.io.methods import MethodSpec
 from gcal.io.noise import Noise
-from gcal.model import kinematics
-from gcal.model.delta import paired_pose
 from gcal.model.robot import TABLE_1
-from gcal.simulation.simulator import measure, perturb_robot, simulate_campaign
+from gcal.simulation.simulator import perturb_robot, simulate_campaign
 from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_linearization_consistent,
                                      assert_within_4_sigma, near_home_pose, unit_noise, values_from)
 from tests.tolerances import ROUNDING, rounding
 
 X0, X1, G = keys.pose(0), keys.pose(1), keys.GEOMETRY
-DELTA = read_delta_robot(Path(__file__).resolve().parents[2] / "robots" / "delta_printer.toml")
 CONFIGURATIONS = [(near_home_pose(np.random.default_rng(s)), near_home_pose(np.random.default_rng(s + 100)),
                    0.05 + 0.01 * s) for s in range(6)]
 
@@ -139,7 +133,7 @@ def test_a_configuration_in_two_distances_is_refused(tmp_path):
         read_campaign(tmp_path / "c.csv")
 
 
-def _linearized(robot, c, free=None, frame="base"):
+def linearized(robot, c, free=None, frame="base"):
     problem = Problem(robot, c, calibration_layout(c, frame, False, robot.architecture))
     if free is None:
         free = np.flatnonzero(gcal.calibrate(c, robot, max_iterations=1, frame=frame).result.identifiable)
@@ -151,52 +145,24 @@ def test_the_pair_elimination_gives_gtsams_step_of_the_whole_graph(damping):
     """Poses of a distance eliminated together (12×12) and back-substituted: the step of GTSAM's QR
     elimination of the whole linearized graph, on a well-conditioned Stewart-Gough campaign."""
     truth = perturb_robot(TABLE_1, TABLE_1.layout(), TABLE_1.layout().names, np.random.default_rng(1))
-    problem, blocks, free = _linearized(TABLE_1, _stewart_campaign(truth=truth))
+    problem, blocks, free = linearized(TABLE_1, _stewart_campaign(truth=truth))
     ref = solve_step(problem, blocks, free, damping=damping, solver="gtsam")
-    for elimination, factor in (("qr", 64), ("cholesky", 1e6)):   # Cholesky squares the condition number
+    W = marginal_information(problem, blocks, free)
+    kappa = np.linalg.cond(W / np.linalg.norm(W, axis=0))      # of the geometry, poses eliminated, unit columns
+    for elimination, factor in (("qr", kappa), ("cholesky", kappa ** 2)):   # the normal equations square it
         step = solve_step(problem, blocks, free, damping=damping, elimination=elimination)
-        scale = np.abs(ref.geometry).max()
-        assert np.abs(step.geometry - ref.geometry).max() <= rounding(scale, factor * 1e3), elimination
-        assert np.abs(step.pose - ref.pose).max() <= rounding(np.abs(ref.pose).max(), factor * 1e3), elimination
+        assert np.abs(step.geometry - ref.geometry).max() <= rounding(np.abs(ref.geometry).max(), 64 * factor)
+        assert np.abs(step.pose - ref.pose).max() <= rounding(np.abs(ref.pose).max(), 64 * factor), elimination
 
 
 def test_eliminating_each_pose_alone_would_not_be_the_same_step():
     """The test above can fail: dropping the coupling (each pose of a distance on its own) changes the step."""
     truth = perturb_robot(TABLE_1, TABLE_1.layout(), TABLE_1.layout().names, np.random.default_rng(1))
-    problem, blocks, free = _linearized(TABLE_1, _stewart_campaign(truth=truth))
+    problem, blocks, free = linearized(TABLE_1, _stewart_campaign(truth=truth))
     ref = solve_step(problem, blocks, free, solver="gtsam")
     alone = [replace(b, partner=None, H_partner=None) for b in blocks]
     step = solve_step(problem, alone, free, elimination="qr")
     assert np.abs(step.geometry - ref.geometry).max() > 1e-6 * np.abs(ref.geometry).max()
-
-
-def _identify(robot, campaign):
-    """identify's QR analysis of a campaign (legs exact, at the nominal robot), without the design check."""
-    problem = Problem(robot, campaign, calibration_layout(campaign, None, False, robot.architecture))
-    return identify_problem(problem, initial_state(problem), method=gcal.infer_method(campaign))
-
-
-def _delta_campaign(robot, n=40, seed=3):
-    rng = np.random.default_rng(seed)
-    parts = []
-    for method in ("probe", "distance"):
-        tool = np.column_stack([rng.uniform(-0.06, 0.06, (n, 2)), np.zeros(n)])
-        R, _, ok = paired_pose(robot, tool)
-        assert ok.all()
-        parts.append(measure(robot, method_spec(method, 6, "pss"), R, tool))
-    return Campaign.concatenate(parts), parts[0]
-
-
-def test_on_a_delta_the_pair_elimination_gives_gtsams_marginal_information():
-    robot = DELTA.robot()
-    campaign = _delta_campaign(robot)[0]
-    layout = calibration_layout(campaign, None, False, robot.architecture)
-    free = layout.indices(_identify(robot, campaign).identifiable)
-    problem, blocks, free = _linearized(robot, campaign, free, frame=None)
-    W, W_ref = (marginal_information(problem, blocks, free, solver=s) for s in ("schur", "gtsam"))
-    M, M_ref = W.T @ W, W_ref.T @ W_ref
-    # QR on both routes: rounding of the whitened rows (σ 2e-6 m on ~0.3 m lengths) times the system's size
-    assert np.abs(M - M_ref).max() <= rounding(np.abs(M_ref).max(), 64 * len(free))
 
 
 @pytest.mark.parametrize("noise", [None, "q=2e-6,position=1e-5,distance=2e-5"])
@@ -223,49 +189,6 @@ def test_distances_alone_with_the_legs_are_not_enough_on_a_stewart_gough_and_ide
     with_positions = gcal.identify(_stewart_campaign(), TABLE_1)
     alone = gcal.identify(_stewart_campaign(("distance",), n=80), TABLE_1)
     assert alone.rank < with_positions.rank
-
-
-def _numerical_rank(robot, campaign, h=1e-6):
-    """Singular values (largest first) of d(heights, distances)/d(parameters) at the campaign's readings,
-    by central differences of the seam's direct kinematics (closures solved for the poses), written here
-    from the heights' plane and the distances' norm, columns of unit norm."""
-    layout = calibration_layout(campaign, None, False, robot.architecture)
-    g0 = robot.vector(layout)
-    R0, t0, ok = kinematics.direct_kinematics(campaign.q, robot)
-    assert ok.all()
-    probe = np.isfinite(campaign.measurements["probe"][:, 0])
-    rows, other = partners(campaign)
-
-    def predict(g):
-        moved = robot.with_vector(layout, g)
-        R, t, converged = kinematics.direct_kinematics(campaign.q, moved, R0, t0, tol=rounding(0.35))
-        assert converged.all()
-        o = g[layout.indices(("probe_ox", "probe_oy", "probe_oz"))]
-        z0, tx, ty = g[layout.indices(("bed_z", "bed_tx", "bed_ty"))]
-        p = (R @ o + t)[probe]
-        heights = (p[:, 2] - z0 - tx * p[:, 0] - ty * p[:, 1]) / np.sqrt(1 + tx * tx + ty * ty)
-        return np.r_[heights, np.linalg.norm(t[rows] - t[other], axis=1)]
-
-    J = np.column_stack([(predict(g0 + h * e) - predict(g0 - h * e)) / (2 * h) for e in np.eye(len(g0))])
-    s = np.linalg.svd(J / np.maximum(np.linalg.norm(J, axis=0), 1e-300), compute_uv=False)
-    return s / s[0]
-
-
-def test_on_a_delta_identify_with_and_without_distances_equals_an_independent_numerical_rank():
-    """On the exact delta, 100 heights and 100 heights plus 50 distances: identify's rank equals the rank
-    of central differences of the closures solved for the poses (a gap of three decades and more). The
-    distances add no direction there (the rods' common shifts stay invisible to both), but they lift the
-    weakest identifiable direction by more than 10×."""
-    robot = DELTA.robot()
-    both, heights = _delta_campaign(robot, n=100)
-    weakest = {}
-    for name, campaign in (("heights", heights), ("both", both)):
-        s = _numerical_rank(robot, campaign)
-        rank = int(np.sum(s > 1e-8))
-        assert s[rank - 1] > 1e-7 and s[rank] < 1e-9, (name, s[rank - 2:rank + 2])
-        assert _identify(robot, campaign).rank == rank == 28, name
-        weakest[name] = s[rank - 1]
-    assert weakest["both"] > 10 * weakest["heights"]
 
 
 def test_leverages_of_a_campaign_with_distances_are_the_diagonal_of_its_dense_hat_matrix():
@@ -365,45 +288,3 @@ def test_the_sigma_of_a_distance_calibration_is_honest_by_monte_carlo():
     for sigma_factor in (0.85, 1.15):
         mean = float(np.mean(mc.nees / sigma_factor ** 2))
         assert not lo <= mean <= hi, (sigma_factor, mean, lo, hi)
-
-
-def test_klippers_saved_distances_pair_two_configurations_whose_tool_points_klipper_computes(tmp_path):
-    """``gcal import klipper`` writes each saved distance on one row with its second configuration's readings;
-    as gcal's campaign that is two configurations. At the imported printer the distance block's prediction is
-    the distance of Klipper's own nozzle positions for the two stable positions, to 1e-9 mm."""
-    import csv
-    from gcal.cli import main
-    from gcal.factors.distance import paired_rows
-    from gcal.model.delta import leg_readings
-    from tests.conftest import ROOT
-    from tests.klipper_printer import SAVED, STEP
-    robot_file, data = tmp_path / "printer.toml", tmp_path / "probes.csv"
-    assert main(["import", "klipper", str(ROOT / "examples" / "klipper" / "printer_analyzed.cfg"),
-                 "--robot-out", str(robot_file), "--out", str(data)]) == 0
-    rows = [r for r in csv.DictReader(data.open()) if r["distance"]]
-    q1 = np.array([[float(r[f"q{k}"]) for k in (1, 2, 3)] for r in rows])
-    q2 = np.array([[float(r[f"distance_q{k}"]) for k in (1, 2, 3)] for r in rows])
-    measured = np.array([float(r["distance"]) for r in rows])
-    q, values, source = paired_rows(q1, measured, q2)
-    np.testing.assert_array_equal(source, np.repeat(np.arange(len(rows)), 2))
-    delta = read_delta_robot(robot_file)
-    campaign = Campaign(q=leg_readings(q), measurements={"distance": values})
-    problem = Problem(delta.robot(), campaign, calibration_layout(campaign, None, False, "pss"))
-    R, t, ok = delta.tool_at(q)
-    assert ok.all()
-    block = next(b for b in residual_blocks(problem, initial_state(problem, guess=(R, t))) if b.kind == "distance")
-    mm = STEP * 1e-3
-    klipper = np.linalg.norm(SAVED.position(q1 / mm) - SAVED.position(q2 / mm), axis=1) * 1e-3
-    np.testing.assert_allclose(block.error[:, 0] + measured, klipper, rtol=0, atol=1e-12)
-
-
-def test_paired_rows_puts_each_partner_right_after_its_distance():
-    from gcal.factors.distance import paired_rows
-    q = np.array([[1.0, 1.0], [2.0, 2.0], [3.0, 3.0]])
-    q2 = np.array([[0.0, 0.0], [20.0, 20.0], [0.0, 0.0]])
-    out, values, source = paired_rows(q, [np.nan, 0.05, np.nan], q2)
-    np.testing.assert_array_equal(out, [[1, 1], [2, 2], [20, 20], [3, 3]])
-    np.testing.assert_array_equal(source, [0, 1, 1, 2])
-    np.testing.assert_array_equal(values, [[np.nan, np.nan], [0.05, 1.0], [np.nan, np.nan], [np.nan, np.nan]])
-    np.testing.assert_array_equal(partners(Campaign(q=np.repeat(out, 3, axis=1), measurements={"distance": values})),
-                                  ([1], [2]))
