@@ -5,6 +5,7 @@ from pathlib import Path
 
 from gcal.cli.common import check_memory, json_text, progress_bar, reading_units
 from gcal.cli.klipper import cmd_export_klipper
+from gcal.cli.klipper_model import cmd_calibrate_klipper
 from gcal.cli.printing import print_calibration, print_repeats
 from gcal.errors import GcalInputError
 from gcal.io.delta_files import is_delta_file
@@ -21,6 +22,8 @@ def cmd_calibrate(args):
     """
     from gcal.api import load_campaign, setup_calibration
     from gcal.report.frames import parse_report_frame     # no matplotlib: the figures' module is loaded below
+    if args.model != "full":
+        return cmd_calibrate_klipper(args)
     # 1. options and inputs (the layout and the held-out rows are decided by gcal.api)
     if args.report and not args.plots:
         raise GcalInputError("--report needs --plots DIR to write the report into")

@@ -3,6 +3,7 @@ import os
 import time
 
 from gcal.cli.common import check_configurations, json_text, progress_bar, read_order, spec_of
+from gcal.cli.klipper_model import cmd_identify_klipper
 from gcal.cli.printing import print_identifiability, print_paper_table, print_plan
 from gcal.errors import GcalInputError
 from gcal.io.files import OutputUnit
@@ -16,6 +17,11 @@ from gcal.planning.scheduler import check_scheduler, probe
 def cmd_identify(args):
     """``gcal identify``: the QR analysis of a method on random configurations of the nominal robot."""
     from gcal.api import identify, method_layout
+    if args.model != "full":
+        return cmd_identify_klipper(args)
+    for flag, value in (("--data", args.data), ("--noise", args.noise)):
+        if value is not None:
+            raise GcalInputError(f"{flag}: only with --model klipper-basic or klipper-extended")
     robot = load_robot(args.robot)
     spec = spec_of(args, robot.n_legs, robot.architecture)
     frame = args.frame == "estimate"

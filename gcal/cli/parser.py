@@ -5,6 +5,7 @@ import sys
 from gcal import __version__
 from gcal.io.campaign import MAX_CONFIGURATIONS
 from gcal.cli.importing import add_import
+from gcal.cli.klipper_model import MODEL_CHOICES, MODEL_HELP
 from gcal.cli.common import FRAME_CHOICES, MAX_ROBOT_ERROR, MAX_SEED, MAX_TRIALS, add_reading_units, spec_of
 from gcal.errors import GcalInputError
 from gcal.io.reach import REACH_MARGIN
@@ -131,6 +132,7 @@ def _add_identify(sub):
                         "estimate: in an instrument's own frame, whose pose (and for method pose the measured "
                         "target's pose on the platform) are six (twelve) more unknowns (default base)")
     q.add_argument("--json", help="also write the result as JSON to this file (default: none)")
+    _klipper_model_options(q, identify=True)
     q.set_defaults(run=_command("identify"))
 
 
@@ -216,7 +218,18 @@ def _add_calibrate(sub):
     q.add_argument("--gauge", help="parameters to hold at their nominal values, comma-separated names, instead of "
                                    "those the campaign's information leaves undetermined in the priority order; "
                                    "refused unless admissible (default: from the campaign)")
+    _klipper_model_options(q)
     q.set_defaults(run=_command("calibrate"))
+
+
+def _klipper_model_options(q, identify=False):
+    """``--model`` (and for identify the campaign and noise it analyses): Klipper's calibrations on a delta."""
+    q.add_argument("--model", choices=MODEL_CHOICES, default="full", help=MODEL_HELP)
+    if identify:
+        q.add_argument("--data", help="--model klipper-*: the delta campaign CSV whose heights and distances are "
+                                      "analysed (default: none)")
+        q.add_argument("--noise", help="--model klipper-*: probe=σ[,distance=σ] in m, the probe's and the "
+                                       "distances' noise (default: the fit's own estimate from the campaign)")
 
 
 def _add_montecarlo(sub):
@@ -316,7 +329,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         return args
     if hasattr(args, "method") and args.command != "calibrate" and getattr(args, "robot", None) is None:
         spec_of(args)       # the paper's six-leg robot; with --robot the command checks against its legs
-    if getattr(args, "noise", None) is not None:
+    if getattr(args, "noise", None) is not None and getattr(args, "model", "full") == "full":
         Noise.parse(args.noise)
     return args
 

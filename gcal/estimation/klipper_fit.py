@@ -8,9 +8,13 @@ The residuals (docs/model.md, "Fitting the reduced model"):
 - a position (the export's projection): ``p(s_k; θ) − x_k``, three per point.
 
 Each is divided by its σ. Levenberg-Marquardt with the analytic Jacobians of
-:meth:`gcal.model.klipper_delta.KlipperDelta.position_jacobian` runs until the
-step is below ``1e-12`` of the parameters' size or the relative decrease of
-the cost is below ``1e-15``; the covariance is the inverse of the normal
+:meth:`gcal.model.klipper_delta.KlipperDelta.position_jacobian` runs until a
+full Gauss-Newton step would lower the cost by less than :data:`CONVERGED`
+of it (so the estimate is within about 1e-6 σ of the optimum along every
+direction, the weak ones too: a small step alone can stop short where the
+damping is large), or than rounding leaves (:data:`ROUNDING_MM` per residual,
+for exact data), or when rounding makes the step change nothing while less
+than :data:`STALLED` of the cost is left to gain; the covariance is the inverse of the normal
 matrix, scaled by the reduced χ² when the noise is the fit's own estimate.
 """
 from dataclasses import dataclass
@@ -23,6 +27,9 @@ from gcal.model.klipper_delta import KlipperDelta, Unreachable
 # (distances) / (0.5 · heights) times as much as a squared distance error (klipper_weights).
 KLIPPER_MEASURE_WEIGHT = 0.5
 MAX_ITERATIONS = 200
+CONVERGED = 1e-12           # the cost decrease left to gain, relative to the cost, at convergence
+ROUNDING_MM = 1e-10         # a nozzle position's rounding: lengths of 1e3 mm × eps × a few hundred operations
+STALLED = 1e-6              # a step rounding makes ineffective ends the fit within 1e-3 σ of the optimum
 
 
 @dataclass(frozen=True)
@@ -117,6 +124,8 @@ def fit_reduced(start: KlipperDelta, obs: Observations, names, noise_known: bool
     r, j = residuals(model, obs, names)
     cost = float(r @ r)
     damping, status, it = 1e-6, "max-iterations", 0
+    # the cost rounding alone leaves: every residual computed from lengths of about a metre, in mm
+    floor = obs.n_equations * (ROUNDING_MM / min(obs.height_sigma, obs.distance_sigma, obs.point_sigma)) ** 2
     for it in range(1, MAX_ITERATIONS + 1):
         normal, grad = j.T @ j, j.T @ r
         step = _damped_step(normal, grad, damping)
@@ -128,12 +137,12 @@ def fit_reduced(start: KlipperDelta, obs: Observations, names, noise_known: bool
         except Unreachable:
             trial_cost = np.inf
         if trial_cost <= cost:
-            small = np.linalg.norm(step) <= 1e-12 * (1.0 + np.linalg.norm(x))
-            flat = cost - trial_cost <= 1e-15 * cost
+            stalled = trial_cost == cost           # rounding: the step changes nothing any more
             x, model, cost = trial_x, trial, trial_cost
             r, j = residuals(model, obs, names)
             damping = max(damping / 10, 1e-12)
-            if small or flat:
+            left = _left_to_gain(j, r)
+            if left <= max(CONVERGED * cost, floor) or stalled and left <= STALLED * cost:
                 status = "converged"
                 break
         else:
@@ -142,6 +151,12 @@ def fit_reduced(start: KlipperDelta, obs: Observations, names, noise_known: bool
                 status = "converged" if np.linalg.norm(j.T @ r) <= 1e-9 * (1 + cost) else "max-iterations"
                 break
     return _result(model, obs, names, j, cost, it, status, noise_known)
+
+
+def _left_to_gain(j, r) -> float:
+    """The cost decrease a full Gauss-Newton step would predict from here: ``−gᵀδ`` with ``Nδ = −g``."""
+    grad = j.T @ r
+    return float(-grad @ _damped_step(j.T @ j, grad, 1e-12))
 
 
 def _damped_step(normal, grad, damping):
@@ -200,7 +215,7 @@ def project_to_klipper(robot, rings: int = 8) -> Projection:
     tool = origin + bed_points @ axes.T
     q, _ = robot.readings_at(tool)
     stable = q * 1e3                                # the reduced model's "steps" are millimetres here
-    start = _reduced_start(robot)
+    start = reduced_start(robot)
     names = ("delta_radius", "angle_a", "angle_b", "angle_c", "endstop_a", "endstop_b", "endstop_c",
              "arm_a", "arm_b", "arm_c")
     obs = Observations(points=bed_points * 1e3, point_stable=stable)
@@ -211,7 +226,7 @@ def project_to_klipper(robot, rings: int = 8) -> Projection:
                       xy_error_max=float(np.max(np.linalg.norm(err[:, :2], axis=1))))
 
 
-def _reduced_start(robot) -> KlipperDelta:
+def reduced_start(robot) -> KlipperDelta:
     """Klipper's numbers read off the geometry as if every parallelogram were exact (the fit's start), mm."""
     axes, origin = robot.bed_frame()
     carriage = (robot.rail_points + robot.offsets[:, None] * robot.rail_directions

@@ -1,0 +1,178 @@
+"""``identify`` and ``calibrate`` with ``--model klipper-basic|klipper-extended``: Klipper's calibrations as gauges.
+
+A delta robot file and its campaign (as ``gcal import klipper`` writes
+them); Klipper's 6 or 9 parameters are fitted or analysed, the rest of the
+geometry held at the robot file's values (docs/klipper.md, section 5).
+Parameters are printed and written in Klipper's names and units (mm,
+degrees).
+"""
+import math
+import sys
+
+from gcal.cli.common import json_text
+from gcal.errors import GcalInputError
+from gcal.io.files import OutputUnit
+
+MODEL_CHOICES = ("full", "klipper-basic", "klipper-extended")
+MODEL_HELP = ("full: the general model of the robot file; klipper-basic: Klipper's DELTA_CALIBRATE parameters "
+              "(delta_radius, angles a and b, three endstops) on the heights; klipper-extended: DELTA_ANALYZE's, "
+              "with the three arm lengths, on the heights and distances; the rest of a delta robot file's geometry "
+              "held at its values (default full)")
+
+
+def _inputs(args, where_robot: str):
+    """The robot file, its reduced model and the campaign's data in mm. GcalInputError for anything else."""
+    from gcal.estimation.klipper_gauge import gauge_data, reduced_model
+    from gcal.io.delta_campaign import read_delta_campaign
+    from gcal.io.delta_files import is_delta_file, read_delta_robot
+    if args.robot is None or not is_delta_file(args.robot):
+        raise GcalInputError(f"--model {args.model}: --robot must be a delta robot file (architecture = \"delta\"), "
+                             f"got {args.robot or 'none'}")
+    if args.data is None:
+        raise GcalInputError(f"--model {args.model}: --data is required, the delta campaign of its heights")
+    robot = read_delta_robot(args.robot, where_robot)
+    model = reduced_model(robot, args.robot)
+    data = gauge_data(read_delta_campaign(args.data))
+    if len(data.heights) == 0:
+        raise GcalInputError(f"campaign file {args.data}: no heights (probe_z or tool_z); Klipper's calibrations "
+                             "need them")
+    return robot, model, data
+
+
+def _noise(args, data):
+    """``--noise probe=…[,distance=…]`` (m) → :class:`gcal.estimation.klipper_gauge.Weights`."""
+    from gcal.estimation.klipper_gauge import weights
+    from gcal.io.noise import Noise
+    probe = distance = None
+    if args.noise:
+        items = [i for i in args.noise.split(",")]
+        rest = [i for i in items if i.partition("=")[0].strip() != "distance"]
+        for item in items:
+            if item.partition("=")[0].strip() == "distance":
+                distance = _sigma(item.partition("=")[2])
+        if any(i.partition("=")[0].strip() != "probe" for i in rest):
+            raise GcalInputError(f"--noise: --model {args.model} takes probe=σ and distance=σ (m), got "
+                                 f"{args.noise[:60]!r}")
+        if rest:
+            probe = Noise.parse(",".join(rest)).probe
+    if distance is not None and probe is None:
+        raise GcalInputError("--noise: distance=σ needs probe=σ too (the heights' σ)")
+    return weights(data, probe, distance)
+
+
+def _sigma(text):
+    from gcal.io.noise import MAX_SIGMA, MIN_SIGMA
+    try:
+        value = float(text)
+    except ValueError:
+        raise GcalInputError(f"--noise: distance must be a number, got {text.strip()[:40]!r}") from None
+    if not MIN_SIGMA <= value <= MAX_SIGMA:
+        raise GcalInputError(f"--noise: distance={text.strip()[:40]} m is not a plausible standard deviation "
+                             f"(expected {MIN_SIGMA:g} to {MAX_SIGMA:g} m)")
+    return value
+
+
+def cmd_calibrate_klipper(args):
+    """``gcal calibrate --model klipper-*``: fit, write RESULT.json and the robot file, print. Exit 3 if untrusted."""
+    from gcal.estimation.klipper_gauge import calibrate_gauge, chi2_test, fitted_robot, result_json
+    from gcal.io.delta_files import delta_toml
+    from gcal.model.klipper_delta import Unreachable
+    for flag in ("plots", "report", "holdout", "drift", "robust", "gauge", "encoder_offsets", "method"):
+        if getattr(args, flag, None):
+            raise GcalInputError(f"--{flag.replace('_', '-')}: not with --model {args.model}")
+    robot, start, data = _inputs(args, args.robot)
+    w = _noise(args, data)
+    unit = OutputUnit(inputs={"--data": args.data, "--robot": args.robot})
+    unit.expect_file("--out", args.out)
+    unit.expect_file("--robot-out", args.robot_out)
+    try:
+        fit = calibrate_gauge(args.model, start, data, w)
+    except Unreachable as exc:
+        raise GcalInputError(f"{args.robot}: {exc} at the campaign's readings") from None
+    test = chi2_test(fit, w.stated)
+    why = _distrust(fit, test, w)
+    if args.out:
+        unit.add_text("--out", json_text(result_json(args.model, start, fit, test, w)))
+    if args.robot_out and (why is None or args.force):
+        unit.add_text("--robot-out", delta_toml(fitted_robot(robot, fit.model),
+                                                f"Calibrated by gcal calibrate --model {args.model}."))
+    unit.commit()
+    print_gauge_fit(args.model, args.data, start, fit, test, w, data)
+    for flag, path in (("--out", args.out), ("--robot-out", args.robot_out)):
+        if path and flag in unit.added:
+            print(f"wrote {path}")
+    if why is None:
+        return 0
+    kept = f"; {args.robot_out} not written (--force writes it)" if args.robot_out and not args.force else ""
+    print(f"gcal: the calibration is not to be trusted: {why}{kept}", file=sys.stderr)
+    return 3
+
+
+def _distrust(fit, test, w) -> str | None:
+    if not fit.converged:
+        return fit.message
+    if fit.dof < 1:
+        return (f"{len(fit.names)} parameters from {len(fit.names)} measurements: no degree of freedom is left, "
+                "so neither the fit nor σ can be checked")
+    if w.stated and not test["passed"]:
+        return (f"χ² {fit.cost:.4g} for {fit.dof} {_dof(fit.dof)} is outside its 99.9 % interval "
+                f"[{test['chi2_interval_999'][0]:.3g}, {test['chi2_interval_999'][1]:.3g}]: the residuals are "
+                f"{fit.noise_scale:.3g}× the stated noise; check --noise, or the model cannot express the printer")
+    return None
+
+
+def _dof(n: int) -> str:
+    return "degree of freedom" if n == 1 else "degrees of freedom"
+
+
+def _counts(data, model_name) -> str:
+    n_d = len(data.distances) if model_name == "klipper-extended" else 0
+    return f"{len(data.heights)} heights" + (f" and {n_d} distances" if n_d else "")
+
+
+def print_gauge_fit(model_name, data_path, start, fit, test, w, data) -> None:
+    print(f"calibrate --model {model_name}: Klipper's {len(fit.names)} parameters from {_counts(data, model_name)} "
+          f"({data_path}), the rest of the geometry held at the robot file's")
+    noise = (f"height σ {w.height:.3g} mm (stated)" if w.stated else
+             f"the fit's own estimate from its residuals, height σ {w.height * fit.noise_scale:.3g} mm"
+             if fit.dof > 0 else "not stated, and no degree of freedom to estimate it")
+    print(f"status {fit.status}; noise: {noise}")
+    print(f"  {'parameter':14s} {'estimate':>12s} {'start':>12s} {'σ':>10s}")
+    for name, value, nominal, std in zip(fit.names, fit.model.vector(fit.names), start.vector(fit.names), fit.std):
+        unit = "°" if name.startswith("angle") else "mm"
+        print(f"  {name:14s} {value:12.6f} {nominal:12.6f} {std:10.6f} {unit}")
+    print(f"  Σ squared height errors {fit.height_sse:.3e} mm²")
+    if fit.dof < 1:
+        print(f"no degree of freedom left: probe at least {test['points_for_sigma_within_20_percent']} points "
+              "to know σ within 20 %")
+        return
+    if w.stated:
+        low, high = test["chi2_interval_999"]
+        verdict = "inside" if test["passed"] else "outside"
+        print(f"χ² {fit.cost:.3g} for {fit.dof} {_dof(fit.dof)}, {verdict} its 99.9 % interval "
+              f"[{low:.3g}, {high:.3g}]: residuals {fit.noise_scale:.2f}× the stated noise")
+    else:
+        print("χ² test: none, the noise is the fit's own estimate (give --noise probe=σ to test the fit against it)")
+    low, high = test["sigma_interval_95"]
+    print(f"the noise{'' if w.stated else ', so every σ,'} is known from {fit.dof} {_dof(fit.dof)}: the true σ "
+          f"is {low:.2f} to {high:.2f} times the fit's (95 %); "
+          f"{test['points_for_sigma_within_20_percent']} measurements would bring that within 20 %")
+
+
+def cmd_identify_klipper(args):
+    """``gcal identify --model klipper-*``: what the campaign's heights (and distances) determine and confuse."""
+    from gcal.cli.klipper_report import print_identify
+    from gcal.estimation.klipper_identify import identify_report
+    if args.method not in (None, "probe"):
+        raise GcalInputError(f"--method {args.method}: --model {args.model} takes the delta's heights and "
+                             "distances; give --method probe or leave it out")
+    robot, model, data = _inputs(args, args.robot)
+    w = _noise(args, data)
+    unit = OutputUnit(inputs={"--data": args.data, "--robot": args.robot})
+    unit.expect_file("--json", args.json)
+    report = identify_report(args.model, model, data, w)
+    if args.json:
+        unit.add_text("--json", json_text(report.to_json()))
+    unit.commit()
+    print_identify(report, args.data)
+    return 0 if math.isfinite(report.noise_mm) else 3
