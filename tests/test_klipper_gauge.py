@@ -9,6 +9,8 @@ import pytest
 from benchmarks.klipper_descent import default_points, disc_points
 from gcal.cli import main
 from gcal.estimation.klipper_fit import Observations, fit_reduced, klipper_weights, noise_interval
+from gcal.estimation.chi2 import cdf as chi2_cdf
+from gcal.estimation.fit import CONSISTENT_NOISE_SCALE
 from gcal.estimation.klipper_identify import RANK_TOLERANCE
 from gcal.io.delta_files import read_delta_robot
 from gcal.io.klipper import read_klipper_printer
@@ -142,12 +144,18 @@ def test_the_noise_interval_covers_the_true_sigma_in_95_percent_of_7_point_fits(
     sigma, trials = 0.02, 2000
     low, high = noise_interval(1)
     stable = NOMINAL.stable_position(np.column_stack([default_points(50.0), np.zeros(7)]))
-    inside = 0
+    inside = window = 0
+    lo, hi = CONSISTENT_NOISE_SCALE
     for _ in range(trials):
         fit = fit_reduced(NOMINAL, Observations(heights=rng.normal(0, sigma, 7), height_stable=stable), BASIC)
         assert fit.dof == 1
         inside += low <= sigma / fit.noise_scale <= high
+        window += lo <= fit.noise_scale / sigma <= hi          # the noise-scale window with σ stated
     assert abs(inside / trials - 0.95) <= 4 * np.sqrt(0.95 * 0.05 / trials)
+    # docs/klipper.md: an honest fit with ν = 1 falls outside [0.5, 2] 43 % of the time
+    outside = 1.0 - (chi2_cdf(hi ** 2, 1) - chi2_cdf(lo ** 2, 1))
+    assert round(outside, 2) == 0.43
+    assert abs((1 - window / trials) - outside) <= 4 * np.sqrt(outside * (1 - outside) / trials)
 
 
 def _fd_jacobian(model, obs, names, h=1e-6):
@@ -256,3 +264,14 @@ def test_a_robot_klippers_model_cannot_describe_is_refused(tmp_path, capsys):
     code = main(["calibrate", "--model", "klipper-basic", "--robot", str(tilted), "--data", str(campaign)])
     err = capsys.readouterr().err
     assert code == 2 and "not one Klipper's model describes" in err and "--model full" in err
+
+
+def test_the_docs_figures_are_made_by_their_script(tmp_path):
+    import subprocess
+    import sys
+    run = subprocess.run([sys.executable, str(ROOT / "scripts" / "klipper_figures.py"), "--out", str(tmp_path)],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    for name in ("klipper_noise.png", "klipper_combinations.png"):
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert (ROOT / "docs" / name).exists() and f"]({name})" in (ROOT / "docs" / "klipper.md").read_text()

@@ -57,7 +57,7 @@ def _noise(args, data):
             probe = Noise.parse(",".join(rest)).probe
     if distance is not None and probe is None:
         raise GcalInputError("--noise: distance=σ needs probe=σ too (the heights' σ)")
-    return weights(data, probe, distance)
+    return weights(data, probe, distance, args.model)
 
 
 def _sigma(text):

@@ -89,10 +89,13 @@ class Weights:
     stated: bool
 
 
-def weights(data: GaugeData, probe_sigma_m: float | None, distance_sigma_m: float | None) -> Weights:
+def weights(data: GaugeData, probe_sigma_m: float | None, distance_sigma_m: float | None,
+            model_name: str = "klipper-extended") -> Weights:
     """Stated σ (m) → mm; without a distance σ, Klipper's balance of the two kinds; without a probe σ,
-    Klipper's weighting only (the fit then takes the noise from its residuals)."""
-    hs, ds = klipper_weights(len(data.heights), len(data.distances))
+    Klipper's weighting only (the fit then takes the noise from its residuals). ``klipper-basic`` uses no
+    distances, so its heights have unit weight."""
+    used = len(data.distances) if model_name == "klipper-extended" else 0
+    hs, ds = klipper_weights(len(data.heights), used)
     if probe_sigma_m is None:
         return Weights(hs, ds, False)
     height = probe_sigma_m * MM

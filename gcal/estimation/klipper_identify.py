@@ -59,7 +59,7 @@ def identifiability(model: KlipperDelta, obs, names) -> Identifiability:
     s_all = np.concatenate([s, np.zeros(len(names) - len(s))])
     kept = s_all > RANK_TOLERANCE * s_all[0]
     rank = int(kept.sum())
-    undetermined = tuple(Combination(vt[k], np.inf) for k in np.flatnonzero(~kept))
+    undetermined = tuple(Combination(v, np.inf) for v in _canonical(vt[~kept]))
     weak = tuple(Combination(vt[k], float(1.0 / s_all[k])) for k in np.flatnonzero(kept)[::-1][:SHOWN_WEAK])
     null = vt[~kept]
     std = np.full(len(names), np.inf)
@@ -69,6 +69,25 @@ def identifiability(model: KlipperDelta, obs, names) -> Identifiability:
     n_h = 0 if obs.heights is None else len(obs.heights)
     n_d = 0 if obs.distances is None else len(obs.distances)
     return Identifiability(names, n_h, n_d, rank, std, undetermined, weak, _bed_tilt(model, obs, jac, n_h), arc)
+
+
+def _canonical(null: np.ndarray) -> np.ndarray:
+    """A basis of the row space of ``null`` that does not depend on the SVD's choice within it: its reduced row
+    echelon form in the parameters' order (pivots above 0.1 of the rows' size), each row scaled to unit length."""
+    a = null.copy()
+    row = 0
+    for col in range(a.shape[1]):
+        if row == len(a):
+            break
+        pivot = row + int(np.argmax(np.abs(a[row:, col])))
+        if abs(a[pivot, col]) < 0.1:
+            continue
+        a[[row, pivot]] = a[[pivot, row]]
+        a[row] /= a[row, col]
+        others = np.arange(len(a)) != row
+        a[others] -= np.outer(a[others, col], a[row])
+        row += 1
+    return a / np.linalg.norm(a, axis=1, keepdims=True)
 
 
 def _bed_tilt(model, obs, jac, n_heights) -> dict:
