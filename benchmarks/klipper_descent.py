@@ -25,6 +25,7 @@ import numpy as np
 
 from gcal.estimation.klipper_fit import Observations, fit_reduced, height_sse, residuals
 from gcal.model.klipper_delta import BASIC, KlipperDelta, Unreachable
+from gcal.planning.klipper_monte_carlo import disc_points, klipper_points as default_points  # noqa: F401 (the tests use both)
 
 THRESHOLD = 1e-5          # the search ends when its steps sum to this or less
 MAX_ROUNDS = 10_000
@@ -65,21 +66,6 @@ def coordinate_descent(start: KlipperDelta, names, error):
                 x[name] = here
                 steps[name] *= STEP_SHRINK
     return start.with_vector(names, [x[n] for n in names]), best, rounds, count[0]
-
-
-def default_points(radius: float) -> np.ndarray:
-    """(7, 2) Klipper's default probe points: the centre and six at 95, 90, 85, 70, 75, 80 % of ``radius``."""
-    fractions = np.array([0.95, 0.90, 0.85, 0.70, 0.75, 0.80])
-    a = np.radians(90.0 + 60.0 * np.arange(6))
-    ring = (radius * fractions)[:, None] * np.column_stack([np.cos(a), np.sin(a)])
-    return np.vstack([[0.0, 0.0], ring])
-
-
-def disc_points(radius: float, n: int, rng) -> np.ndarray:
-    """(n, 2) points drawn uniformly in the disc of ``radius``."""
-    r = radius * np.sqrt(rng.uniform(size=n))
-    a = rng.uniform(0, 2 * np.pi, size=n)
-    return np.column_stack([r * np.cos(a), r * np.sin(a)])
 
 
 def simulated_case(seed: int, probe_radius: float = 50.0, noise: float = 0.020):

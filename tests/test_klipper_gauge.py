@@ -275,3 +275,17 @@ def test_the_docs_figures_are_made_by_their_script(tmp_path):
     for name in ("klipper_noise.png", "klipper_combinations.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert (ROOT / "docs" / name).exists() and f"]({name})" in (ROOT / "docs" / "klipper.md").read_text()
+
+
+def test_montecarlo_nees_of_klipper_basic_is_inside_its_interval(tmp_path, capsys):
+    """200 trials of 37 simulated heights each, the noise stated: the mean NEES of the 6 parameters is inside
+    its exact 99.9 % interval [χ²_0.0005(1200), χ²_0.9995(1200)]/200."""
+    from gcal.estimation.chi2 import quantile
+    robot, _ = _import(tmp_path, EXAMPLES / "printer_analyzed.cfg")
+    out = tmp_path / "mc.json"
+    code = main(["montecarlo", "--method", "probe", "--model", "klipper-basic", "--robot", str(robot),
+                 "--trials", "200", "--seed", "1", "--noise", "probe=2e-5", "--json", str(out)])
+    mc = json.loads(out.read_text())
+    low, high = quantile(0.0005, 1200) / 200, quantile(0.9995, 1200) / 200
+    assert mc["nees_interval_999"] == pytest.approx([low, high], rel=1e-12)
+    assert code == 0 and mc["inside"] and low <= mc["mean_nees"] <= high and mc["n_points"] == 37

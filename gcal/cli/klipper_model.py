@@ -176,3 +176,49 @@ def cmd_identify_klipper(args):
     unit.commit()
     print_identify(report, args.data)
     return 0 if math.isfinite(report.noise_mm) else 3
+
+
+DEFAULT_MC_POINTS = 37          # Klipper's 7 default points and 30 drawn in the disc
+
+
+def cmd_montecarlo_klipper(args):
+    """``gcal montecarlo --model klipper-*``: simulated heights, refits, mean NEES against its 99.9 % interval."""
+    from gcal.cli.common import progress_bar
+    from gcal.estimation.klipper_gauge import MODELS, reduced_model
+    from gcal.io.delta_files import is_delta_file, read_delta_robot
+    from gcal.io.noise import Noise
+    from gcal.planning.klipper_monte_carlo import klipper_montecarlo
+    if args.method not in (None, "probe"):
+        raise GcalInputError(f"--method {args.method}: --model {args.model} simulates probe heights; give "
+                             "--method probe")
+    if args.robot is None or not is_delta_file(args.robot):
+        raise GcalInputError(f"--model {args.model}: --robot must be a delta robot file (architecture = \"delta\"), "
+                             f"got {args.robot or 'none'}")
+    names = MODELS[args.model]
+    n = DEFAULT_MC_POINTS if args.configs is None else args.configs
+    if n < max(7, len(names) + 1):
+        raise GcalInputError(f"--configs {n}: --model {args.model} probes Klipper's 7 points and more, at least "
+                             f"{max(7, len(names) + 1)} for {len(names)} parameters and a degree of freedom")
+    if args.noise and any(i.partition("=")[0].strip() != "probe" for i in args.noise.split(",")):
+        raise GcalInputError(f"--noise: --model {args.model} takes probe=σ (m), got {args.noise[:60]!r}")
+    sigma_mm = Noise.parse(args.noise).probe * 1e3
+    robot = read_delta_robot(args.robot)
+    nominal = reduced_model(robot, args.robot)
+    unit = OutputUnit(inputs={"--robot": args.robot})
+    unit.expect_file("--json", args.json)
+    radius = robot.print_radius * 1e3
+    with progress_bar(total=args.trials, desc="montecarlo", unit="trial") as bar:
+        mc = klipper_montecarlo(nominal, names, radius, n, args.trials, args.seed, sigma_mm,
+                                progress=lambda: bar.update(1))
+    if args.json:
+        unit.add_text("--json", json_text(mc.to_json()))
+    unit.commit()
+    low, high = mc.interval
+    print(f"montecarlo --model {args.model}: {args.trials} trials of {n} probe points (Klipper's 7 and {n - 7} "
+          f"drawn in the disc of print_radius {radius:g} mm), probe σ {sigma_mm:g} mm, noise stated")
+    print(f"mean NEES {mc.mean_nees:.2f} for {len(names)} parameters, 99.9 % interval [{low:.2f}, {high:.2f}]: "
+          f"{'inside' if mc.inside else 'outside'}")
+    if mc.inside:
+        return 0
+    print("gcal: the reported σ is not honest: the mean NEES is outside its 99.9 % interval", file=sys.stderr)
+    return 3

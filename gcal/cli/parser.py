@@ -245,6 +245,7 @@ def _add_montecarlo(sub):
     q.add_argument("--noise", help=NOISE_HELP)
     q.add_argument("--json", help="also write the result as JSON to this file (default: none)")
     _parallel_options(q)
+    q.add_argument("--model", choices=MODEL_CHOICES, default="full", help=MODEL_HELP)
     q.set_defaults(run=_command("montecarlo"))
 
 

@@ -2,6 +2,7 @@
 from gcal.io.campaign import campaign_csv
 from gcal.cli.common import check_configurations, json_text, progress_bar, spec_of, truth_path
 from gcal.cli.printing import noise_text, print_montecarlo
+from gcal.cli.klipper_model import cmd_montecarlo_klipper
 from gcal.errors import GcalInputError
 from gcal.io.files import OutputUnit
 from gcal.io.noise import Noise
@@ -72,6 +73,8 @@ def cmd_montecarlo(args):
     """``gcal montecarlo``: repeat simulate and calibrate, and compare the spread with the reported σ."""
     from gcal.planning.monte_carlo import montecarlo
     from gcal.analysis.paper import identify_method
+    if args.model != "full":
+        return cmd_montecarlo_klipper(args)
     robot = load_robot(args.robot)
     spec = spec_of(args, robot.n_legs, robot.architecture)
     noise = Noise.parse(args.noise)
