@@ -226,7 +226,10 @@ def test_identify_bed_tilt_is_what_a_tilted_bed_does_to_the_fit(tmp_path, capsys
     (["--noise", "probe=1e-5,distance=abc"], ["distance must be a number"]),
     (["--noise", "distance=1e-5"], ["needs probe=σ"]),
     (["--holdout", "0.2"], ["--holdout: not with --model klipper-basic"]),
-], ids=["hexapod", "noise-key", "noise-value", "distance-alone", "holdout"])
+    (["--method", "position"], ["--method position", "--method probe"]),
+    (["--noise-scale", "estimate"], ["--noise-scale estimate: not with --model klipper-basic"]),
+    (["--leg-units", "mm"], ["--leg-units mm"]),
+], ids=["hexapod", "noise-key", "noise-value", "distance-alone", "holdout", "method", "noise-scale", "leg-units"])
 def test_calibrate_klipper_refusals(tmp_path, capsys, args, words):
     robot, campaign = _import(tmp_path, EXAMPLES / "printer.cfg")
     argv = ["calibrate", "--model", "klipper-basic", "--robot", str(robot), "--data", str(campaign),
@@ -289,3 +292,18 @@ def test_montecarlo_nees_of_klipper_basic_is_inside_its_interval(tmp_path, capsy
     low, high = quantile(0.0005, 1200) / 200, quantile(0.9995, 1200) / 200
     assert mc["nees_interval_999"] == pytest.approx([low, high], rel=1e-12)
     assert code == 0 and mc["inside"] and low <= mc["mean_nees"] <= high and mc["n_points"] == 37
+
+
+@pytest.mark.parametrize("args,words", [
+    (["--configs", "20"], ["--configs: not with --model klipper-extended"]),
+    (["--frame", "estimate"], ["--frame estimate"]),
+    ([], ["--data is required"]),
+], ids=["configs", "frame", "no-data"])
+def test_identify_klipper_refusals(tmp_path, capsys, args, words):
+    robot, campaign = _import(tmp_path, EXAMPLES / "printer.cfg")
+    data = [] if not args else ["--data", str(campaign)]
+    code = main(["identify", "--method", "probe", "--model", "klipper-extended", "--robot", str(robot), *data, *args,
+                 "--json", str(tmp_path / "i.json")])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.splitlines()) == 1 and all(w in err for w in words), err
+    assert not (tmp_path / "i.json").exists()

@@ -39,13 +39,23 @@ def _inputs(args, where_robot: str):
     return robot, model, data
 
 
+def _refuse(args, flags) -> None:
+    """The flags of the full model that the Klipper gauges do not take, and a --method other than probe."""
+    for flag in flags:
+        if getattr(args, flag, None):
+            raise GcalInputError(f"--{flag.replace('_', '-')}: not with --model {args.model}")
+    if getattr(args, "method", None) not in (None, "probe"):
+        raise GcalInputError(f"--method {args.method}: --model {args.model} takes a delta's heights and distances; "
+                             "give --method probe or leave it out")
+
+
 def _noise(args, data):
     """``--noise probe=…[,distance=…]`` (m) → :class:`gcal.estimation.klipper_gauge.Weights`."""
     from gcal.estimation.klipper_gauge import weights
     from gcal.io.noise import Noise
     probe = distance = None
     if args.noise:
-        items = [i for i in args.noise.split(",")]
+        items = args.noise.split(",")
         rest = [i for i in items if i.partition("=")[0].strip() != "distance"]
         for item in items:
             if item.partition("=")[0].strip() == "distance":
@@ -77,9 +87,14 @@ def cmd_calibrate_klipper(args):
     from gcal.estimation.klipper_gauge import calibrate_gauge, chi2_test, fitted_robot, result_json
     from gcal.io.delta_files import delta_toml
     from gcal.model.klipper_delta import Unreachable
-    for flag in ("plots", "report", "holdout", "drift", "robust", "gauge", "encoder_offsets", "method"):
-        if getattr(args, flag, None):
-            raise GcalInputError(f"--{flag.replace('_', '-')}: not with --model {args.model}")
+    _refuse(args, ("plots", "report", "report_frame", "holdout", "drift", "robust", "gauge", "encoder_offsets",
+                   "steps_per_metre", "counts_per_turn"))
+    if getattr(args, "leg_units", "m") != "m":
+        raise GcalInputError(f"--leg-units {args.leg_units}: not with --model {args.model}; a delta campaign's "
+                             "readings are in m")
+    if args.noise_scale != "stated":
+        raise GcalInputError(f"--noise-scale {args.noise_scale}: not with --model {args.model}; without --noise "
+                             "σ is the fit's own estimate already")
     robot, start, data = _inputs(args, args.robot)
     w = _noise(args, data)
     unit = OutputUnit(inputs={"--data": args.data, "--robot": args.robot})
@@ -163,9 +178,9 @@ def cmd_identify_klipper(args):
     """``gcal identify --model klipper-*``: what the campaign's heights (and distances) determine and confuse."""
     from gcal.cli.klipper_report import print_identify
     from gcal.estimation.klipper_identify import identify_report
-    if args.method not in (None, "probe"):
-        raise GcalInputError(f"--method {args.method}: --model {args.model} takes the delta's heights and "
-                             "distances; give --method probe or leave it out")
+    _refuse(args, ("order", "configs"))
+    if args.frame != "base":
+        raise GcalInputError(f"--frame {args.frame}: not with --model {args.model}: heights are in the bed's frame")
     robot, model, data = _inputs(args, args.robot)
     w = _noise(args, data)
     unit = OutputUnit(inputs={"--data": args.data, "--robot": args.robot})
@@ -188,9 +203,7 @@ def cmd_montecarlo_klipper(args):
     from gcal.io.delta_files import is_delta_file, read_delta_robot
     from gcal.io.noise import Noise
     from gcal.planning.klipper_monte_carlo import klipper_montecarlo
-    if args.method not in (None, "probe"):
-        raise GcalInputError(f"--method {args.method}: --model {args.model} simulates probe heights; give "
-                             "--method probe")
+    _refuse(args, ("scheduler", "workers"))
     if args.robot is None or not is_delta_file(args.robot):
         raise GcalInputError(f"--model {args.model}: --robot must be a delta robot file (architecture = \"delta\"), "
                              f"got {args.robot or 'none'}")
