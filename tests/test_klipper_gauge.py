@@ -226,10 +226,11 @@ def test_identify_bed_tilt_is_what_a_tilted_bed_does_to_the_fit(tmp_path, capsys
     (["--noise", "probe=1e-5,distance=abc"], ["distance must be a number"]),
     (["--noise", "distance=1e-5"], ["needs probe=σ"]),
     (["--holdout", "0.2"], ["--holdout: not with --model klipper-basic"]),
+    (["--report"], ["--report: not with --model klipper-basic"]),
     (["--method", "position"], ["--method position", "--method probe"]),
     (["--noise-scale", "estimate"], ["--noise-scale estimate: not with --model klipper-basic"]),
     (["--leg-units", "mm"], ["--leg-units mm"]),
-], ids=["hexapod", "noise-key", "noise-value", "distance-alone", "holdout", "method", "noise-scale", "leg-units"])
+], ids=["hexapod", "noise-key", "noise-value", "distance-alone", "holdout", "report", "method", "noise-scale", "leg-units"])
 def test_calibrate_klipper_refusals(tmp_path, capsys, args, words):
     robot, campaign = _import(tmp_path, EXAMPLES / "printer.cfg")
     argv = ["calibrate", "--model", "klipper-basic", "--robot", str(robot), "--data", str(campaign),
@@ -307,3 +308,12 @@ def test_identify_klipper_refusals(tmp_path, capsys, args, words):
     err = capsys.readouterr().err
     assert code == 2 and len(err.splitlines()) == 1 and all(w in err for w in words), err
     assert not (tmp_path / "i.json").exists()
+
+
+def test_calibrate_writes_the_gauges_figures(tmp_path, capsys):
+    robot, campaign = _import(tmp_path, EXAMPLES / "printer_analyzed.cfg")
+    plots = tmp_path / "plots"
+    code, _, _, printed = _calibrate(tmp_path, capsys, robot, campaign, "klipper-extended", "--plots", str(plots))
+    assert code == 0 and f"wrote 2 files to {plots}" in printed.out
+    assert sorted(p.name for p in plots.iterdir()) == ["klipper_combinations.png", "klipper_noise.png"]
+    assert all(p.read_bytes()[:4] == b"\x89PNG" for p in plots.iterdir())

@@ -87,7 +87,7 @@ def cmd_calibrate_klipper(args):
     from gcal.estimation.klipper_gauge import calibrate_gauge, chi2_test, fitted_robot, result_json
     from gcal.io.delta_files import delta_toml
     from gcal.model.klipper_delta import Unreachable
-    _refuse(args, ("plots", "report", "report_frame", "holdout", "drift", "robust", "gauge", "encoder_offsets",
+    _refuse(args, ("report", "report_frame", "holdout", "drift", "robust", "gauge", "encoder_offsets",
                    "steps_per_metre", "counts_per_turn"))
     if getattr(args, "leg_units", "m") != "m":
         raise GcalInputError(f"--leg-units {args.leg_units}: not with --model {args.model}; a delta campaign's "
@@ -100,6 +100,9 @@ def cmd_calibrate_klipper(args):
     unit = OutputUnit(inputs={"--data": args.data, "--robot": args.robot})
     unit.expect_file("--out", args.out)
     unit.expect_file("--robot-out", args.robot_out)
+    if args.plots is not None:
+        from gcal.report.klipper_plots import FILES
+        unit.expect_dir("--plots", args.plots, allowed=lambda name: name in FILES)
     try:
         fit = calibrate_gauge(args.model, start, data, w)
     except Unreachable as exc:
@@ -111,8 +114,13 @@ def cmd_calibrate_klipper(args):
     if args.robot_out and (why is None or args.force):
         unit.add_text("--robot-out", delta_toml(fitted_robot(robot, fit.model),
                                                 f"Calibrated by gcal calibrate --model {args.model}."))
+    if args.plots:
+        unit.add_dir("--plots", lambda directory: _figures(directory, args.model, fit, w, data))
     unit.commit()
     print_gauge_fit(args.model, args.data, start, fit, test, w, data)
+    if args.plots:
+        from gcal.report.klipper_plots import FILES
+        print(f"wrote {len(FILES)} files to {args.plots}")
     for flag, path in (("--out", args.out), ("--robot-out", args.robot_out)):
         if path and flag in unit.added:
             print(f"wrote {path}")
@@ -121,6 +129,23 @@ def cmd_calibrate_klipper(args):
     kept = f"; {args.robot_out} not written (--force writes it)" if args.robot_out and not args.force else ""
     print(f"gcal: the calibration is not to be trusted: {why}{kept}", file=sys.stderr)
     return 3
+
+
+def _figures(directory, model_name, fit, w, data) -> None:
+    """The gauge's two figures: how well its ν knows σ, and every combination's σ on its data (the noise used)."""
+    from gcal.estimation.klipper_identify import identifiability
+    from gcal.report.klipper_plots import gauge_figures
+    scale = 1.0 if w.stated or fit.dof < 1 else fit.noise_scale
+    cases = []
+    for label, with_d in (("heights", False), ("heights and distances", True)):
+        if with_d and (model_name != "klipper-extended" or not len(data.distances)):
+            continue
+        a = identifiability(fit.model, data.observations(w.height * scale, w.distance * scale, with_d), fit.names)
+        cases.append((label, a.sigmas, len(a.undetermined)))
+    n = len(data.heights) + (len(data.distances) if model_name == "klipper-extended" else 0)
+    source = "stated" if w.stated else "the fit's own estimate"
+    gauge_figures(directory, (n, len(fit.names)), cases,
+                  f"--model {model_name}: what the data determine (height σ {w.height * scale:.3g} mm, {source})")
 
 
 def _distrust(fit, test, w) -> str | None:

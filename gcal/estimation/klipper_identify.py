@@ -44,6 +44,7 @@ class Identifiability:
     weak: tuple                     # of Combination, the weakest determined ones
     tilt: dict                      # "x", "y": (fraction absorbed, parameter change (k,), height left RMS mm)
     arc: np.ndarray                 # (k,) mm per unit of each parameter (radius·π/180 for an angle, else 1)
+    sigmas: np.ndarray              # (rank,) σ (mm) of every determined combination, the smallest first
 
 
 def arc_scale(model: KlipperDelta, names) -> np.ndarray:
@@ -68,7 +69,8 @@ def identifiability(model: KlipperDelta, obs, names) -> Identifiability:
     std[free] = np.sqrt(np.diag(cov))[free] / arc[free]
     n_h = 0 if obs.heights is None else len(obs.heights)
     n_d = 0 if obs.distances is None else len(obs.distances)
-    return Identifiability(names, n_h, n_d, rank, std, undetermined, weak, _bed_tilt(model, obs, jac, n_h), arc)
+    return Identifiability(names, n_h, n_d, rank, std, undetermined, weak, _bed_tilt(model, obs, jac, n_h), arc,
+                           1.0 / s_all[kept])
 
 
 def _canonical(null: np.ndarray) -> np.ndarray:
