@@ -1,9 +1,9 @@
 """The Klipper gauges' figures (docs/klipper.md, section 5): how well σ is known, and what the data determine.
 
-:func:`noise_figure`: the 95 % interval of the true σ over a fit's own
+:func:`draw_noise`: the 95 % interval of the true σ over a fit's own
 estimate against the number of probe points, for Klipper's 6 and 9
 parameters (the χ² law with ν = points − parameters), with a fit's own ν
-marked. :func:`combinations_figure`: the σ of every combination of the
+marked. :func:`draw_combinations`: the σ of every combination of the
 parameters that each data set determines (the singular values of the
 whitened Jacobian, angles in mm of arc), undetermined ones drawn at the top.
 """
@@ -22,10 +22,9 @@ MOST_POINTS = 200
 UNDETERMINED_AT = 1e3     # mm: where an undetermined combination is drawn
 
 
-def noise_figure(path: Path, mark: tuple | None = None) -> None:
-    """``mark``: (points, parameters) of one fit, drawn as its interval; default Klipper's 7 heights, 6 parameters."""
-    fig = new_figure(6.4, 4.0)
-    ax = fig.subplots()
+def draw_noise(ax, mark: tuple | None = None):
+    """``mark``: (points, parameters) of one fit, drawn as its interval; default Klipper's 7 heights, 6 parameters.
+    Returns ``ax``."""
     for names, colour, at in ((BASIC, "tab:blue", 2.0), (EXTENDED, "tab:orange", 5.0)):
         k = len(names)
         n = np.arange(k + 1, MOST_POINTS + 1)
@@ -45,13 +44,11 @@ def noise_figure(path: Path, mark: tuple | None = None) -> None:
     ax.set(xscale="log", yscale="log", xlabel="probe points (measurements)", ylabel="true σ / the fit's σ",
            title="How well a fit knows its own noise")
     ax.legend(fontsize=8, loc="upper right")
-    Path(path).write_bytes(png_bytes(fig))
+    return ax
 
 
-def combinations_figure(path: Path, cases, title: str) -> None:
-    """``cases``: (label, singular-value σ of the determined combinations (mm), number undetermined) each."""
-    fig = new_figure(6.4, 4.0)
-    ax = fig.subplots()
+def draw_combinations(ax, cases, title: str):
+    """``cases``: (label, σ of the determined combinations (mm), number undetermined) each. Returns ``ax``."""
     for i, (_, sigmas, undetermined) in enumerate(cases):
         shown = np.concatenate([np.sort(sigmas), np.full(undetermined, UNDETERMINED_AT)])
         ax.scatter(np.full(len(shown), i), shown, s=30, zorder=3)
@@ -64,9 +61,13 @@ def combinations_figure(path: Path, cases, title: str) -> None:
     ax.set(yscale="log", ylabel="σ of a combination, mm", xticks=range(len(cases)),
            xticklabels=[label for label, _, _ in cases], title=title)
     ax.set_xlim(-0.5, len(cases) - 0.1)
-    Path(path).write_bytes(png_bytes(fig))
+    return ax
 
 
 def gauge_figures(directory: Path, mark: tuple, cases, title: str) -> None:
-    noise_figure(Path(directory) / NOISE_FILE, mark)
-    combinations_figure(Path(directory) / COMBINATIONS_FILE, cases, title)
+    """Both figures into ``directory`` as :data:`NOISE_FILE` and :data:`COMBINATIONS_FILE`."""
+    for name, draw in ((NOISE_FILE, lambda ax: draw_noise(ax, mark)),
+                       (COMBINATIONS_FILE, lambda ax: draw_combinations(ax, cases, title))):
+        fig = new_figure(6.4, 4.0)
+        draw(fig.subplots())
+        (Path(directory) / name).write_bytes(png_bytes(fig))
