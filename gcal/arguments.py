@@ -15,13 +15,13 @@ from gcal.io.noise import Noise
 from gcal.model.robot import Robot, load_robot
 
 
-def load_campaign(path, n_legs: int = 6, units: ReadingUnits = DEFAULT_UNITS) -> Campaign:
+def load_campaign(path, n_legs: int = 6, units: ReadingUnits = DEFAULT_UNITS, rods_per_reading: int = 1) -> Campaign:
     """Read and check a campaign CSV (columns in docs/files.md) of a robot with ``n_legs`` legs.
 
-    ``units``: the unit of its leg readings and encoder angles (:class:`gcal.io.reading_units.ReadingUnits`).
-    Errors name the file, row and column.
+    ``units``: the unit of its leg readings and encoder angles (:class:`gcal.io.reading_units.ReadingUnits`);
+    ``rods_per_reading`` 2: a delta's campaign, one reading per carriage. Errors name the file, row and column.
     """
-    return read_campaign(path, n_legs, units)
+    return read_campaign(path, n_legs, units, rods_per_reading)
 
 
 def as_robot(robot) -> Robot:

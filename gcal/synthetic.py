@@ -15,6 +15,7 @@ from gcal.model.lie import Frames, identity
 from gcal.io.methods import MethodSpec
 from gcal.analysis.paper import identify_method
 from gcal.planning.plan import commanded_poses, read_targets
+from gcal.model.delta import rigid_carriages
 from gcal.model.robot import Robot
 from gcal.simulation.simulator import measure, perturb_robot, simulate_campaign
 
@@ -81,8 +82,11 @@ def _truth(robot: Robot, spec: MethodSpec, seed: int, frame: bool, rng, length_e
     """The true robot: the parameters a calibration identifies, perturbed by ``N(0, σ)``."""
     ident = identify_method(robot, spec, seed=seed, frame=frame)
     perturbed = tuple(name for name in ident.identifiable if name in spec.layout().names)
-    return perturb_robot(robot, spec.layout(), perturbed, rng, length_sigma=length_error,
-                         angle_sigma=angle_error), perturbed
+    true = perturb_robot(robot, spec.layout(), perturbed, rng, length_sigma=length_error, angle_sigma=angle_error)
+    if robot.leg_type.rods_per_actuator != 2:
+        return true, perturbed
+    second = {f"{t}{k}" for t in ("tx", "ty", "qoff") for k in range(2, robot.n_legs + 1, 2)}   # the first rod's
+    return rigid_carriages(true), tuple(n for n in perturbed if n not in second)
 
 
 def simulate(method, robot=None, *, n_configs: int | None = None, seed: int = 0, noise=None,

@@ -4,6 +4,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 import gcal
 from gcal.arguments import as_noise, method_spec
@@ -12,6 +13,7 @@ from gcal.factors.leg_length import PAIR_WEIGHT, residual_leg_readings
 from gcal.io.delta_files import read_delta_robot
 from gcal.model import kinematics
 from gcal.model.delta import paired_pose
+from gcal.model.lie import logmap
 from gcal.simulation.sampling import sample_poses
 from gcal.simulation.simulator import measure
 from tests.tolerances import ROUNDING, rounding
@@ -68,36 +70,56 @@ def test_a_carriage_reading_is_one_measurement_whose_noise_is_counted_once():
     assert quantile(0.0005, dof) <= chi2 <= quantile(0.9995, dof), chi2
 
 
-def _numerical_position_rank(robot, n=40, seed=5, h=1e-6):
-    """Singular values (largest first) of d(tool point)/d(parameters) at fixed readings, by central
-    differences of the seam's direct kinematics (the closures solved for the pose), columns of unit norm."""
-    layout = robot.layout()
+def _numerical_spectrum(robot, method, n=40, seed=5, h=1e-6):
+    """Singular values (largest first) of d(measurements)/d(parameters) at fixed readings, by central
+    differences of the seam's direct kinematics (the closures solved for the pose), columns of unit norm.
+
+    ``method``: ``position`` (the tool point), ``pose`` (rotation vector and tool point) or ``probe`` (the
+    probe point's height above the bed, written here from the robot's probe values, not the factor's).
+    Columns below 1e-10 of the largest are rounding (a probe's x offset under a level effector) and left
+    out, as identify leaves them out. Returns the spectrum and the number of such columns.
+    """
+    layout = method_spec(method, 6, "pss").layout()
     g0 = robot.vector(layout)
     tool = _tools(n, np.random.default_rng(seed))
     R, q, ok = paired_pose(robot, tool)
     assert ok.all()
 
-    def tool_at(g):
+    def measured(g):
         # closed to the rounding of ~0.35 m rods (the default 1e-13 m would put 1e-7 of noise in the differences)
-        R2, t2, converged = kinematics.direct_kinematics(q, robot.with_vector(layout, g), R, tool,
-                                                         tol=rounding(0.35))
+        r = robot.with_vector(layout, g)
+        R2, t2, converged = kinematics.direct_kinematics(q, r, R, tool, tol=rounding(0.35))
         assert converged.all()
-        return t2.ravel()
+        if method == "position":
+            return t2.ravel()
+        if method == "pose":
+            return np.concatenate([np.array([logmap(x) for x in R2]).ravel(), t2.ravel()])
+        v = r.measured_values()
+        p = np.einsum("nij,j->ni", R2, [v["probe_ox"], v["probe_oy"], v["probe_oz"]]) + t2
+        return ((p[:, 2] - v["bed_z"] - v["bed_tx"] * p[:, 0] - v["bed_ty"] * p[:, 1])
+                / np.hypot(1.0, np.hypot(v["bed_tx"], v["bed_ty"])))
 
-    J = np.column_stack([(tool_at(g0 + h * e) - tool_at(g0 - h * e)) / (2 * h) for e in np.eye(len(g0))])
-    s = np.linalg.svd(J / np.linalg.norm(J, axis=0), compute_uv=False)
-    return s / s[0]
+    J = np.column_stack([(measured(g0 + h * e) - measured(g0 - h * e)) / (2 * h) for e in np.eye(len(g0))])
+    norms = np.linalg.norm(J, axis=0)
+    kept = norms > 1e-10 * norms.max()
+    s = np.linalg.svd(J[:, kept] / norms[kept], compute_uv=False)
+    return s / s[0], int(np.sum(~kept))
 
 
-def test_identify_position_on_an_exact_delta_matches_the_numerical_rank():
+@pytest.mark.parametrize("method, expected", [("probe", 29), ("position", 32), ("pose", 36)])
+def test_identify_on_an_exact_delta_matches_the_numerical_rank(method, expected):
+    """Exact parallelograms: identify's rank (the practical R-diagonal threshold of a delta) equals the rank
+    of an independent finite-difference Jacobian, whose spectrum has a clean gap there."""
     robot = DELTA.robot()
-    s = _numerical_position_rank(robot)
-    rank = int(np.sum(s > 1e-7))
-    # a clean gap: the kept directions above 1e-5 of the largest, the rest at the differences' noise
+    s, zero = _numerical_spectrum(robot, method)
+    rank = int(np.sum(s > 1e-8))
+    # the kept directions above 1e-7 of the largest, the rest at the differences' noise
     # (rounding 1e-16/h over a 1e-5 column scale: below 1e-9)
-    assert s[rank - 1] > 1e-5 and s[rank] < 1e-9
-    ident = gcal.identify("position", robot)
-    assert ident.rank == rank == 32
+    assert s[rank - 1] > 1e-7 and s[rank] < 1e-9, (s[rank - 1], s[rank])
+    assert zero == (2 if method == "probe" else 0)            # probe_ox, probe_oy under a level effector
+    ident = gcal.identify(method, robot)
+    assert ident.rank == rank == expected
+    assert ident.rank_gap_decades > 3.5
 
 
 def test_the_probe_on_a_delta_measures_the_height_above_the_files_bed():

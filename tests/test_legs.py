@@ -175,7 +175,9 @@ def test_a_robot_file_without_architecture_is_ups(tmp_path):
 HEX_TEXT = (ROBOTS / "hexaglide.toml").read_text()
 ROT_TEXT = (ROBOTS / "rotary_hexapod.toml").read_text()
 BAD = {
-    "unknown architecture": (HEX_TEXT.replace('"pus"', '"delta"'), ["'architecture'", "delta", "ups, pus, rus, pss"]),
+    "unknown architecture": (HEX_TEXT.replace('"pus"', '"hexapod"'), ["'architecture'", "hexapod", "ups, pus, rus, pss"]),
+    # a leg robot's keys under architecture = "delta": read as a delta robot file, which names what it lacks
+    "leg keys in a delta file": (HEX_TEXT.replace('"pus"', '"delta"'), ["missing key", "'carriage'"]),
     "missing rail": ("\n".join(l for l in HEX_TEXT.splitlines() if not l.startswith("rail")), ["missing", "'rail'"]),
     "missing stroke": ("\n".join(l for l in HEX_TEXT.splitlines() if not l.startswith("stroke")), ["'stroke'"]),
     "leg_length for a pus": (HEX_TEXT.replace("stroke =", "leg_length ="), ["'stroke'"]),

@@ -10,6 +10,7 @@ from gcal.errors import GcalInputError
 from gcal.io.delta_files import is_delta_file
 from gcal.io.files import OutputUnit
 from gcal.io.noise import Noise
+from gcal.io.robot_files import load_robot_file, robot_file_text, rods_per_reading
 from gcal.model.robot import load_robot
 
 
@@ -26,9 +27,9 @@ def cmd_calibrate(args):
         raise GcalInputError("--report needs --plots DIR to write the report into")
     if args.report_frame is not None and not args.plots:
         raise GcalInputError("--report-frame needs --plots DIR, the figures it is for")
-    robot = load_robot(args.robot)
+    robot = load_robot_file(args.robot)
     report_frame = parse_report_frame(args.report_frame, robot.n_legs)
-    campaign = load_campaign(args.data, robot.n_legs, reading_units(args))
+    campaign = load_campaign(args.data, robot.n_legs, reading_units(args), rods_per_reading(args.robot))
     noise = Noise.parse(args.noise)
     setup = setup_calibration(campaign, robot, noise=noise, method=args.method, frame=args.frame,
                               encoder_offsets=args.encoder_offsets, holdout=args.holdout, seed=args.seed,
@@ -51,7 +52,7 @@ def cmd_calibrate(args):
     if args.out:
         unit.add_text("--out", json_text(fit.to_json()))
     if args.robot_out and (result.trusted or args.force):    # an untrusted robot is not written (exit 3)
-        unit.add_text("--robot-out", result.robot.to_toml())
+        unit.add_text("--robot-out", robot_file_text(result.robot, args.robot))   # a delta's is a delta file
     if args.plots:
         _add_report(unit, args, fit, noise, report_frame)
     unit.commit()

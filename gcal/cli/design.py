@@ -8,7 +8,7 @@ from gcal.errors import GcalInputError
 from gcal.io.files import OutputUnit
 from gcal.io.noise import Noise
 from gcal.planning.parallel import check_scheduler, check_workers
-from gcal.model.robot import load_robot
+from gcal.io.robot_files import load_robot_file
 from gcal.simulation.workspace import parse_workspace
 from gcal.planning.scheduler import check_scheduler, probe
 
@@ -16,7 +16,7 @@ from gcal.planning.scheduler import check_scheduler, probe
 def cmd_identify(args):
     """``gcal identify``: the QR analysis of a method on random configurations of the nominal robot."""
     from gcal.api import identify, method_layout
-    robot = load_robot(args.robot)
+    robot = load_robot_file(args.robot)
     spec = spec_of(args, robot.n_legs, robot.architecture)
     frame = args.frame == "estimate"
     layout = method_layout(spec, frame)
@@ -41,7 +41,7 @@ def cmd_plan(args):
     """``gcal plan``: choose the configurations to measure (optimal experiment design, docs/planning.md)."""
     from gcal.api import method_layout
     from gcal.planning.plan import CRITERIA, make_plan, plan_csv, read_targets
-    robot = load_robot(args.robot)
+    robot = load_robot_file(args.robot)
     spec = spec_of(args, robot.n_legs, robot.architecture)
     frame = args.frame or ("estimate" if spec.method in ("position", "pose", "reflectors") else "base")   # as calibrate's
     if frame == "estimate":
@@ -94,7 +94,7 @@ def cmd_paper(args):
     """``gcal paper``: every row of the paper's table, as one HTML report with plots."""
     from gcal.analysis.paper import PAPER_ROWS, paper_analysis
     from gcal.report.paper_report import paper_page
-    robot = load_robot(args.robot)
+    robot = load_robot_file(args.robot)
     unit = OutputUnit(inputs={"--robot": args.robot})
     unit.expect_file("--out", args.out)
     with progress_bar(desc="paper", unit="step") as bar:

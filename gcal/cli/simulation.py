@@ -6,14 +6,14 @@ from gcal.errors import GcalInputError
 from gcal.io.files import OutputUnit
 from gcal.io.noise import Noise
 from gcal.planning.parallel import check_scheduler, check_workers
-from gcal.model.robot import load_robot
+from gcal.io.robot_files import load_robot_file, robot_file_text, rods_per_reading
 from gcal.planning.scheduler import check_scheduler, probe
 
 
 def cmd_simulate(args):
     """``gcal simulate``: a campaign and, beside it, the true robot it was measured on (both or neither)."""
     from gcal.api import simulate, true_frames
-    robot = load_robot(args.robot)
+    robot = load_robot_file(args.robot)
     spec = spec_of(args, robot.n_legs, robot.architecture)
     noise = Noise.parse(args.noise)
     instrument, target = true_frames(spec, args.instrument_frame or None, args.target_frame or None)
@@ -32,14 +32,23 @@ def cmd_simulate(args):
         sim = simulate(spec, robot, n_configs=n, seed=args.seed, noise=False if args.noise_free else noise,
                        length_error=args.length_error, angle_error=args.angle_error, instrument_frame=instrument,
                        target_frame=target, progress=bar.update)
-    unit.add_text("--out", campaign_csv(sim.campaign))      # the campaign and its truth: both or neither
-    unit.add_text("--truth", sim.truth_toml())
+    unit.add_text("--out", campaign_csv(sim.campaign, rods_per_reading(args.robot)))   # both or neither
+    unit.add_text("--truth", truth_text(sim, args.robot))
     unit.commit()
     print(f"wrote {args.out} ({sim.campaign.n} configurations, method {spec.describe()}, "
           f"{'noise-free' if args.noise_free else 'noise ' + noise_text(noise)}"
           f"{', in the instrument frame ' + args.instrument_frame if instrument is not None else ''})")
     _print_truth(args, truth, sim)
     return 0
+
+
+def truth_text(sim, source) -> str:
+    """The true robot's file, of the kind of the nominal robot file ``source`` (a delta's is a delta file)."""
+    text = sim.truth_toml()
+    if rods_per_reading(source) == 1:
+        return text
+    frames = text[len(sim.truth.to_toml()):]            # the true instrument and target frames, if any
+    return robot_file_text(sim.truth, source, "true robot") + frames
 
 
 def _print_truth(args, truth, sim):
@@ -59,8 +68,8 @@ def _simulate_plan(args, spec, robot, noise):
     unit.expect_file("--truth", truth)
     sim = simulate_plan(spec, plan, robot, seed=args.seed, noise=False if args.noise_free else noise,
                         length_error=args.length_error, angle_error=args.angle_error)
-    unit.add_text("--out", campaign_csv(sim.campaign))      # the campaign and its truth: both or neither
-    unit.add_text("--truth", sim.truth_toml())
+    unit.add_text("--out", campaign_csv(sim.campaign, rods_per_reading(args.robot)))   # both or neither
+    unit.add_text("--truth", truth_text(sim, args.robot))
     unit.commit()
     print(f"wrote {args.out} ({sim.campaign.n} configurations of plan {args.plan}, method {spec.describe()}, "
           f"{'noise-free' if args.noise_free else 'noise ' + noise_text(noise)})")
@@ -72,7 +81,7 @@ def cmd_montecarlo(args):
     """``gcal montecarlo``: repeat simulate and calibrate, and compare the spread with the reported σ."""
     from gcal.planning.monte_carlo import montecarlo
     from gcal.analysis.paper import identify_method
-    robot = load_robot(args.robot)
+    robot = load_robot_file(args.robot)
     spec = spec_of(args, robot.n_legs, robot.architecture)
     noise = Noise.parse(args.noise)
     check_configurations(args, spec, "montecarlo")

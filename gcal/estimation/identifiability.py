@@ -26,6 +26,17 @@ from gcal.estimation.solve import marginal_information, one_blas_thread, solve_s
 # |R_jj| below this (columns of unit norm) means "depends on the columns before it".
 # Analytic Jacobians leave dropped columns near 1e-14 and kept ones above 1e-4.
 DEFAULT_THRESHOLD = 1e-8
+# A delta (two rods per carriage): |R_jj| at or below this is non-identifiable in practice (docs/model.md,
+# "What a delta's measurements identify"). On exact parallelograms the priority order meets columns that
+# depend on the ones before to 1e-7 (a rail tilt against the offsets and other tilts: Gram-Schmidt's rounding
+# over nearly dependent columns, the singular values there being 1e-16), while every column the singular
+# values count stays above 1e-4 (probe, position, pose; measured, docs/model.md).
+DELTA_THRESHOLD = 1e-5
+
+
+def practical_threshold(layout, threshold: float = DEFAULT_THRESHOLD) -> float:
+    """The |R_jj| threshold for ``layout``'s robot: :data:`DELTA_THRESHOLD` at least for a delta's legs."""
+    return max(threshold, DELTA_THRESHOLD) if layout.leg_type.rods_per_actuator == 2 else threshold
 
 
 def paper_observation_matrix(problem: Problem, state: State) -> np.ndarray:
@@ -138,9 +149,15 @@ def geometry_jacobian(problem: Problem, state: State, weights=None) -> np.ndarra
     return A
 
 
+# A column this much smaller than the largest is rounding (a probe's x offset under a level effector: 1e-14
+# of the largest), not information: scaled to unit norm it would pass for an identifiable direction.
+ZERO_COLUMN = 1e-10
+
+
 def _unit_columns(W):
     norms = np.linalg.norm(W, axis=0)
-    return W / np.where(norms > 0, norms, 1.0), norms > 0
+    nonzero = norms > ZERO_COLUMN * (norms.max() if norms.size else 0.0)
+    return W / np.where(nonzero, norms, 1.0), nonzero
 
 
 def r_diagonal(W: np.ndarray, threshold: float = DEFAULT_THRESHOLD) -> np.ndarray:
@@ -257,7 +274,7 @@ def identify_problem(problem: Problem, state: State, *, method: str, order=None,
     W = observation_root(problem, state)
     return analyse(W, problem.layout.names, order or problem.layout.priority_order(), method=method,
                    n_configurations=problem.campaign.n, n_equations=equations(problem.campaign),
-                   threshold=threshold)
+                   threshold=practical_threshold(problem.layout, threshold))
 
 
 def equations(campaign) -> int:
@@ -339,7 +356,8 @@ def campaign_identifiability(problem: Problem, state: State | None = None, *, me
         W = marginal_information(problem, residual_blocks(problem, state), np.arange(problem.layout.size),
                                  solver=solver)
     return analyse(W, problem.layout.names, order or problem.layout.priority_order(), method=method,
-                   n_configurations=problem.campaign.n, n_equations=equations(problem.campaign), threshold=threshold)
+                   n_configurations=problem.campaign.n, n_equations=equations(problem.campaign),
+                   threshold=practical_threshold(problem.layout, threshold))
 
 
 def hold(ident: Identifiability, gauge) -> Identifiability:

@@ -234,8 +234,12 @@ def known_columns(n_legs: int = N_LEGS) -> dict[str, object]:
     return {c: m for m in REGISTRY for c in m.csv_columns(n_legs)}
 
 
-def read_campaign(path: str | Path, n_legs: int = N_LEGS, units: ReadingUnits = DEFAULT_UNITS) -> Campaign:
+def read_campaign(path: str | Path, n_legs: int = N_LEGS, units: ReadingUnits = DEFAULT_UNITS,
+                  rods_per_reading: int = 1) -> Campaign:
     """Read a campaign CSV (columns in docs/files.md) of a robot with ``n_legs`` legs.
+
+    ``rods_per_reading``: 2 for a delta, whose campaign gives one reading per carriage
+    (``q1 … q{n_legs/2}``, docs/files.md "Delta campaign"); each drives two legs of the campaign read.
 
     ``units``: what the leg readings and encoder angles are written in
     (:mod:`gcal.io.reading_units`; default metres and radians, an angle in
@@ -250,13 +254,18 @@ def read_campaign(path: str | Path, n_legs: int = N_LEGS, units: ReadingUnits = 
     table = read_table(path, where, MAX_FILE_BYTES, MAX_CONFIGURATIONS)
     header = table.header
     known = known_columns(n_legs)
-    check_columns(header, BY_NAME["q"].csv_columns(n_legs), where, f"leg readings q1…q{n_legs} are required")
+    readings = BY_NAME["q"].csv_columns(n_legs // rods_per_reading)
+    if rods_per_reading > 1:
+        _check_one_reading_per_actuator(header, BY_NAME["q"].csv_columns(n_legs), readings, where)
+        known = {c: m for c, m in known.items() if c not in set(BY_NAME["q"].csv_columns(n_legs)) - set(readings)}
+    check_columns(header, readings, where, f"readings {readings[0]}…{readings[-1]} are required")
     _check_header(header, known, where, n_legs)
     _check_groups(header, known, where, n_legs)
     check_rows(table, where)
     table = units.convert(table, where)
-    q = numbers(table, BY_NAME["q"].csv_columns(n_legs), where, lambda c: known[c].column_bound(c),
+    q = numbers(table, readings, where, lambda c: known[c].column_bound(c),
                 lambda c: known[c].units, required="leg readings are required on every row")
+    q = np.repeat(q, rods_per_reading, axis=1)
     measurements = _read_measurements(table, where, n_legs)
     lock, lock_set = _read_locks(table, where, n_legs)
     sigmas = read_sigmas(table, where, n_legs)
@@ -264,6 +273,18 @@ def read_campaign(path: str | Path, n_legs: int = N_LEGS, units: ReadingUnits = 
     campaign = Campaign(q=q, measurements=measurements, lock=lock, lock_set=lock_set, extra=extra, sigmas=sigmas)
     validate_locks(campaign, where)
     return campaign
+
+
+def _check_one_reading_per_actuator(header, legs, readings, where: str) -> None:
+    """A delta's campaign: one reading per carriage, no σ column of a leg reading (the σ is the carriage's)."""
+    extra = [h for h in header if h in legs and h not in readings]
+    if extra:
+        raise GcalInputError(f"{where}: column {extra[0]!r}: a delta has one reading per carriage, "
+                             f"{' '.join(readings)}")
+    sigma = [h for h in header if is_sigma_column(h) and h.startswith("sigma_q")]
+    if sigma:
+        raise GcalInputError(f"{where}: column {sigma[0]!r}: σ columns of carriage readings are not read for a "
+                             "delta; give the readings' noise with --noise q=…")
 
 
 def _check_header(header, known, where: str, n_legs: int) -> None:
@@ -342,11 +363,15 @@ def _read_locks(table, where: str, n_legs: int) -> tuple[tuple[str, ...], np.nda
     return lock, lock_set
 
 
-def campaign_csv(campaign: Campaign) -> str:
-    """The campaign as CSV text; only the columns it uses are written (in the registry's column order)."""
+def campaign_csv(campaign: Campaign, rods_per_reading: int = 1) -> str:
+    """The campaign as CSV text; only the columns it uses are written (in the registry's column order).
+
+    ``rods_per_reading`` 2: a delta's campaign, one reading per carriage (its legs' first reading each).
+    """
     n_legs = campaign.n_legs
     columns = {c: ("extra", c) for c in campaign.extra}
-    columns |= {c: ("q", j) for j, c in enumerate(BY_NAME["q"].csv_columns(n_legs))}
+    columns |= {c: ("q", rods_per_reading * j)
+                for j, c in enumerate(BY_NAME["q"].csv_columns(n_legs // rods_per_reading))}
     for m in sorted(REGISTRY, key=lambda m: m.column_rank):
         if m.name == "lock":
             if (campaign.lock_set >= 0).any():

@@ -18,7 +18,8 @@ from gcal.model.legs.pss import tilts_from_file
 CARRIAGES = ("a", "b", "c")
 MAX_FILE_BYTES = 1_000_000
 MAX_COORDINATE = 100.0       # m
-_TOP = {"name", "architecture", "print_radius", "bed", "probe", "carriage", "klipper"}
+_TOP = {"name", "architecture", "print_radius", "bed", "probe", "carriage", "klipper",
+        "measurement_frame", "target_frame"}    # the last two: a simulation's true frames, not read
 _CARRIAGE = {"name", "rail_point", "rail_direction", "offset", "stroke", "rods"}
 _ROD = {"carriage_joint", "effector_joint", "length"}
 # The campaign's columns: the three readings, then one column group per measurement (docs/files.md).

@@ -13,6 +13,8 @@ from gcal.model.legs import leg_type
 from gcal.model.parameters import N_LEGS, Layout, check_leg_count
 
 METHODS = registry.methods()
+# What a delta (two rods per carriage) can be calibrated from: heights, and the tool point tracked or its pose.
+DELTA_METHODS = ("probe", "position", "pose")
 PAPER_SECTION = registry.paper_sections()
 
 
@@ -39,6 +41,10 @@ class MethodSpec:
         if self.method not in METHODS:
             raise GcalInputError(f"unknown method {self.method!r}; expected one of {', '.join(METHODS)}")
         legs = leg_type(self.architecture)
+        if legs.rods_per_actuator == 2 and self.method not in DELTA_METHODS:
+            raise GcalInputError(f"method {self.method!r} does not apply to a delta ({legs.name!r} legs, two rods per "
+                                 f"carriage): its effector stays nearly level and its joints are on moving carriages; "
+                                 f"use {', '.join(DELTA_METHODS)}")
         if self.method in ("locked", "encoders") and not legs.fixed_base_joint:
             raise GcalInputError(f"method {self.method!r} is for U-joints fixed on the base; {legs.name!r} legs carry "
                                  f"theirs on the moving {legs.coordinate.split()[0]}, which gcal does not model for "

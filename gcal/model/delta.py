@@ -18,7 +18,7 @@ Gauss-Newton on the six closures; the readings that put the tool at given
 points (:meth:`LinearDelta.readings_at`, the export's projection) solve the
 same six closures for ``q`` and ``R`` at a fixed tool point.
 """
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -115,6 +115,34 @@ class LinearDelta:
                               "closures did not converge")
         return q[:, 0::2], R
 
+    def with_seam(self, robot: Robot, name: str | None = None) -> "LinearDelta":
+        """This delta with the geometry of ``robot``, its seam (:meth:`robot`) after a calibration.
+
+        The seam gives each rod its own rail and offset; a carriage is one rigid body on one rail. Carriage
+        ``c`` takes the mean of its two rods' rail directions and rod ``2c``'s offset; rod ``2c + 1``'s
+        other offset moves its carriage joint along the rail (the same carriage position, as the paired
+        closures hold it). The rail point is kept and the carriage joints are the seam's base joints from
+        it (exact when the two rails agree, as they do when the seam came from a delta). The probe offset
+        and the bed plane come from the probe's unknowns.
+        """
+        x = robot.leg_parameters
+        u = PSS.rail_direction(x).reshape(3, 2, 3)
+        rail = u.mean(axis=1)
+        rail /= np.linalg.norm(rail, axis=1, keepdims=True)
+        offsets = robot.offsets.reshape(3, 2)
+        base = robot.base.reshape(3, 2, 3) + (offsets - offsets[:, :1])[..., None] * u
+        v = robot.measured_values()
+        normal = np.array([-v["bed_tx"], -v["bed_ty"], 1.0])
+        bed_point = np.array([self.bed_point[0], self.bed_point[1],
+                              v["bed_z"] + v["bed_tx"] * self.bed_point[0] + v["bed_ty"] * self.bed_point[1]])
+        return LinearDelta(
+            name=self.name if name is None else name, rail_points=self.rail_points, rail_directions=rail,
+            offsets=offsets[:, 0].copy(), strokes=self.strokes, carriage_joints=base - self.rail_points[:, None, :],
+            effector_joints=robot.platform.reshape(3, 2, 3), rod_lengths=x[:, 2].reshape(3, 2),
+            bed_point=bed_point, bed_normal=normal / np.linalg.norm(normal),
+            probe_offset=np.array([v["probe_ox"], v["probe_oy"], v["probe_oz"]]), print_radius=self.print_radius,
+            step_distances=self.step_distances)
+
     def bed_frame(self) -> tuple[np.ndarray, np.ndarray]:
         """Rotation (3, 3, columns x, y, z of the bed in the base frame) and origin of the bed frame."""
         z = self.bed_normal / np.linalg.norm(self.bed_normal)
@@ -167,6 +195,17 @@ def paired_pose(robot: Robot, tool) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     ok &= done
     R[~ok], s[~ok] = np.nan, np.nan
     return R, s - robot.offsets, ok
+
+
+def rigid_carriages(robot: Robot) -> Robot:
+    """``robot`` (a seam whose actuators drive two rods each) with each carriage's second rod on its first
+    rod's rail and offset: the seam gives every rod its own, a rigid carriage read by one encoder has one
+    (a perturbed truth must be a delta, :meth:`LinearDelta.with_seam`, and its one reading per carriage
+    must close both rods)."""
+    x, offsets = robot.leg_parameters.copy(), robot.offsets.copy()
+    x[1::2, :2] = x[0::2, :2]
+    offsets[1::2] = offsets[0::2]
+    return replace(robot, leg_parameters=x, offsets=offsets)
 
 
 def leg_readings(q) -> np.ndarray:
