@@ -5,6 +5,7 @@ from dataclasses import fields
 
 import numpy as np
 
+from gcal.estimation.identifiability import DEFAULT_THRESHOLD
 from gcal.model.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES, is_angle
 
 
@@ -47,6 +48,9 @@ def print_identifiability(ident, robot_name, seconds=None, out=None):
           file=out)
     gap = "∞ (nothing dropped)" if math.isinf(ident.rank_gap_decades) else f"{gap_text(ident.rank_gap_decades)} decades"
     print(f"rank gap          {gap}", file=out)
+    if ident.threshold > DEFAULT_THRESHOLD:
+        print(f"threshold         |R_jj| ≤ {ident.threshold:g} of a unit column is not identifiable "
+              "(a delta's practical threshold, docs/model.md)", file=out)
     if seconds is not None:
         print(f"time              {seconds:.3f} s", file=out)
 

@@ -227,6 +227,7 @@ class Identifiability:
             "condition_number": self.condition_number,
             # JSON has no infinity: null when nothing is dropped (or a dropped column is exactly zero).
             "rank_gap_decades": self.rank_gap_decades if math.isfinite(self.rank_gap_decades) else None,
+            "rank_threshold": self.threshold,      # |R_jj| of a unit column at or below which a column is dropped
         }
 
 
