@@ -60,10 +60,12 @@ def predict_closure_readings(world_R_ee, world_t_ee, g, layout, H=None):
     return q
 
 
-PAIR_WEIGHT = 1e3
+PAIR_WEIGHT = 10.0
 # The two rods of one carriage (a delta's parallelogram) must close at the same carriage position: their
-# predicted readings' difference is a row weighted PAIR_WEIGHT times a reading, a constraint to 1e-3 of the
-# reading noise; it moves the estimate by about PAIR_WEIGHT⁻² = 1e-6 of σ from the exact constraint's.
+# predicted readings' difference is a row weighted PAIR_WEIGHT times a reading, a constraint to 1/10 of the
+# reading noise; a penalty's bias goes as PAIR_WEIGHT⁻² (1e-2 of σ at most). Stiffer penalties make a curved
+# valley that Levenberg-Marquardt follows slowly: a delta's 60-position campaign took 411 iterations at 1000,
+# 59 at 100 and 6 at 10, with the same estimate to 1e-9 m (σ about 1e-4 m) and χ² 188.20 against 188.18.
 
 
 def paired_rows(x):

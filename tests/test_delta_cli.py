@@ -66,9 +66,8 @@ def test_calibrate_on_a_delta_writes_a_delta_robot_file_that_exports_to_klipper(
     assert main(["simulate", "--robot", str(ROBOT), "--method", "position", "--configs", "60", "--seed", "4",
                  "--length-error", "0", "--angle-error", "0", "--out", str(data)]) == 0
     out = tmp_path / "cal.toml"
-    code = main(["calibrate", "--robot", str(ROBOT), "--data", str(data), "--frame", "base", "--robot-out", str(out),
-                 "--force"])
-    assert code in (0, 3)
+    assert main(["calibrate", "--robot", str(ROBOT), "--data", str(data), "--frame", "base", "--robot-out",
+                 str(out)]) == 0
     calibrated = read_delta_robot(out)
     assert calibrated.name.startswith(DELTA.name)
     # the calibrated seam and the file written for it move the tool alike

@@ -24,6 +24,7 @@ from gcal.planning.parallel import parallel_map
 from gcal.analysis.paper import identify_method
 from gcal.model.robot import Robot
 from gcal.simulation.row_noise import rescale_noise
+from gcal.model.delta import rigid_carriages
 from gcal.simulation.simulator import Workspace, measure, perturb_robot, simulate_campaign
 
 
@@ -98,6 +99,8 @@ def _trial(trial: int, *, robot: Robot, spec: MethodSpec, design, free, n: int, 
     rng = np.random.default_rng([seed, trial])
     true = perturb_robot(robot, layout, design.identifiable, rng, length_sigma=length_error,
                          angle_sigma=angle_error)
+    if robot.leg_type.rods_per_actuator == 2:     # a delta: one rail and one reading per carriage
+        true = rigid_carriages(true)
     campaign, R, t = simulate_campaign(true, spec, n, rng, noise=noise, workspace=workspace)
     if sigmas:
         locked = (campaign.lock, campaign.lock_set) if (campaign.lock_set >= 0).any() else (None, None)
