@@ -85,8 +85,9 @@ def _truth(robot: Robot, spec: MethodSpec, seed: int, frame: bool, rng, length_e
     true = perturb_robot(robot, spec.layout(), perturbed, rng, length_sigma=length_error, angle_sigma=angle_error)
     if robot.leg_type.rods_per_actuator != 2:
         return true, perturbed
-    second = {f"{t}{k}" for t in ("tx", "ty", "qoff") for k in range(2, robot.n_legs + 1, 2)}   # the first rod's
-    return rigid_carriages(true), tuple(n for n in perturbed if n not in second)
+    rigid = rigid_carriages(true, held=set(spec.layout().names) - set(perturbed))
+    return rigid, tuple(n for n in perturbed if rigid.vector(spec.layout())[spec.layout().index(n)]
+                        != robot.vector(spec.layout())[spec.layout().index(n)])
 
 
 def simulate(method, robot=None, *, n_configs: int | None = None, seed: int = 0, noise=None,

@@ -197,14 +197,19 @@ def paired_pose(robot: Robot, tool) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return R, s - robot.offsets, ok
 
 
-def rigid_carriages(robot: Robot) -> Robot:
-    """``robot`` (a seam whose actuators drive two rods each) with each carriage's second rod on its first
-    rod's rail and offset: the seam gives every rod its own, a rigid carriage read by one encoder has one
-    (a perturbed truth must be a delta, :meth:`LinearDelta.with_seam`, and its one reading per carriage
-    must close both rods)."""
+def rigid_carriages(robot: Robot, held=()) -> Robot:
+    """``robot`` (a seam whose actuators drive two rods each) with each carriage's two rods on one rail and
+    one offset: the seam gives every rod its own, a rigid carriage read by one encoder has one (a perturbed
+    truth must be a delta, :meth:`LinearDelta.with_seam`, and its one reading per carriage must close both
+    rods). The second rod takes the first rod's values, or, where one of the two is in ``held`` (names a
+    calibration holds at nominal, ``tx<i> ty<i> qoff<i>``), both take the held one's.
+    """
     x, offsets = robot.leg_parameters.copy(), robot.offsets.copy()
-    x[1::2, :2] = x[0::2, :2]
-    offsets[1::2] = offsets[0::2]
+    held = set(held)
+    for first in range(0, robot.n_legs, 2):
+        for column, name in ((x[:, 0], "tx"), (x[:, 1], "ty"), (offsets, "qoff")):
+            keep = first + 1 if f"{name}{first + 2}" in held and f"{name}{first + 1}" not in held else first
+            column[first] = column[first + 1] = column[keep]
     return replace(robot, leg_parameters=x, offsets=offsets)
 
 

@@ -100,7 +100,7 @@ def _trial(trial: int, *, robot: Robot, spec: MethodSpec, design, free, n: int, 
     true = perturb_robot(robot, layout, design.identifiable, rng, length_sigma=length_error,
                          angle_sigma=angle_error)
     if robot.leg_type.rods_per_actuator == 2:     # a delta: one rail and one reading per carriage
-        true = rigid_carriages(true)
+        true = rigid_carriages(true, held=set(layout.names) - set(design.identifiable))
     campaign, R, t = simulate_campaign(true, spec, n, rng, noise=noise, workspace=workspace)
     if sigmas:
         locked = (campaign.lock, campaign.lock_set) if (campaign.lock_set >= 0).any() else (None, None)
