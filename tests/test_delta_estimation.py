@@ -160,3 +160,22 @@ def test_the_paired_rows_geometry_jacobian_kept_compact_is_the_whole_one():
     scale = np.maximum(1.0, np.abs(numerical).max(axis=-1, keepdims=True))
     assert np.max(np.abs(dense - numerical) / scale) < 1e-6
     np.testing.assert_array_equal(residual_leg_readings(R, tool, g, layout, q)[2], dense)
+
+
+def test_a_rigid_carriage_keeps_its_held_rod_at_nominal():
+    """One rail and one offset per carriage; where a calibration holds one rod's tilt (``ty6``), its carriage's
+    other rod takes that held value, so the true robot differs from the nominal only where a fit can see."""
+    from gcal.model.delta import rigid_carriages
+    seam = DELTA.robot()
+    rng = np.random.default_rng(9)
+    x = seam.leg_parameters + np.column_stack([rng.normal(0, 1e-3, (6, 2)), np.zeros(6)])
+    x[5, 1] = seam.leg_parameters[5, 1]                                       # held parameters stay nominal
+    offsets = seam.offsets + np.r_[rng.normal(0, 1e-4, 4), 0.0, 0.0]
+    moved = replace(seam, leg_parameters=x, offsets=offsets)
+    rigid = rigid_carriages(moved, held={"ty6", "qoff5", "qoff6"})
+    t, off = rigid.leg_parameters[:, :2], rigid.offsets
+    np.testing.assert_array_equal(t[0::2], t[1::2])
+    np.testing.assert_array_equal(off[0::2], off[1::2])
+    np.testing.assert_array_equal(t[0::2, 0], x[0::2, 0])                   # the first rod's where none is held
+    assert t[4, 1] == t[5, 1] == seam.leg_parameters[5, 1]                   # ty6 held: ty5 takes it
+    assert off[4] == off[5] == seam.offsets[4]                               # both held: nominal
