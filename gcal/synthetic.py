@@ -15,6 +15,7 @@ from gcal.model.lie import Frames, identity
 from gcal.io.methods import MethodSpec
 from gcal.analysis.paper import identify_method
 from gcal.planning.plan import commanded_poses, read_targets
+from gcal.model.delta import rigid_carriages
 from gcal.model.robot import Robot
 from gcal.simulation.simulator import measure, perturb_robot, simulate_campaign
 
@@ -81,8 +82,12 @@ def _truth(robot: Robot, spec: MethodSpec, seed: int, frame: bool, rng, length_e
     """The true robot: the parameters a calibration identifies, perturbed by ``N(0, σ)``."""
     ident = identify_method(robot, spec, seed=seed, frame=frame)
     perturbed = tuple(name for name in ident.identifiable if name in spec.layout().names)
-    return perturb_robot(robot, spec.layout(), perturbed, rng, length_sigma=length_error,
-                         angle_sigma=angle_error), perturbed
+    true = perturb_robot(robot, spec.layout(), perturbed, rng, length_sigma=length_error, angle_sigma=angle_error)
+    if robot.leg_type.rods_per_actuator != 2:
+        return true, perturbed
+    rigid = rigid_carriages(true, held=set(spec.layout().names) - set(perturbed))
+    return rigid, tuple(n for n in perturbed if rigid.vector(spec.layout())[spec.layout().index(n)]
+                        != robot.vector(spec.layout())[spec.layout().index(n)])
 
 
 def simulate(method, robot=None, *, n_configs: int | None = None, seed: int = 0, noise=None,
