@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gcal.factors.registry import geometry_vector
 from gcal.factors._custom import wrap_angle
 from gcal.factors.encoders import predict_ujoint_angles, residual_encoders
 from gcal.factors.position import residual_position
@@ -69,7 +70,7 @@ def make_case(method: str, n: int, seed: int = 0, noisy: bool = True) -> Case:
     rng = np.random.default_rng(seed)
     true = perturb_robot(TABLE_1, spec.layout(), ident.identifiable, rng)
     campaign, _, _ = simulate_campaign(true, spec, n, rng, noise=Noise() if noisy else None)
-    return Case(method, spec, true.vector(spec.layout()), Problem(TABLE_1, campaign, spec.layout(), Noise()), noisy)
+    return Case(method, spec, geometry_vector(true, spec.layout()), Problem(TABLE_1, campaign, spec.layout(), Noise()), noisy)
 
 
 # --- the measured quantity, for the baselines ----------------------------------------------------

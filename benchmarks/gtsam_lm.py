@@ -10,6 +10,7 @@ import time
 import gtsam
 import numpy as np
 
+from gcal.factors.registry import geometry_vector
 from gcal.factors import keys
 from gcal.estimation.calibration import calibrate
 from gcal.estimation.graph import Problem, build_graph, initial_state
@@ -52,7 +53,7 @@ def main():
 
     graph = build_graph(problem)
     held = np.array([problem.layout.index(n) for n in design.non_identifiable])
-    graph.add(gauge_factor(held, TABLE_1.vector(problem.layout)))
+    graph.add(gauge_factor(held, geometry_vector(TABLE_1, problem.layout)))
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(200)
     params.setRelativeErrorTol(1e-10)

@@ -24,6 +24,7 @@ import numpy as np
 
 from benchmarks import paper_analytic
 from benchmarks.common import Case, measurement_residual, measurement_sigma
+from gcal.factors.registry import geometry_vector
 from gcal.factors.leg_length import residual_leg_readings
 from gcal.model.kinematics import retract
 
@@ -70,7 +71,7 @@ def _schur(A_p, A_g, b, lam):
 
 def calibrate(case: Case) -> SchurResult:
     lay = case.layout
-    g = case.problem.robot.vector(lay)
+    g = geometry_vector(case.problem.robot, lay)
     R, t = paper_analytic._dkm(case, g)
     ident = paper_analytic._identify(case, R, t, g)
     free = np.array(sorted(lay.names.index(n) for n in ident.identifiable), dtype=int)

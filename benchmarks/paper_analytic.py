@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from benchmarks.common import Case, measurement_error, measurement_residual, measurement_sigma, predict
+from gcal.factors.registry import geometry_vector
 from gcal.factors.leg_length import residual_leg_readings
 from gcal.estimation.identifiability import DEFAULT_THRESHOLD, Identifiability, analyse
 from gcal.model.kinematics import direct_kinematics
@@ -55,7 +56,7 @@ def observation_matrix(case: Case, R, t, g, columns=None):
 
 def identify(case: Case) -> Identifiability:
     """Analytic ``W`` at the nominal DKM poses, QR in the priority order."""
-    g = case.problem.robot.vector(case.layout)
+    g = geometry_vector(case.problem.robot, case.layout)
     R, t = _dkm(case, g)
     return _identify(case, R, t, g)
 
@@ -79,7 +80,7 @@ class AnalyticResult:
 def calibrate(case: Case) -> AnalyticResult:
     """Identify, then LM over the identifiable parameters with the analytic observation matrix."""
     lay = case.layout
-    g = case.problem.robot.vector(lay)
+    g = geometry_vector(case.problem.robot, lay)
     R, t = _dkm(case, g)
     ident = _identify(case, R, t, g)
     free = np.array(sorted(lay.names.index(n) for n in ident.identifiable), dtype=int)

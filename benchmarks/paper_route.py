@@ -33,6 +33,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from benchmarks.common import GTOL_LM, TOLERANCES, Case, measurement_error, predict
+from gcal.factors.registry import geometry_vector
 from gcal.factors._custom import wrap_angle
 from gcal.estimation.identifiability import Identifiability, analyse
 from gcal.model.kinematics import direct_kinematics, home_pose
@@ -89,7 +90,7 @@ class _Model:
     def __init__(self, case: Case, free, batched: bool):
         self.case, self.free = case, np.asarray(free, dtype=int)
         self.dkm = dkm_batched if batched else dkm_per_configuration
-        self.g0 = case.problem.robot.vector(case.layout)
+        self.g0 = geometry_vector(case.problem.robot, case.layout)
         # The first DKM starts at the home pose, as gcal's initial state does.
         self.R, self.t = self.dkm(case, self.g0, *_home(case))
         self.x_last = None

@@ -24,7 +24,8 @@ import numpy as np
 
 from gcal.io.methods import MethodSpec
 from gcal.planning.plan import DEFAULT_POOL, make_plan
-from gcal.model.robot import TABLE_1, load_robot
+from gcal.model.robot import TABLE_1
+from gcal.io.robot_file import load_robot
 
 ROOT = Path(__file__).resolve().parent.parent
 METHODS = {"position": MethodSpec("position"), "encoders 1.1": MethodSpec("encoders", encoders=((1, 1),)),

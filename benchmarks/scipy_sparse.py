@@ -37,6 +37,7 @@ from scipy.optimize import least_squares
 from scipy.sparse import csr_matrix
 
 from benchmarks.common import TOLERANCES, Case, measurement_residual, measurement_sigma
+from gcal.factors.registry import geometry_vector
 from gcal.factors.leg_length import residual_leg_readings
 from gcal.estimation.identifiability import DEFAULT_THRESHOLD, Identifiability, analyse
 from gcal.model.kinematics import direct_kinematics, retract
@@ -64,7 +65,7 @@ def _observation_matrix(case: Case, R, t, g):
 def identify(case: Case, poses=None) -> Identifiability:
     """Analytic ``W`` at the nominal poses, QR in the priority order."""
     R, t = nominal_poses(case) if poses is None else poses
-    g = case.problem.robot.vector(case.layout)
+    g = geometry_vector(case.problem.robot, case.layout)
     W = _observation_matrix(case, R, t, g)
     lay = case.layout
     return analyse(W, lay.names, lay.priority_order(), method=case.spec.describe(), n_configurations=case.n,
@@ -76,7 +77,7 @@ class _Problem:
 
     def __init__(self, case: Case, free, R0, t0):
         self.case, self.free, self.R0, self.t0 = case, free, R0, t0
-        self.g0 = case.problem.robot.vector(case.layout)
+        self.g0 = geometry_vector(case.problem.robot, case.layout)
         self.b, self.n = len(free), case.n
         self.sigma_q, self.sigma_m = case.problem.noise.q, measurement_sigma(case)
         self.cache = (None, None)

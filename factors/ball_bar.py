@@ -105,7 +105,7 @@ class BallBar(Measurement):
         return "\n".join([f"[{self.robot_table}]"] + lines) if lines else ""
 
     def simulate(self, robot, world_R_ee, world_t_ee, which, rng=None, noise=None, frames=None, spec=None):
-        pivots = robot.measured_values()
+        pivots = self.values(robot)
         d = predict_bar_length(world_R_ee, world_t_ee, np.array([pivots[n] for n in BASE_PIVOT]),
                                np.array([pivots[n] for n in PLATFORM_PIVOT]))
         return fill(which, add_noise(d[:, None], rng, noise, "ballbar"))

@@ -3,15 +3,26 @@
 The angles (docs/model.md, "Measurement equations"): ``d = (T_k·B_i − A_i)/l_i``, ``d0 = R_0ᵀ d``,
 ``θ1 = atan2(−d0_y, d0_z)``, ``θ2 = asin(d0_x)``, so ``d0 = Rx(θ1)·Ry(θ2)·e_z``.
 ``R_0`` is built from ``A1, A2, An`` (``n`` legs), so those parameters enter every angle.
+
+The unknowns this type declares are the zero offsets ``t<j>off<i>`` of the
+angles, estimated only on request (``--encoder-offsets``): a reading is
+``θ_j + t<j>off<i>``. They are held in ``robot.measured`` (0 when absent) and
+in the robot file's top-level ``encoder_offsets = [[t1off1, t2off1], …]``, one
+row per leg, written only when one of them is not zero.
 """
+import math
 from functools import lru_cache
 
 import numpy as np
 
+from gcal.errors import GcalInputError
 from gcal.factors import keys
 from gcal.factors._custom import geometry_columns, pose_geometry_factor, wrap_angle
 from gcal.factors.measurement import Block, Measurement, add_noise, diagonal, fill
+from gcal.model.file_values import matrix, rows_text
 from gcal.model.lie import base_frame, normalize, skew
+
+OFFSETS_KEY = "encoder_offsets"      # the robot file's key of the zero offsets
 
 
 def _sigma_names(angles) -> tuple[str, ...]:
@@ -104,7 +115,7 @@ def residual_encoders(world_R_ee, world_t_ee, g, layout, angles, measured, jacob
         if jacobians:
             H_pose[:, row] = H[0][:, j - 1]
             H_geom[:, row] = Hg[:, j - 1]
-        k = layout.encoder_offset_index(leg, j)
+        k = layout.measured_index(offset_name(leg, j))
         if k is not None:
             e[:, row] += g[k]
             if jacobians:
@@ -124,6 +135,22 @@ def make_encoder_factor(pose_key, geometry_key, angles, measured, layout, noise_
 def encoder_column(leg: int, angle: int) -> str:
     """CSV column of angle ``θ<angle>`` of U-joint ``leg`` (both 1-based), e.g. ``theta2_3``."""
     return f"theta{angle}_{leg}"
+
+
+def offset_name(leg: int, angle: int) -> str:
+    """Parameter name of the zero offset of angle ``θ<angle>`` of U-joint ``leg`` (both 1-based), e.g. ``t2off3``."""
+    return f"t{angle}off{leg}"
+
+
+def offset_names(angles) -> tuple[str, ...]:
+    """The zero offsets of ``angles`` ``((leg, j), …)``, in that order."""
+    return tuple(offset_name(leg, j) for leg, j in angles)
+
+
+def robot_offsets(robot) -> np.ndarray:
+    """``(n_legs, 2)`` zero offsets of ``θ1, θ2`` of every U-joint of ``robot`` (0 where it holds none)."""
+    return np.array([[robot.measured.get(offset_name(leg, j), 0.0) for j in (1, 2)]
+                     for leg in range(1, len(robot.base) + 1)])
 
 
 class Encoders(Measurement):
@@ -195,8 +222,33 @@ class Encoders(Measurement):
             which[:, [2 * (leg - 1) + j - 1 for leg, j in spec.encoders]] = True
         return which
 
+    def spec_names(self, spec):
+        return offset_names(spec.encoders) if spec.encoder_offsets else ()
+
+    def campaign_names(self, campaign, optional=False):
+        if not optional:
+            return ()
+        used = np.argwhere(np.isfinite(campaign.measurements[self.field]).any(axis=0).reshape(-1, 2))
+        return offset_names((i + 1, j + 1) for i, j in used)
+
+    def nominal_parameters(self, base, platform):
+        return dict.fromkeys(offset_names((leg, j) for leg in range(1, len(base) + 1) for j in (1, 2)), 0.0)
+
+    def read_robot_keys(self, data, n_legs):
+        if OFFSETS_KEY not in data:
+            return {}
+        offsets = matrix(data[OFFSETS_KEY], OFFSETS_KEY, n_legs, ("θ1", "θ2"),
+                         f" (one per leg: 'base' has {n_legs} rows)")
+        if np.any(np.abs(offsets) > math.pi):
+            raise GcalInputError("'encoder_offsets' must be angles within ±π rad")
+        return {offset_name(i + 1, j + 1): float(offsets[i, j]) for i in range(n_legs) for j in (0, 1)}
+
+    def robot_keys_toml(self, values, n_legs):
+        offsets = [[values.get(offset_name(leg, j), 0.0) for j in (1, 2)] for leg in range(1, n_legs + 1)]
+        return [f"{OFFSETS_KEY} = {rows_text(offsets)}"] if np.any(np.array(offsets) != 0) else []
+
     def simulate(self, robot, world_R_ee, world_t_ee, which, rng=None, noise=None, frames=None, spec=None):
-        """Angles plus ``robot.encoder_offsets``, wrapped to ``(−π, π]``.
+        """Angles plus the robot's zero offsets (:func:`robot_offsets`), wrapped to ``(−π, π]``.
 
         With noise the angles are drawn in the order of ``spec.encoders`` (a
         :class:`gcal.io.methods.MethodSpec`), else leg by leg.
@@ -204,22 +256,23 @@ class Encoders(Measurement):
         n_legs = which.shape[1] // 2
         out = np.full(which.shape, np.nan)
         R0, _ = base_frame(robot.base)
+        zero = robot_offsets(robot)
         if noise is not None:
             for leg, j in spec.encoders:
                 theta = predict_ujoint_angles(world_R_ee, world_t_ee, robot.base[leg - 1], robot.platform[leg - 1],
                                               R0)[:, j - 1]
-                out[:, 2 * (leg - 1) + j - 1] = wrap_angle(add_noise(theta + robot.encoder_offsets[leg - 1, j - 1],
+                out[:, 2 * (leg - 1) + j - 1] = wrap_angle(add_noise(theta + zero[leg - 1, j - 1],
                                                                      rng, noise, "angle"))
             return fill(which, out)
         mask = which.reshape(-1, n_legs, 2)
         for i in np.flatnonzero(mask.any(axis=(0, 2))):
             rows = np.flatnonzero(mask[:, i].any(axis=1))
             theta = predict_ujoint_angles(world_R_ee[rows], world_t_ee[rows], robot.base[i], robot.platform[i], R0)
-            out[rows, 2 * i:2 * i + 2] = wrap_angle(theta + robot.encoder_offsets[i])
+            out[rows, 2 * i:2 * i + 2] = wrap_angle(theta + zero[i])
         return fill(which, out)
 
 
 MEASUREMENT = Encoders(
     name="encoder", field="encoders", columns=tuple(encoder_column(i, j) for i in range(1, 7) for j in (1, 2)),
     units="rad", bound=np.pi, noise=(), methods=(("encoders", "4.5"),), label="encoder angles",
-    display_units="µrad", display_scale=1e6, column_rank=5)
+    display_units="µrad", display_scale=1e6, column_rank=5, robot_keys=(OFFSETS_KEY,))

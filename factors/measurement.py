@@ -148,8 +148,9 @@ class Measurement(ABC):
     display_units: str               # e.g. "µm"
     display_scale: float             # value in display units = scale × value in ``units``
     column_rank: int                 # place of its columns in a written CSV, and the order simulation draws noise
-    parameters: tuple[Parameter, ...] = ()   # extra unknowns of the geometry it needs (in priority order)
-    robot_table: str | None = None   # robot-file table holding the nominal values of ``parameters``
+    parameters: tuple[Parameter, ...] = ()   # extra unknowns of the geometry it always brings (in priority order)
+    robot_table: str | None = None   # robot-file table holding the nominal values of its unknowns
+    robot_keys: tuple[str, ...] = ()   # top-level robot-file keys holding them instead (e.g. "gamma")
 
     # --- campaign --------------------------------------------------------------------------------
 
@@ -246,9 +247,37 @@ class Measurement(ABC):
         """Names of :attr:`parameters`, as added to the parameter layout."""
         return tuple(p.name for p in self.parameters)
 
+    def spec_names(self, spec) -> tuple[str, ...]:
+        """The unknowns a layout for the method ``spec`` (a :class:`gcal.io.methods.MethodSpec`) holds for it.
+
+        Most types: :attr:`parameters`. A type with unknowns estimated only on
+        request (the encoders' zero offsets) reads the request from ``spec``.
+        """
+        return self.layout_names()
+
+    def campaign_names(self, campaign, optional: bool = False) -> tuple[str, ...]:
+        """The unknowns a calibration of ``campaign`` estimates for this type (none when it is absent).
+
+        ``optional``: also those estimated only on request (``--encoder-offsets``).
+        """
+        return self.layout_names() if self.present(campaign) else ()
+
     def nominal_parameters(self, base: np.ndarray, platform: np.ndarray) -> dict:
-        """``{name: value}`` of :attr:`parameters` when the robot file does not give them."""
+        """``{name: value}`` of every unknown it can bring, when the robot file does not give them."""
         return {}
+
+    def values(self, robot) -> dict:
+        """``{name: value}`` of its unknowns for ``robot``: the robot's own (``robot.measured``), else nominal."""
+        nominal = self.nominal_parameters(robot.base, robot.platform)
+        return nominal | {k: v for k, v in robot.measured.items() if k in nominal}
+
+    def read_robot_keys(self, data: dict, n_legs: int) -> dict:
+        """``{name: value}`` from the robot file's top-level :attr:`robot_keys` that ``data`` has; GcalInputError."""
+        return {}
+
+    def robot_keys_toml(self, values: dict, n_legs: int) -> list[str]:
+        """``key = value`` lines of :attr:`robot_keys` for ``values``: only those that differ from nominal."""
+        return []
 
     def read_robot_table(self, table, where: str) -> dict:
         """``{name: value}`` from the robot file's :attr:`robot_table`; raises ``GcalInputError``."""

@@ -101,7 +101,7 @@ class Probe(Measurement):
         return "\n".join([f"[{self.robot_table}]"] + lines) if lines else ""
 
     def simulate(self, robot, world_R_ee, world_t_ee, which, rng=None, noise=None, frames=None, spec=None):
-        v = robot.measured_values()
+        v = self.values(robot)
         h = predict_height(world_R_ee, world_t_ee, np.array([v[n] for n in OFFSET]), tuple(v[n] for n in BED))
         return fill(which, add_noise(h[:, None], rng, noise, "probe"))
 

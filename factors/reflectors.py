@@ -158,7 +158,7 @@ class Reflectors(Measurement):
 
     def simulate(self, robot, world_R_ee, world_t_ee, which, rng=None, noise=None, frames=None, spec=None):
         """Every reflector's position, in the instrument frame of ``frames`` (its target frame is not used)."""
-        values = robot.measured_values()
+        values = self.values(robot)
         R_I, t_I = (np.eye(3), np.zeros(3)) if frames is None else (frames.instrument_R_base, frames.instrument_t_base)
         p = np.concatenate([predict_reflector(R_I, t_I, world_R_ee, world_t_ee,
                                               np.array([values[n] for n in reflector_names(j)]))
@@ -175,7 +175,7 @@ def registration_points(robot, campaign, world_R_ee, world_t_ee, rows):
 
     ``world_R_ee``, ``world_t_ee``: ``robot``'s poses at ``rows``; for a rigid registration of the instrument frame.
     """
-    values = robot.measured_values()
+    values = MEASUREMENT.values(robot)
     mask = MEASUREMENT.measured_mask(campaign)[rows]
     data = campaign.measurements[MEASUREMENT.field][rows].reshape(len(rows), N_REFLECTORS, 3)
     nominal, measured = [], []

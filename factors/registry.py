@@ -7,6 +7,9 @@ line below. The order of :data:`REGISTRY` is the order of the residual
 blocks of a configuration; :attr:`Measurement.column_rank` orders the CSV
 columns and the noise keys.
 """
+import numpy as np
+
+from gcal.errors import GcalInputError
 from gcal.factors import (ball_bar, encoders, inclinometers, leg_length, locked_joint, pose, position, probe,
                           reflectors)
 from gcal.factors.measurement import Measurement, NoiseKey
@@ -80,3 +83,45 @@ def infer_method(campaign) -> str:
 def parameters():
     """Every extra unknown a measurement type declares, as ``(measurement, Parameter)``."""
     return tuple((m, p) for m in REGISTRY for p in m.parameters)
+
+
+def nominal_values(robot) -> dict:
+    """``{name: value}`` of every registered type's unknowns for ``robot`` (its own values, else nominal)."""
+    values = {}
+    for m in REGISTRY:
+        values |= m.nominal_parameters(robot.base, robot.platform)
+    return values | robot.measured
+
+
+def geometry_vector(robot, layout):
+    """``robot.vector(layout)`` with every measurement type's unknowns in place: the generic mechanism.
+
+    A layout's measured unknowns take the robot's values, else the nominal
+    value their type declares (:meth:`Measurement.nominal_parameters`).
+    """
+    return robot.vector(layout, nominal_values(robot))
+
+
+def robot_file_keys() -> tuple[str, ...]:
+    """The top-level robot-file keys measurement types declare, in registry order (``gamma``, ``encoder_offsets``)."""
+    return tuple(key for m in REGISTRY for key in m.robot_keys)
+
+
+def robot_tables() -> dict[str, Measurement]:
+    """``{robot-file table: type}`` of the types that declare one (``[ballbar]``, …)."""
+    return {m.robot_table: m for m in REGISTRY if m.robot_table}
+
+
+def declared_names(n_legs: int) -> tuple[str, ...]:
+    """Every unknown a measurement type can bring to the layout of a robot with ``n_legs`` legs."""
+    points = np.zeros((n_legs, 3))
+    return tuple(name for m in REGISTRY for name in m.nominal_parameters(points, points))
+
+
+def check_layout(layout) -> None:
+    """GcalInputError unless every unknown of ``layout.measured`` is one a measurement type declares."""
+    declared = set(declared_names(layout.n_legs))
+    unknown = [name for name in layout.measured if name not in declared]
+    if unknown:
+        raise GcalInputError(f"{unknown[0]!r} is no unknown that a measurement type declares for a robot of "
+                             f"{layout.n_legs} legs")

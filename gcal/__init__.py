@@ -24,7 +24,8 @@ except PackageNotFoundError:
     __version__ = "unknown (not installed)"
 
 _API = {
-    **dict.fromkeys(("TABLE_1", "Robot", "load_robot", "save_robot"), "gcal.model.robot"),
+    **dict.fromkeys(("TABLE_1", "Robot"), "gcal.model.robot"),
+    **dict.fromkeys(("load_robot", "save_robot"), "gcal.io.robot_file"),
     **dict.fromkeys(("load_campaign", "method_spec", "infer_method", "identify", "calibrate", "setup_calibration",
                      "Calibration", "simulate", "simulate_plan", "read_plan", "Simulation", "forward_kinematics",
                      "inverse_kinematics", "export", "montecarlo", "make_plan"), "gcal.api"),

@@ -102,19 +102,18 @@ def calibration_layout(campaign: Campaign, frame: str | None = None, encoder_off
                        architecture: str = "ups", drift: str | None = None) -> Layout:
     """The parameters a calibration of ``campaign`` estimates.
 
-    The 42 of the geometry, ``gamma`` when the campaign has inclinometer
-    angles, the zero offsets ``t<j>off<i>`` of its measured encoder angles when
-    ``encoder_offsets``, and the instrument frame (with the target frame when
+    The geometry, the unknowns of the measurement types the campaign carries
+    (each type declares its own: ``gamma`` for inclinometer angles, a ball
+    bar's pivots, and with ``encoder_offsets`` the zero offsets ``t<j>off<i>``
+    of the measured encoder angles), and the instrument frame (with the target frame when
     it has full poses) as :func:`calibration_frame` decides from ``frame``, and with ``drift``
     (``"time"`` or ``"temperature"``) the drift rate ``drift_x drift_y drift_z`` (:mod:`gcal.estimation.drift`).
     """
     if encoder_offsets and not campaign.encoder_mask.any():
         raise GcalInputError("--encoder-offsets: the campaign has no encoder angles")
-    used = np.argwhere(campaign.encoder_mask.any(axis=0)) if encoder_offsets else []
     estimated = calibration_frame(frame, campaign)
-    return Layout(gamma=bool(campaign.has_alpha.any()),
-                  encoder_offsets=tuple(f"t{j + 1}off{i + 1}" for i, j in used),
-                  measured=tuple(n for m in registry.present(campaign) for n in m.layout_names()),
+    measured = tuple(n for m in registry.present(campaign) for n in m.campaign_names(campaign, encoder_offsets))
+    return Layout(measured=measured,
                   frame=estimated, target=estimated and bool(campaign.has_pose.any()), n_legs=campaign.n_legs,
                   architecture=architecture, drift=drift is not None)
 

@@ -12,7 +12,8 @@ from gcal.io.reading_units import DEFAULT as DEFAULT_UNITS, ReadingUnits
 from gcal.errors import GcalInputError
 from gcal.io.methods import MethodSpec
 from gcal.io.noise import Noise
-from gcal.model.robot import Robot, load_robot
+from gcal.model.robot import Robot
+from gcal.io.robot_file import load_robot
 
 
 def load_campaign(path, n_legs: int = 6, units: ReadingUnits = DEFAULT_UNITS) -> Campaign:

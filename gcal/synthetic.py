@@ -17,6 +17,7 @@ from gcal.analysis.paper import identify_method
 from gcal.planning.plan import commanded_poses, read_targets
 from gcal.model.robot import Robot
 from gcal.simulation.simulator import measure, perturb_robot, simulate_campaign
+from gcal.io.robot_file import robot_toml
 
 SIMULATE_CHUNK = 5000   # configurations per progress step of simulate()
 
@@ -41,7 +42,7 @@ class Simulation:
 
     def truth_toml(self) -> str:
         """The true robot as a robot file, with the true frames as tables the robot loader does not read."""
-        text = self.truth.to_toml()
+        text = robot_toml(self.truth)
         if self.instrument_frame is not None:
             text += transform_toml("measurement_frame", *self.instrument_frame,
                                    "instrument_T_base: a point p of the base frame is measured as "

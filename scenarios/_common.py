@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from gcal.factors.registry import geometry_vector
 from gcal.estimation.calibration import CalibrationResult, calibrate
 from gcal.errors import GcalInputError
 from gcal.estimation.graph import Problem
@@ -26,7 +27,8 @@ from gcal.io.noise import Noise
 from gcal.analysis.paper import INCLINOMETER_GAUGE, PAPER_ROWS, PaperRow, expected_non_identifiable, identify_method
 from gcal.model.parameters import FRAME_NAMES
 from gcal.report.plots import plot_r_diagonal
-from gcal.model.robot import TABLE_1, Robot, load_robot
+from gcal.model.robot import TABLE_1, Robot
+from gcal.io.robot_file import load_robot
 from gcal.simulation.simulator import Workspace, perturb_robot, simulate_campaign
 
 DEFAULT_OUT = Path(__file__).parent / "out"
@@ -133,7 +135,7 @@ def print_identifiability(ident: Identifiability, row: PaperRow, robot: Robot, w
 def print_calibration(result: CalibrationResult, truth: Robot, spec: MethodSpec, noise: Noise, n_configs: int) -> None:
     layout = spec.layout()
     noise_text = ", ".join(f"{k} {getattr(noise, k):g} {NOISE_UNITS[k]}" for k in NOISE_FIELDS[spec.method])
-    gamma = f" ({GEOMETRIC_ERROR * 1e3:g} mrad on gamma)" if layout.gamma else ""
+    gamma = f" ({GEOMETRIC_ERROR * 1e3:g} mrad on gamma)" if "gamma" in layout.measured else ""
     print(textwrap.fill(
         f"calibration: the true robot is the nominal one plus N(0, {GEOMETRIC_ERROR * 1e3:g} mm){gamma} on its "
         f"{result.rank} identifiable parameters; {n_configs} configurations measured on it with noise σ "
@@ -143,7 +145,7 @@ def print_calibration(result: CalibrationResult, truth: Robot, spec: MethodSpec,
     print(textwrap.fill(f"{result.message}; {result.iterations} iterations in {result.seconds:.2f} s; "
                         f"residual RMS (m, rad) {rms}", WIDTH))
     print()
-    true = truth.vector(layout)
+    true = geometry_vector(truth, layout)
     print(f"{'parameter':<11}{'true':>11}{'estimate':>11}{'est - true':>12}{'sigma':>10}{'(est - true)/sigma':>20}")
     z = (result.estimate - true)[result.identifiable] / result.std[result.identifiable]
     for j in np.flatnonzero(result.identifiable):

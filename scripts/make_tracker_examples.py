@@ -14,6 +14,7 @@ from pathlib import Path
 
 from gcal.model.robot import TABLE_1
 from gcal.tracker_samples import leica_export, readings_csv, simulate_tracker_campaign
+from gcal.io.robot_file import robot_toml
 
 OUT = Path(__file__).resolve().parent.parent / "examples" / "tracker"
 
@@ -26,7 +27,7 @@ def main():
     campaign, truth = simulate_tracker_campaign(TABLE_1, 80, seed=7)
     (args.out / "leica_export.csv").write_text(leica_export(campaign, decimals=4), encoding="utf-8")
     (args.out / "readings.csv").write_text(readings_csv(campaign))
-    (args.out / "truth.toml").write_text(truth.to_toml())
+    (args.out / "truth.toml").write_text(robot_toml(truth))
     print(f"wrote {args.out}/leica_export.csv, readings.csv and truth.toml")
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gcal.factors.registry import geometry_vector
 import gcal
 from gcal.api import calibration_layout, holdout_rows, infer_method, method_spec
 from gcal.io.campaign import Campaign, campaign_csv
@@ -18,6 +19,7 @@ from gcal.io.methods import MethodSpec
 from gcal.analysis.paper import PAPER_ROWS
 from gcal.model.parameters import Layout
 from gcal.model.robot import TABLE_1
+from gcal.io.robot_file import robot_toml
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -90,13 +92,13 @@ def test_infer_method_names_every_kind_of_column():
 
 
 def test_the_layout_follows_the_campaign():
-    assert calibration_layout(_campaign("inclinometers")) == Layout(gamma=True)
+    assert calibration_layout(_campaign("inclinometers")) == Layout(measured=("gamma",))
     assert calibration_layout(_campaign("position")) == Layout(frame=True)
     assert calibration_layout(_campaign("position"), frame="base") == Layout()
     assert calibration_layout(_campaign("pose")) == Layout(frame=True, target=True)
     encoders = _campaign("encoders 1.1,3.2")
     assert calibration_layout(encoders) == Layout()
-    assert calibration_layout(encoders, encoder_offsets=True).encoder_offsets == ("t1off1", "t2off3")
+    assert calibration_layout(encoders, encoder_offsets=True).measured == ("t1off1", "t2off3")
     with pytest.raises(GcalInputError, match="--frame estimate: the campaign has no measured positions"):
         calibration_layout(encoders, frame="estimate")
     with pytest.raises(GcalInputError, match="--encoder-offsets: the campaign has no encoder angles"):
@@ -106,7 +108,7 @@ def test_the_layout_follows_the_campaign():
 
 
 def test_problem_refuses_a_layout_that_does_not_fit_the_campaign():
-    with pytest.raises(GcalInputError, match="needs gamma"):
+    with pytest.raises(GcalInputError, match="need the unknowns gamma"):
         Problem(TABLE_1, _campaign("inclinometers"), Layout())
     with pytest.raises(GcalInputError, match="instrument frame needs measured positions"):
         Problem(TABLE_1, _campaign("encoders 1.1"), Layout(frame=True))
@@ -146,7 +148,7 @@ def test_calibrate_gives_what_the_command_gives(position, tmp_path, capsys):
 def test_calibrate_recovers_the_true_robot_within_its_sigma(position):
     fit = gcal.calibrate(position.campaign, TABLE_1, frame="base")
     r = fit.result
-    true = position.truth.vector(fit.problem.layout)
+    true = geometry_vector(position.truth, fit.problem.layout)
     z = (r.estimate - true)[r.identifiable] / r.std[r.identifiable]
     assert r.rank == 39 and np.abs(z).max() < 4.5             # 39 parameters: |z| > 4.5 has odds about 3e-4
     held = r.nominal_vector[~r.identifiable]
@@ -217,7 +219,7 @@ def test_noise_false_simulates_exact_readings():
 
 def test_export_is_the_command_s_file(tmp_path, capsys):
     robot = tmp_path / "robot.toml"
-    robot.write_text(TABLE_1.to_toml())
+    robot.write_text(robot_toml(TABLE_1))
     out = tmp_path / "hexapod.hal"
     assert main(["export", str(robot), "--format", "linuxcnc", "--out", str(out)]) == 0
     from gcal.io.controllers import source_of

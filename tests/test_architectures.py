@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gcal.factors.registry import geometry_vector
 from gcal.analysis.paper import identify_method
 from gcal.cli import main
 from gcal.estimation.calibration import calibrate
@@ -20,7 +21,7 @@ from gcal.io.methods import MethodSpec
 from gcal.io.noise import Noise
 from gcal.model.kinematics import direct_kinematics, readings
 from gcal.model.lie import logmap
-from gcal.model.robot import load_robot
+from gcal.io.robot_file import load_robot
 from gcal.simulation.simulator import perturb_robot, sample_poses, simulate_campaign
 
 ROBOTS = Path(__file__).resolve().parent.parent / "robots"
@@ -53,7 +54,7 @@ def numerical_rank(robot, spec, seed=7):
     layout = spec.layout()
     R0, t0 = sample_poses(robot, spec.default_configurations(), np.random.default_rng(seed))
     q = readings(R0, t0, robot)
-    g0 = robot.vector(layout)
+    g0 = geometry_vector(robot, layout)
 
     def measure(g):
         moved = robot.with_vector(layout, g)
@@ -117,7 +118,7 @@ def _recovery(name, method, noise, seed):
     result = calibrate(Problem(robot, campaign, layout, noise or Noise()), method=method)
     assert result.converged, result.message
     idx = layout.indices(ident.identifiable)
-    return result, truth.vector(layout)[idx], result.robot.vector(layout)[idx], idx, layout
+    return result, geometry_vector(truth, layout)[idx], geometry_vector(result.robot, layout)[idx], idx, layout
 
 
 @pytest.mark.parametrize("name,method", RECOVERY)

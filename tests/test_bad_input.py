@@ -19,11 +19,12 @@ from gcal.io.campaign import read_campaign, write_campaign
 from gcal.cli import main
 from gcal.io.methods import MethodSpec
 from gcal.io.noise import Noise
-from gcal.model.robot import TABLE_1, load_robot
+from gcal.model.robot import TABLE_1
+from gcal.io.robot_file import load_robot, robot_toml
 from gcal.simulation.simulator import simulate_campaign
 
 ROOT = Path(__file__).resolve().parent.parent
-GOOD_ROBOT = TABLE_1.to_toml()
+GOOD_ROBOT = robot_toml(TABLE_1)
 
 
 @pytest.fixture(scope="module")
@@ -210,7 +211,7 @@ def test_robot_file_that_is_missing_or_a_directory(work, capsys):
 def test_a_byte_order_mark_is_accepted(work, capsys):
     (work / "bom.toml").write_bytes(b"\xef\xbb\xbf" + GOOD_ROBOT.encode())
     (work / "bom.csv").write_bytes(b"\xef\xbb\xbf" + (work / "c.csv").read_bytes())
-    assert load_robot(work / "bom.toml").to_toml() == load_robot(work / "r.toml").to_toml().replace('"r"', '"bom"')
+    assert robot_toml(load_robot(work / "bom.toml")) == robot_toml(load_robot(work / "r.toml")).replace('"r"', '"bom"')
     np.testing.assert_array_equal(read_campaign(work / "bom.csv").q, read_campaign(work / "c.csv").q)
 
 

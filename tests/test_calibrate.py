@@ -14,6 +14,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from gcal.factors.registry import geometry_vector
 from gcal.analysis.accuracy import accuracy, holdout_split
 from gcal.analysis.design import SIMULATED_REFERENCE
 from gcal.estimation.calibration import Robust, Settings, calibrate as calibrate_alone, scaled_gradient
@@ -59,7 +60,7 @@ def test_noise_free_data_are_recovered_to_1e_9(slug):
     result = calibrate(problem, method=spec.describe())
     assert result.converged, result.message
     assert set(result.identifiability.identifiable) == set(identifiable(spec))
-    err = result.estimate[idx] - truth.vector(problem.layout)[idx]
+    err = result.estimate[idx] - geometry_vector(truth, problem.layout)[idx]
     assert np.abs(err).max() < 1e-9
 
 
@@ -76,7 +77,7 @@ def test_with_realistic_noise_every_identifiable_parameter_is_within_4_sigma(slu
         return
     assert result.converged, result.message
     assert result.trusted, result.fit.advice
-    z = (result.estimate[idx] - truth.vector(problem.layout)[idx]) / result.std[idx]
+    z = (result.estimate[idx] - geometry_vector(truth, problem.layout)[idx]) / result.std[idx]
     assert np.all(result.std[idx] > 0)
     assert np.abs(z).max() < 4, dict(zip(np.array(problem.layout.names)[idx], np.round(z, 2)))
 
@@ -99,7 +100,7 @@ def test_a_robust_kernel_calibrates_through_2_percent_gross_outliers_and_lists_e
     result = calibrate(problem, method="position", robust=Robust(kernel))
     assert result.converged, result.message
     assert [(k, kind) for k, kind, _ in result.downweighted] == [(int(k), "position") for k in outliers]
-    z = (result.estimate[idx] - truth.vector(problem.layout)[idx]) / result.std[idx]
+    z = (result.estimate[idx] - geometry_vector(truth, problem.layout)[idx]) / result.std[idx]
     assert np.abs(z).max() < 4
 
 
@@ -107,7 +108,7 @@ def test_without_a_robust_kernel_the_outliers_spoil_the_estimate():
     problem, truth, idx, _ = campaign_with_outliers()
     plain = calibrate(problem, method="position")
     robust = calibrate(problem, method="position", robust=Robust("huber"))
-    true = truth.vector(problem.layout)[idx]
+    true = geometry_vector(truth, problem.layout)[idx]
     assert plain.downweighted == []
     assert np.abs(plain.estimate[idx] - true).max() > 10 * np.abs(robust.estimate[idx] - true).max()
 

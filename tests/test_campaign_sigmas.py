@@ -40,7 +40,7 @@ def _spread_sigmas(campaign: Campaign, rng) -> dict:
 def weighted_rows():
     """Rows of every measurement type with a σ for every reading, on a robot that differs from nominal."""
     rng = np.random.default_rng(23)
-    layout = Layout(gamma=True)
+    layout = Layout(measured=("gamma",))
     true = perturb_robot(TABLE_1, layout, layout.names, rng)
     R, t = sample_poses(true, 12, rng)
     parts = [measure(true, MethodSpec("pose"), R[:3], t[:3], rng, Noise()),

@@ -8,13 +8,15 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from gcal.factors.registry import geometry_vector
 from gcal.io.campaign import campaign_csv, read_campaign
 from gcal.cli import main
 from gcal.io.methods import MethodSpec
 from gcal.io.noise import Noise
 from gcal.analysis.paper import PAPER_ROWS
 from gcal.model.parameters import Layout
-from gcal.model.robot import TABLE_1, load_robot
+from gcal.model.robot import TABLE_1
+from gcal.io.robot_file import load_robot, robot_toml
 from gcal.simulation.simulator import Workspace, perturb_robot, simulate_campaign
 from tests.conftest import ROOT, assert_one_line_error, identifiable, run_cli as run
 
@@ -73,7 +75,7 @@ def test_bad_cli_input_is_one_line_and_status_2(capsys, argv, words):
 
 def test_robot_file_missing_a_key(tmp_path, capsys):
     bad = tmp_path / "bad.toml"
-    bad.write_text(TABLE_1.to_toml().replace("offsets", "offset"))
+    bad.write_text(robot_toml(TABLE_1).replace("offsets", "offset"))
     code, _, err = run(capsys, "identify", "--method", "pose", "--robot", bad)
     assert_one_line_error(code, err, str(bad), "offsets")
 
@@ -99,10 +101,10 @@ def test_simulate_then_calibrate_end_to_end(position_campaign, tmp_path, capsys)
     params = data["parameters"]
     assert len(params) == 42 and not params["yB2"]["identifiable"] and params["yB2"]["std"] == 0
     calibrated = load_robot(robot_out)
-    true_vec = dict(zip(Layout().names, truth.vector(Layout())))
+    true_vec = dict(zip(Layout().names, geometry_vector(truth, Layout())))
     z = [(p["estimate"] - true_vec[n]) / p["std"] for n, p in params.items() if p["identifiable"]]
     assert max(abs(v) for v in z) < 4.5
-    assert np.allclose(calibrated.vector(Layout()), [params[n]["estimate"] for n in Layout().names])
+    assert np.allclose(geometry_vector(calibrated, Layout()), [params[n]["estimate"] for n in Layout().names])
     acc = data["accuracy"]
     assert acc["held_out"] == 40 and acc["after"]["position"]["rms"] < acc["before"]["position"]["rms"] / 20
 
@@ -227,9 +229,9 @@ def test_a_tracker_campaign_is_calibrated_in_the_robots_own_frame(tracker_campai
     assert len(params) == 42
     held = [n for n, p in params.items() if not p["identifiable"]]
     assert held == ["xA1", "yA1", "zA1", "yA2", "zA2", "zA6", "yB2", "zB2", "zB6"]
-    calibrated = dict(zip(Layout().names, load_robot(robot_out).vector(Layout())))
-    true_vec = dict(zip(Layout().names, truth.vector(Layout())))
-    nominal = dict(zip(Layout().names, TABLE_1.vector(Layout())))
+    calibrated = dict(zip(Layout().names, geometry_vector(load_robot(robot_out), Layout())))
+    true_vec = dict(zip(Layout().names, geometry_vector(truth, Layout())))
+    nominal = dict(zip(Layout().names, geometry_vector(TABLE_1, Layout())))
     assert all(calibrated[n] == nominal[n] == true_vec[n] for n in held)
     z = [(calibrated[n] - true_vec[n]) / p["std"] for n, p in params.items() if p["identifiable"]]
     assert max(abs(v) for v in z) < 4

@@ -19,7 +19,8 @@ from gcal.estimation.lm import scaled_gradient
 from gcal.factors.leg_length import leg_columns, predict_closure_readings, predict_leg_readings
 from gcal.io.methods import MethodSpec
 from gcal.io.noise import Noise
-from gcal.model.robot import TABLE_1, load_robot
+from gcal.model.robot import TABLE_1
+from gcal.io.robot_file import load_robot
 from gcal.simulation.simulator import perturb_robot, simulate_campaign
 from tests.tolerances import EPS, ROUNDING, rounding
 

@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gcal.factors.registry import geometry_vector
 import gcal
 from gcal.arguments import as_noise, method_spec
 from gcal.estimation.chi2 import quantile
@@ -60,7 +61,7 @@ def test_a_carriage_reading_is_one_measurement_whose_noise_is_counted_once():
     campaign = measure(truth, method_spec("position", 6, "pss"), R, tool, rng, noise)
     np.testing.assert_array_equal(campaign.q[:, 0::2], campaign.q[:, 1::2])   # one noise on both rods
     layout = truth.layout()
-    e, _, _ = residual_leg_readings(R, tool, truth.vector(layout), layout, campaign.q)
+    e, _, _ = residual_leg_readings(R, tool, geometry_vector(truth, layout), layout, campaign.q)
     # at the truth the constraint rows hold to Newton's closure tolerance, weighted by PAIR_WEIGHT
     assert np.max(np.abs(e[:, 1::2])) <= PAIR_WEIGHT * 1e-12
     chi2 = float(np.sum((e[:, 0::2] / noise.q) ** 2))
@@ -72,7 +73,7 @@ def _numerical_position_rank(robot, n=40, seed=5, h=1e-6):
     """Singular values (largest first) of d(tool point)/d(parameters) at fixed readings, by central
     differences of the seam's direct kinematics (the closures solved for the pose), columns of unit norm."""
     layout = robot.layout()
-    g0 = robot.vector(layout)
+    g0 = geometry_vector(robot, layout)
     tool = _tools(n, np.random.default_rng(seed))
     R, q, ok = paired_pose(robot, tool)
     assert ok.all()
@@ -121,7 +122,7 @@ def test_the_paired_rows_geometry_jacobian_kept_compact_is_the_whole_one():
     R, q, ok = paired_pose(truth, tool)
     assert ok.all()
     layout = truth.layout()
-    g = truth.vector(layout)
+    g = geometry_vector(truth, layout)
     _, _, values = compact_leg_readings(R, tool, g, layout, q)
     cols = leg_block_columns(layout)
     assert values.shape[-1] == cols.shape[-1] == 2 * (cols.shape[-1] // 2)

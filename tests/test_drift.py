@@ -10,6 +10,7 @@ import json
 import numpy as np
 import pytest
 
+from gcal.factors.registry import geometry_vector
 from gcal.api import calibration_layout
 from gcal.drift_samples import RATE, drifting_campaign
 from gcal.estimation.graph import Problem, initial_state
@@ -125,7 +126,7 @@ def test_with_drift_time_the_drift_and_the_geometry_are_recovered(cli, tmp_path)
     z = [(p[n]["estimate"] - r) / p[n]["std"] for n, r in zip(DRIFT_NAMES, RATE)]
     assert np.abs(z).max() < 3, z
     layout = calibration_layout(sim.campaign, "estimate")
-    true = dict(zip(layout.names, sim.truth.vector(layout)))
+    true = dict(zip(layout.names, geometry_vector(sim.truth, layout)))
     scores = {n: (v["estimate"] - true[n]) / v["std"] for n, v in p.items() if v["identifiable"] and n in true}
     assert len(scores) == 33 and max(abs(s) for s in scores.values()) < 4, scores
 

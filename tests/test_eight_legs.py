@@ -22,6 +22,7 @@ from gcal.estimation.calibration import calibrate
 from gcal.io.campaign import Campaign, read_campaign, write_campaign
 from gcal.cli import main
 from gcal.factors.encoders import make_encoder_factor
+from gcal.factors.registry import geometry_vector, nominal_values
 from gcal.factors.leg_length import make_leg_length_factor, residual_leg_readings
 from gcal.factors.locked_joint import make_locked_sjoint_factor, make_locked_ujoint_factor
 from gcal.estimation.graph import Problem, initial_state
@@ -31,7 +32,8 @@ from gcal.io.methods import MethodSpec
 from gcal.io.noise import Noise
 from gcal.analysis.paper import INCLINOMETER_GAUGE, identify_method
 from gcal.model.parameters import Layout, frame_names
-from gcal.model.robot import Robot, load_robot
+from gcal.model.robot import Robot
+from gcal.io.robot_file import load_robot, robot_toml
 from gcal.simulation.simulator import perturb_robot, sample_poses, simulate_campaign
 from tests.factors.jacobians import assert_jacobians_match_numerical, unit_noise
 
@@ -96,21 +98,22 @@ def test_names_and_priority_order_for_eight_legs():
     assert [n for n in priority_2 if n.startswith("zA")] == [f"zA{i}" for i in range(3, N)]
     g = np.random.default_rng(0).normal(size=P)
     moved = ROBOT.with_vector(layout, g)
-    np.testing.assert_array_equal(moved.vector(layout), g)
+    np.testing.assert_array_equal(geometry_vector(moved, layout), g)
     assert moved.base[N - 1, 2] == g[layout.index("zA8")] and moved.offsets[N - 1] == g[layout.index("qoff8")]
 
 
 def test_a_six_leg_layout_keeps_the_paper_names():
     assert Layout().priority_order()[-12:] == ("xA1", "yA1", "yA2", "zA1", "zA2", "zA6",
                                                "xB1", "yB1", "yB2", "zB1", "zB2", "zB6")
-    assert Layout().size == 42 and Layout(gamma=True).gamma_index == 42
+    assert Layout().size == 42 and Layout(measured=("gamma",)).index("gamma") == 42
 
 
 def test_the_robot_file_round_trips(tmp_path):
-    (tmp_path / "r.toml").write_text(ROBOT.to_toml())
+    (tmp_path / "r.toml").write_text(robot_toml(ROBOT))
     back = load_robot(tmp_path / "r.toml")
-    for attr in ("base", "platform", "offsets", "encoder_offsets"):
+    for attr in ("base", "platform", "offsets"):
         np.testing.assert_array_equal(getattr(back, attr), getattr(ROBOT, attr))
+    assert nominal_values(back) == nominal_values(ROBOT)
 
 
 def test_a_campaign_of_twelve_legs_round_trips_with_two_digit_columns(tmp_path):
@@ -121,7 +124,7 @@ def test_a_campaign_of_twelve_legs_round_trips_with_two_digit_columns(tmp_path):
     robot = Robot("twelve", base=ring(base, 0.6), platform=ring(platform, 0.3), offsets=np.full(12, 0.8),
                   leg_length=(0.8, 1.2))
     spec = MethodSpec("encoders", encoders=((12, 1), (10, 2)), encoder_offsets=True, n_legs=12)
-    assert spec.layout().names[-2:] == ("t1off12", "t2off10") and robot.vector(spec.layout()).shape == (7 * 12 + 2,)
+    assert spec.layout().names[-2:] == ("t1off12", "t2off10") and geometry_vector(robot, spec.layout()).shape == (7 * 12 + 2,)
     campaign, _, _ = simulate_campaign(robot, spec, 5, np.random.default_rng(0))
     write_campaign(campaign, tmp_path / "c.csv")
     assert tmp_path.joinpath("c.csv").read_text().splitlines()[0].endswith("q12,theta2_10,theta1_12")
@@ -157,11 +160,11 @@ def test_exact_leg_elimination_is_the_first_order_dkm_of_a_perturbed_robot():
     layout = ROBOT.layout()
     R, t = sample_poses(ROBOT, 5, rng)
     q = readings(R, t, ROBOT)
-    _, H_pose, H_geom = residual_leg_readings(R, t, ROBOT.vector(layout), layout, q)
+    _, H_pose, H_geom = residual_leg_readings(R, t, geometry_vector(ROBOT, layout), layout, q)
     K, redundant = exact_leg_elimination(H_pose, H_geom)
     assert K.shape == (5, 6, P) and redundant.shape == (5, N - 6, P)
     dg = rng.normal(0.0, 1e-7, P)
-    moved = ROBOT.with_vector(layout, ROBOT.vector(layout) + dg)
+    moved = ROBOT.with_vector(layout, geometry_vector(ROBOT, layout) + dg)
     R1, t1, ok = direct_kinematics(q, moved, R, t)
     assert ok.all()
     # A pose change of ~1e-6 is predicted to first order: the second-order rest is ~1e-12.
@@ -220,12 +223,12 @@ def _pose_and_geometry(seed, layout):
     rng = np.random.default_rng(seed)
     R, t = home_pose(ROBOT)
     pose = gtsam.Pose3(gtsam.Rot3(R).retract(rng.normal(scale=0.1, size=3)), t + rng.normal(scale=0.03, size=3))
-    return pose, ROBOT.vector(layout) + rng.normal(scale=0.01, size=layout.size), rng
+    return pose, geometry_vector(ROBOT, layout) + rng.normal(scale=0.01, size=layout.size), rng
 
 
 @pytest.mark.parametrize("seed", range(3))
 def test_leg_length_and_encoder_jacobians_match_numerical(seed):
-    layout = ROBOT.layout(encoder_offsets=("t1off8", "t2off7"))
+    layout = ROBOT.layout(measured=("t1off8", "t2off7"))
     pose, g, rng = _pose_and_geometry(seed, layout)
     X, G = keys.pose(0), keys.GEOMETRY
     legs = make_leg_length_factor(X, G, rng.normal(0.2, 0.01, N), layout, unit_noise(N))
@@ -259,11 +262,11 @@ def test_with_noise_every_identifiable_parameter_is_recovered_within_4_sigma(nam
     assert result.converged and result.trusted, (result.message, result.fit)
     idx = problem.layout.indices(identified(name).identifiable)
     assert set(result.identifiability.identifiable) == set(identified(name).identifiable)
-    z = (result.estimate[idx] - truth.vector(problem.layout)[idx]) / result.std[idx]
+    z = (result.estimate[idx] - geometry_vector(truth, problem.layout)[idx]) / result.std[idx]
     assert np.all(result.std[idx] > 0)
     assert np.abs(z).max() < 4, dict(zip(np.array(problem.layout.names)[idx], np.round(z, 2)))
-    nominal_error = np.linalg.norm(ROBOT.vector(problem.layout)[idx] - truth.vector(problem.layout)[idx])
-    assert np.linalg.norm(result.estimate[idx] - truth.vector(problem.layout)[idx]) < nominal_error / 3
+    nominal_error = np.linalg.norm(geometry_vector(ROBOT, problem.layout)[idx] - geometry_vector(truth, problem.layout)[idx])
+    assert np.linalg.norm(result.estimate[idx] - geometry_vector(truth, problem.layout)[idx]) < nominal_error / 3
 
 
 # --- through the command line ------------------------------------------------------------------------
@@ -315,7 +318,7 @@ def test_export_json_writes_eight_legs_and_linuxcnc_refuses_them(tmp_path, capsy
 # --- bad input: exit 2, one line naming the key ---------------------------------------------------------
 
 def _robot_text(**changes):
-    lines = {key: value for key, value in (line.split(" = ", 1) for line in ROBOT.to_toml().splitlines())}
+    lines = {key: value for key, value in (line.split(" = ", 1) for line in robot_toml(ROBOT).splitlines())}
     lines.update(changes)
     return "\n".join(f"{k} = {v}" for k, v in lines.items()) + "\n"
 
@@ -330,7 +333,7 @@ BAD_ROBOTS = {
                                      ["'offsets'", "8 numbers"]),
     "encoder offsets of six legs": (_robot_text(encoder_offsets="[[0, 0], [0, 0], [0, 0], [0, 0], [0, 0], [0, 0]]"),
                                     ["'encoder_offsets'", "8 rows"]),
-    "A1, A2, A8 collinear": (_robot_text(base=ROBOT.to_toml().split("base = ")[1].split("\n")[0].replace(
+    "A1, A2, A8 collinear": (_robot_text(base=robot_toml(ROBOT).split("base = ")[1].split("\n")[0].replace(
         "[-0.2196, 0.2196, 0.0]]", "[0.3, 0.0, 0.0]]")), ["'base'", "A1, A2 and A8"]),
 }
 

@@ -38,7 +38,8 @@ from gcal.model.kinematics import home_pose, leg_lengths, readings
 from gcal.io.methods import MethodSpec
 from gcal.io.noise import Noise
 from gcal.analysis.paper import identify_method
-from gcal.model.robot import TABLE_1, save_robot
+from gcal.model.robot import TABLE_1
+from gcal.io.robot_file import save_robot
 from gcal.simulation.simulator import perturb_robot, simulate_campaign
 from tests.tolerances import ROUNDING, rounding
 

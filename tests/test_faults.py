@@ -24,7 +24,7 @@ import pytest
 
 from gcal.cli import main
 from gcal.io.files import recover
-from gcal.model.robot import load_robot
+from gcal.io.robot_file import load_robot
 
 ROOT = Path(__file__).resolve().parent.parent
 KILLS = 20

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from gtsam.utils.numerical_derivative import numericalDerivative11
 
+from gcal.factors.registry import geometry_vector
 from gcal.analysis.accuracy import accuracy, registered_accuracy
 from gcal.estimation.calibration import calibrate
 from gcal.io.campaign import Campaign
@@ -173,7 +174,7 @@ def test_a_position_campaign_in_a_tracker_frame_is_calibrated_in_the_robots_own_
     assert np.all(result.measurement_frame.std < [1e-2, 1e-2, 1e-2, 1e-3, 1e-3, 1e-3])
     # the robot: every identifiable parameter within 4σ of the truth, the held ones at nominal = truth
     layout = Layout()
-    est, true, nominal = result.robot.vector(layout), truth.vector(layout), TABLE_1.vector(layout)
+    est, true, nominal = geometry_vector(result.robot, layout), geometry_vector(truth, layout), geometry_vector(TABLE_1, layout)
     idx = layout.indices(geometry)
     std = result.std[:layout.size]
     assert np.all(np.abs(est[idx] - true[idx]) < 4 * std[idx])
@@ -195,9 +196,9 @@ def test_a_robot_whose_base_frame_differs_from_the_drawing_comes_out_in_the_draw
     expected_base = (truth.base - A1) @ R0
     np.testing.assert_allclose(expected_base[[0, 0, 0, 1, 1, 5], [0, 1, 2, 1, 2, 2]], 0.0, atol=ROUNDING)
     layout = Layout()
-    expected = replace(truth, base=expected_base).vector(layout)
+    expected = geometry_vector(replace(truth, base=expected_base), layout)
     free = np.flatnonzero(result.identifiable[:layout.size])
-    z = (result.robot.vector(layout) - expected)[free] / result.std[free]
+    z = (geometry_vector(result.robot, layout) - expected)[free] / result.std[free]
     assert np.abs(z).max() < 4, dict(zip(np.array(layout.names)[free], np.round(z, 2)))
     R_true = TRACKER.instrument_R_base @ drawing_T_truth[0].T            # instrument_T_truth · truth_T_drawing
     t_true = TRACKER.instrument_t_base - R_true @ drawing_T_truth[1]
@@ -218,12 +219,12 @@ def test_a_pose_campaign_with_a_target_frame_recovers_both_frames():
         assert np.all(np.abs(eps) < 4 * estimated.std), eps / estimated.std
     layout = Layout()
     idx = layout.indices(geometry)
-    z = (result.robot.vector(layout) - truth.vector(layout))[idx] / result.std[idx]
+    z = (geometry_vector(result.robot, layout) - geometry_vector(truth, layout))[idx] / result.std[idx]
     assert np.abs(z).max() < 4
     held = [n for n in layout.names if n not in geometry]
     assert set(held) == set(BASE_FRAME_NAMES) | {"xB1", "yB1", "zB1", "yB2", "zB2", "zB6"}
-    np.testing.assert_array_equal(result.robot.vector(layout)[layout.indices(held)],
-                                  TABLE_1.vector(layout)[layout.indices(held)])
+    np.testing.assert_array_equal(geometry_vector(result.robot, layout)[layout.indices(held)],
+                                  geometry_vector(TABLE_1, layout)[layout.indices(held)])
 
 
 def test_the_registration_of_a_collinear_campaign_is_refused():
@@ -271,16 +272,16 @@ def test_a_few_target_poses_with_many_target_positions_in_a_tracker_frame():
         eps = body_error(estimated, R_true, t_true)
         assert np.all(np.abs(eps) < 4 * estimated.std), eps / estimated.std
     free = np.flatnonzero(result.identifiable[:42])
-    z = (result.robot.vector(layout) - truth.vector(layout))[free] / result.std[free]
+    z = (geometry_vector(result.robot, layout) - geometry_vector(truth, layout))[free] / result.std[free]
     assert np.abs(z).max() < 4
 
 
 def test_the_frames_are_method_parameters_in_storage_and_priority_order():
-    layout = Layout(gamma=True, frame=True, target=True)
+    layout = Layout(measured=("gamma",), frame=True, target=True)
     assert layout.names[42:] == ("gamma", "frame_rx", "frame_ry", "frame_rz", "frame_x", "frame_y", "frame_z",
                                  "target_rx", "target_ry", "target_rz", "target_x", "target_y", "target_z")
     assert layout.priority_order()[6:19] == layout.names[42:]
     assert layout.names[layout.frame_slice][0] == "frame_rx" and layout.names[layout.target_slice][-1] == "target_z"
-    assert np.all(TABLE_1.vector(layout)[43:] == 0)            # the charts start at their origin
+    assert np.all(geometry_vector(TABLE_1, layout)[43:] == 0)            # the charts start at their origin
     with pytest.raises(GcalInputError, match="target frame"):
         Layout(target=True)

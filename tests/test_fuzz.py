@@ -16,8 +16,10 @@ from hypothesis import strategies as st
 from gcal.io.campaign import Campaign, campaign_csv, read_campaign
 from gcal.cli import parse_args
 from gcal.errors import GcalInputError
+from gcal.factors.inclinometers import gamma_of
 from gcal.io.methods import MethodSpec
-from gcal.model.robot import TABLE_1, Robot, load_robot
+from gcal.model.robot import TABLE_1, Robot
+from gcal.io.robot_file import load_robot, robot_toml
 from gcal.simulation.simulator import simulate_campaign
 
 FUZZ = settings(derandomize=True, database=None, deadline=None, max_examples=250,
@@ -26,7 +28,7 @@ FUZZ = settings(derandomize=True, database=None, deadline=None, max_examples=250
 TOKENS = ["0", "-1", "1e200", "1e308", "1e400", "-1e400", "nan", "inf", "-inf", "NaN", "1_0", "0x10", "true", "false",
           '"x"', "''", "[", "]", "[[", "]]", ",", ", ,", "=", "\n", "\r\n", "#", "\ufeff", "\x00", "\xe9", "{}",
           "9" * 40, "1." * 20, "U1", "S9", "u7", "99999999999999999999", "-0", "+5", " ", '"', '""', "\\", "é"]
-VALID_ROBOT = TABLE_1.to_toml()
+VALID_ROBOT = robot_toml(TABLE_1)
 VALID_CAMPAIGN = campaign_csv(simulate_campaign(TABLE_1, MethodSpec("locked", locked=("U1", "S4")), 8,
                                                 np.random.default_rng(0))[0])
 
@@ -65,7 +67,7 @@ def _write(tmp_path: Path, name: str, data) -> Path:
 def _valid_robot(robot):
     assert isinstance(robot, Robot)
     assert np.all(np.isfinite(robot.base)) and np.all(np.isfinite(robot.platform))
-    assert 0 < robot.leg_length[0] < robot.leg_length[1] and 0 < robot.gamma < np.pi
+    assert 0 < robot.leg_length[0] < robot.leg_length[1] and 0 < gamma_of(robot) < np.pi
 
 
 def _valid_campaign(campaign):

@@ -17,7 +17,7 @@ from gcal.simulation.simulator import measure, perturb_robot, sample_locked_sjoi
 def every_kind_of_row():
     """A campaign with rows of every measurement type, measured on a robot that differs from nominal."""
     rng = np.random.default_rng(4)
-    layout = Layout(gamma=True, encoder_offsets=("t1off2", "t2off5"))
+    layout = Layout(measured=("gamma", "t1off2", "t2off5"))
     true = perturb_robot(TABLE_1, layout, layout.names, rng)
     R, t = sample_poses(true, 12, rng)
     parts = [measure(true, MethodSpec("pose"), R[:3], t[:3], rng, Noise()),
@@ -58,8 +58,8 @@ def measured_in_a_tracker_frame():
     """Pose and position rows measured in an instrument frame 2 m and 30° away, of a target off F_E,
     with leg, inclinometer and lock rows beside them; the frames' charts are away from 0."""
     rng = np.random.default_rng(6)
-    layout = Layout(gamma=True, frame=True, target=True)
-    true = perturb_robot(TABLE_1, Layout(gamma=True), Layout(gamma=True).names, rng)
+    layout = Layout(measured=("gamma",), frame=True, target=True)
+    true = perturb_robot(TABLE_1, Layout(measured=("gamma",)), Layout(measured=("gamma",)).names, rng)
     frames = Frames(*pose_from_spec("2,0,0.5,5,-3,30"), *pose_from_spec("0.03,0.01,0.04,10,0,-20"))
     R, t = sample_poses(true, 9, rng)
     parts = [measure(true, MethodSpec("pose"), R[:3], t[:3], rng, Noise(), frames=frames),

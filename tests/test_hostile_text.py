@@ -15,9 +15,11 @@ import re
 import numpy as np
 import pytest
 
+from gcal.factors.registry import geometry_vector
 from gcal.io.campaign import Campaign, campaign_csv, read_campaign
 from gcal.cli import main
-from gcal.model.robot import TABLE_1, load_robot
+from gcal.model.robot import TABLE_1
+from gcal.io.robot_file import load_robot, robot_toml
 from gcal.text import one_line
 
 REFUSED = {"newline": "lab hexapod\nsetp genhexkins.tool-offset 50\n#", "carriage return": "lab\rsetp x 1",
@@ -29,7 +31,7 @@ PRINTABLE = {"script": "</script><script>alert(1)</script>", "img": '<img src=x 
 
 
 def _robot_toml(name: str) -> str:
-    return TABLE_1.to_toml().replace('name = "paper-table-1"', f"name = {json.dumps(name)}", 1)
+    return robot_toml(TABLE_1).replace('name = "paper-table-1"', f"name = {json.dumps(name)}", 1)
 
 
 @pytest.mark.parametrize("case", REFUSED)
@@ -60,7 +62,7 @@ def test_a_printable_hostile_name_stays_text_in_every_export_format(tmp_path, ca
     assert main(["export", str(robot), "--format", "json",
                  "--out", str(tmp_path / "h.json")]) == 0
     hal = (tmp_path / "h.hal").read_text()
-    (tmp_path / "plain.toml").write_text(TABLE_1.to_toml())
+    (tmp_path / "plain.toml").write_text(robot_toml(TABLE_1))
     assert main(["export", str(tmp_path / "plain.toml"), "--format", "linuxcnc", "--out", str(tmp_path / "p.hal")]) == 0
     assert _hal_lines_are_setp_or_comments(hal) == _hal_lines_are_setp_or_comments((tmp_path / "p.hal").read_text())
     assert len(hal.splitlines()) == len((tmp_path / "p.hal").read_text().splitlines())
@@ -71,7 +73,7 @@ def test_a_printable_hostile_name_stays_text_in_every_export_format(tmp_path, ca
 
 def test_a_hal_comment_keeps_a_name_or_file_name_set_from_python_on_one_line(tmp_path):
     from gcal.io.controllers import linuxcnc_hal
-    robot = TABLE_1.with_vector(TABLE_1.layout(), TABLE_1.vector(TABLE_1.layout()), name=REFUSED["newline"])
+    robot = TABLE_1.with_vector(TABLE_1.layout(), geometry_vector(TABLE_1, TABLE_1.layout()), name=REFUSED["newline"])
     hal = linuxcnc_hal(robot, source={"file": "r\nsetp genhexkins.spindle-offset 9\n.toml", "sha256": "0" * 64})
     _hal_lines_are_setp_or_comments(hal)
     assert "lab hexapod\\nsetp genhexkins.tool-offset 50\\n#" in hal.splitlines()[0]

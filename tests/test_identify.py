@@ -10,13 +10,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gcal.factors.registry import geometry_vector
 from gcal.estimation.graph import Problem, initial_state
 from gcal.estimation.identifiability import analyse, identify_problem, paper_observation_matrix
 from gcal.model.kinematics import direct_kinematics, leg_lengths
 from gcal.io.methods import MethodSpec
 from gcal.analysis.paper import INCLINOMETER_GAUGE, PAPER_ROWS, expected_non_identifiable, identify_method
 from gcal.model.parameters import FRAME_NAMES, N_LEGS, base_slice, offset_index, platform_slice
-from gcal.model.robot import TABLE_1, load_robot
+from gcal.model.robot import TABLE_1
+from gcal.io.robot_file import load_robot
 from gcal.simulation.simulator import sample_poses, simulate_campaign
 
 SECOND_HEXAPOD = Path(__file__).parent.parent / "robots" / "second_hexapod.toml"
@@ -132,7 +134,7 @@ def test_pose_observation_matrix_is_eq_8_row_by_row(robot_id):
 
 def finite_difference_observation_matrix(robot, campaign, layout):
     """The paper's route (§3): perturb each parameter by ε, re-solve the DKM, ``W_j = Δp/ε``."""
-    g = robot.vector(layout)
+    g = geometry_vector(robot, layout)
     world_R_ee, world_t_ee, ok = direct_kinematics(campaign.q, robot)
     assert ok.all()
     columns = []

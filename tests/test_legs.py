@@ -7,6 +7,7 @@ import gtsam
 import numpy as np
 import pytest
 
+from gcal.factors.registry import geometry_vector
 from gcal.cli import main
 from gcal.errors import GcalInputError
 from gcal.factors import keys
@@ -14,7 +15,8 @@ from gcal.factors.leg_length import PAIR_WEIGHT, make_leg_length_factor
 from gcal.io.delta_files import read_delta_robot
 from gcal.model import kinematics
 from gcal.model.legs import LEG_TYPES, leg_type
-from gcal.model.robot import TABLE_1, load_robot, save_robot
+from gcal.model.robot import TABLE_1
+from gcal.io.robot_file import load_robot, robot_toml, save_robot
 from gcal.simulation.sampling import sample_poses
 from tests.factors.jacobians import ATOL, assert_jacobians_match_numerical, unit_noise
 from tests.tolerances import ROUNDING, rounding
@@ -124,7 +126,7 @@ def test_the_leg_factor_matches_gtsams_numerical_derivative(arch):
     R, t = _poses(robot, 3, seed=3)
     q = kinematics.readings(R, t, robot)
     for k in range(3):
-        g = robot.vector(layout) + rng.normal(scale=1e-3, size=layout.size)
+        g = geometry_vector(robot, layout) + rng.normal(scale=1e-3, size=layout.size)
         factor = make_leg_length_factor(keys.pose(0), keys.GEOMETRY, q[k] + rng.normal(scale=1e-3, size=6), layout,
                                         unit_noise(6))
         # a delta's constraint rows are PAIR_WEIGHT times a reading: so are the numerical derivative's errors
@@ -166,7 +168,7 @@ def test_robot_file_round_trip(arch, tmp_path):
 
 
 def test_a_robot_file_without_architecture_is_ups(tmp_path):
-    text = TABLE_1.to_toml()
+    text = robot_toml(TABLE_1)
     assert "architecture" not in text
     (tmp_path / "r.toml").write_text(text)
     assert load_robot(tmp_path / "r.toml").architecture == "ups"
@@ -211,6 +213,6 @@ def test_locks_and_encoders_are_refused_on_moving_base_joints(method, capsys):
 
 def test_a_wrong_architecture_layout_is_refused():
     with pytest.raises(GcalInputError, match="'ups' legs, robot 'hexaglide' has 'pus'"):
-        HEXAGLIDE.vector(TABLE_1.layout())
+        geometry_vector(HEXAGLIDE, TABLE_1.layout())
     with pytest.raises(GcalInputError, match=r"leg_parameters. must have shape \(6, 3\)"):
         replace(TABLE_1, architecture="pus")

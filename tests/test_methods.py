@@ -12,7 +12,7 @@ from gcal.model.parameters import Layout
 def test_methods_without_options(method):
     spec = MethodSpec.from_options(method)
     assert (spec.method, spec.locked, spec.encoders) == (method, (), ())
-    assert spec.layout() == Layout(gamma=method == "inclinometers")
+    assert spec.layout() == Layout(measured=("gamma",) if method == "inclinometers" else ())
 
 
 def test_locked_labels_are_parsed_and_normalised():
@@ -27,7 +27,7 @@ def test_encoder_angles_are_parsed():
 
 def test_encoder_offsets_enter_the_layout():
     spec = MethodSpec("encoders", encoders=((1, 1), (3, 2)), encoder_offsets=True)
-    assert spec.layout() == Layout(encoder_offsets=("t1off1", "t2off3"))
+    assert spec.layout() == Layout(measured=("t1off1", "t2off3"))
 
 
 BAD_OPTIONS = {

@@ -1,6 +1,7 @@
 """Mixed campaigns: every row's columns decide its factors (docs/files.md)."""
 import numpy as np
 
+from gcal.factors.registry import geometry_vector
 from gcal.estimation.calibration import calibrate
 from gcal.io.campaign import Campaign, campaign_csv, read_campaign
 from gcal.estimation.graph import Problem
@@ -21,7 +22,7 @@ def test_a_few_full_poses_with_many_positions_identify_everything(tmp_path):
     path.write_text(campaign_csv(campaign))
     result = calibrate(Problem(TABLE_1, read_campaign(path), Layout()), method="pose+position")
     assert result.converged and result.rank == 42          # the 5 poses fix what positions alone cannot
-    z = (result.estimate - true.vector(Layout())) / result.std
+    z = (result.estimate - geometry_vector(true, Layout())) / result.std
     assert np.abs(z).max() < 4
     assert set(result.residual_rms) == {"q", "position", "orientation"}
 
@@ -37,4 +38,4 @@ def test_encoders_with_a_locked_set_recover_the_geometry_without_noise():
     result = calibrate(Problem(TABLE_1, campaign, Layout()), method="encoders+locked")
     assert result.converged and result.rank == 30
     assert set(np.array(result.names)[~result.identifiable]) == set(FRAME_NAMES)
-    assert np.abs(result.estimate - true.vector(Layout())).max() < 1e-9
+    assert np.abs(result.estimate - geometry_vector(true, Layout())).max() < 1e-9

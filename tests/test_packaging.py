@@ -8,7 +8,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 # What the factors may import from gcal: its lowest layers only, so that no cycle can form.
-FACTOR_IMPORTS = {"gcal.model.lie", "gcal.model.parameters", "gcal.model.legs", "gcal.errors"}
+FACTOR_IMPORTS = {"gcal.model.lie", "gcal.model.parameters", "gcal.model.legs", "gcal.model.file_values", "gcal.errors"}
 
 
 def _run(code, cwd):
@@ -111,11 +111,6 @@ LAYERS = (
 )
 
 
-# Imports that climb a layer today, each to be removed by the change that gives the module its place:
-# the robot's file reading and its measurement types' unknowns move out of the model layer with the leg types.
-CLIMBING = {"gcal.model.robot": {"gcal.factors.registry", "gcal.io.files"}}
-
-
 def _layer(module: str) -> int | None:
     for rank, (_, prefixes) in enumerate(LAYERS):
         if any(module == p or module.startswith(p + ".") for p in prefixes):
@@ -140,7 +135,7 @@ def test_a_module_imports_only_its_layer_and_those_below(path):
     if me == "gcal":
         return
     above = sorted(m for m in _gcal_imports(path) if m != "gcal" and (_layer(m) or 0) > _layer(me))
-    assert set(above) == CLIMBING.get(me, set()) or not above, f"{me} ({LAYERS[_layer(me)][0]}) imports from layers above it: {above}"
+    assert not above, f"{me} ({LAYERS[_layer(me)][0]}) imports from layers above it: {above}"
 
 
 def test_the_layer_check_sees_a_violation(tmp_path):

@@ -2,6 +2,7 @@
 import pytest
 
 from gcal.errors import GcalInputError
+from gcal.factors.registry import check_layout
 from gcal.model.parameters import (BASE_FRAME_NAMES, FRAME_NAMES, GEOMETRY_NAMES, INSTRUMENT_FRAME_NAMES,
                              TARGET_FRAME_NAMES, Layout, base_slice, is_angle, offset_index, platform_slice)
 
@@ -16,7 +17,7 @@ def test_the_42_geometry_names_in_storage_order():
         assert GEOMETRY_NAMES[offset_index(leg)] == f"qoff{leg + 1}"
 
 
-@pytest.mark.parametrize("layout", [Layout(), Layout(gamma=True), Layout(encoder_offsets=("t1off1", "t2off3")),
+@pytest.mark.parametrize("layout", [Layout(), Layout(measured=("gamma",)), Layout(measured=("t1off1", "t2off3")),
                                     Layout(frame=True), Layout(frame=True, target=True)])
 def test_the_priority_order_is_a_permutation_of_the_names_ending_with_the_frame_coordinates(layout):
     order = layout.priority_order()
@@ -27,10 +28,10 @@ def test_the_priority_order_is_a_permutation_of_the_names_ending_with_the_frame_
 
 
 def test_method_parameters_follow_the_geometry_and_have_their_indices():
-    layout = Layout(gamma=True, encoder_offsets=("t2off3",), frame=True, target=True)
+    layout = Layout(measured=("gamma", "t2off3"), frame=True, target=True)
     assert layout.names[42:] == ("gamma", "t2off3") + INSTRUMENT_FRAME_NAMES + TARGET_FRAME_NAMES
-    assert layout.gamma_index == 42 and layout.encoder_offset_index(3, 2) == 43
-    assert layout.encoder_offset_index(1, 1) is None and Layout().gamma_index is None
+    assert layout.measured_index("gamma") == 42 and layout.measured_index("t2off3") == 43
+    assert layout.measured_index("t1off1") is None and Layout().measured_index("gamma") is None
     assert layout.names[layout.frame_slice] == INSTRUMENT_FRAME_NAMES
     assert layout.names[layout.target_slice] == TARGET_FRAME_NAMES
     assert Layout().frame_slice is None and Layout().target_slice is None
@@ -38,14 +39,16 @@ def test_method_parameters_follow_the_geometry_and_have_their_indices():
 
 
 def test_angles_are_the_radian_parameters():
-    assert [n for n in Layout(gamma=True, encoder_offsets=("t1off2",), frame=True, target=True).names
+    assert [n for n in Layout(measured=("gamma", "t1off2"), frame=True, target=True).names
             if is_angle(n)] == ["gamma", "t1off2", "frame_rx", "frame_ry", "frame_rz",
                                 "target_rx", "target_ry", "target_rz"]
 
 
 @pytest.mark.parametrize("make, words", [
-    (lambda: Layout(encoder_offsets=("t3off1",)), "names no U-joint angle"),
-    (lambda: Layout(encoder_offsets=("offset1",)), "is not of the form t<1|2>off<leg>"),
+    (lambda: check_layout(Layout(measured=("t3off1",))), "'t3off1' is no unknown that a measurement type declares"),
+    (lambda: check_layout(Layout(measured=("t1off7",))), "for a robot of 6 legs"),
+    (lambda: check_layout(Layout(measured=("offset1",))), "'offset1' is no unknown"),
+    (lambda: Layout(measured=("gamma", "gamma")), "listed twice"),
     (lambda: Layout(target=True), "only with the instrument frame"),
     (lambda: Layout().index("gamma"), "unknown parameter 'gamma'"),
 ])

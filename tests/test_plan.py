@@ -4,6 +4,7 @@ import json
 import numpy as np
 import pytest
 
+from gcal.factors.registry import geometry_vector
 from gcal.planning import plan as P
 from gcal.analysis.accuracy import accuracy
 from gcal.estimation.calibration import calibrate
@@ -11,7 +12,8 @@ from gcal.io.campaign import read_campaign
 from gcal.estimation.graph import Problem
 from gcal.io.noise import Noise
 from gcal.analysis.paper import identify_method
-from gcal.model.robot import TABLE_1, load_robot
+from gcal.model.robot import TABLE_1
+from gcal.io.robot_file import load_robot
 from gcal.simulation.simulator import measure, perturb_robot, sample_poses
 from tests.conftest import PLAN_SPECS as SPECS, assert_one_line_error as one_line_error, run_cli as run
 
@@ -42,7 +44,7 @@ def test_a_planned_campaign_calibrates_within_4_sigma_and_more_accurately_than_a
         result = calibrate(Problem(TABLE_1, measure(true, spec, R, t, rng, noise), spec.layout(), noise),
                            method="position")
         free = [result.names.index(p) for p in plan.names]
-        error = (result.estimate - true.vector(spec.layout()))[free]
+        error = (result.estimate - geometry_vector(true, spec.layout()))[free]
         assert np.all(np.abs(error) < 4 * result.std[free])
         np.testing.assert_allclose(result.std[free], plan.std, rtol=0.05)    # linearised at the truth, not nominal
         rows = rng.choice(candidates.n, n, replace=False)

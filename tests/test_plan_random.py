@@ -4,7 +4,8 @@ import pytest
 
 from gcal.planning import plan as P
 from gcal.planning.random_campaigns import sigma_curves
-from gcal.model.robot import TABLE_1, load_robot
+from gcal.model.robot import TABLE_1
+from gcal.io.robot_file import load_robot
 from tests.conftest import PLAN_SPECS as SPECS, ROOT
 
 SECOND = load_robot(ROOT / "robots" / "second_hexapod.toml")

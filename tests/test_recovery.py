@@ -16,10 +16,12 @@ from pathlib import Path
 
 import pytest
 
+from gcal.factors.registry import geometry_vector
 from gcal.cli import main
 from gcal.errors import GcalInputError
 from gcal.io.journal import recover
-from gcal.model.robot import TABLE_1, load_robot
+from gcal.model.robot import TABLE_1
+from gcal.io.robot_file import load_robot, robot_toml
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -50,8 +52,8 @@ def _env(**extra):
 
 
 def _robot_file(path: Path, name: str) -> Path:
-    robot = TABLE_1.with_vector(TABLE_1.layout(), TABLE_1.vector(TABLE_1.layout()), name=name)
-    path.write_text(robot.to_toml())
+    robot = TABLE_1.with_vector(TABLE_1.layout(), geometry_vector(TABLE_1, TABLE_1.layout()), name=name)
+    path.write_text(robot_toml(robot))
     return path
 
 
@@ -152,7 +154,7 @@ def test_a_kill_while_staging_leaves_the_old_set_and_the_next_command_in_that_di
     assert killed_commit(tmp_path, out, robot_out, plots, "staging") == ("old R", "old", "old plot")
     assert _hidden(tmp_path / "a") and _hidden(tmp_path / "b")          # the staged files, hidden
     # a command that only reads a robot file in a/ cleans a/; one that reads b/robot.toml cleans b/
-    (tmp_path / "a" / "r.toml").write_text(TABLE_1.to_toml())
+    (tmp_path / "a" / "r.toml").write_text(robot_toml(TABLE_1))
     assert main(["identify", "--method", "position", "--robot", str(tmp_path / "a" / "r.toml"), "--configs", "60"]) == 0
     assert _hidden(tmp_path / "a") == [] and _hidden(tmp_path / "b")
     assert main(["identify", "--method", "position", "--robot", str(robot_out), "--configs", "60"]) == 0

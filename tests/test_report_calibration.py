@@ -12,7 +12,8 @@ import numpy as np
 from gcal.report import plots
 from gcal.cli import main
 from gcal.report.paper_report import verdict_html, calibration_report, correlated_pairs
-from gcal.model.robot import TABLE_1, save_robot
+from gcal.model.robot import TABLE_1
+from gcal.io.robot_file import save_robot
 from tests.conftest import PNG_MAGIC, check_self_contained, small_calibration
 
 

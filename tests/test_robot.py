@@ -7,14 +7,19 @@ import numpy as np
 import pytest
 
 from gcal.errors import GcalInputError
+from gcal.factors.encoders import offset_name, robot_offsets
+from gcal.factors.inclinometers import gamma_of
+from gcal.factors.registry import geometry_vector, nominal_values
 from gcal.model.parameters import Layout
-from gcal.model.robot import TABLE_1, load_robot, save_robot
+from gcal.model.robot import TABLE_1
+from gcal.io.robot_file import load_robot, robot_toml, save_robot
 
 
 def assert_same_robot(a, b):
-    assert (a.name, a.leg_length, a.gamma) == (b.name, b.leg_length, b.gamma)
-    for attr in ("base", "platform", "offsets", "encoder_offsets"):
+    assert (a.name, a.leg_length) == (b.name, b.leg_length)
+    for attr in ("base", "platform", "offsets"):
         np.testing.assert_array_equal(getattr(a, attr), getattr(b, attr), err_msg=attr)
+    assert nominal_values(a) == nominal_values(b)          # gamma, encoder offsets, pivots, … own or nominal
 
 
 def perturbed_robot(seed, name="calibrated \"cell 2\" C:\\robots\\ [JOINT_0] <b>"):
@@ -23,7 +28,8 @@ def perturbed_robot(seed, name="calibrated \"cell 2\" C:\\robots\\ [JOINT_0] <b>
                    base=TABLE_1.base + rng.normal(scale=1e-3, size=(6, 3)),
                    platform=TABLE_1.platform + rng.normal(scale=1e-3, size=(6, 3)),
                    offsets=TABLE_1.offsets + rng.normal(scale=1e-3, size=6),
-                   gamma=np.pi / 2 + 1e-3, encoder_offsets=rng.normal(scale=1e-3, size=(6, 2)))
+                   measured={"gamma": np.pi / 2 + 1e-3} | {offset_name(leg, j): rng.normal(scale=1e-3)
+                                                           for leg in range(1, 7) for j in (1, 2)})
 
 
 @pytest.mark.parametrize("robot", [TABLE_1, perturbed_robot(0)], ids=["table-1", "perturbed"])
@@ -54,7 +60,7 @@ def test_name_defaults_to_file_stem(tmp_path):
 
 def robot_text(**changes):
     """Table 1's TOML with keys replaced by ``changes`` (value text), or removed (``None``)."""
-    entries = dict(line.split(" = ", 1) for line in TABLE_1.to_toml().splitlines())
+    entries = dict(line.split(" = ", 1) for line in robot_toml(TABLE_1).splitlines())
     entries.update(changes)
     return "".join(f"{key} = {value}\n" for key, value in entries.items() if value is not None)
 
@@ -117,29 +123,32 @@ def test_missing_file(tmp_path):
         load_robot(tmp_path / "absent.toml")
 
 
-LAYOUT = Layout(gamma=True, encoder_offsets=("t1off2",))
+LAYOUT = Layout(measured=("gamma", "t1off2"))
 
 
 def test_vector_and_with_vector_round_trip():
     robot = perturbed_robot(2)
     g = np.random.default_rng(3).normal(size=LAYOUT.size)
     new = robot.with_vector(LAYOUT, g, name="estimate")
-    np.testing.assert_array_equal(new.vector(LAYOUT), g)
-    assert_same_robot(robot.with_vector(LAYOUT, robot.vector(LAYOUT)), robot)
+    np.testing.assert_array_equal(geometry_vector(new, LAYOUT), g)
+    assert_same_robot(robot.with_vector(LAYOUT, geometry_vector(robot, LAYOUT)), robot)
+    with pytest.raises(GcalInputError, match="no value of 'gamma'"):
+        TABLE_1.vector(LAYOUT)                            # the nominal values come from the measurement types
+    assert geometry_vector(TABLE_1, LAYOUT)[-2:].tolist() == [math.pi / 2, 0.0]
     assert new.name == "estimate" and new.leg_length == robot.leg_length
 
 
 def test_vector_entries_follow_the_parameter_names():
     robot = perturbed_robot(4)
-    g = robot.vector(LAYOUT)
+    g = geometry_vector(robot, LAYOUT)
 
     def by_name(name):
         if name == "gamma":
-            return robot.gamma
+            return gamma_of(robot)
         if name.startswith("qoff"):
             return robot.offsets[int(name[4]) - 1]
         if name.startswith("t"):                          # t<angle>off<leg>
-            return robot.encoder_offsets[int(name[5]) - 1, int(name[1]) - 1]
+            return robot_offsets(robot)[int(name[5]) - 1, int(name[1]) - 1]
         points = robot.base if name[1] == "A" else robot.platform
         return points[int(name[2]) - 1, "xyz".index(name[0])]
 
@@ -152,8 +161,8 @@ def test_with_vector_keeps_encoder_offsets_outside_the_layout():
     new = robot.with_vector(LAYOUT, np.zeros(LAYOUT.size))
     kept = np.ones((6, 2), dtype=bool)
     kept[1, 0] = False                                    # t1off2 is in the layout
-    np.testing.assert_array_equal(new.encoder_offsets[kept], robot.encoder_offsets[kept])
-    assert new.encoder_offsets[1, 0] == 0.0
+    np.testing.assert_array_equal(robot_offsets(new)[kept], robot_offsets(robot)[kept])
+    assert robot_offsets(new)[1, 0] == 0.0 and gamma_of(new) == 0.0
 
 
 def _calibrated_file(tmp_path, method, **options):
@@ -173,11 +182,11 @@ def test_a_calibration_without_inclinometers_or_encoders_writes_neither_gamma_no
     assert "gamma" not in data and "encoder_offsets" not in data
     assert ("ballbar" in data) == (method == "ballbar")
     back = load_robot(path)
-    assert back.gamma == robot.gamma == math.pi / 2 and not back.encoder_offsets.any()
-    np.testing.assert_array_equal(back.vector(Layout()), robot.vector(Layout()))
+    assert gamma_of(back) == gamma_of(robot) == math.pi / 2 and not robot_offsets(back).any()
+    np.testing.assert_array_equal(geometry_vector(back, Layout()), geometry_vector(robot, Layout()))
 
 
 def test_an_inclinometer_calibration_writes_the_gamma_it_estimated(tmp_path):
     robot, path = _calibrated_file(tmp_path, "inclinometers")
-    assert robot.gamma != math.pi / 2 and tomllib.loads(path.read_text())["gamma"] == robot.gamma
-    assert load_robot(path).gamma == robot.gamma
+    assert gamma_of(robot) != math.pi / 2 and tomllib.loads(path.read_text())["gamma"] == gamma_of(robot)
+    assert gamma_of(load_robot(path)) == gamma_of(robot)

@@ -5,11 +5,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from gcal.factors.registry import geometry_vector
 from gcal.model import kinematics
 from gcal.io.campaign import read_campaign, write_campaign
 from gcal.errors import GcalInputError
-from gcal.factors.encoders import predict_ujoint_angles
-from gcal.factors.inclinometers import predict_inclinations
+from gcal.factors.encoders import MEASUREMENT, predict_ujoint_angles
+from gcal.factors.inclinometers import gamma_of, predict_inclinations
 from gcal.factors.locked_joint import predict_sjoint_rotation
 from gcal.model.lie import base_frame
 from gcal.model.lie import logmap
@@ -108,10 +109,10 @@ def test_locked_samplers_reject_a_leg_out_of_range(sampler, leg):
 
 
 def test_perturb_robot_changes_only_the_named_parameters():
-    layout = Layout(gamma=True, encoder_offsets=("t1off2",))
+    layout = Layout(measured=("gamma", "t1off2"))
     names = ("xA3", "zB5", "qoff2", "gamma", "t1off2")
     truth = perturb_robot(TABLE_1, layout, names, np.random.default_rng(0), length_sigma=1e-3, angle_sigma=1e-2)
-    delta = truth.vector(layout) - TABLE_1.vector(layout)
+    delta = geometry_vector(truth, layout) - geometry_vector(TABLE_1, layout)
     changed = {layout.names[i] for i in np.flatnonzero(delta)}
     assert changed == set(names)
     assert np.all(np.abs(delta[layout.indices(names[:3])]) < 5e-3)
@@ -140,15 +141,16 @@ def test_measure_without_noise_reproduces_the_poses():
 
 
 def test_measure_fills_only_what_the_method_measures():
-    truth = perturb_robot(TABLE_1, Layout(gamma=True), ("gamma",), np.random.default_rng(0), angle_sigma=1e-2)
+    truth = perturb_robot(TABLE_1, Layout(measured=("gamma",)), ("gamma",), np.random.default_rng(0), angle_sigma=1e-2)
     R, t = sample_poses(truth, 20, np.random.default_rng(1))
     position = measure(truth, MethodSpec("position"), R, t)
     assert position.has_position.all() and not position.has_pose.any() and not position.has_alpha.any()
     incl = measure(truth, MethodSpec("inclinometers"), R, t)
-    assert np.array_equal(incl.alpha, predict_inclinations(R, truth.gamma))
+    assert np.array_equal(incl.alpha, predict_inclinations(R, gamma_of(truth)))
     assert not incl.has_position.any() and not incl.encoder_mask.any()
     enc_spec = MethodSpec("encoders", encoders=((1, 1), (3, 2)))
-    enc_truth = replace(truth, encoder_offsets=np.full((6, 2), 1e-3))
+    offsets = dict.fromkeys(MEASUREMENT.nominal_parameters(truth.base, truth.platform), 1e-3)   # every t<j>off<i>
+    enc_truth = replace(truth, measured=truth.measured | offsets)
     enc = measure(enc_truth, enc_spec, R, t)
     assert enc.encoder_mask.sum() == 2 * 20
     R0_truth, _ = base_frame(enc_truth.base)

@@ -40,7 +40,7 @@ SPECS = {
 def _mixed():
     """Rows of every measurement type, two lock sets, measured on a robot that differs from nominal."""
     rng = np.random.default_rng(4)
-    layout = Layout(gamma=True, encoder_offsets=("t1off2", "t2off5"))
+    layout = Layout(measured=("gamma", "t1off2", "t2off5"))
     true = perturb_robot(TABLE_1, layout, layout.names, rng)
     R, t = sample_poses(true, 40, rng)
     parts = [measure(true, MethodSpec("pose"), R[:10], t[:10], rng, Noise()),

@@ -19,6 +19,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from gcal.factors.locked_joint import lock_dimension
 from gcal.io.campaign import Campaign
 from gcal.errors import GcalInputError
 from gcal.estimation.graph import Problem, initial_state
@@ -203,7 +204,7 @@ def check_enough_data(problem: Problem, ident: Identifiability, reference: Ident
     per_row = _equations_per_row(template)
     # The χ² test needs more equations than unknowns: with the poses eliminated, ``per_row`` equations a row
     # against the identifiable parameters and the lock sets' shared angles.
-    unknowns = reference.rank + sum({"U": 2, "S": 3}[kind] for kind, _, _ in problem.lock_sets.values())
+    unknowns = reference.rank + sum(lock_dimension(kind) for kind, _, _ in problem.lock_sets.values())
     n_test = math.floor(unknowns / per_row + 1e-9) + 1
     if ident.rank >= reference.rank:
         if template.n >= n_test:

@@ -10,7 +10,7 @@ from gcal.errors import GcalInputError
 from gcal.io.delta_files import is_delta_file
 from gcal.io.files import OutputUnit
 from gcal.io.noise import Noise
-from gcal.model.robot import load_robot
+from gcal.io.robot_file import load_robot, robot_toml
 
 
 def cmd_calibrate(args):
@@ -51,7 +51,7 @@ def cmd_calibrate(args):
     if args.out:
         unit.add_text("--out", json_text(fit.to_json()))
     if args.robot_out and (result.trusted or args.force):    # an untrusted robot is not written (exit 3)
-        unit.add_text("--robot-out", result.robot.to_toml())
+        unit.add_text("--robot-out", robot_toml(result.robot))
     if args.plots:
         _add_report(unit, args, fit, noise, report_frame)
     unit.commit()

@@ -8,7 +8,7 @@ from gcal.errors import GcalInputError
 from gcal.io.files import OutputUnit
 from gcal.io.noise import Noise
 from gcal.planning.parallel import check_scheduler, check_workers
-from gcal.model.robot import load_robot
+from gcal.io.robot_file import load_robot
 from gcal.simulation.workspace import parse_workspace
 from gcal.planning.scheduler import check_scheduler, probe
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from gcal.errors import GcalInputError
-from gcal.factors.registry import BY_NAME
+from gcal.factors.registry import BY_NAME, geometry_vector
 from gcal.estimation.fit import Fit, covariance_of_information, finite_or_none, linearity_rises
 from gcal.estimation.frame import EstimatedFrame, registration
 from gcal.estimation.graph import Block, Problem, State, initial_state, residual_blocks
@@ -199,7 +199,7 @@ def calibrate(problem: Problem, *, method: str, robust: Robust | None = None, se
     return CalibrationResult(
         status=lm.status, message=lm.message, iterations=lm.iterations, method=method, nominal=problem.robot,
         robot=problem.robot.with_vector(problem.layout, lm.state.g, name=f"{problem.robot.name}-calibrated"),
-        names=names, nominal_vector=problem.robot.vector(problem.layout), estimate=lm.state.g.copy(), std=std,
+        names=names, nominal_vector=geometry_vector(problem.robot, problem.layout), estimate=lm.state.g.copy(), std=std,
         identifiable=np.isin(np.arange(len(names)), free), covariance=cov, identifiability=ident,
         residual_rms=residual_rms(problem, lm.blocks), cost=lm.cost, downweighted=_downweighted(problem, lm, robust),
         fit=fit, state=lm.state, blocks=lm.blocks, seconds=time.perf_counter() - start, noise_scale_applied=applied,

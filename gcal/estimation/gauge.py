@@ -12,6 +12,7 @@ from typing import Protocol
 
 import numpy as np
 
+from gcal.factors.locked_joint import lock_dimension
 from gcal.estimation.graph import Problem, State, initial_state
 from gcal.estimation.identifiability import Identifiability, campaign_identifiability, equations, hold
 from gcal.io.campaign import Campaign
@@ -46,7 +47,7 @@ def saturating_rows(campaign: Campaign, n_params: int) -> np.ndarray:
           + campaign.encoder_mask.reshape(n, -1).sum(axis=1))
     lock_dims = np.zeros(n, dtype=int)
     for kind, _, rows in campaign.lock_sets().values():
-        lock_dims[rows] = 2 if kind == "U" else 3
+        lock_dims[rows] = lock_dimension(kind)
     bits = np.column_stack([campaign.has_pose, campaign.has_position, campaign.has_alpha,
                             campaign.encoder_mask.reshape(n, -1)]).astype(np.int64)
     key = bits @ (1 << np.arange(bits.shape[1], dtype=np.int64)) + (campaign.lock_set.astype(np.int64) + 1 << 15)

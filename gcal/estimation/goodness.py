@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 
+from gcal.factors.locked_joint import lock_dimension
 from gcal.estimation.chi2 import cdf as chi2_cdf, sf as chi2_sf
 from gcal.estimation.fit import CONSISTENT_NOISE_SCALE, LINEARITY_TOLERANCE, Fit, finite_or_none
 from gcal.estimation.graph import Block, Problem, initial_state, residual_blocks
@@ -45,8 +46,7 @@ def goodness_of_fit(problem: Problem, blocks: list[Block], free: np.ndarray,
         chi2, m = chi2 + x, m + k
         total = by_type.get(kind, (0.0, 0.0))
         by_type[kind] = (total[0] + x, total[1] + float(np.sum(1.0 - leverage[keep])))
-    dims = {"U": 2, "S": 3}
-    shared = sum(dims[kind] for kind, _, _ in problem.lock_sets.values()) + free.size
+    shared = sum(lock_dimension(kind) for kind, _, _ in problem.lock_sets.values()) + free.size
     unknowns = 6 * problem.campaign.n + shared
     dof = m - unknowns
     left = sum(red for _, red in by_type.values())

@@ -27,7 +27,7 @@ from gcal.io.campaign import Campaign
 from gcal.errors import GcalInputError
 from gcal.factors.locked_joint import MEASUREMENT as LOCKED, lock_dimension
 from gcal.factors.measurement import CHUNK, Block, in_chunks
-from gcal.factors.registry import BY_NAME, REGISTRY
+from gcal.factors.registry import BY_NAME, REGISTRY, check_layout, geometry_vector
 from gcal.estimation.drift import drift_clock
 from gcal.estimation.frame import world_pose_of_measured
 from gcal.model.kinematics import closure_miss, direct_kinematics, readings, retract
@@ -71,12 +71,10 @@ class Problem:
             raise GcalInputError(f"robot {self.robot.name!r} has {self.robot.n_legs} legs, the campaign "
                                  f"{self.campaign.n_legs} leg readings per row, the layout {self.layout.n_legs} legs")
         # The layout must fit the campaign (gcal.api.calibration_layout chooses one that does).
-        if self.campaign.has_alpha.any() and not self.layout.gamma:
-            raise GcalInputError("the campaign has inclinometer angles (alpha1, alpha2): its layout needs gamma "
-                                 "(Layout(gamma=True))")
         if self.layout.frame and not (self.campaign.has_position.any()
                                       or reflectors.MEASUREMENT.present(self.campaign)):
             raise GcalInputError("a layout with an instrument frame needs measured positions or poses (px, py, pz)")
+        check_layout(self.layout)
         needed = tuple(n for m in REGISTRY if m.parameters and m.present(self.campaign) for n in m.layout_names())
         missing = tuple(n for n in needed if n not in self.layout.measured)
         if missing:   # a measurement type's own unknowns (a ball bar's pivots) are always estimated with it
@@ -164,7 +162,7 @@ def initial_state(problem: Problem, robot: Robot | None = None, guess=None, pose
         if closed is not None:   # a leg the robot cannot close at the measured pose: start at the DKM's pose
             far = pose & ~np.isfinite(readings(R, t, robot)).all(axis=1)
             R[far], t[far] = closed[0][far], closed[1][far]
-    return State(R, t, robot.vector(problem.layout), *LOCKED.initial_values(problem.lock_sets, R, t, robot))
+    return State(R, t, geometry_vector(robot, problem.layout), *LOCKED.initial_values(problem.lock_sets, R, t, robot))
 
 
 # --- the reference graph -----------------------------------------------------------------------

@@ -26,6 +26,7 @@ from functools import cached_property
 
 import numpy as np
 
+from gcal.factors.locked_joint import lock_dimension
 from gcal.errors import GcalInputError
 from gcal.estimation.graph import Block, Problem, Step, block_key, row_sigmas
 
@@ -78,7 +79,7 @@ def columns(problem: Problem, free, n_rhs: int = 1) -> Columns:
     count = np.zeros(n, dtype=int)
     dims = {}
     for s, (kind, _, rows) in problem.lock_sets.items():
-        dims[s] = 2 if kind == "U" else 3
+        dims[s] = lock_dimension(kind)
         set_of[rows] = s
         count[rows] += 1
     if np.any(count > 1):

@@ -85,10 +85,9 @@ class MethodSpec:
         return cls(method, n_legs=n_legs, architecture=architecture)
 
     def layout(self) -> Layout:
-        offsets = tuple(f"t{j}off{leg}" for leg, j in self.encoders) if self.encoder_offsets else ()
-        measured = tuple(name for m in registry.serving(self.method) for name in m.layout_names())
-        return Layout(gamma=self.method == "inclinometers", encoder_offsets=offsets, measured=measured,
-                      n_legs=self.n_legs, architecture=self.architecture)
+        """The parameters this method estimates: the geometry and the unknowns its measurement types declare."""
+        measured = tuple(name for m in registry.serving(self.method) for name in m.spec_names(self))
+        return Layout(measured=measured, n_legs=self.n_legs, architecture=self.architecture)
 
     def check_robot(self, robot) -> None:
         """:class:`GcalInputError` unless the method is for ``robot``'s number of legs."""

@@ -6,8 +6,9 @@ centres in ``F_E``), ``qoff1 … qoffn``; the paper's robot has ``n = 6`` and 42
 Leg types other than ``ups`` (:mod:`gcal.model.legs`) add their own per-leg
 parameters after the offsets, parameter by parameter (``az1 … azn``, ``el1 …``,
 ``rod1 …``), with ``A_i`` the base-side point of their actuator.
-Methods may add ``gamma`` (inclinometers) and encoder zero offsets
-``t1off<i>``/``t2off<i>``. A measurement instrument in its own frame adds the
+Measurement types add the unknowns they declare (:mod:`gcal.factors.registry`):
+``gamma`` (inclinometers), encoder zero offsets ``t1off<i>``/``t2off<i>``, a
+ball bar's pivots, …, held by name in :attr:`Layout.measured`. A measurement instrument in its own frame adds the
 six coordinates of that frame (``frame_rx … frame_z``) and, for a measured
 pose, six of the measured target frame on the platform (``target_rx …
 target_z``): local charts around a rigid registration, see :mod:`gcal.estimation.frame`.
@@ -79,16 +80,15 @@ def check_leg_count(n_legs, what: str = "number of legs") -> int:
 class Layout:
     """Which parameters the geometry variable holds, and where.
 
-    ``names`` is the storage order: the ``7·n_legs`` geometry names, then
-    ``gamma`` if the inclinometer angle is estimated, then the encoder
-    offsets, then the unknowns of measurement types (``measured``), then the
-    instrument frame and the target frame if they are estimated.
+    ``names`` is the storage order: the geometry names (the leg type's
+    included), then the unknowns of measurement types (``measured``), then
+    the instrument frame and the target frame if they are estimated, then
+    the drift. The layout does not know what each measured unknown means:
+    the measurement type that declares it reads it by name.
     """
 
-    gamma: bool = False                      # True: `gamma` is a parameter (inclinometers)
-    encoder_offsets: tuple[str, ...] = ()    # e.g. ("t1off1", "t2off3"), estimated zero offsets
-    measured: tuple[str, ...] = ()           # unknowns a measurement type brings (gcal.factors.registry), e.g. a
-                                             # ball bar's pivots; after the encoder offsets, in this order
+    measured: tuple[str, ...] = ()           # unknowns measurement types bring (gcal.factors.registry), e.g.
+                                             # ("gamma",), ("t1off1", "t2off3"), a ball bar's pivots; in this order
     frame: bool = False                      # True: positions and poses are measured in an instrument frame
     target: bool = False                     # True: a measured pose is that of a target frame on the platform
     n_legs: int = N_LEGS                     # legs of the robot (6 for the paper's)
@@ -97,11 +97,8 @@ class Layout:
 
     def __post_init__(self):
         object.__setattr__(self, "n_legs", check_leg_count(self.n_legs))
+        object.__setattr__(self, "measured", tuple(str(name) for name in self.measured))
         leg_type(self.architecture)          # unknown names raise here
-        for name in self.encoder_offsets:
-            leg, angle = parse_offset(name)
-            if not (1 <= leg <= self.n_legs and angle in (1, 2)):
-                raise GcalInputError(f"encoder offset {name!r} names no U-joint angle")
         if self.target and not self.frame:
             raise GcalInputError("a target frame is estimated only with the instrument frame (frame=True)")
         if len(set(self.names)) != len(self.names):
@@ -124,9 +121,8 @@ class Layout:
     @property
     def method_names(self) -> tuple[str, ...]:
         """The parameters after the geometry names, in storage order (also their priority order)."""
-        return ((("gamma",) if self.gamma else ()) + tuple(self.encoder_offsets) + tuple(self.measured)
-                + (INSTRUMENT_FRAME_NAMES if self.frame else ()) + (TARGET_FRAME_NAMES if self.target else ())
-                + (DRIFT_NAMES if self.drift else ()))
+        return (tuple(self.measured) + (INSTRUMENT_FRAME_NAMES if self.frame else ())
+                + (TARGET_FRAME_NAMES if self.target else ()) + (DRIFT_NAMES if self.drift else ()))
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -192,14 +188,9 @@ class Layout:
         """The parameters of this layout in radians (the crank's zero angles of a revolute leg type too)."""
         return frozenset(n for n in self.names if is_angle(n, self.architecture))
 
-    @property
-    def gamma_index(self) -> int | None:
-        return self.geometry_size if self.gamma else None
-
-    def encoder_offset_index(self, leg: int, angle: int) -> int | None:
-        """Storage index of ``t<angle>off<leg>`` (legs and angles 1-based), or None."""
-        name = f"t{angle}off{leg}"
-        return self.names.index(name) if name in self.encoder_offsets else None
+    def measured_index(self, name: str) -> int | None:
+        """Storage index of the measurement-type unknown ``name``, or None when the layout does not estimate it."""
+        return self.names.index(name) if name in self.measured else None
 
     @property
     def frame_slice(self) -> slice | None:
@@ -237,14 +228,6 @@ class Layout:
 def leg_names(architecture: str, n_legs: int) -> tuple[str, ...]:
     """The leg type's own parameter names, parameter by parameter: ``rod1 … rodn`` after ``el1 … eln``."""
     return tuple(f"{p.prefix}{i}" for p in leg_type(architecture).extra for i in range(1, n_legs + 1))
-
-
-def parse_offset(name: str) -> tuple[int, int]:
-    """``"t2off13"`` → ``(13, 2)``: the leg (1-based) and the angle of an encoder offset name."""
-    match = re.fullmatch(r"t([0-9])off([0-9]{1,2})", name)
-    if match is None:
-        raise GcalInputError(f"encoder offset {name!r} is not of the form t<1|2>off<leg>")
-    return int(match[2]), int(match[1])
 
 
 def is_angle(name: str, architecture: str = "ups") -> bool:

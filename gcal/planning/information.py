@@ -18,6 +18,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from gcal.factors.locked_joint import lock_dimension
+from gcal.factors.registry import geometry_vector
 from gcal.analysis.design import frame_layout
 from gcal.estimation.graph import Problem, initial_state, residual_blocks, row_sigmas
 from gcal.model.kinematics import readings, solve_legs
@@ -104,7 +106,7 @@ def position_weight(robot: Robot, layout, free, scale, workspace: Workspace = Wo
     """
     from gcal.factors.leg_length import residual_leg_readings
     R, t = sample_poses(robot, size, np.random.default_rng([seed, 2]), workspace)
-    g = robot.vector(layout)
+    g = geometry_vector(robot, layout)
     _, H_pose, H_geom = residual_leg_readings(R, t, g, layout, readings(R, t, robot))
     d_xi = -solve_legs(H_pose, H_geom[..., free] * scale)          # (size, 6, b): legs held, geometry moved
     J = R @ d_xi[:, 3:]                                             # t + R·v
@@ -138,7 +140,7 @@ def candidate_information(robot: Robot, spec: MethodSpec, candidates: Candidates
     b = len(names)
     lock_columns, top = {}, b
     for s, (kind, _, _) in candidates.lock_sets().items():
-        d = 2 if kind == "U" else 3
+        d = lock_dimension(kind)
         lock_columns[s] = slice(top, top + d)
         top += d
     chunks = []

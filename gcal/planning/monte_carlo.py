@@ -13,6 +13,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from gcal.factors.registry import geometry_vector
 from gcal.estimation.calibration import calibrate
 from gcal.io.campaign_sigmas import check_sigma_arrays
 from gcal.estimation.chi2 import quantile as chi2_quantile
@@ -42,7 +43,7 @@ def geometry_nees(result, layout, truth: Robot) -> tuple[float, np.ndarray]:
     """
     free = np.flatnonzero(result.identifiable)
     keep = [i for i, j in enumerate(free) if not layout.names[j].startswith(("frame_", "target_"))]
-    e = (result.estimate - truth.vector(layout))[free[keep]]
+    e = (result.estimate - geometry_vector(truth, layout))[free[keep]]
     return float(e @ np.linalg.solve(result.covariance[np.ix_(keep, keep)], e)), e
 
 
@@ -105,7 +106,7 @@ def _trial(trial: int, *, robot: Robot, spec: MethodSpec, design, free, n: int, 
                                  sigmas)
         campaign = campaign if weighted else replace(campaign, sigmas={})
     result = calibrate(Problem(robot, campaign, layout, noise), method=spec.describe(), design=design)
-    e = (result.estimate - true.vector(layout))[free]
+    e = (result.estimate - geometry_vector(true, layout))[free]
     return e, result.std[free], float(e @ np.linalg.solve(result.covariance, e))
 
 

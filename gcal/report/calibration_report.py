@@ -15,7 +15,7 @@ from gcal import __version__
 
 from gcal.report import plots
 from gcal.io.campaign_sigmas import rms_position_sigma
-from gcal.factors.registry import noise_keys
+from gcal.factors.registry import geometry_vector, noise_keys
 from gcal.estimation.graph import Problem
 from gcal.io.noise import Noise
 from gcal.model.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES, is_angle
@@ -301,7 +301,7 @@ def _parameters_html(result, truth: Robot | None) -> str:
     """The table of parameters: nominal, estimate, deviation, σ (and the truth's deviation, if known)."""
     true_vector = None
     if truth is not None:
-        true_vector = truth.vector(plots.layout_of(result.names))
+        true_vector = geometry_vector(truth, plots.layout_of(result.names))
     params = []
     for j, pname in enumerate(result.names):
         if pname in INSTRUMENT_FRAME_NAMES or pname in TARGET_FRAME_NAMES:

@@ -16,7 +16,9 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.colors import LogNorm
 
-from gcal.model.parameters import INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES, Layout, is_angle
+from gcal.factors.registry import geometry_vector
+from gcal.model.parameters import (DRIFT_NAMES, INSTRUMENT_FRAME_NAMES, TARGET_FRAME_NAMES, Layout, geometry_names,
+                                   is_angle)
 # Re-exported: the figures' public names stay importable from gcal.report.plots.
 from gcal.report.identify_plots import (R_FLOOR, plot_condition_vs_configurations, plot_predicted_std,  # noqa: F401
                                 plot_r_diagonal)
@@ -29,8 +31,12 @@ from gcal.estimation.residuals import RESIDUAL_LABELS, RESIDUAL_UNITS, residual_
 
 def layout_of(names) -> Layout:
     """The :class:`gcal.model.parameters.Layout` whose storage order is ``names`` (a result's parameters)."""
-    layout = Layout(gamma="gamma" in names, encoder_offsets=tuple(n for n in names if n.startswith("t")),
-                    n_legs=max(6, sum(n.startswith("qoff") for n in names)))
+    n_legs = max(6, sum(n.startswith("qoff") for n in names))
+    rest = tuple(names[len(geometry_names(n_legs)):])
+    charts = INSTRUMENT_FRAME_NAMES + TARGET_FRAME_NAMES + DRIFT_NAMES
+    layout = Layout(measured=tuple(n for n in rest if n not in charts),
+                    frame=INSTRUMENT_FRAME_NAMES[0] in rest, target=TARGET_FRAME_NAMES[0] in rest,
+                    drift=DRIFT_NAMES[0] in rest, n_legs=n_legs)
     if layout.names != tuple(names):
         raise ValueError(f"names must be a layout's storage order, got {', '.join(names)}")
     return layout
@@ -63,7 +69,7 @@ def plot_estimates(ax: Axes, result, truth=None, angles: bool = False, frame: st
         ax.plot(x[~free], np.zeros((~free).sum()), marker="x", markersize=7, linestyle="none",
                 color=NON_IDENTIFIABLE_COLOUR, label="held at nominal (non-identifiable)")
     if truth is not None:
-        true_dev = ((truth.vector(layout_of(result.names)) - result.nominal_vector) * 1e3)[picked]
+        true_dev = ((geometry_vector(truth, layout_of(result.names)) - result.nominal_vector) * 1e3)[picked]
         ax.plot(x, true_dev, marker="_", markersize=10, markeredgewidth=1.5, linestyle="none", color="black",
                 label="truth − nominal" + (" (robot file's frame)" if frame else ""))
     ax.set_xticks(x)

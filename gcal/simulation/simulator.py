@@ -12,7 +12,7 @@ import numpy as np
 from gcal.model import kinematics
 from gcal.io.campaign import Campaign, parse_lock_label, validate_locks
 from gcal.errors import GcalInputError
-from gcal.factors.registry import with_field
+from gcal.factors.registry import geometry_vector, with_field
 from gcal.model.lie import Frames
 from gcal.io.methods import MethodSpec
 from gcal.io.noise import Noise
@@ -42,7 +42,7 @@ def perturb_robot(robot: Robot, layout: Layout, names, rng: np.random.Generator,
     idx = layout.indices(names)   # unknown names raise here
     angles = layout.angle_names()
     angle = np.array([p in angles for p in names], dtype=bool)
-    g = robot.vector(layout)
+    g = geometry_vector(robot, layout)
     g[idx] += rng.normal(0.0, 1.0, len(idx)) * np.where(angle, angle_sigma, length_sigma)
     return robot.with_vector(layout, g, name=f"{robot.name}-truth" if name is None else name)
 
@@ -52,8 +52,8 @@ def measure(robot: Robot, spec: MethodSpec, world_R_ee, world_t_ee, rng: np.rand
     """The campaign that method ``spec`` measures at the given poses of ``robot`` (the truth).
 
     Leg readings ``q`` always; then ``pose``: position and orientation;
-    ``position``: position; ``inclinometers``: ``α`` with ``robot.gamma``;
-    ``encoders``: the angles ``spec.encoders`` plus ``robot.encoder_offsets``;
+    ``position``: position; ``inclinometers``: ``α`` with the robot's ``gamma``;
+    ``encoders``: the angles ``spec.encoders`` plus the robot's zero offsets ``t<j>off<i>``;
     ``locked``: only the ``lock`` labels ``(n,)`` (e.g. ``"U3"``) and ``lock_set``
     ids ``(n,)``, which may also be given for the other methods. With ``noise``
     (needs ``rng``): ``N(0, noise.q)`` on ``q``, ``N(0, noise.position)`` on

@@ -9,6 +9,7 @@ import gtsam
 import numpy as np
 from gtsam.utils.numerical_derivative import numericalDerivative11
 
+from gcal.factors.registry import geometry_vector
 from gcal.model.kinematics import home_pose
 from gcal.model.robot import TABLE_1
 from tests.tolerances import ROUNDING
@@ -30,7 +31,7 @@ def near_home_pose(rng, angle=0.2, offset=0.05) -> gtsam.Pose3:
 
 def perturbed_geometry(rng, layout, scale=0.01) -> np.ndarray:
     """Table 1's parameter vector in ``layout`` order plus ~``scale`` noise."""
-    return TABLE_1.vector(layout) + rng.normal(scale=scale, size=layout.size)
+    return geometry_vector(TABLE_1, layout) + rng.normal(scale=scale, size=layout.size)
 
 
 def spec_base_frame(base_p_a) -> np.ndarray:
@@ -129,6 +130,6 @@ def method_identifiability(spec, method: str):
 def assert_within_4_sigma(result, truth, layout, names):
     """Every parameter ``names`` of the calibration ``result`` has a σ and is within 4σ of the robot ``truth``."""
     idx = layout.indices(names)
-    z = (result.estimate[idx] - truth.vector(layout)[idx]) / result.std[idx]
+    z = (result.estimate[idx] - geometry_vector(truth, layout)[idx]) / result.std[idx]
     assert np.all(result.std[idx] > 0)
     assert np.abs(z).max() < 4, dict(zip(names, np.round(z, 2)))

@@ -10,14 +10,15 @@ from gcal.io.campaign import read_campaign, write_campaign
 from gcal.errors import GcalInputError
 from gcal.factors.ball_bar import (BASE_PIVOT, MEASUREMENT, PLATFORM_PIVOT, make_ball_bar_factor, predict_bar_length,
                                    residual_bar_length)
-from gcal.factors.registry import BY_NAME
+from gcal.factors.registry import BY_NAME, geometry_vector
 from gcal.estimation.graph import Problem
 from gcal.estimation.identifiability import identify_problem
 from gcal.estimation.graph import initial_state
 from gcal.io.methods import METHODS, MethodSpec
 from gcal.io.noise import Noise
 from gcal.model.parameters import FRAME_NAMES
-from gcal.model.robot import TABLE_1, load_robot
+from gcal.model.robot import TABLE_1
+from gcal.io.robot_file import load_robot, robot_toml
 from gcal.simulation.simulator import perturb_robot, simulate_campaign
 from tests.factors.jacobians import (assert_factors_equal_block, assert_jacobians_match_numerical,
                                      assert_linearization_consistent, near_home_pose, perturbed_geometry, unit_noise,
@@ -83,21 +84,21 @@ def test_a_campaign_file_keeps_its_ball_bar_column(tmp_path):
 
 
 def test_the_robot_file_table_gives_the_nominal_pivots(tmp_path):
-    text = (TABLE_1.to_toml() + "[ballbar]\nbase = [0.4, 0.3, -0.05]\nplatform = [0.0, 0.2, 0.1]\n")
+    text = (robot_toml(TABLE_1) + "[ballbar]\nbase = [0.4, 0.3, -0.05]\nplatform = [0.0, 0.2, 0.1]\n")
     (tmp_path / "r.toml").write_text(text)
     robot = load_robot(tmp_path / "r.toml")
-    g = robot.vector(LAYOUT)
+    g = geometry_vector(robot, LAYOUT)
     np.testing.assert_array_equal(g[LAYOUT.indices(BASE_PIVOT + PLATFORM_PIVOT)], [0.4, 0.3, -0.05, 0.0, 0.2, 0.1])
     assert load_robot_roundtrip(robot, tmp_path).measured == robot.measured
     # Without the table: the centroids of the joints.
-    np.testing.assert_allclose(TABLE_1.vector(LAYOUT)[LAYOUT.indices(BASE_PIVOT)], TABLE_1.base.mean(axis=0))
-    (tmp_path / "bad.toml").write_text(TABLE_1.to_toml() + "[ballbar]\nbase = [0.4, 0.3]\n")
+    np.testing.assert_allclose(geometry_vector(TABLE_1, LAYOUT)[LAYOUT.indices(BASE_PIVOT)], TABLE_1.base.mean(axis=0))
+    (tmp_path / "bad.toml").write_text(robot_toml(TABLE_1) + "[ballbar]\nbase = [0.4, 0.3]\n")
     with pytest.raises(GcalInputError, match=r"\[ballbar\] 'base' must be \[x, y, z\]"):
         load_robot(tmp_path / "bad.toml")
 
 
 def load_robot_roundtrip(robot, tmp_path):
-    (tmp_path / "again.toml").write_text(robot.to_toml())
+    (tmp_path / "again.toml").write_text(robot_toml(robot))
     return load_robot(tmp_path / "again.toml")
 
 
@@ -123,10 +124,10 @@ def test_with_realistic_noise_every_identifiable_parameter_is_within_4_sigma():
     result = calibrate(Problem(TABLE_1, campaign, LAYOUT, Noise()), method="ballbar")
     assert result.converged and result.trusted, (result.message, result.fit)
     idx = LAYOUT.indices(ident.identifiable)
-    z = (result.estimate[idx] - truth.vector(LAYOUT)[idx]) / result.std[idx]
+    z = (result.estimate[idx] - geometry_vector(truth, LAYOUT)[idx]) / result.std[idx]
     assert np.all(result.std[idx] > 0)
     assert np.abs(z).max() < 4, dict(zip(ident.identifiable, np.round(z, 2)))
-    assert np.abs(result.estimate[idx] - truth.vector(LAYOUT)[idx]).max() > 0    # it did estimate something
+    assert np.abs(result.estimate[idx] - geometry_vector(truth, LAYOUT)[idx]).max() > 0    # it did estimate something
 
 
 def test_the_command_line_simulates_identifies_and_calibrates_a_ball_bar(cli, tmp_path):

@@ -11,7 +11,7 @@ from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_li
 from tests.tolerances import ROUNDING
 
 # Legs 1, 2, 6 define F_0; 3 and 4 do not. Three of the angles carry a zero offset.
-LAYOUT = Layout(encoder_offsets=("t1off2", "t2off3", "t2off6"))
+LAYOUT = Layout(measured=("t1off2", "t2off3", "t2off6"))
 ANGLES = ((2, 1), (3, 2), (1, 1), (6, 2), (4, 1), (4, 2), (2, 2))
 X, G = keys.pose(0), keys.GEOMETRY
 
@@ -73,7 +73,7 @@ def test_offset_columns_are_one_for_their_own_angle_only():
     factor, assignment = factor_and_values(pose, g, measured)
     A, _ = factor.linearize(values_from(assignment)).jacobian()
     offset_columns = A[:, 6 + 42:]
-    expected = np.array([[float(f"t{j}off{leg}" == name) for name in LAYOUT.encoder_offsets] for leg, j in ANGLES])
+    expected = np.array([[float(f"t{j}off{leg}" == name) for name in LAYOUT.measured] for leg, j in ANGLES])
     np.testing.assert_array_equal(offset_columns, expected)
 
 

@@ -10,7 +10,7 @@ from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_li
                                      near_home_pose, perturbed_geometry, unit_noise, values_from)
 from tests.tolerances import ROUNDING
 
-LAYOUT = Layout(gamma=True)
+LAYOUT = Layout(measured=("gamma",))
 X, G = keys.pose(0), keys.GEOMETRY
 GAMMA_NOMINAL = np.pi / 2
 
@@ -45,7 +45,7 @@ def spec_angles(pose, gamma):
 def test_tilted_configurations_reach_80_degrees():
     for name in ("alpha1-near-80deg", "alpha1-near-minus-80deg", "alpha2-near-80deg"):
         pose, g, _ = CONFIGURATIONS[name]
-        assert np.degrees(np.abs(spec_angles(pose, g[LAYOUT.gamma_index])).max()) > 75, name
+        assert np.degrees(np.abs(spec_angles(pose, g[LAYOUT.index("gamma")])).max()) > 75, name
 
 
 @pytest.mark.parametrize("pose, g, alpha", CONFIGURATIONS.values(), ids=CONFIGURATIONS.keys())
@@ -56,7 +56,7 @@ def test_jacobians_match_numerical(pose, g, alpha):
 @pytest.mark.parametrize("pose, g, alpha", CONFIGURATIONS.values(), ids=CONFIGURATIONS.keys())
 def test_error_with_and_without_jacobians_agree(pose, g, alpha):
     assert_linearization_consistent(*factor_and_values(pose, g, alpha))
-    R, gamma = pose.rotation().matrix()[None], g[LAYOUT.gamma_index]
+    R, gamma = pose.rotation().matrix()[None], g[LAYOUT.index("gamma")]
     np.testing.assert_array_equal(predict_inclinations(R, gamma), predict_inclinations(R, gamma, H=[]))
 
 
@@ -64,7 +64,7 @@ def test_error_with_and_without_jacobians_agree(pose, g, alpha):
 def test_error_uses_gamma_of_the_geometry(pose, g, alpha):
     factor, assignment = factor_and_values(pose, g, alpha)
     np.testing.assert_allclose(factor.unwhitenedError(values_from(assignment)),
-                               spec_angles(pose, g[LAYOUT.gamma_index]) - alpha, rtol=0, atol=ROUNDING)
+                               spec_angles(pose, g[LAYOUT.index("gamma")]) - alpha, rtol=0, atol=ROUNDING)
 
 
 def test_without_gamma_parameter_the_nominal_is_used_and_geometry_has_no_effect():

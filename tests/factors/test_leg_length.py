@@ -13,7 +13,7 @@ from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_li
 from tests.tolerances import ROUNDING
 
 # Method columns are present so the test sees that the leg equations leave them at zero.
-LAYOUT = Layout(gamma=True, encoder_offsets=("t1off2",))
+LAYOUT = Layout(measured=("gamma", "t1off2"))
 X, G = keys.pose(0), keys.GEOMETRY
 
 

@@ -3,6 +3,7 @@ import gtsam
 import numpy as np
 import pytest
 
+from gcal.factors.registry import geometry_vector
 from gcal.factors.pose import (make_pose_factor, make_pose_in_frame_factor, predict_instrument_pose_error,
                           predict_pose_error, residual_pose, residual_pose_in_frame)
 from gcal.factors import keys
@@ -144,7 +145,7 @@ def test_in_frame_residual_is_vectorised_and_identity_frames_give_the_base_frame
 
     def arrays(ps):
         return np.stack([p.rotation().matrix() for p in ps]), np.stack([p.translation() for p in ps])
-    g = TABLE_1.vector(FRAME_LAYOUT)                      # both charts at 0 around the identity
+    g = geometry_vector(TABLE_1, FRAME_LAYOUT)                      # both charts at 0 around the identity
     e, H_pose, H_geom = residual_pose_in_frame(*arrays(poses), g, FRAME_LAYOUT, None, *arrays(measured))
     e0, H0 = residual_pose(*arrays(poses), *arrays(measured))
     np.testing.assert_allclose(e, e0, rtol=0, atol=ROUNDING)

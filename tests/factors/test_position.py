@@ -3,6 +3,7 @@ import gtsam
 import numpy as np
 import pytest
 
+from gcal.factors.registry import geometry_vector
 from gcal.factors.position import (make_position_factor, make_position_in_frame_factor, predict_instrument_position,
                               predict_position, residual_position, residual_position_in_frame)
 from gcal.factors import keys
@@ -135,7 +136,7 @@ def test_in_frame_residual_is_vectorised_and_the_identity_frame_is_the_base_fram
     measured = np.stack([c[1] for c in CONFIGURATIONS[:4]])
     R = np.stack([p.rotation().matrix() for p in poses])
     t = np.stack([p.translation() for p in poses])
-    g = TABLE_1.vector(FRAME_LAYOUT)                       # chart at 0 around the identity: F_-1 itself
+    g = geometry_vector(TABLE_1, FRAME_LAYOUT)                       # chart at 0 around the identity: F_-1 itself
     e, H_pose, H_geom = residual_position_in_frame(R, t, g, FRAME_LAYOUT, None, measured)
     e0, H0 = residual_position(R, t, measured)
     np.testing.assert_allclose(e, e0, rtol=0, atol=ROUNDING)

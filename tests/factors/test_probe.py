@@ -10,12 +10,13 @@ from gcal.estimation.graph import Problem, initial_state
 from gcal.estimation.identifiability import identify_problem
 from gcal.factors import keys
 from gcal.factors.probe import BED, MEASUREMENT, OFFSET, make_probe_factor, residual_height
-from gcal.factors.registry import BY_NAME
+from gcal.factors.registry import BY_NAME, geometry_vector
 from gcal.io.campaign import read_campaign, write_campaign
 from gcal.io.methods import METHODS, MethodSpec
 from gcal.io.noise import Noise
 from gcal.model.parameters import FRAME_NAMES
-from gcal.model.robot import TABLE_1, load_robot
+from gcal.model.robot import TABLE_1
+from gcal.io.robot_file import load_robot, robot_toml
 from gcal.simulation.simulator import perturb_robot, simulate_campaign
 from tests.factors.jacobians import (assert_factors_equal_block, assert_jacobians_match_numerical,
                                      assert_linearization_consistent, near_home_pose, perturbed_geometry, unit_noise,
@@ -76,13 +77,13 @@ def test_a_campaign_file_keeps_its_probe_column(tmp_path):
 
 
 def test_the_robot_file_table_gives_the_nominal_probe_and_bed(tmp_path):
-    (tmp_path / "r.toml").write_text(TABLE_1.to_toml() + "[probe]\noffset = [0.025, 0.0, -0.01]\nbed = [0.1, 0.002, 0.0]\n")
+    (tmp_path / "r.toml").write_text(robot_toml(TABLE_1) + "[probe]\noffset = [0.025, 0.0, -0.01]\nbed = [0.1, 0.002, 0.0]\n")
     robot = load_robot(tmp_path / "r.toml")
-    np.testing.assert_array_equal(robot.vector(LAYOUT)[LAYOUT.indices(OFFSET + BED)],
+    np.testing.assert_array_equal(geometry_vector(robot, LAYOUT)[LAYOUT.indices(OFFSET + BED)],
                                   [0.025, 0.0, -0.01, 0.1, 0.002, 0.0])
-    (tmp_path / "again.toml").write_text(robot.to_toml())
+    (tmp_path / "again.toml").write_text(robot_toml(robot))
     assert load_robot(tmp_path / "again.toml").measured == robot.measured
-    (tmp_path / "bad.toml").write_text(TABLE_1.to_toml() + "[probe]\nbed = [0.1, 2.0, 0.0]\n")
+    (tmp_path / "bad.toml").write_text(robot_toml(TABLE_1) + "[probe]\nbed = [0.1, 2.0, 0.0]\n")
     with pytest.raises(GcalInputError, match=r"\[probe\] 'bed' must be finite and within ±1"):
         load_robot(tmp_path / "bad.toml")
 
@@ -111,8 +112,8 @@ def test_with_realistic_noise_every_identifiable_parameter_is_within_4_sigma():
     result = calibrate(Problem(TABLE_1, campaign, LAYOUT, Noise()), method="probe")
     assert result.converged and result.trusted, (result.message, result.fit)
     idx = LAYOUT.indices(ident.identifiable)
-    z = (result.estimate[idx] - truth.vector(LAYOUT)[idx]) / result.std[idx]
+    z = (result.estimate[idx] - geometry_vector(truth, LAYOUT)[idx]) / result.std[idx]
     assert np.all(result.std[idx] > 0)
     assert np.abs(z).max() < 4, dict(zip(ident.identifiable, np.round(z, 2)))
     bed = LAYOUT.indices(("bed_tx", "bed_ty"))
-    assert np.abs(result.estimate[bed] - truth.vector(LAYOUT)[bed]).max() > 0
+    assert np.abs(result.estimate[bed] - geometry_vector(truth, LAYOUT)[bed]).max() > 0

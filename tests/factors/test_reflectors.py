@@ -12,14 +12,15 @@ from gcal.errors import GcalInputError
 from gcal.factors import keys
 from gcal.factors.reflectors import (MEASUREMENT, N_REFLECTORS, make_reflector_factor, reflector_columns,
                                      reflector_names)
-from gcal.factors.registry import BY_NAME
+from gcal.factors.registry import BY_NAME, geometry_vector
 from gcal.io.campaign import read_campaign, write_campaign
 from gcal.io.methods import METHODS, MethodSpec
 from gcal.io.noise import Noise
 from gcal.model.kinematics import direct_kinematics
 from gcal.model.lie import Frames, expmap, logmap
 from gcal.model.parameters import frame_names
-from gcal.model.robot import TABLE_1, load_robot
+from gcal.model.robot import TABLE_1
+from gcal.io.robot_file import load_robot, robot_toml
 from gcal.simulation.simulator import measure, perturb_robot, simulate_campaign
 from tests.conftest import assert_one_line_error
 from tests.factors.jacobians import (assert_jacobians_match_numerical, assert_linearization_consistent,
@@ -126,7 +127,7 @@ def test_the_rank_equals_a_numerical_full_jacobian_rank(layout, expected):
     """
     rng = np.random.default_rng(7)
     campaign, _, _ = simulate_campaign(TABLE_1, SPEC, 15, rng)
-    g0 = TABLE_1.vector(layout)
+    g0 = geometry_vector(TABLE_1, layout)
     h = 1e-6
     J = np.column_stack([(closure_measurements(g0 + h * e, campaign.q, layout, ORIGIN)
                           - closure_measurements(g0 - h * e, campaign.q, layout, ORIGIN)) / (2 * h)
@@ -159,7 +160,7 @@ def test_three_reflectors_recover_the_geometry_within_4_sigma():
     assert_within_4_sigma(result, truth, LAYOUT, ident.identifiable)
     idx = LAYOUT.indices(ident.identifiable)
     # The estimate moved: the nominal is many σ from the truth.
-    assert np.abs((TABLE_1.vector(LAYOUT)[idx] - truth.vector(LAYOUT)[idx]) / result.std[idx]).max() > 10
+    assert np.abs((geometry_vector(TABLE_1, LAYOUT)[idx] - geometry_vector(truth, LAYOUT)[idx]) / result.std[idx]).max() > 10
 
 
 def test_in_an_instrument_frame_the_frame_and_geometry_are_recovered():
@@ -200,18 +201,18 @@ def test_a_campaign_file_keeps_its_reflector_columns_and_refuses_a_partial_one(t
 
 
 def test_the_robot_file_table_gives_the_nominal_reflectors(tmp_path):
-    text = TABLE_1.to_toml() + "[reflectors]\nr1 = [0.1, 0.0, 0.05]\nr3 = [0.0, 0.3, 0.05]\n"
+    text = robot_toml(TABLE_1) + "[reflectors]\nr1 = [0.1, 0.0, 0.05]\nr3 = [0.0, 0.3, 0.05]\n"
     (tmp_path / "r.toml").write_text(text)
     robot = load_robot(tmp_path / "r.toml")
-    g = robot.vector(LAYOUT)
+    g = geometry_vector(robot, LAYOUT)
     np.testing.assert_array_equal(g[LAYOUT.indices(reflector_names(1) + reflector_names(3))],
                                   [0.1, 0.0, 0.05, 0.0, 0.3, 0.05])
     # Reflector 2, left out: 2 cm above the S-joint centre of leg 3.
     np.testing.assert_allclose(g[LAYOUT.indices(reflector_names(2))], TABLE_1.platform[2] + [0, 0, 0.02])
-    (tmp_path / "again.toml").write_text(robot.to_toml())
+    (tmp_path / "again.toml").write_text(robot_toml(robot))
     assert load_robot(tmp_path / "again.toml").measured == robot.measured
     for bad, words in (("r4 = [0, 0, 0]", "must hold only r1, r2, r3"), ("r1 = [0, 0]", "'r1' must be [x, y, z]")):
-        (tmp_path / "bad.toml").write_text(TABLE_1.to_toml() + f"[reflectors]\n{bad}\n")
+        (tmp_path / "bad.toml").write_text(robot_toml(TABLE_1) + f"[reflectors]\n{bad}\n")
         with pytest.raises(GcalInputError, match=words.replace("[", r"\[").replace("]", r"\]")):
             load_robot(tmp_path / "bad.toml")
 
