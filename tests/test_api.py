@@ -112,6 +112,8 @@ def test_problem_refuses_a_layout_that_does_not_fit_the_campaign():
         Problem(TABLE_1, _campaign("inclinometers"), Layout())
     with pytest.raises(GcalInputError, match="instrument frame needs measured positions"):
         Problem(TABLE_1, _campaign("encoders 1.1"), Layout(frame=True))
+    with pytest.raises(GcalInputError, match="'t1off7' is no unknown that a measurement type declares"):
+        Problem(TABLE_1, _campaign("encoders 1.1"), Layout(measured=("t1off7",)))
 
 
 def test_holdout_rows_are_drawn_from_the_position_rows_only():

@@ -190,3 +190,18 @@ def test_an_inclinometer_calibration_writes_the_gamma_it_estimated(tmp_path):
     robot, path = _calibrated_file(tmp_path, "inclinometers")
     assert gamma_of(robot) != math.pi / 2 and tomllib.loads(path.read_text())["gamma"] == gamma_of(robot)
     assert gamma_of(load_robot(path)) == gamma_of(robot)
+
+
+def test_the_robot_file_holds_each_measurement_types_unknowns_where_the_type_says(tmp_path):
+    """gamma and the encoder offsets are top-level keys, the ball bar's pivots a table; each read back exactly."""
+    measured = {"gamma": 1.4, offset_name(3, 2): -2e-3, "bar_xA": 0.1, "bar_yA": 0.2, "bar_zA": -0.05}
+    robot = replace(TABLE_1, measured=measured)
+    text = robot_toml(robot)
+    lines = text.splitlines()
+    assert lines.index("gamma = 1.4") == 5                                # after the leg range
+    assert lines[6].startswith("encoder_offsets = [[0.0, 0.0], [0.0, 0.0], [0.0, -0.002]")
+    assert lines[7:] == ["[ballbar]", "base = [0.1, 0.2, -0.05]"]       # the platform pivot was not given: not written
+    (tmp_path / "r.toml").write_text(text)
+    back = load_robot(tmp_path / "r.toml")
+    assert nominal_values(back) == nominal_values(robot)
+    assert {k: v for k, v in back.measured.items() if v} == measured
