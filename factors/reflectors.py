@@ -138,10 +138,10 @@ class Reflectors(Measurement):
                                  "measured at no configuration; remove its columns")
         check_count(len(numbers), f"{where}: columns for reflectors {', '.join(f'r{j}' for j in numbers)}")
 
-    def used_layout_names(self, campaign):
+    def campaign_names(self, campaign, optional=False):
         return tuple(n for j in self.measured(campaign) for n in reflector_names(j))
 
-    def spec_layout_names(self, spec):
+    def spec_names(self, spec):
         return tuple(n for j in range(1, spec.reflectors + 1) for n in reflector_names(j))
 
     def spec_mask(self, spec, n, n_legs):
@@ -201,7 +201,7 @@ class Reflectors(Measurement):
 
     def simulate(self, robot, world_R_ee, world_t_ee, which, rng=None, noise=None, frames=None, spec=None):
         """The reflectors ``which`` asks for, in the instrument frame of ``frames`` (its target frame is not used)."""
-        values = robot.measured_values()
+        values = self.values(robot)
         R_I, t_I = (np.eye(3), np.zeros(3)) if frames is None else (frames.instrument_R_base, frames.instrument_t_base)
         p = np.full((len(world_R_ee), 3 * MAX_REFLECTORS), np.nan)
         for j in NUMBERS:
@@ -240,7 +240,7 @@ def check_robot_and_campaign(robot, campaign) -> None:
                              f"[reflectors], the campaign measures {', '.join(f'r{j}' for j in numbers)} (a simulated one: "
                              "--reflectors): give the same reflectors in both (or leave the table out for the "
                              "default places)")
-    values = robot.measured_values()
+    values = MEASUREMENT.values(robot)
     points = np.array([[values[n] for n in reflector_names(j)] for j in numbers])
     s = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
     if s[1] <= COLLINEAR * s[0]:
@@ -258,7 +258,7 @@ def registration_points(robot, campaign, world_R_ee, world_t_ee, rows):
 
     ``world_R_ee``, ``world_t_ee``: ``robot``'s poses at ``rows``; for a rigid registration of the instrument frame.
     """
-    values = robot.measured_values()
+    values = MEASUREMENT.values(robot)
     mask = MEASUREMENT.measured_mask(campaign)[rows]
     data = campaign.measurements[MEASUREMENT.field][rows].reshape(len(rows), MAX_REFLECTORS, 3)
     nominal, measured = [], []

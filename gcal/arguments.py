@@ -13,7 +13,8 @@ from gcal.errors import GcalInputError
 from gcal.factors import reflectors
 from gcal.io.methods import MethodSpec
 from gcal.io.noise import Noise
-from gcal.model.robot import Robot, load_robot
+from gcal.model.robot import Robot
+from gcal.io.robot_file import load_robot
 
 
 def load_campaign(path, n_legs: int = 6, units: ReadingUnits = DEFAULT_UNITS, rods_per_reading: int = 1) -> Campaign:

@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from gcal.arguments import method_spec
-from gcal.io.robot_files import load_robot_file
+from gcal.io.robot_file import load_robot_file
 from gcal.planning.monte_carlo import montecarlo
 
 ROBOT = Path(__file__).resolve().parent.parent / "robots" / "delta_printer.toml"

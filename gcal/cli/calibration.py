@@ -11,8 +11,7 @@ from gcal.errors import GcalInputError
 from gcal.io.delta_files import is_delta_file
 from gcal.io.files import OutputUnit
 from gcal.io.noise import Noise
-from gcal.io.robot_files import load_robot_file, robot_file_text, rods_per_reading
-from gcal.model.robot import load_robot
+from gcal.io.robot_file import load_robot, load_robot_file, robot_file_text, rods_per_reading
 
 
 def cmd_calibrate(args):

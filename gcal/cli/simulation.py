@@ -7,7 +7,7 @@ from gcal.errors import GcalInputError
 from gcal.io.files import OutputUnit
 from gcal.io.noise import Noise
 from gcal.planning.parallel import check_scheduler, check_workers
-from gcal.io.robot_files import load_robot_file, robot_file_text, rods_per_reading
+from gcal.io.robot_file import load_robot_file, robot_file_text, robot_toml, rods_per_reading
 from gcal.planning.scheduler import check_scheduler, probe
 
 
@@ -48,7 +48,7 @@ def truth_text(sim, source) -> str:
     text = sim.truth_toml()
     if rods_per_reading(source) == 1:
         return text
-    frames = text[len(sim.truth.to_toml()):]            # the true instrument and target frames, if any
+    frames = text[len(robot_toml(sim.truth)):]            # the true instrument and target frames, if any
     return robot_file_text(sim.truth, source, "true robot") + frames
 
 

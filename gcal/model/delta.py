@@ -151,7 +151,7 @@ class LinearDelta(PairedRods):
         rail /= np.linalg.norm(rail, axis=1, keepdims=True)
         offsets = robot.offsets.reshape(3, 2)
         base = robot.base.reshape(3, 2, 3) + (offsets - offsets[:, :1])[..., None] * u
-        v = robot.measured_values()
+        v = self.probe_values() | robot.measured
         normal = np.array([-v["bed_tx"], -v["bed_ty"], 1.0])
         bed_point = np.array([self.bed_point[0], self.bed_point[1],
                               v["bed_z"] + v["bed_tx"] * self.bed_point[0] + v["bed_ty"] * self.bed_point[1]])

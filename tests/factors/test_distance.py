@@ -229,7 +229,7 @@ def test_the_command_line_simulates_and_calibrates_distances_on_a_stewart_gough(
     """Distances alone with the legs, as a user runs it: the method read from the columns, a consistent fit,
     and every parameter it calls identifiable within 4σ of the simulated truth."""
     import json
-    from gcal.model.robot import load_robot
+    from gcal.io.robot_file import load_robot
     data, out = tmp_path / "d.csv", tmp_path / "R.json"
     code, _, err = cli("simulate", "--method", "distance", "--seed", 4, "--out", data)
     assert code == 0, err

@@ -11,7 +11,9 @@ from gcal.estimation.graph import Problem, initial_state
 from gcal.estimation.identifiability import identify_problem
 from gcal.errors import GcalInputError
 from gcal.factors.reflectors import MAX_REFLECTORS, MEASUREMENT, reflector_columns, reflector_names
+from gcal.factors.registry import nominal_values
 from gcal.io.campaign import campaign_csv
+from gcal.io.robot_file import robot_toml
 from gcal.io.methods import MethodSpec
 from gcal.io.noise import Noise
 from gcal.model.lie import Frames, expmap
@@ -75,7 +77,7 @@ def test_four_reflectors_some_hidden_at_some_configurations_recover_the_geometry
 
 
 def test_the_default_places_of_more_reflectors_are_distinct_and_off_one_line():
-    values = TABLE_1.measured_values()
+    values = nominal_values(TABLE_1)
     points = np.array([[values[n] for n in reflector_names(j)] for j in range(1, MAX_REFLECTORS + 1)])
     assert len({tuple(p) for p in points}) == MAX_REFLECTORS
     np.testing.assert_array_equal(points[:3, :2], TABLE_1.platform[[0, 2, 4], :2])    # legs 1, 3, 5 as before
@@ -136,7 +138,7 @@ def test_reflectors_need_not_be_numbered_without_a_gap(cli, tmp_path):
 def test_a_robot_file_placing_other_reflectors_than_the_campaign_measures_is_refused(cli, tmp_path):
     data = _write(tmp_path / "c.csv", _campaign_lines())
     robot = tmp_path / "r.toml"
-    robot.write_text(TABLE_1.to_toml() + "[reflectors]\nr1 = [0.1, 0.0, 0.05]\nr2 = [0.0, 0.3, 0.05]\n"
+    robot.write_text(robot_toml(TABLE_1) + "[reflectors]\nr1 = [0.1, 0.0, 0.05]\nr2 = [0.0, 0.3, 0.05]\n"
                      "r3 = [-0.2, 0.1, 0.05]\n")
     code, _, err = cli("calibrate", "--data", data, "--robot", robot, "--out", tmp_path / "R.json")
     assert_one_line_error(code, err, "[reflectors]", "r1, r2, r3,", "r1, r2, r3, r4")
@@ -146,7 +148,7 @@ def test_collinear_nominal_reflectors_are_refused(cli, tmp_path):
     lines = _campaign_lines(3)
     data = _write(tmp_path / "c.csv", lines)
     robot = tmp_path / "line.toml"
-    robot.write_text(TABLE_1.to_toml() + "[reflectors]\nr1 = [0.0, 0.0, 0.05]\nr2 = [0.1, 0.1, 0.05]\n"
+    robot.write_text(robot_toml(TABLE_1) + "[reflectors]\nr1 = [0.0, 0.0, 0.05]\nr2 = [0.1, 0.1, 0.05]\n"
                      "r3 = [0.3, 0.3, 0.05]\n")
     code, _, err = cli("calibrate", "--data", data, "--robot", robot, "--out", tmp_path / "R.json")
     assert_one_line_error(code, err, "r1, r2, r3", "one line")
@@ -200,7 +202,7 @@ def test_identify_simulate_montecarlo_and_plan_take_n_reflectors(cli, tmp_path, 
 
 def test_a_robot_file_placing_four_reflectors_makes_four_the_default_count(cli, tmp_path):
     robot = tmp_path / "four.toml"
-    robot.write_text(TABLE_1.to_toml() + "[reflectors]\nr1 = [0.1, 0.0, 0.05]\nr2 = [0.0, 0.3, 0.05]\n"
+    robot.write_text(robot_toml(TABLE_1) + "[reflectors]\nr1 = [0.1, 0.0, 0.05]\nr2 = [0.0, 0.3, 0.05]\n"
                      "r3 = [-0.2, 0.1, 0.05]\nr4 = [0.0, -0.2, 0.05]\n")
     code, printed, err = cli("identify", "--method", "reflectors", "--robot", robot)
     assert code == 0 and f"rank              {POSE_RANK - 6 + 12}" in printed, err
