@@ -11,6 +11,7 @@ import numpy as np
 from gcal.factors import keys
 from gcal.factors._custom import geometry_columns, pose_geometry_factor, wrap_angle
 from gcal.factors.measurement import Block, Measurement, add_noise, diagonal, fill
+from gcal.factors.rod_frame import joint_angles
 from gcal.model.lie import base_frame, normalize, skew
 
 
@@ -95,15 +96,17 @@ def residual_encoders(world_R_ee, world_t_ee, g, layout, angles, measured, jacob
         H_geom = geometry_columns(len(angles), n, layout.size)
     cache = {}
     for row, (leg, j) in enumerate(angles):
-        if leg not in cache:
+        if leg not in cache and not layout.leg_type.fixed_base_joint:
+            cache[leg] = joint_angles(world_R_ee, world_t_ee, g, layout, leg - 1, jacobians)
+        elif leg not in cache:
             H = [] if jacobians else None
             theta = predict_ujoint_angles(world_R_ee, world_t_ee, base[leg - 1], platform[leg - 1], R0, H)
-            cache[leg] = theta, H, ujoint_geometry_jacobian(H, leg - 1, D, layout) if jacobians else None
-        theta, H, Hg = cache[leg]
+            cache[leg] = (theta, H[0], ujoint_geometry_jacobian(H, leg - 1, D, layout)) if jacobians else (theta,)
+        theta, *Hs = cache[leg]
         e[:, row] = theta[:, j - 1] - measured[:, row]
         if jacobians:
-            H_pose[:, row] = H[0][:, j - 1]
-            H_geom[:, row] = Hg[:, j - 1]
+            H_pose[:, row] = Hs[0][:, j - 1]
+            H_geom[:, row] = Hs[1][:, j - 1]
         k = layout.encoder_offset_index(leg, j)
         if k is not None:
             e[:, row] += g[k]
@@ -203,20 +206,27 @@ class Encoders(Measurement):
         """
         n_legs = which.shape[1] // 2
         out = np.full(which.shape, np.nan)
-        R0, _ = base_frame(robot.base)
         if noise is not None:
             for leg, j in spec.encoders:
-                theta = predict_ujoint_angles(world_R_ee, world_t_ee, robot.base[leg - 1], robot.platform[leg - 1],
-                                              R0)[:, j - 1]
+                theta = robot_joint_angles(robot, world_R_ee, world_t_ee, leg - 1)[:, j - 1]
                 out[:, 2 * (leg - 1) + j - 1] = wrap_angle(add_noise(theta + robot.encoder_offsets[leg - 1, j - 1],
                                                                      rng, noise, "angle"))
             return fill(which, out)
         mask = which.reshape(-1, n_legs, 2)
         for i in np.flatnonzero(mask.any(axis=(0, 2))):
             rows = np.flatnonzero(mask[:, i].any(axis=1))
-            theta = predict_ujoint_angles(world_R_ee[rows], world_t_ee[rows], robot.base[i], robot.platform[i], R0)
+            theta = robot_joint_angles(robot, world_R_ee[rows], world_t_ee[rows], i)
             out[rows, 2 * i:2 * i + 2] = wrap_angle(theta + robot.encoder_offsets[i])
         return fill(which, out)
+
+
+def robot_joint_angles(robot, world_R_ee, world_t_ee, leg):
+    """``(n, 2)`` angles of leg ``leg``'s (0-based) base-side U-joint on ``robot`` at the poses."""
+    if robot.leg_type.fixed_base_joint:
+        R0, _ = base_frame(robot.base)
+        return predict_ujoint_angles(world_R_ee, world_t_ee, robot.base[leg], robot.platform[leg], R0)
+    layout = robot.layout()
+    return joint_angles(world_R_ee, world_t_ee, robot.vector(layout), layout, leg, jacobians=False)[0]
 
 
 MEASUREMENT = Encoders(

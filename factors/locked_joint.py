@@ -17,6 +17,7 @@ from gcal.factors import keys
 from gcal.factors._custom import custom_factor, pose_arrays, wrap_angle
 from gcal.factors.measurement import Block, Measurement, NoiseKey, diagonal
 from gcal.factors.encoders import predict_ujoint_angles, ujoint_geometry_jacobian
+from gcal.factors.rod_frame import joint_angles, rod_frame, scatter
 from gcal.model.lie import base_frame, logmap, right_jacobian_inverse, rot_x, rot_y
 
 
@@ -25,6 +26,9 @@ def residual_locked_ujoint(world_R_ee, world_t_ee, g, layout, leg, set_theta):
 
     Returns ``(e, H_pose (n, 2, 6), H_geom (n, 2, P), H_set (n, 2, 2))``.
     """
+    if not layout.leg_type.fixed_base_joint:
+        theta, H_pose, H_geom = joint_angles(world_R_ee, world_t_ee, g, layout, leg - 1)
+        return wrap_angle(theta - set_theta), H_pose, H_geom, -np.broadcast_to(np.eye(2), (theta.shape[0], 2, 2))
     base = layout.base_points(g)
     R0, D = base_frame(base)
     H = []
@@ -57,6 +61,8 @@ def residual_locked_sjoint(world_R_ee, world_t_ee, g, layout, leg, set_R):
 
     ``set_R`` ``(n, 3, 3)``. Returns ``(e, H_pose (n, 3, 6), H_geom (n, 3, P), H_set (n, 3, 3))``.
     """
+    if not layout.leg_type.fixed_base_joint:
+        return _moving_sjoint(world_R_ee, world_t_ee, g, layout, leg, set_R)
     base = layout.base_points(g)
     R0, D = base_frame(base)
     H = []
@@ -70,6 +76,18 @@ def residual_locked_sjoint(world_R_ee, world_t_ee, g, layout, leg, set_R):
     H_pose[:, :, :3] += np.eye(3)
     H_leg = [None, -R_relT @ H[1], -R_relT @ H[2], -R_relT @ H[3]]
     H_geom = ujoint_geometry_jacobian(H_leg, leg - 1, D, layout)
+    return e, Jinv @ H_pose, Jinv @ H_geom, -Jinv @ np.swapaxes(E, -1, -2)
+
+
+def _moving_sjoint(world_R_ee, world_t_ee, g, layout, leg, set_R):
+    """:func:`residual_locked_sjoint` for a leg whose U-joint the actuator moves (:mod:`gcal.factors.rod_frame`)."""
+    _, _, R_leg, J_delta = rod_frame(world_R_ee, world_t_ee, g, layout, leg - 1, orientation=True)
+    R_rel = np.swapaxes(R_leg, -1, -2) @ world_R_ee
+    E = np.swapaxes(set_R, -1, -2) @ R_rel
+    e = logmap(E)
+    Jinv = right_jacobian_inverse(e)
+    H_pose, H_geom = scatter(-np.swapaxes(R_rel, -1, -2) @ J_delta, leg - 1, layout, g)
+    H_pose[:, :, :3] += np.eye(3)
     return e, Jinv @ H_pose, Jinv @ H_geom, -Jinv @ np.swapaxes(E, -1, -2)
 
 
@@ -146,6 +164,8 @@ class LockedJoint(Measurement):
 
     def initial_values(self, lock_sets, world_R_ee, world_t_ee, robot):
         """``({set: θ (2,)}, {set: R (3, 3)})``: each set's shared unknown from the poses of its rows on ``robot``."""
+        if not robot.leg_type.fixed_base_joint:
+            return _moving_initial_values(lock_sets, world_R_ee, world_t_ee, robot)
         R0, _ = base_frame(robot.base)
         theta, rot = {}, {}
         for s, (joint, leg, rows) in lock_sets.items():
@@ -155,6 +175,20 @@ class LockedJoint(Measurement):
             else:
                 rot[s] = predict_sjoint_rotation(*args)[0]
         return theta, rot
+
+
+def _moving_initial_values(lock_sets, world_R_ee, world_t_ee, robot):
+    """:meth:`LockedJoint.initial_values` for legs whose U-joint the actuator moves."""
+    layout = robot.layout()
+    g, theta, rot = robot.vector(layout), {}, {}
+    for s, (joint, leg, rows) in lock_sets.items():
+        angles, _, R_leg, _ = rod_frame(world_R_ee[rows], world_t_ee[rows], g, layout, leg - 1, jacobians=False,
+                                        orientation=joint == "S")
+        if joint == "U":
+            theta[s] = angles.mean(axis=0)
+        else:
+            rot[s] = (np.swapaxes(R_leg, -1, -2) @ world_R_ee[rows])[0]
+    return theta, rot
 
 
 MEASUREMENT = LockedJoint(

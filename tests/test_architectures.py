@@ -45,6 +45,16 @@ def _measured(spec, layout, g, R, t, R0):
     return np.linalg.norm((R @ platform) + t - base, axis=1)[:, None]
 
 
+def central_differences(measure, g0):
+    """``d measure / d g`` at ``g0`` by central differences of step :data:`STEP`, one column per parameter."""
+    J = np.empty((measure(g0).size, g0.size))
+    for j in range(g0.size):
+        d = np.zeros(g0.size)
+        d[j] = STEP
+        J[:, j] = (measure(g0 + d) - measure(g0 - d)) / (2 * STEP)
+    return J
+
+
 def numerical_rank(robot, spec, seed=7):
     """Rank of d(measurements)/d(parameters) with the legs exact, the Jacobian and the layout.
 
@@ -61,11 +71,7 @@ def numerical_rank(robot, spec, seed=7):
         assert ok.all()
         return _measured(spec, layout, g, R, t, R0).ravel()
 
-    J = np.empty((measure(g0).size, layout.size))
-    for j in range(layout.size):
-        d = np.zeros(layout.size)
-        d[j] = STEP
-        J[:, j] = (measure(g0 + d) - measure(g0 - d)) / (2 * STEP)
+    J = central_differences(measure, g0)
     s = np.linalg.svd(J, compute_uv=False)
     return int(np.sum(s > GAP * s[0])), J, layout
 
@@ -106,33 +112,43 @@ DOCUMENTED = {
 RECOVERY = [(name, method) for name in sorted(FILES) for method in ("pose", "position")]
 
 
-def _recovery(name, method, noise, seed):
+def recovery(name, spec, noise, seed, size=3):
+    """Calibrate a campaign of ``size`` default campaigns simulated on robot ``name`` perturbed by 2 mm / 2 mrad."""
     robot = load_robot(FILES[name])
-    spec = MethodSpec(method, architecture=robot.architecture)
     ident = identify_method(robot, spec)
     layout = spec.layout()
     rng = np.random.default_rng(seed)
     truth = perturb_robot(robot, layout, ident.identifiable, rng, length_sigma=2e-3, angle_sigma=2e-3)
-    campaign, _, _ = simulate_campaign(truth, spec, spec.default_configurations() * 3, rng, noise=noise)
-    result = calibrate(Problem(robot, campaign, layout, noise or Noise()), method=method)
+    campaign, _, _ = simulate_campaign(truth, spec, spec.default_configurations() * size, rng, noise=noise)
+    result = calibrate(Problem(robot, campaign, layout, noise or Noise()), method=spec.method)
     assert result.converged, result.message
     idx = layout.indices(ident.identifiable)
     return result, truth.vector(layout)[idx], result.robot.vector(layout)[idx], idx, layout
 
 
-@pytest.mark.parametrize("name,method", RECOVERY)
-def test_every_identifiable_parameter_is_recovered_within_4_sigma(name, method):
-    result, true, est, idx, layout = _recovery(name, method, Noise(), seed=11)
+def assert_within_4_sigma(result, true, est, idx, layout):
     z = (est - true) / result.std[idx]
     assert np.abs(z).max() < 4, dict(zip(np.array(layout.names)[idx], np.round(z, 2)))
 
 
-@pytest.mark.parametrize("name,method", RECOVERY)
-def test_a_noise_free_campaign_is_recovered_exactly(name, method):
-    result, true, est, idx, layout = _recovery(name, method, None, seed=12)
+def assert_exact(result, true, est, idx, layout):
     lengths = np.array([n not in layout.angle_names() for n in np.array(layout.names)[idx]])
     np.testing.assert_allclose(est[lengths], true[lengths], rtol=0, atol=1e-9)
     np.testing.assert_allclose(est[~lengths], true[~lengths], rtol=0, atol=1e-8)
+
+
+def _spec(name, method):
+    return MethodSpec(method, architecture=load_robot(FILES[name]).architecture)
+
+
+@pytest.mark.parametrize("name,method", RECOVERY)
+def test_every_identifiable_parameter_is_recovered_within_4_sigma(name, method):
+    assert_within_4_sigma(*recovery(name, _spec(name, method), Noise(), seed=11))
+
+
+@pytest.mark.parametrize("name,method", RECOVERY)
+def test_a_noise_free_campaign_is_recovered_exactly(name, method):
+    assert_exact(*recovery(name, _spec(name, method), None, seed=12))
 
 
 @pytest.mark.parametrize("fmt", ["linuxcnc", "json"])

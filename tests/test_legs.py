@@ -12,6 +12,7 @@ from gcal.errors import GcalInputError
 from gcal.factors import keys
 from gcal.factors.leg_length import PAIR_WEIGHT, make_leg_length_factor
 from gcal.io.delta_files import read_delta_robot
+from gcal.io.methods import MethodSpec
 from gcal.model import kinematics
 from gcal.model.legs import LEG_TYPES, leg_type
 from gcal.model.robot import TABLE_1, load_robot, save_robot
@@ -203,10 +204,11 @@ def test_a_bad_leg_table_is_one_exit_2_line(case, tmp_path, capsys):
 
 
 @pytest.mark.parametrize("method", ["locked", "encoders"])
-def test_locks_and_encoders_are_refused_on_moving_base_joints(method, capsys):
-    assert main(["identify", "--robot", str(ROBOTS / "hexaglide.toml"), "--method", method]) == 2
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "'pus' legs" in err and "carriage" in err, err
+def test_locks_and_encoders_are_refused_on_rods_with_no_u_joint(method):
+    assert not LEG_TYPES["pss"].base_ujoint and all(LEG_TYPES[t].base_ujoint for t in ("ups", "pus", "rus"))
+    with pytest.raises(GcalInputError, match="'pss' legs have ball joints at both ends") as info:
+        MethodSpec.from_options(method, architecture="pss")
+    assert len(str(info.value).splitlines()) == 1
 
 
 def test_a_wrong_architecture_layout_is_refused():

@@ -39,10 +39,10 @@ class MethodSpec:
         if self.method not in METHODS:
             raise GcalInputError(f"unknown method {self.method!r}; expected one of {', '.join(METHODS)}")
         legs = leg_type(self.architecture)
-        if self.method in ("locked", "encoders") and not legs.fixed_base_joint:
-            raise GcalInputError(f"method {self.method!r} is for U-joints fixed on the base; {legs.name!r} legs carry "
-                                 f"theirs on the moving {legs.coordinate.split()[0]}, which gcal does not model for "
-                                 f"locks or encoders (use pose, position, inclinometers or ballbar)")
+        if self.method in ("locked", "encoders") and not legs.base_ujoint:
+            raise GcalInputError(f"method {self.method!r} needs a U-joint at each rod's base end; {legs.name!r} legs "
+                                 "have ball joints at both ends, whose rods spin freely about their own axis "
+                                 "(use pose, position, inclinometers or ballbar)")
         if self.method == "locked":
             if not self.locked:
                 raise GcalInputError("method 'locked' needs at least one locked joint (--locked U1,S4)")

@@ -12,6 +12,7 @@ import numpy as np
 from gcal.io.campaign import lock_sets_of
 from gcal.errors import GcalInputError
 from gcal.factors.encoders import predict_ujoint_angles
+from gcal.factors.rod_frame import lay_rod, robot_rod_frame
 from gcal.model.kinematics import home_pose, in_reach, readings, strokes
 from gcal.model.lie import base_frame, normalize, rot_x, rot_y
 from gcal.io.methods import MethodSpec
@@ -80,6 +81,10 @@ def commanded_poses(true_robot: Robot, nominal: Robot, candidates: Candidates, q
     R0t, _ = base_frame(true_robot.base)
     for _, (kind, leg, rows) in candidates.lock_sets().items():
         i = leg - 1
+        if not nominal.leg_type.fixed_base_joint:
+            R[rows], t[rows] = _moving_lock_poses(true_robot, nominal, kind, i, candidates.world_R_ee[rows],
+                                                  candidates.world_t_ee[rows])
+            continue
         an, bn, at, bt = nominal.base[i], nominal.platform[i], true_robot.base[i], true_robot.platform[i]
         Rk, tk = candidates.world_R_ee[rows], candidates.world_t_ee[rows]
         length = np.linalg.norm(Rk @ bn + tk - an, axis=1)
@@ -101,6 +106,26 @@ def commanded_poses(true_robot: Robot, nominal: Robot, candidates: Candidates, q
 
 
 # --- visiting order -----------------------------------------------------------------------------------
+
+def _moving_lock_poses(true_robot: Robot, nominal: Robot, kind: str, i: int, Rk, tk):
+    """:func:`commanded_poses` of one lock set on legs whose U-joint the actuator moves (leg ``i`` 0-based).
+
+    The locked leg keeps the target's reading ``q`` (its actuated coordinate on the true robot is
+    ``q + qoff``), and its U-joint the angles of the set's first row on the true robot (a locked U-joint,
+    with the target's orientation), or those angles moved as the targets' (a locked S-joint, with the first
+    row's leg-to-platform rotation).
+    """
+    q = strokes(Rk, tk, nominal)[:, i] - nominal.offsets[i]
+    theta_0, R_leg_0 = robot_rod_frame(true_robot, Rk[:1], tk[:1], i)
+    bt = true_robot.platform[i]
+    if kind == "U":
+        p, _ = lay_rod(true_robot, i, q + true_robot.offsets[i], np.repeat(theta_0, len(Rk), axis=0))
+        return Rk, p - Rk @ bt
+    theta_n, _ = robot_rod_frame(nominal, Rk, tk, i)
+    p, R_leg = lay_rod(true_robot, i, q + true_robot.offsets[i], theta_0 + (theta_n - theta_n[0]))
+    R = R_leg @ (R_leg_0[0].T @ Rk[0])
+    return R, p - R @ bt
+
 
 def visiting_order(robot: Robot, candidates: Candidates, rows) -> np.ndarray:
     """``rows`` reordered into a short path in joint space: nearest neighbour from home, then 2-opt.

@@ -26,6 +26,7 @@ from gcal.io.csv_table import check_columns, check_rows, csv_text, numbers, read
 from gcal.analysis.design import frame_layout, identify_method
 from gcal.errors import GcalInputError
 from gcal.factors.encoders import predict_ujoint_angles
+from gcal.factors.rod_frame import robot_rod_frame
 from gcal.model.kinematics import in_reach, leg_jacobian, readings, strokes
 from gcal.model.lie import base_frame, matrix_to_quaternion, quaternion_to_matrix, rot_x, rot_y
 from gcal.io.methods import MethodSpec
@@ -155,11 +156,15 @@ def _check_lock_sets(where, robot: Robot, c: Candidates):
         if rows.size < 2:
             raise GcalInputError(f"{where} row {rows[0] + 1}: lock set {s} has one row; a lock set needs two or more")
         a, b = robot.base[leg - 1], robot.platform[leg - 1]
-        theta = predict_ujoint_angles(c.world_R_ee[rows], c.world_t_ee[rows], a, b, R0)
+        if robot.leg_type.fixed_base_joint:
+            theta = predict_ujoint_angles(c.world_R_ee[rows], c.world_t_ee[rows], a, b, R0)
+            R_leg = R0 @ rot_x(theta[:, 0]) @ rot_y(theta[:, 1])
+        else:
+            theta, R_leg = robot_rod_frame(robot, c.world_R_ee[rows], c.world_t_ee[rows], leg - 1)
         if kind == "U":
             off = np.abs(theta - theta[0]).max(axis=1)
         else:
-            R_rel = np.swapaxes(R0 @ rot_x(theta[:, 0]) @ rot_y(theta[:, 1]), -1, -2) @ c.world_R_ee[rows]
+            R_rel = np.swapaxes(R_leg, -1, -2) @ c.world_R_ee[rows]
             off = np.linalg.norm(R_rel - R_rel[0], axis=(1, 2))
         bad = np.flatnonzero(off > LOCK_TOLERANCE)
         if bad.size:

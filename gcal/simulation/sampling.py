@@ -16,7 +16,8 @@ import numpy as np
 from gcal.model import kinematics
 from gcal.errors import GcalInputError
 from gcal.factors.encoders import predict_ujoint_angles
-from gcal.model.lie import base_frame, expmap, rot_x, rot_y
+from gcal.factors.rod_frame import lay_rod, robot_rod_frame
+from gcal.model.lie import base_frame, expmap, rot_x, rot_y, wrap_angle
 from gcal.model.delta import paired_pose
 from gcal.model.robot import Robot
 
@@ -87,6 +88,8 @@ def sample_locked_ujoint(robot: Robot, leg: int, n: int, rng: np.random.Generato
     ``(world_R_ee (n, 3, 3), world_t_ee (n, 3))``.
     """
     n = check_count(n, "n")
+    if not robot.leg_type.fixed_base_joint:
+        return _sample_moving_lock(robot, "U", leg, n, rng, workspace, play)
     a, b, R0, _, theta_ref = _reference_leg(robot, leg, rng, workspace)
     R_home, _ = kinematics.home_pose(robot)
 
@@ -113,6 +116,8 @@ def sample_locked_sjoint(robot: Robot, leg: int, n: int, rng: np.random.Generato
     ``(world_R_ee (n, 3, 3), world_t_ee (n, 3))``.
     """
     n = check_count(n, "n")
+    if not robot.leg_type.fixed_base_joint:
+        return _sample_moving_lock(robot, "S", leg, n, rng, workspace, play)
     a, b, R0, R_ref, theta_ref = _reference_leg(robot, leg, rng, workspace)
     leg_R_ee = (R0 @ rot_x(theta_ref[0]) @ rot_y(theta_ref[1])).T @ R_ref[0]   # R_legᵀ·R_k, fixed by the lock
     # The leg's angles get the workspace's angle range. (Tied to the translation box
@@ -129,6 +134,43 @@ def sample_locked_sjoint(robot: Robot, leg: int, n: int, rng: np.random.Generato
         return R, a + length[:, None] * R_leg[:, :, 2] - R @ b
 
     return _rejection_sample(robot, n, draw, workspace, f"sample_locked_sjoint(leg={leg})")
+
+
+def _sample_moving_lock(robot: Robot, kind: str, leg: int, n: int, rng, workspace: Workspace, play: float):
+    """:func:`sample_locked_ujoint` (``kind`` "U") or :func:`sample_locked_sjoint` ("S") for legs whose
+    U-joint the actuator moves: the actuated coordinate ``s`` is drawn in ``robot.leg_length`` and the rod
+    laid from the joint's centre ``A(s)`` in the joint's frame ``M(q)·R_0`` (:mod:`gcal.factors.rod_frame`),
+    ``T·B = A(s) + ℓ·M·R_0·Rx(θ1)·Ry(θ2)·e_z``. A pose whose closure's branch gives another ``s`` (the leg
+    would be the other assembly) is dropped.
+    """
+    i, legs = check_leg(leg, robot) - 1, robot.leg_type
+    R_ref, t_ref = sample_poses(robot, 1, rng, workspace)
+    theta_ref, leg_R_ref = robot_rod_frame(robot, R_ref, t_ref, i)
+    leg_R_ee = leg_R_ref[0].T @ R_ref[0]                # R_legᵀ·R_k, fixed by an S-joint's lock
+    A0, x, b = robot.base[i:i + 1], robot.leg_parameters[i:i + 1], robot.platform[i]
+    R_home, _ = kinematics.home_pose(robot)
+
+    def draw(m):
+        s = rng.uniform(*robot.leg_length, m)
+        if kind == "U":
+            R = _orientations(R_home, m, rng, workspace.rotation)
+            theta = theta_ref + (rng.normal(0.0, play, (m, 2)) if play > 0 else np.zeros((m, 2)))
+        else:
+            theta = theta_ref + rng.uniform(-workspace.rotation, workspace.rotation, (m, 2))
+        p, R_leg = lay_rod(robot, i, s, theta)
+        if kind == "S":
+            R = R_leg @ leg_R_ee
+            if play > 0:
+                R = R @ expmap(rng.normal(0.0, play, (m, 3)))
+        back = legs.stroke(A0, x, p[:, None])[:, 0] - s
+        t = p - R @ b
+        t[~(np.abs(wrap_angle(back) if legs.angular else back) < BRANCH_TOLERANCE)] = np.nan   # other branch
+        return R, t
+
+    return _rejection_sample(robot, n, draw, workspace, f"sample_locked_{kind.lower()}joint(leg={leg})")
+
+
+BRANCH_TOLERANCE = 1e-9   # m or rad: the inverse kinematics gives s back to rounding (~1e-15) on its own branch
 
 
 def _reference_leg(robot: Robot, leg: int, rng: np.random.Generator, workspace: Workspace):

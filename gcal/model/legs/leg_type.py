@@ -72,8 +72,27 @@ class LegType(ABC):
 
     @property
     def fixed_base_joint(self) -> bool:
-        """True when the base-side joint does not move with the actuator (locks and encoders need it)."""
+        """True when the base-side joint does not move with the actuator: locks and encoders take the paper's equations."""
         return not any(j.point == "A" and j.moves for j in self.joints)
+
+    @property
+    def base_ujoint(self) -> bool:
+        """True when the rod's base end is a U-joint: its angles (encoders) and the rod's orientation are defined."""
+        return any(j.kind == "U" and j.point == "A" for j in self.joints)
+
+    def joint_axes(self, x, q, H=None):
+        """The rotation ``M(x, q)`` ``(…, L, 3, 3)`` that carries the base-side U-joint's axes from ``R_0``.
+
+        The U-joint's frame is ``M·R_0`` (``R_0`` the base frame of ``A0_1, A0_2, A0_n``), its centre
+        ``A(q + qoff)``. ``H`` receives ``[ω_q (…, L, 3), ω_x (…, L, 3, k)]``, the derivatives as rotations
+        about base-frame axes: ``M(q + dq) = Exp(ω_q·dq)·M``. Here ``M = I``: axes fixed in the base frame
+        (a fixed U-joint, or one on a carriage that only translates); a type whose actuator turns the joint
+        overrides this.
+        """
+        q = np.asarray(q, dtype=float)
+        if H is not None:
+            H[:] = [np.zeros(q.shape + (3,)), np.zeros(q.shape + (3, x.shape[1]))]
+        return np.broadcast_to(np.eye(3), q.shape + (3, 3))
 
     @abstractmethod
     def attachment(self, x, s, H=None):

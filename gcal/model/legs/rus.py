@@ -9,9 +9,13 @@
 Branch of the inverse kinematics: with ``d = T·B_i − A0_i``, ``a = h_i·d``, ``b = v_i·d`` and
 ``K = (r_i² + ‖d‖² − ℓ_i²)/(2 r_i)``, ``θ = atan2(b, a) + arccos(K/√(a² + b²))``: the crank ahead of the
 joint's direction, turning positively about ``w_i``. The other branch is the same robot with ``w_i`` reversed.
+
+The U-joint turns with the crank: its axes are ``R_0``'s turned by the reading ``q_i`` about ``w_i``,
+``M_i = Exp(q_i·w_i)`` (:meth:`Rus.joint_axes`), so they are ``R_0``'s where the reading is zero.
 """
 import numpy as np
 
+from gcal.model.lie import expmap, right_jacobian
 from gcal.model.legs.leg_type import (MOVING_U, ROD, LegParam, LegType, direction, direction_angles,
                                       direction_from_file, fixed_rod)
 
@@ -68,6 +72,19 @@ class Rus(LegType):
 
     def rod(self, x, s, H=None):
         return fixed_rod(x, s, 3, H)
+
+    def joint_axes(self, x, q, H=None):
+        """``M = Exp(q·w)``: the U-joint's axes turn with the crank; ``ω_x = Jr(q·w)ᵀ·q·dw/d[az, el]``."""
+        Hw = [] if H is not None else None
+        w = direction(x[:, 0], x[:, 1], Hw)                    # (L, 3)
+        q = np.asarray(q, dtype=float)
+        phi = q[..., None] * w
+        M = expmap(phi)
+        if H is not None:
+            d_x = np.zeros(q.shape + (3, x.shape[1]))
+            d_x[..., :2] = np.swapaxes(right_jacobian(phi), -1, -2) @ (q[..., None, None] * Hw[0])
+            H[:] = [np.broadcast_to(w, phi.shape), d_x]
+        return M
 
     def stroke(self, A0, x, p):
         """``θ = atan2(b, a) + arccos(K/√(a² + b²))`` (module docstring); NaN out of reach."""
