@@ -52,10 +52,10 @@ class MethodSpec:
             raise GcalInputError(f"method {self.method!r} does not apply to a delta ({legs.name!r} legs, two rods per "
                                  f"carriage): its effector stays nearly level and its joints are on moving carriages; "
                                  f"use {', '.join(DELTA_METHODS)}")
-        if self.method in ("locked", "encoders") and not legs.fixed_base_joint:
-            raise GcalInputError(f"method {self.method!r} is for U-joints fixed on the base; {legs.name!r} legs carry "
-                                 f"theirs on the moving {legs.coordinate.split()[0]}, which gcal does not model for "
-                                 f"locks or encoders (use pose, position, inclinometers or ballbar)")
+        if self.method in ("locked", "encoders") and not legs.base_ujoint:
+            raise GcalInputError(f"method {self.method!r} needs a U-joint at each rod's base end; {legs.name!r} legs "
+                                 "have ball joints at both ends, whose rods spin freely about their own axis "
+                                 "(use pose, position, inclinometers or ballbar)")
         if self.method == "locked":
             if not self.locked:
                 raise GcalInputError("method 'locked' needs at least one locked joint (--locked U1,S4)")
