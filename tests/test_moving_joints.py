@@ -18,7 +18,7 @@ from gcal.io.methods import MethodSpec
 from gcal.io.noise import Noise
 from gcal.model.kinematics import direct_kinematics, readings
 from gcal.model.lie import base_frame, logmap
-from gcal.model.robot import load_robot
+from gcal.io.robot_file import load_robot
 from gcal.planning.candidates import commanded_poses, sample_candidates
 from gcal.planning.monte_carlo import montecarlo
 from gcal.simulation.simulator import perturb_robot, sample_poses, simulate_campaign
