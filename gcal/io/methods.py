@@ -15,7 +15,7 @@ from gcal.model.parameters import N_LEGS, Layout, check_leg_count
 
 METHODS = registry.methods()
 # What a delta (two rods per carriage) can be calibrated from: heights, and the tool point tracked or its pose.
-DELTA_METHODS = ("probe", "position", "pose")
+DELTA_METHODS = ("probe", "position", "pose", "distance")
 PAPER_SECTION = registry.paper_sections()
 
 

@@ -7,7 +7,7 @@ import numpy as np
 import gcal
 from gcal.api import calibration_layout
 from gcal.estimation.graph import Problem, initial_state, residual_blocks
-from gcal.estimation.identifiability import identify_problem
+from gcal.estimation.identifiability import identify_problem, r_diagonal
 from gcal.estimation.solve import marginal_information
 from gcal.factors.distance import partners
 from gcal.io.campaign import Campaign
@@ -74,22 +74,32 @@ def _numerical_rank(robot, campaign, h=1e-6):
 
     J = np.column_stack([(predict(g0 + h * e) - predict(g0 - h * e)) / (2 * h) for e in np.eye(len(g0))])
     s = np.linalg.svd(J / np.maximum(np.linalg.norm(J, axis=0), 1e-300), compute_uv=False)
-    return s / s[0]
+    return s / s[0], J, layout.names
+
+
+def _practical_rank(J, names, ident):
+    """The rank of the numerical ``J`` by identify's stated rule: QR in identify's priority order, columns of
+    unit norm, a column kept when its |R_jj| is above the delta's practical threshold."""
+    W = J[:, [list(names).index(n) for n in ident.priority_order]]
+    return int(np.sum(r_diagonal(W, ident.threshold) > ident.threshold))
 
 
 def test_on_a_delta_identify_with_and_without_distances_equals_an_independent_numerical_rank():
     """On the exact delta, 100 heights and 100 heights plus 50 distances: identify's rank equals the rank
-    of central differences of the closures solved for the poses (a gap of three decades and more). The
-    distances add no direction there (the rods' common shifts stay invisible to both), but they lift the
-    weakest identifiable direction by more than 10×."""
+    of central differences of the closures solved for the poses under the same practical threshold, and is at
+    most the exact rank, 28 for both (the singular values there have a gap of two decades and more). The
+    distances add no exact direction (the rods' common shifts stay invisible to both), but they lift the
+    weakest one by more than 10×."""
     robot = DELTA.robot()
     both, heights = _delta_campaign(robot, n=100)
     weakest = {}
     for name, campaign in (("heights", heights), ("both", both)):
-        s = _numerical_rank(robot, campaign)
+        s, J, names = _numerical_rank(robot, campaign)
         rank = int(np.sum(s > 1e-8))
         assert s[rank - 1] > 1e-7 and s[rank] < 1e-9, (name, s[rank - 2:rank + 2])
-        assert _identify(robot, campaign).rank == rank == 28, name
+        assert rank == 28, name
+        ident = _identify(robot, campaign)
+        assert ident.rank == _practical_rank(J, names, ident) <= rank, name
         weakest[name] = s[rank - 1]
     assert weakest["both"] > 10 * weakest["heights"]
 
