@@ -5,7 +5,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 import gcal
 from gcal.analysis.paper import identify_method
@@ -95,8 +94,6 @@ def test_the_probe_at_the_ideal_geometry_sees_41_of_72_and_not_the_probe_offset_
     assert _rank(J) == 41
 
 
-@pytest.mark.xfail(strict=True, reason="identify's probe analysis counts probe_ox and probe_oy as identifiable "
-                                       "on a level effector (rank 43 against 41), on the linear delta too")
 def test_identify_probe_at_the_ideal_geometry_matches_the_numerical_rank():
     R, t = sample_poses(ROBOT, 80, np.random.default_rng(6))
     J, _, _ = _probe_jacobian(ROBOT, t)

@@ -11,7 +11,7 @@ from gcal.estimation.graph import Problem, initial_state
 from gcal.estimation.identifiability import identify_problem
 from gcal.errors import GcalInputError
 from gcal.factors.reflectors import MAX_REFLECTORS, MEASUREMENT, reflector_columns, reflector_names
-from gcal.factors.registry import nominal_values
+from gcal.factors.registry import geometry_vector, nominal_values
 from gcal.io.campaign import campaign_csv
 from gcal.io.robot_file import robot_toml
 from gcal.io.methods import MethodSpec
@@ -44,7 +44,7 @@ def test_the_rank_is_the_pose_methods_less_six_plus_three_per_reflector(n, frame
     layout = layout.__class__(measured=layout.measured, frame=True) if frame else layout
     assert layout.measured == tuple(name for j in range(1, n + 1) for name in reflector_names(j))
     campaign, _, _ = simulate_campaign(TABLE_1, spec(n), 15, np.random.default_rng(7))
-    g0, h = TABLE_1.vector(layout), 1e-6
+    g0, h = geometry_vector(TABLE_1, layout), 1e-6
     J = np.column_stack([(closure_measurements(g0 + h * e, campaign.q, layout, ORIGIN)
                           - closure_measurements(g0 - h * e, campaign.q, layout, ORIGIN)) / (2 * h)
                          for e in np.eye(layout.size)])
@@ -72,7 +72,7 @@ def test_four_reflectors_some_hidden_at_some_configurations_recover_the_geometry
     assert result.converged and result.trusted, (result.message, result.fit)
     assert_within_4_sigma(result, truth, spec(4).layout(), ident.identifiable)
     idx = spec(4).layout().indices(ident.identifiable)
-    assert np.abs((TABLE_1.vector(spec(4).layout())[idx] - truth.vector(spec(4).layout())[idx])
+    assert np.abs((geometry_vector(TABLE_1, spec(4).layout())[idx] - geometry_vector(truth, spec(4).layout())[idx])
                   / result.std[idx]).max() > 10       # the estimate moved many σ from the nominal
 
 
