@@ -216,7 +216,7 @@ def test_a_bad_leg_table_is_one_exit_2_line(case, tmp_path, capsys):
 @pytest.mark.parametrize("method", ["locked", "encoders"])
 def test_locks_and_encoders_are_refused_on_rods_with_no_u_joint(method):
     assert not LEG_TYPES["pss"].base_ujoint and all(LEG_TYPES[t].base_ujoint for t in ("ups", "pus", "rus"))
-    with pytest.raises(GcalInputError, match="'pss' legs have ball joints at both ends") as info:
+    with pytest.raises(GcalInputError, match="'pss' legs") as info:      # a delta's rods: refused as a delta
         MethodSpec.from_options(method, architecture="pss")
     assert len(str(info.value).splitlines()) == 1
 
