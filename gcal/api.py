@@ -14,6 +14,7 @@ command line prints; where an argument has a command-line flag, the message
 names the flag.
 """
 from dataclasses import dataclass, replace
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -161,9 +162,11 @@ class Calibration:
         """Converged, and the residuals agree with the stated noise (the command's exit status 0)."""
         return self.result.trusted
 
-    @property
+    @cached_property
     def repeats(self) -> Repeats | None:
-        """The campaign's repeated configurations and their spread (:mod:`gcal.estimation.repeats`), or None."""
+        """The campaign's repeated configurations and their spread (:mod:`gcal.estimation.repeats`), or None.
+
+        Found once (the JSON and the printed line both use it)."""
         return repeated_configurations(self.campaign, self.problem.noise)
 
     def to_json(self) -> dict:

@@ -77,6 +77,38 @@ def test_repeated_readings_are_grouped_within_the_tolerance():
     assert [g.tolist() for g in repeat_groups(q)] == [[0, 3], [1, 5]]
 
 
+def _groups_row_by_row(q, tolerance):
+    """The grouping as defined: every row against every row not yet taken (n² work)."""
+    groups, taken = [], np.zeros(len(q), bool)
+    for k in range(len(q)):
+        if not taken[k]:
+            same = ~taken & (np.abs(q - q[k]).max(axis=1) <= tolerance)
+            taken |= same
+            if same.sum() > 1:
+                groups.append(np.flatnonzero(same).tolist())
+    return groups
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_grouping_equals_the_row_by_row_definition(seed):
+    """Chains of near readings (a row near two groups' first rows), readings equal on some legs, repeats anywhere."""
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(0.8, 1.2, (300, 6))
+    q[:, 2] = np.round(q[:, 2], 1)                     # one leg with few distinct readings: near on that leg alone
+    first = rng.choice(300, 40, replace=False)
+    for k, j in zip(first[:20], first[20:]):           # repeats, some within, some just beyond the tolerance
+        q[j] = q[k] + rng.uniform(-1.6, 1.6, 6) * TOLERANCE
+    q[first[:5] + 0] = q[first[5:10]] + 0.6 * TOLERANCE   # rows near rows that are near others
+    expected = _groups_row_by_row(q, TOLERANCE)
+    assert expected, "the campaign has repeats"
+    assert [g.tolist() for g in repeat_groups(q)] == expected
+
+
+def test_a_large_campaign_without_repeats_is_grouped_in_linear_time():
+    q = np.random.default_rng(0).uniform(0.8, 1.2, (200_000, 6))
+    assert repeat_groups(q) == []                      # row by row: 200000² comparisons, hours
+
+
 def test_a_campaign_without_drift_repeats_within_its_noise():
     campaign, _ = campaign_and_simulation(rate=(0.0, 0.0, 0.0))
     repeats = repeated_configurations(campaign, Noise())

@@ -57,16 +57,50 @@ class Repeats:
 
 
 def repeat_groups(q: np.ndarray, tolerance: float = TOLERANCE) -> list[np.ndarray]:
-    """Groups (row indices) of readings ``q`` ``(n, L)`` within ``tolerance`` of the group's first row on every leg."""
-    groups, taken = [], np.zeros(len(q), bool)
-    for k in range(len(q)):
-        if taken[k]:
+    """Groups (row indices) of readings ``q`` ``(n, L)`` within ``tolerance`` of the group's first row on every leg.
+
+    Row by row, each row not yet taken makes a group with the rows within
+    ``tolerance`` of it that no earlier group took. The rows within
+    ``tolerance`` of each other are found first (:func:`_close_pairs`), so a
+    campaign costs a sort, not ``n²`` comparisons.
+    """
+    pairs = _close_pairs(np.asarray(q, dtype=float), tolerance)
+    near = {}
+    for a, b in pairs.tolist():
+        near.setdefault(a, []).append(b)
+        near.setdefault(b, []).append(a)
+    groups, taken = [], set()
+    for k in sorted(near):
+        if k in taken:
             continue
-        same = ~taken & (np.abs(q - q[k]).max(axis=1) <= tolerance)
-        taken |= same
-        if same.sum() > 1:
-            groups.append(np.flatnonzero(same))
+        same = [k] + [j for j in near[k] if j not in taken]
+        taken.update(same)
+        if len(same) > 1:
+            groups.append(np.array(sorted(same)))
     return groups
+
+
+def _close_pairs(q: np.ndarray, tolerance: float) -> np.ndarray:
+    """``(p, 2)`` rows ``(i, j)`` whose readings are within ``tolerance`` of each other on every leg.
+
+    The rows are sorted on the leg with the widest range; a row is compared
+    with the next ones in that order while that leg alone stays within
+    ``tolerance`` (the sorted differences only grow), all rows at once.
+    """
+    n = len(q)
+    if n < 2:
+        return np.zeros((0, 2), dtype=int)
+    key = int(np.argmax(np.nan_to_num(np.ptp(q, axis=0), nan=-1.0)))
+    order = np.argsort(q[:, key], kind="stable")
+    s = q[order]
+    alive, pairs, d = np.arange(n - 1), [], 1
+    while alive.size:
+        alive = alive[alive + d < n]
+        alive = alive[s[alive + d, key] - s[alive, key] <= tolerance]
+        close = alive[np.abs(s[alive + d] - s[alive]).max(axis=1) <= tolerance]
+        pairs.append(np.stack([order[close], order[close + d]], axis=1))
+        d += 1
+    return np.concatenate(pairs)
 
 
 def _optional_clock(campaign, drift):
