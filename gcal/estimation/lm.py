@@ -7,12 +7,13 @@ system over the geometry and the lock sets solved by GTSAM
 (``solver="gtsam"``: GTSAM eliminates the whole graph).
 """
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from gcal.errors import GcalInputError
 from gcal.estimation.graph import Block, Problem, State, block_key, residual_blocks, retract_state, row_sigmas
+from gcal.estimation.schur import Workspace
 from gcal.estimation.solve import solve_step
 
 ROBUST_KERNELS = ("huber", "cauchy")
@@ -110,6 +111,7 @@ class _Loop:
     settings: Settings
     solver: str
     evaluate: object           # (problem, state) -> list[Block], :func:`gcal.estimation.graph.residual_blocks`
+    workspace: Workspace = field(default_factory=Workspace)   # the steps' elimination arrays, reused
 
 
 @dataclass
@@ -173,7 +175,8 @@ def _damped_step(loop: _Loop, state: State, blocks: list[Block], cost: float, we
     """Steps with ``λ`` raised ×10 until one does not increase the cost, or rounding or the cap stop it."""
     out = _Trial(lam)
     while True:
-        step = solve_step(loop.problem, blocks, loop.free, weights=weights, damping=out.lam, solver=loop.solver)
+        step = solve_step(loop.problem, blocks, loop.free, weights=weights, damping=out.lam, solver=loop.solver,
+                          workspace=loop.workspace)
         trial = retract_state(state, step, loop.free)
         trial_blocks = loop.evaluate(loop.problem, trial)
         trial_cost, trial_weights = cost_and_weights(loop.problem, trial_blocks, loop.robust)

@@ -114,6 +114,27 @@ def _whiten_into(A_p, A_r, problem: Problem, b: Block, cols: Columns, sl: slice,
     np.multiply(e[..., None] if e.ndim == 2 else e, -scale, out=A_r[..., -cols.n_rhs:])
 
 
+class Workspace:
+    """The back-substitution array ``K`` kept from one elimination of a campaign to the next.
+
+    ``K`` is ``(n, 6, width)``: 200 MB at 100000 configurations, whose pages
+    the kernel maps and zeroes again at the first touch of every fresh array
+    (a tenth of a second each). The steps of one Levenberg-Marquardt run
+    share one; a :class:`Reduced` made with it is valid until the next
+    elimination into it.
+    """
+
+    def __init__(self):
+        self._K = None
+
+    def K(self, shape) -> np.ndarray:
+        """An uninitialised float64 array of ``shape``, the one of the last call when the shape is the same."""
+        if self._K is None or self._K.shape != tuple(shape):
+            self._K = None                             # the old one freed before the new one is mapped
+            self._K = np.empty(shape)
+        return self._K
+
+
 @dataclass
 class Reduced:
     """The poses eliminated: back-substitution matrices and the reduced rows' factors per group."""
@@ -180,11 +201,13 @@ def _fill_chunk(A_p, A_r, problem: Problem, blocks, w, cols: Columns, k0: int, k
         top[at] += rows
 
 
-def reduce_poses(problem: Problem, blocks, cols: Columns, weights, damping, elimination, back_substitution=True):
+def reduce_poses(problem: Problem, blocks, cols: Columns, weights, damping, elimination, back_substitution=True,
+                 workspace: Workspace | None = None):
     """Eliminate every pose, :data:`CHUNK` configurations at a time (see the module's docstring).
 
     ``elimination``: ``"cholesky"`` sums the rows' normal matrices per group,
-    ``"qr"`` their ``R`` factors. ``back_substitution``: also keep ``K (n, 6, width)``.
+    ``"qr"`` their ``R`` factors. ``back_substitution``: also keep ``K (n, 6, width)``,
+    in ``workspace`` when one is given.
     """
     n = problem.campaign.n
     w = [None if weights is None else weights.get(block_key(b)) for b in blocks]
@@ -192,7 +215,8 @@ def reduce_poses(problem: Problem, blocks, cols: Columns, weights, damping, elim
     for b in blocks:
         n_rows[b.rows] += b.error.shape[1]
     m = int(n_rows.max())
-    K = np.empty((n, 6, cols.width)) if back_substitution else None
+    shape = (n, 6, cols.width)
+    K = (np.empty(shape) if workspace is None else workspace.K(shape)) if back_substitution else None
     normal, root = {}, {}
     A_p = np.zeros((CHUNK, m, 6))                  # each configuration's rows [A_p | A_r], zero-padded
     A_r = np.zeros((CHUNK, m, cols.width))
@@ -235,6 +259,27 @@ def reduce_poses(problem: Problem, blocks, cols: Columns, weights, damping, elim
                 normal[s] = normal.get(s, 0.0) + M
     root = {s: tsqr(np.vstack(parts)) for s, parts in root.items()}
     return Reduced(cols, K, normal, root)
+
+
+def pose_steps(problem: Problem, blocks, weights, errors: list) -> np.ndarray:
+    """``(n, 6, k)``: each pose's Gauss-Newton step alone, the geometry held, for ``k`` right-hand sides.
+
+    Without lock sets the poses are independent once the geometry is held:
+    ``ξ_k = H_k⁻¹·A_pᵀ·(−s∘e)`` with ``H_k = A_pᵀA_p`` of the configuration's
+    whitened rows, the ``K`` column of ``b`` that :func:`reduce_poses` would
+    form, without the chunks' geometry columns. ``errors``: ``k`` lists of
+    one array per block, shaped as its ``error``; ``weights`` as :func:`reduce_poses`.
+    """
+    n = problem.campaign.n
+    H, g = np.zeros((n, 6, 6)), np.zeros((n, 6, len(errors)))
+    for i, b in enumerate(blocks):
+        scale = 1.0 / row_sigmas(b, problem.noise)
+        w = None if weights is None else weights.get(block_key(b))
+        scale = scale if w is None else np.sqrt(w)[:, None] * scale
+        A_pT = (b.H_pose * scale[..., None]).transpose(0, 2, 1)
+        H[b.rows] += A_pT @ A_pT.transpose(0, 2, 1)
+        g[b.rows] -= A_pT @ (np.stack([rhs[i] for rhs in errors], axis=-1) * scale[..., None])
+    return spd_inverse(H) @ g
 
 
 def back_substitute(red: Reduced, dg, lock, rhs: int = 0) -> Step:

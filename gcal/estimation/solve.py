@@ -29,7 +29,7 @@ import numpy as np
 from gcal.factors import keys
 from gcal.errors import GcalInputError
 from gcal.estimation.graph import Block, Problem, Step, elimination_ordering, gaussian_graph, nuisance_ordering
-from gcal.estimation.schur import Columns, Reduced, back_substitute, columns, reduce_poses
+from gcal.estimation.schur import Columns, Reduced, Workspace, back_substitute, columns, pose_steps, reduce_poses
 
 SOLVERS = ("schur", "gtsam")
 ELIMINATIONS = ("cholesky", "qr")
@@ -119,7 +119,7 @@ def _solve_reduced(red: Reduced, damping):
 
 @one_blas_thread
 def solve_step(problem: Problem, blocks: list[Block], free: np.ndarray, *, weights=None, damping: float = 0.0,
-               solver: str = "schur", elimination: str = "cholesky") -> Step:
+               solver: str = "schur", elimination: str = "cholesky", workspace: Workspace | None = None) -> Step:
     """The Gauss-Newton / Levenberg-Marquardt step of the system :func:`gcal.estimation.graph.gaussian_graph` builds.
 
     ``blocks``: :func:`gcal.estimation.graph.residual_blocks` at the current state;
@@ -127,7 +127,8 @@ def solve_step(problem: Problem, blocks: list[Block], free: np.ndarray, *, weigh
     robust weights ``{block_key: (n_b,)}``; ``damping``: ``λ`` (rows ``√λ·I``
     on every variable). ``solver``: ``"schur"`` (poses eliminated in numpy,
     the reduced system solved by GTSAM with ``elimination`` ``"cholesky"`` or
-    ``"qr"``) or ``"gtsam"`` (the full graph, ``EliminateQR``).
+    ``"qr"``) or ``"gtsam"`` (the full graph, ``EliminateQR``). ``workspace``: a
+    :class:`gcal.estimation.schur.Workspace` the steps of one run share.
     Returns the tangent step of every variable (:class:`gcal.estimation.graph.Step`).
     """
     _check(solver, elimination)
@@ -135,13 +136,13 @@ def solve_step(problem: Problem, blocks: list[Block], free: np.ndarray, *, weigh
         gfg = gaussian_graph(problem, blocks, free, weights=weights, damping=damping)
         return Step.from_values(problem, gfg.optimize(elimination_ordering(problem), gtsam.EliminateQR))
     cols = columns(problem, free)
-    red = reduce_poses(problem, blocks, cols, weights, damping, elimination)
+    red = reduce_poses(problem, blocks, cols, weights, damping, elimination, workspace=workspace)
     try:
         dg, lock = _solve_reduced(red, damping)
     except RuntimeError:                            # GTSAM: normal equations indeterminate; QR holds the rank
         if elimination == "qr":
             raise
-        red = reduce_poses(problem, blocks, cols, weights, damping, "qr")
+        red = reduce_poses(problem, blocks, cols, weights, damping, "qr", workspace=workspace)
         dg, lock = _solve_reduced(red, damping)
     return back_substitute(red, dg, lock)
 
@@ -237,8 +238,10 @@ def held_steps(problem: Problem, blocks: list[Block], free: np.ndarray, errors: 
     ``blocks``: the linearization (its Jacobians and whitening), with the
     geometry columns ``free``; ``errors``: a list of right-hand sides, each a
     list of one array per block shaped as its ``error`` (the residuals at
-    points near the linearization). ``"schur"``: one elimination of the poses
-    serves them all; ``"gtsam"``: GTSAM eliminates the whole graph for each.
+    points near the linearization). ``"schur"``: without lock sets each
+    pose's own 6×6 system (:func:`gcal.estimation.schur.pose_steps`), with
+    them one elimination of the poses, for them all; ``"gtsam"``: GTSAM
+    eliminates the whole graph for each.
     """
     _check(solver, "qr")
     if not errors:
@@ -246,6 +249,9 @@ def held_steps(problem: Problem, blocks: list[Block], free: np.ndarray, errors: 
     if solver == "gtsam":
         return [_gtsam_response(problem, [replace(b, error=e) for b, e in zip(blocks, rhs)], free,
                                 weights=weights)(np.zeros(len(free))) for rhs in errors]
+    if not problem.lock_sets:                       # the poses alone: no elimination of the geometry columns
+        steps = pose_steps(problem, blocks, weights, errors)
+        return [Step(np.ascontiguousarray(steps[..., j]), np.zeros(0), {}) for j in range(len(errors))]
     stacked = [replace(b, error=np.stack([rhs[i] for rhs in errors], axis=-1)) for i, b in enumerate(blocks)]
     red = reduce_poses(problem, stacked, columns(problem, free[:0], n_rhs=len(errors)), weights, 0.0, "qr")
     return [_response(red, j)(np.zeros(0)) for j in range(len(errors))]
