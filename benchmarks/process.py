@@ -12,7 +12,12 @@ position, seed 0) is written to a CSV file, then measured in one run:
 - **in-process**: the calibration the command runs (:meth:`gcal.api.CalibrationSetup.run` on the file's
   campaign, the same options), best of the repeats, in a fresh process with everything imported.
 
-Every process gets ``OPENBLAS_NUM_THREADS=1``. Processes are timed best of
+Before timing, gcal's modules are compiled to bytecode (``compileall``, as
+``pip install`` does for an installed package): with
+``PYTHONDONTWRITEBYTECODE`` set, or an editable install in a read-only tree,
+every process would otherwise compile all of gcal from source (about
+0.3 s of CPU on this machine), while numpy and GTSAM, installed by pip,
+load compiled. Every process gets ``OPENBLAS_NUM_THREADS=1``. Processes are timed best of
 ``--repeats`` (the machine is shared; the best is the least disturbed); the
 in-process times are best of 2–5 calls (:func:`benchmarks.common.timed`).
 The ratios are taken within this one run.
@@ -77,7 +82,17 @@ def in_process(path: str) -> dict:
             "calibrate_cpu_s": run.cpu_seconds, "calibrate_mb": run.peak_mb}
 
 
+def compile_gcal() -> None:
+    """Bytecode for gcal's modules beside their sources, as ``pip install`` writes for an installed package."""
+    import gcal
+    import gcal.factors
+    for package in (gcal, gcal.factors):
+        subprocess.run([sys.executable, "-m", "compileall", "-q", str(Path(package.__file__).parent)], env=ENV,
+                       stdout=subprocess.DEVNULL, check=True)
+
+
 def measure(sizes, repeats: int) -> list[dict]:
+    compile_gcal()
     rows = []
     with tempfile.TemporaryDirectory(prefix="gcal-bench-") as tmp:
         tmp = Path(tmp)
