@@ -261,27 +261,6 @@ def reduce_poses(problem: Problem, blocks, cols: Columns, weights, damping, elim
     return Reduced(cols, K, normal, root)
 
 
-def pose_steps(problem: Problem, blocks, weights, errors: list) -> np.ndarray:
-    """``(n, 6, k)``: each pose's Gauss-Newton step alone, the geometry held, for ``k`` right-hand sides.
-
-    Without lock sets the poses are independent once the geometry is held:
-    ``ξ_k = H_k⁻¹·A_pᵀ·(−s∘e)`` with ``H_k = A_pᵀA_p`` of the configuration's
-    whitened rows, the ``K`` column of ``b`` that :func:`reduce_poses` would
-    form, without the chunks' geometry columns. ``errors``: ``k`` lists of
-    one array per block, shaped as its ``error``; ``weights`` as :func:`reduce_poses`.
-    """
-    n = problem.campaign.n
-    H, g = np.zeros((n, 6, 6)), np.zeros((n, 6, len(errors)))
-    for i, b in enumerate(blocks):
-        scale = 1.0 / row_sigmas(b, problem.noise)
-        w = None if weights is None else weights.get(block_key(b))
-        scale = scale if w is None else np.sqrt(w)[:, None] * scale
-        A_pT = (b.H_pose * scale[..., None]).transpose(0, 2, 1)
-        H[b.rows] += A_pT @ A_pT.transpose(0, 2, 1)
-        g[b.rows] -= A_pT @ (np.stack([rhs[i] for rhs in errors], axis=-1) * scale[..., None])
-    return spd_inverse(H) @ g
-
-
 def back_substitute(red: Reduced, dg, lock, rhs: int = 0) -> Step:
     """Every pose from ``δG`` and the ``δL(s)``: ``ξ_k = −K_k·[δG; δL; −1]``, in a batch.
 

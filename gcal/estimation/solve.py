@@ -29,7 +29,7 @@ import numpy as np
 from gcal.factors import keys
 from gcal.errors import GcalInputError
 from gcal.estimation.graph import Block, Problem, Step, elimination_ordering, gaussian_graph, nuisance_ordering
-from gcal.estimation.schur import Columns, Reduced, Workspace, back_substitute, columns, pose_steps, reduce_poses
+from gcal.estimation.schur import Columns, Reduced, Workspace, back_substitute, columns, reduce_poses
 
 SOLVERS = ("schur", "gtsam")
 ELIMINATIONS = ("cholesky", "qr")
@@ -238,10 +238,8 @@ def held_steps(problem: Problem, blocks: list[Block], free: np.ndarray, errors: 
     ``blocks``: the linearization (its Jacobians and whitening), with the
     geometry columns ``free``; ``errors``: a list of right-hand sides, each a
     list of one array per block shaped as its ``error`` (the residuals at
-    points near the linearization). ``"schur"``: without lock sets each
-    pose's own 6×6 system (:func:`gcal.estimation.schur.pose_steps`), with
-    them one elimination of the poses, for them all; ``"gtsam"``: GTSAM
-    eliminates the whole graph for each.
+    points near the linearization). ``"schur"``: one elimination of the poses
+    serves them all; ``"gtsam"``: GTSAM eliminates the whole graph for each.
     """
     _check(solver, "qr")
     if not errors:
@@ -249,9 +247,6 @@ def held_steps(problem: Problem, blocks: list[Block], free: np.ndarray, errors: 
     if solver == "gtsam":
         return [_gtsam_response(problem, [replace(b, error=e) for b, e in zip(blocks, rhs)], free,
                                 weights=weights)(np.zeros(len(free))) for rhs in errors]
-    if not problem.lock_sets:                       # the poses alone: no elimination of the geometry columns
-        steps = pose_steps(problem, blocks, weights, errors)
-        return [Step(np.ascontiguousarray(steps[..., j]), np.zeros(0), {}) for j in range(len(errors))]
     stacked = [replace(b, error=np.stack([rhs[i] for rhs in errors], axis=-1)) for i, b in enumerate(blocks)]
     red = reduce_poses(problem, stacked, columns(problem, free[:0], n_rhs=len(errors)), weights, 0.0, "qr")
     return [_response(red, j)(np.zeros(0)) for j in range(len(errors))]
