@@ -127,6 +127,27 @@ def _whiten_into(A_p, A_r, problem: Problem, b: Block, cols: Columns, sl, weight
     np.multiply(e[..., None] if e.ndim == 2 else e, -scale, out=A_r[..., -cols.n_rhs:])
 
 
+class Workspace:
+    """The back-substitution array ``K`` kept from one elimination of a campaign to the next.
+
+    ``K`` is ``(n, 6, width)``: 200 MB at 100000 configurations, whose pages
+    the kernel maps and zeroes again at the first touch of every fresh array
+    (a tenth of a second each). The steps of one Levenberg-Marquardt run
+    share one; a :class:`Reduced` made with it is valid until the next
+    elimination into it.
+    """
+
+    def __init__(self):
+        self._K = None
+
+    def K(self, shape) -> np.ndarray:
+        """An uninitialised float64 array of ``shape``, the one of the last call when the shape is the same."""
+        if self._K is None or self._K.shape != tuple(shape):
+            self._K = None                             # the old one freed before the new one is mapped
+            self._K = np.empty(shape)
+        return self._K
+
+
 @dataclass
 class Reduced:
     """The poses eliminated: back-substitution matrices and the reduced rows' factors per group."""
@@ -221,11 +242,13 @@ def _eliminate(A_p, A_r, Kc, P, set_of, cols: Columns, damping, elimination, nor
             normal[s] = normal.get(s, 0.0) + M
 
 
-def reduce_poses(problem: Problem, blocks, cols: Columns, weights, damping, elimination, back_substitution=True):
+def reduce_poses(problem: Problem, blocks, cols: Columns, weights, damping, elimination, back_substitution=True,
+                 workspace: Workspace | None = None):
     """Eliminate every pose, :data:`CHUNK` configurations at a time (see the module's docstring).
 
     ``elimination``: ``"cholesky"`` sums the rows' normal matrices per group,
-    ``"qr"`` their ``R`` factors. ``back_substitution``: also keep ``K (n, 6, width)``.
+    ``"qr"`` their ``R`` factors. ``back_substitution``: also keep ``K (n, 6, width)``,
+    in ``workspace`` when one is given.
     The two poses of a block over two configurations (a distance) are eliminated together (:func:`_reduce_pairs`).
     """
     n = problem.campaign.n
@@ -237,7 +260,8 @@ def reduce_poses(problem: Problem, blocks, cols: Columns, weights, damping, elim
     for b in blocks:
         n_rows[b.rows] += b.error.shape[1]
     m = int(n_rows.max())
-    K = np.empty((n, 6, cols.width)) if back_substitution or pairs else None
+    shape = (n, 6, cols.width)
+    K = (np.empty(shape) if workspace is None else workspace.K(shape)) if back_substitution or pairs else None
     normal, root = {}, {}
     single = np.ones(n, dtype=bool)
     for b, _ in pairs:
