@@ -40,8 +40,10 @@ def test_method_parameters_follow_the_geometry_and_have_their_indices():
 
 def test_angles_are_the_radian_parameters():
     assert [n for n in Layout(measured=("gamma", "t1off2"), frame=True, target=True).names
-            if is_angle(n)] == ["gamma", "t1off2", "frame_rx", "frame_ry", "frame_rz",
-                                "target_rx", "target_ry", "target_rz"]
+            if is_angle(n, "ups")] == ["gamma", "t1off2", "frame_rx", "frame_ry", "frame_rz",
+                                       "target_rx", "target_ry", "target_rz"]
+    # a crank's zero is an angle, a carriage's or a leg's offset a length
+    assert is_angle("qoff2", "rus") and not is_angle("qoff2", "pus") and not is_angle("qoff2", "ups")
 
 
 @pytest.mark.parametrize("make, words", [

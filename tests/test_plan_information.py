@@ -77,4 +77,4 @@ def test_indices_of_a_known_covariance():
 
 
 def test_parameters_count_in_units_of_their_prior_error():
-    assert list(parameter_scale(["xA1", "gamma", "qoff2", "frame_rx"])) == [1e-3, 1e-3, 1e-3, 1e-3]
+    assert list(parameter_scale(["xA1", "gamma", "qoff2", "frame_rx"], "ups")) == [1e-3, 1e-3, 1e-3, 1e-3]

@@ -230,7 +230,7 @@ def leg_names(architecture: str, n_legs: int) -> tuple[str, ...]:
     return tuple(f"{p.prefix}{i}" for p in leg_type(architecture).extra for i in range(1, n_legs + 1))
 
 
-def is_angle(name: str, architecture: str = "ups") -> bool:
+def is_angle(name: str, architecture: str) -> bool:
     """True for the parameters in radians (``gamma``, encoder offsets, frame rotations, rail and crank axis angles).
 
     The zero angles ``qoff<i>`` of a revolute leg type (``architecture``) are radians too.

@@ -66,9 +66,9 @@ class Information:
         return len(self.names)
 
 
-def parameter_scale(names) -> np.ndarray:
+def parameter_scale(names, architecture: str) -> np.ndarray:
     """``(b,)`` prior scale of each parameter: LENGTH_SCALE (m) or ANGLE_SCALE (rad)."""
-    return np.array([ANGLE_SCALE if is_angle(n) else LENGTH_SCALE for n in names])
+    return np.array([ANGLE_SCALE if is_angle(n, architecture) else LENGTH_SCALE for n in names])
 
 
 def _chunk_information(item, *, robot, spec, layout, free, scale, noise, frame_origin):
@@ -142,7 +142,7 @@ def candidate_information(robot: Robot, spec: MethodSpec, candidates: Candidates
     layout = frame_layout(spec) if frame else spec.layout()
     free = layout.indices(sorted(names, key=layout.names.index))
     names = tuple(layout.names[j] for j in free)
-    scale = parameter_scale(names)
+    scale = parameter_scale(names, spec.architecture)
     b = len(names)
     lock_columns, top = {}, b
     for s, (kind, _, _) in candidates.lock_sets().items():

@@ -217,7 +217,7 @@ class Plan:
     @property
     def largest(self) -> tuple[str, float]:
         """Name and σ (m or rad) of the parameter with the largest σ in prior units."""
-        j = int(np.argmax(self.std / parameter_scale(self.names)))
+        j = int(np.argmax(self.std / parameter_scale(self.names, self.robot.architecture)))
         return self.names[j], float(self.std[j])
 
     def to_json(self) -> dict:

@@ -306,7 +306,7 @@ def _parameters_html(result, truth: Robot | None) -> str:
     for j, pname in enumerate(result.names):
         if pname in INSTRUMENT_FRAME_NAMES or pname in TARGET_FRAME_NAMES:
             continue            # chart coordinates about the start registration: the frames are shown as poses
-        small = "µrad" if is_angle(pname) else "µm"
+        small = "µrad" if is_angle(pname, result.robot.architecture) else "µm"
         held = not result.identifiable[j]
         true_cell = ("" if true_vector is None else
                      f"<td class='num'>{1e6 * (true_vector[j] - result.nominal_vector[j]):+.2f}</td>")
@@ -378,7 +378,7 @@ Rank {result.rank} of {len(result.names)}; {problem.campaign.n} configurations; 
 {_provenance_html(prov)}{_sigmas_html(problem.campaign)}
 <h2 id="parameters">Parameters</h2>
 {gauge_html(result, report_frame)}
-<p class="note">Nominal and estimate in m (rad for gamma and encoder offsets); deviation and σ in µm (µrad).
+<p class="note">Nominal and estimate in m (rad for the angles: gamma, encoder offsets, axis angles, a crank's zero); deviation and σ in µm (µrad).
 Non-identifiable parameters are held at their nominal values (the paper's convention). Base coordinates are shown
 in {escape_html(frame_name(report_frame, result.nominal.n_legs))}.</p>
 {_parameters_html(shown, truth)}

@@ -54,7 +54,7 @@ def plot_estimates(ax: Axes, result, truth=None, angles: bool = False, frame: st
     title (empty: the robot file's).
     """
     names = list(result.names)
-    picked = np.array([_panel_of(n) == ("angle" if angles else "length") for n in names])
+    picked = np.array([_panel_of(n, result.robot.architecture) == ("angle" if angles else "length") for n in names])
     if not picked.any():
         raise ValueError(f"the result has no {'angle' if angles else 'length'} parameter to draw")
     dev = ((result.estimate - result.nominal_vector) * 1e3)[picked]   # m -> mm, rad -> mrad
@@ -87,16 +87,16 @@ def plot_estimates(ax: Axes, result, truth=None, angles: bool = False, frame: st
     return ax
 
 
-def _panel_of(name: str) -> str | None:
+def _panel_of(name: str, architecture: str) -> str | None:
     """``"length"``, ``"angle"``, or None for a frame's chart coordinate (not drawn)."""
     if name in INSTRUMENT_FRAME_NAMES or name in TARGET_FRAME_NAMES:
         return None
-    return "angle" if is_angle(name) else "length"
+    return "angle" if is_angle(name, architecture) else "length"
 
 
 def estimate_panels(result) -> list[bool]:
     """The ``angles`` arguments of the :func:`plot_estimates` panels ``result`` needs: lengths, and angles if any."""
-    kinds = {_panel_of(n) for n in result.names}
+    kinds = {_panel_of(n, result.robot.architecture) for n in result.names}
     return [False] + ([True] if "angle" in kinds else [])
 
 
