@@ -19,6 +19,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from gcal.analysis.directions import name_directions
 from gcal.factors.locked_joint import lock_dimension
 from gcal.io.campaign import Campaign
 from gcal.errors import GcalInputError
@@ -50,7 +51,8 @@ def identify_method(robot: Robot, spec: MethodSpec, n_configs: int | None = None
         n = spec.default_configurations()
     campaign, _, _ = simulate_campaign(robot, spec, n, np.random.default_rng(seed), workspace=workspace)
     problem = Problem(robot, campaign, layout)
-    return identify_problem(problem, initial_state(problem), method=spec.describe(), order=order)
+    ident = identify_problem(problem, initial_state(problem), method=spec.describe(), order=order)
+    return replace(ident, directions=name_directions(ident, robot))
 
 
 def frame_layout(spec: MethodSpec):

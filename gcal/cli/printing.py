@@ -51,8 +51,21 @@ def print_identifiability(ident, robot_name, seconds=None, out=None):
     if ident.threshold > DEFAULT_THRESHOLD:
         print(f"threshold         |R_jj| ≤ {ident.threshold:g} of a unit column is not identifiable "
               "(a delta's practical threshold, docs/model.md)", file=out)
+    if ident.directions is not None:
+        _print_directions(ident.directions, out)
     if seconds is not None:
         print(f"time              {seconds:.3f} s", file=out)
+
+
+def _print_directions(named, out):
+    """A delta's weak space in physical terms: each invisible combination, its dimension, and what is unnamed."""
+    print(f"invisible         {named.named_dimension} of the {named.weak_dimension} directions not identified "
+          f"are named (each within {named.tolerance:g} of the weak space):", file=out)
+    for d in named.invisible:
+        print(f"  {d.name}: {d.dimension} direction{'s' if d.dimension > 1 else ''}", file=out)
+    if named.unnamed_dimension:
+        print(f"  unnamed: {named.unnamed_dimension} direction{'s' if named.unnamed_dimension > 1 else ''} "
+              "(docs/model.md)", file=out)
 
 
 def noise_text(noise):

@@ -205,6 +205,7 @@ class Identifiability:
     rank_gap_decades: float           # log10(min kept |R_jj| / max dropped |R_jj|); inf if none dropped
     W: np.ndarray = field(repr=False) # (rows, P) reduced observation matrix, columns in priority order, up to an
                                       # orthogonal row transform (its R factor when it has more rows than columns)
+    directions: object = field(default=None, repr=False)   # a delta's weak space named (gcal.analysis.directions)
 
     def admissible_gauge(self, names) -> bool:
         """True when fixing ``names`` leaves the other columns with full rank equal to ``rank``."""
@@ -231,7 +232,7 @@ class Identifiability:
             # JSON has no infinity: null when nothing is dropped (or a dropped column is exactly zero).
             "rank_gap_decades": self.rank_gap_decades if math.isfinite(self.rank_gap_decades) else None,
             "rank_threshold": self.threshold,      # |R_jj| of a unit column at or below which a column is dropped
-        }
+        } | ({} if self.directions is None else self.directions.to_json())
 
 
 def analyse(W_storage: np.ndarray, names, order, *, method: str, n_configurations: int, n_equations: int,
