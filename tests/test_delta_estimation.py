@@ -71,14 +71,12 @@ def test_a_carriage_reading_is_one_measurement_whose_noise_is_counted_once():
     assert quantile(0.0005, dof) <= chi2 <= quantile(0.9995, dof), chi2
 
 
-def _numerical_spectrum(robot, method, n=40, seed=5, h=1e-6):
-    """Singular values (largest first) of d(measurements)/d(parameters) at fixed readings, by central
-    differences of the seam's direct kinematics (the closures solved for the pose), columns of unit norm.
+def numerical_jacobian(robot, method, n=40, seed=5, h=1e-6):
+    """d(measurements)/d(parameters) at fixed readings, by central differences of the seam's direct
+    kinematics (the closures solved for the pose), and the parameter names of its columns.
 
     ``method``: ``position`` (the tool point), ``pose`` (rotation vector and tool point) or ``probe`` (the
     probe point's height above the bed, written here from the robot's probe values, not the factor's).
-    Columns below 1e-10 of the largest are rounding (a probe's x offset under a level effector) and left
-    out, as identify leaves them out. Returns the spectrum and the number of such columns.
     """
     layout = method_spec(method, 6, "pss").layout()
     g0 = geometry_vector(robot, layout)
@@ -101,6 +99,16 @@ def _numerical_spectrum(robot, method, n=40, seed=5, h=1e-6):
                 / np.hypot(1.0, np.hypot(v["bed_tx"], v["bed_ty"])))
 
     J = np.column_stack([(measured(g0 + h * e) - measured(g0 - h * e)) / (2 * h) for e in np.eye(len(g0))])
+    return J, layout.names
+
+
+def _numerical_spectrum(robot, method, n=40, seed=5, h=1e-6):
+    """Singular values (largest first) of :func:`numerical_jacobian` with columns of unit norm.
+
+    Columns below 1e-10 of the largest are rounding (a probe's x offset under a level effector) and left
+    out, as identify leaves them out. Returns the spectrum and the number of such columns.
+    """
+    J, _ = numerical_jacobian(robot, method, n, seed, h)
     norms = np.linalg.norm(J, axis=0)
     kept = norms > 1e-10 * norms.max()
     s = np.linalg.svd(J[:, kept] / norms[kept], compute_uv=False)

@@ -118,6 +118,22 @@ def _bed_candidates(values: dict, legs, A) -> list[tuple[str, list[dict]]]:
     return out
 
 
+def direction_matrix(vectors: list[dict], names) -> np.ndarray:
+    """A candidate's ``{parameter: coefficient}`` directions as columns ``(len(names), len(vectors))``."""
+    names = list(names)
+    X = np.zeros((len(names), len(vectors)))
+    for k, v in enumerate(vectors):
+        for p, c in v.items():
+            X[names.index(p), k] = c
+    return X
+
+
+def nominal_by_name(robot) -> dict:
+    """``{name: nominal value}`` of the robot's geometry and of every measurement type's unknowns."""
+    layout = robot.layout()
+    return nominal_values(robot) | dict(zip(layout.names, robot.vector(layout)))
+
+
 def name_directions(ident, robot) -> NamedDirections | None:
     """The weak space of ``ident`` (an :class:`~gcal.estimation.identifiability.Identifiability`) named
     against :func:`candidates` of ``robot``'s nominal geometry; None unless the robot is a delta."""
@@ -131,17 +147,12 @@ def name_directions(ident, robot) -> NamedDirections | None:
     _, _, Vt = np.linalg.svd(Wn)
     N = Vt[len(order) - weak:].T                                   # (P, weak): the weak space, scaled coordinates
     unit = np.where(scale > 0, scale, norms.max())                 # a rounding column keeps its own axis
-    layout = robot.layout()
-    values = nominal_values(robot) | dict(zip(layout.names, robot.vector(layout)))
+    values = nominal_by_name(robot)
     found, named = [], []
     for name, vectors in candidates(values, robot.n_legs, order):
         if any(p not in order for v in vectors for p in v):
             continue
-        X = np.zeros((len(order), len(vectors)))
-        for k, v in enumerate(vectors):
-            for p, c in v.items():
-                X[order.index(p), k] = c * unit[order.index(p)]
-        Q = np.linalg.qr(X)[0]
+        Q = np.linalg.qr(unit[:, None] * direction_matrix(vectors, order))[0]
         residual = float(np.linalg.norm(Q - N @ (N.T @ Q), 2)) if weak else 1.0
         if residual <= NAME_TOLERANCE:
             found.append(Direction(name, len(vectors), residual))
