@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gcal.estimation.identifiability import ZERO_COLUMN
 from gcal.factors.registry import nominal_values
 
 # A candidate is invisible when the largest sine of its principal angles to the weak space is at most this. On
@@ -76,7 +77,8 @@ def candidates(values: dict, n_legs: int, order=()) -> list[tuple[str, list[dict
     order = set(order) or set(values)
     A = {i: np.array([values[f"{c}A{i}"] for c in "xyz"]) for i in legs}
     B = {i: np.array([values[f"{c}B{i}"] for c in "xyz"]) for i in legs}
-    out = [(f"{_rod(i)} moved as a whole (carriage joint and effector joint together)",
+    joint = "carriage joint" if "tx1" in values else "crank joint"      # a linear delta has rails
+    out = [(f"{_rod(i)} moved as a whole ({joint} and effector joint together)",
             [{f"{c}A{i}": 1.0, f"{c}B{i}": 1.0} for c in "xyz"]) for i in legs]
     if all(f"tx{i}" in values and f"qoff{i}" in values for i in legs):
         for i in legs:      # A(q) = A0 + (q + offset)·u: A0 along u against the offset leaves A(q) alone
@@ -108,7 +110,7 @@ def _bed_candidates(values: dict, legs, A) -> list[tuple[str, list[dict]]]:
     turned = []
     for axis in range(3):   # the base's points and rails turned with the bed plane: every height stays
         d = {f"{c}A{i}": v for i in legs for c, v in zip("xyz", _cross(axis, A[i]))}
-        for i in (legs if f"tx1" in values else ()):
+        for i in (legs if "tx1" in values else ()):
             du = _cross(axis, np.array([values[f"tx{i}"], values[f"ty{i}"], -1.0]))
             d |= {f"tx{i}": du[0], f"ty{i}": du[1]}
         if axis < 2:        # the plane turned about the x (y) axis through the origin
@@ -141,7 +143,7 @@ def name_directions(ident, robot) -> NamedDirections | None:
         return None
     order = list(ident.priority_order)
     norms = np.linalg.norm(ident.W, axis=0)
-    scale = np.where(norms > 1e-10 * norms.max(), norms, 0.0)
+    scale = np.where(norms > ZERO_COLUMN * norms.max(), norms, 0.0)
     Wn = ident.W / np.where(scale > 0, scale, 1.0) * (scale > 0)
     weak = len(order) - ident.rank
     _, _, Vt = np.linalg.svd(Wn)
