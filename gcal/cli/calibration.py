@@ -8,7 +8,6 @@ from gcal.cli.klipper import cmd_export_klipper
 from gcal.cli.klipper_model import cmd_calibrate_klipper
 from gcal.cli.printing import print_calibration, print_repeats
 from gcal.errors import GcalInputError
-from gcal.io.delta_files import is_delta_file
 from gcal.io.files import OutputUnit
 from gcal.io.noise import Noise
 from gcal.io.robot_file import load_robot, load_robot_file, robot_file_text, rods_per_reading
@@ -90,7 +89,7 @@ def cmd_export(args):
     from gcal.io.controllers import source_of
     if args.format == "klipper":
         return cmd_export_klipper(args)
-    if is_delta_file(args.robot):
+    if rods_per_reading(args.robot) == 2:
         raise GcalInputError(f"{args.robot}: a delta robot file exports with --format klipper only")
     robot_path = Path(args.robot)
     robot = load_robot(robot_path)

@@ -145,9 +145,13 @@ def cmd_export_klipper(args):
     from gcal.estimation.klipper_fit import project_to_klipper
     from gcal.io.delta_files import is_delta_file, read_delta_robot
     from gcal.io.klipper_export import klipper_block
+    from gcal.io.rotary_delta_files import is_rotary_delta_file
     from gcal.model.klipper_delta import Unreachable
     if args.units != "mm":
         raise GcalInputError("--units: Klipper's settings are in mm; give --units mm or leave it out")
+    if is_rotary_delta_file(args.robot):
+        raise GcalInputError(f"{args.robot}: --format klipper does not export a rotary delta yet (its projection "
+                             "onto Klipper's rotary_delta model is not built); it exports a linear delta robot file")
     if not is_delta_file(args.robot):
         raise GcalInputError(f"{args.robot}: --format klipper exports a delta robot file "
                              "(architecture = \"delta\"); Klipper drives no other kind of robot gcal models")

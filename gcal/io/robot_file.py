@@ -17,6 +17,7 @@ from gcal.errors import GcalInputError
 from gcal.factors import registry
 from gcal.io.delta_files import delta_toml, is_delta_file, read_delta_robot
 from gcal.io.files import atomic_write_text, read_input
+from gcal.io.rotary_delta_files import is_rotary_delta_file, read_rotary_delta_robot, rotary_delta_toml
 from gcal.model.file_values import list_text, matrix, rows_text, short, vector
 from gcal.model.legs import leg_type
 from gcal.model.parameters import MIN_LEGS, MAX_LEGS
@@ -193,28 +194,42 @@ def save_robot(robot: Robot, path: str | Path) -> None:
 
 
 # Robot files of every kind for the commands: a delta robot file (architecture = "delta", gcal.io.delta_files)
-# is read as its seam, six pss legs, so that identify, simulate, calibrate and montecarlo treat it as any robot;
-# a robot written back for it is a delta robot file again (LinearDelta.with_seam). Its campaigns give one
-# reading per carriage, q1 q2 q3 (docs/files.md, "Delta campaign").
+# or a rotary delta robot file (architecture = "rotary_delta", gcal.io.rotary_delta_files) is read as its seam,
+# six pss or rss legs, so that identify, simulate, calibrate and montecarlo treat it as any robot; a robot
+# written back for it is a file of the same kind again (LinearDelta.with_seam, RotaryDelta.with_seam). Its
+# campaigns give one reading per carriage or crank, q1 q2 q3 (docs/files.md, "Delta campaign").
+
+def paired_rods_file(path: str | Path | None):
+    """The :class:`~gcal.model.delta.LinearDelta` or :class:`~gcal.model.rotary_delta.RotaryDelta` of a delta
+    robot file, or None for any other robot file (and for None)."""
+    if path is None:
+        return None
+    if is_delta_file(path):
+        return read_delta_robot(path, f"robot file {path}")
+    if is_rotary_delta_file(path):
+        return read_rotary_delta_robot(path, f"robot file {path}")
+    return None
+
 
 def load_robot_file(path: str | Path | None) -> Robot:
     """The robot of a robot file (None: the paper's Table 1 robot); a delta robot file gives its seam."""
-    if path is not None and is_delta_file(path):
-        return read_delta_robot(path, f"robot file {path}").robot()
-    return load_robot(path)
+    delta = paired_rods_file(path)
+    return load_robot(path) if delta is None else delta.robot()
 
 
 def rods_per_reading(path: str | Path | None) -> int:
     """How many legs one campaign reading drives for the robot of this file: 2 for a delta, else 1."""
-    return 2 if path is not None and is_delta_file(path) else 1
+    return 2 if path is not None and (is_delta_file(path) or is_rotary_delta_file(path)) else 1
 
 
 def robot_file_text(robot: Robot, source: str | Path | None, comment: str = "") -> str:
     """``robot`` as a file of the same kind as ``source``, the robot file it came from.
 
-    A delta's seam is written as a delta robot file on ``source``'s carriages; any other robot as its own
-    robot file (:func:`robot_toml`).
+    A delta's seam is written as a delta robot file on ``source``'s carriages, a rotary delta's as a rotary
+    delta robot file on its shoulders; any other robot as its own robot file (:func:`robot_toml`).
     """
-    if source is not None and is_delta_file(source):
-        return delta_toml(read_delta_robot(source).with_seam(robot, name=robot.name), comment)
-    return robot_toml(robot)
+    delta = paired_rods_file(source)
+    if delta is None:
+        return robot_toml(robot)
+    written = delta.with_seam(robot, name=robot.name)
+    return (delta_toml(written, comment) if is_delta_file(source) else rotary_delta_toml(written, comment))

@@ -49,6 +49,16 @@ class PairedRods:
                 "probe_oz": float(self.probe_offset[2]), "bed_z": float(b[2] + (n[0] * b[0] + n[1] * b[1]) / n[2]),
                 "bed_tx": float(-n[0] / n[2]), "bed_ty": float(-n[1] / n[2])}
 
+    def probe_fields(self, robot: Robot) -> dict:
+        """``bed_point``, ``bed_normal`` and ``probe_offset`` of a seam ``robot``'s probe unknowns (this
+        delta's where it has none); the bed point keeps this delta's x and y."""
+        v = self.probe_values() | robot.measured
+        normal = np.array([-v["bed_tx"], -v["bed_ty"], 1.0])
+        bed_point = np.array([self.bed_point[0], self.bed_point[1],
+                              v["bed_z"] + v["bed_tx"] * self.bed_point[0] + v["bed_ty"] * self.bed_point[1]])
+        return {"bed_point": bed_point, "bed_normal": normal / np.linalg.norm(normal),
+                "probe_offset": np.array([v["probe_ox"], v["probe_oy"], v["probe_oz"]])}
+
     def closure(self, q, R, p, jacobian=False):
         """Rod residuals ``‖A(q) − R·e − p‖ − ℓ`` (n, 6) of the seam's closure (:meth:`LegType.closure`) and,
         with ``jacobian``, their derivatives (n, 6, 6) by ``[q_a, q_b, q_c, ω]`` (ω a right rotation increment
@@ -151,17 +161,11 @@ class LinearDelta(PairedRods):
         rail /= np.linalg.norm(rail, axis=1, keepdims=True)
         offsets = robot.offsets.reshape(3, 2)
         base = robot.base.reshape(3, 2, 3) + (offsets - offsets[:, :1])[..., None] * u
-        v = self.probe_values() | robot.measured
-        normal = np.array([-v["bed_tx"], -v["bed_ty"], 1.0])
-        bed_point = np.array([self.bed_point[0], self.bed_point[1],
-                              v["bed_z"] + v["bed_tx"] * self.bed_point[0] + v["bed_ty"] * self.bed_point[1]])
         return LinearDelta(
             name=self.name if name is None else name, rail_points=self.rail_points, rail_directions=rail,
             offsets=offsets[:, 0].copy(), strokes=self.strokes, carriage_joints=base - self.rail_points[:, None, :],
             effector_joints=robot.platform.reshape(3, 2, 3), rod_lengths=x[:, 2].reshape(3, 2),
-            bed_point=bed_point, bed_normal=normal / np.linalg.norm(normal),
-            probe_offset=np.array([v["probe_ox"], v["probe_oy"], v["probe_oz"]]), print_radius=self.print_radius,
-            step_distances=self.step_distances)
+            print_radius=self.print_radius, step_distances=self.step_distances, **self.probe_fields(robot))
 
 
 def paired_pose(robot: Robot, tool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -211,16 +215,19 @@ def paired_pose(robot: Robot, tool) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
 def rigid_carriages(robot: Robot, held=()) -> Robot:
-    """``robot`` (a seam whose actuators drive two rods each) with each carriage's two rods on one rail and
-    one offset: the seam gives every rod its own, a rigid carriage read by one encoder has one (a perturbed
-    truth must be a delta, :meth:`LinearDelta.with_seam`, and its one reading per carriage must close both
-    rods). The second rod takes the first rod's values, or, where one of the two is in ``held`` (names a
-    calibration holds at nominal, ``tx<i> ty<i> qoff<i>``), both take the held one's.
+    """``robot`` (a seam whose actuators drive two rods each) with each actuator rigid: the seam gives every
+    rod its own rail (or crank axis and radius, the leg type's :attr:`~gcal.model.legs.leg_type.LegType.per_actuator`)
+    and offset; a rigid carriage or crank read by one encoder has one (a perturbed truth must be a delta,
+    :meth:`LinearDelta.with_seam`, and its one reading per actuator must close both rods). The second rod
+    takes the first rod's values, or, where one of the two is in ``held`` (names a calibration holds at
+    nominal, e.g. ``tx<i> ty<i> qoff<i>``), both take the held one's.
     """
     x, offsets = robot.leg_parameters.copy(), robot.offsets.copy()
+    prefixes = [p.prefix for p in robot.leg_type.extra]
+    columns = [(x[:, prefixes.index(name)], name) for name in robot.leg_type.per_actuator] + [(offsets, "qoff")]
     held = set(held)
     for first in range(0, robot.n_legs, 2):
-        for column, name in ((x[:, 0], "tx"), (x[:, 1], "ty"), (offsets, "qoff")):
+        for column, name in columns:
             keep = first + 1 if f"{name}{first + 2}" in held and f"{name}{first + 1}" not in held else first
             column[first] = column[first + 1] = column[keep]
     return replace(robot, leg_parameters=x, offsets=offsets)

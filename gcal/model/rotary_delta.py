@@ -19,13 +19,13 @@ two joints are apart along its axis by the same vector as their effector
 joints, the parallelograms are exact and ``R`` stays the identity: Klipper's
 model (:mod:`gcal.model.klipper_rotary`).
 """
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from gcal.model.delta import CARRIAGE_OF_LEG, MM, PairedRods, spheres_meet
 from gcal.model.klipper_rotary import KlipperRotaryDelta
-from gcal.model.legs.leg_type import direction_from_file
+from gcal.model.legs.leg_type import direction, direction_from_file
 from gcal.model.legs.rss import RSS
 from gcal.model.legs.rus import crank_frame
 from gcal.model.robot import Robot
@@ -65,6 +65,27 @@ class RotaryDelta(PairedRods):
                      architecture=RSS.name,
                      leg_parameters=np.column_stack([chart, self.crank_radii[c], self.rod_lengths.reshape(6)]),
                      measured=self.probe_values())
+
+    def with_seam(self, robot: Robot, name: str | None = None) -> "RotaryDelta":
+        """This rotary delta with the geometry of ``robot``, its seam (:meth:`robot`) after a calibration.
+
+        The seam gives each rod its own crank axis, radius and zero angle; a crank is one rigid body turning
+        about one axis. Crank ``c`` takes the mean of its two rods' axes, radii and zero angles (exact when
+        they agree, as they do for a seam that came from a rotary delta or a truth with rigid cranks,
+        :func:`gcal.model.delta.rigid_carriages`); the shoulder point and strokes are kept, the rods' crank
+        joints are the seam's base joints from it, their effector joints and lengths the seam's. The probe
+        offset and the bed plane come from the probe's unknowns.
+        """
+        x = robot.leg_parameters
+        axes = direction(x[:, 0], x[:, 1]).reshape(3, 2, 3).mean(axis=1)
+        axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+        offsets = robot.offsets.reshape(3, 2)
+        offsets = offsets[:, 0] + 0.5 * np.angle(np.exp(1j * (offsets[:, 1] - offsets[:, 0])))   # the mean angle
+        return replace(self, name=self.name if name is None else name, axes=axes, offsets=offsets,
+                       crank_radii=x[:, 2].reshape(3, 2).mean(axis=1),
+                       crank_joints=robot.base.reshape(3, 2, 3) - self.shoulder_points[:, None, :],
+                       effector_joints=robot.platform.reshape(3, 2, 3), rod_lengths=x[:, 3].reshape(3, 2),
+                       **self.probe_fields(robot))
 
     def elbows(self, q) -> np.ndarray:
         """(n, 3, 3) each crank's mean rod joint at readings ``q`` (n, 3)."""

@@ -52,6 +52,7 @@ class LegType(ABC):
     range_key: str = "stroke"  # the robot file's key for the reachable [min, max] of s
     file_keys: tuple[tuple[str, int], ...] = ()   # the robot file's per-leg keys and their numbers per leg
     rods_per_actuator: int = 1  # 2: legs 2c and 2c + 1 ride on one actuator and read the same (a delta's carriage)
+    per_actuator: tuple[str, ...] = ()   # prefixes of :attr:`extra` one rigid actuator gives both its rods
 
     def from_file(self, values: dict) -> np.ndarray:
         """The ``(L, k)`` parameters from the robot file's :attr:`file_keys` (``{key: (L, width)}`` arrays)."""

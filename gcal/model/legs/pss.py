@@ -65,6 +65,7 @@ class Pss(Pus):
     joints = BALLS
     coordinate = "carriage travel"
     rods_per_actuator = 2      # a delta's carriage carries a parallelogram of two rods
+    per_actuator = ("tx", "ty")   # one rail per carriage
 
     def from_file(self, values):
         return np.column_stack([tilts_from_file(values["rail"], "rail"), values["rod"][:, 0]])

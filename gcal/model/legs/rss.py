@@ -27,6 +27,7 @@ class Rss(Rus):
     title = "crank turning about a fixed axis, ball joints at both ends of a rod of fixed length (a rotary delta's rod)"
     joints = BALLS
     rods_per_actuator = 2      # a rotary delta's crank carries a parallelogram of two rods
+    per_actuator = ("az", "el", "crank")   # one axis and one radius per crank
 
 
 RSS = Rss()
