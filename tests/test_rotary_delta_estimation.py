@@ -58,11 +58,23 @@ def _rank(J):
     return rank
 
 
-def test_identify_position_at_the_ideal_geometry_matches_the_numerical_rank():
+def position_rank() -> int:
+    """The numerical rank of the tool points' Jacobian at the ideal geometry, owing nothing to the factors."""
     layout, poses = _tool_jacobian(ROBOT, _tools(40, 5))
-    J = _jacobian(lambda g: poses(g)[1].ravel(), ROBOT.vector(layout))
+    return _rank(_jacobian(lambda g: poses(g)[1].ravel(), ROBOT.vector(layout)))
+
+
+def probe_rank() -> int:
+    """The numerical rank of the probe heights' Jacobian at the ideal geometry, at the configurations identify
+    draws, owing nothing to the factors."""
+    R, t = sample_poses(ROBOT, 80, np.random.default_rng(6))
+    return _rank(_probe_jacobian(ROBOT, t)[0])
+
+
+def test_identify_position_at_the_ideal_geometry_matches_the_numerical_rank():
+    layout = ROBOT.layout()
     ident = gcal.identify("position", ROBOT)
-    assert ident.rank == _rank(J) == 44
+    assert ident.rank == position_rank() == 44
     assert len(ident.identifiable) + len(ident.non_identifiable) == layout.size == 66
 
 
@@ -95,9 +107,7 @@ def test_the_probe_at_the_ideal_geometry_sees_41_of_72_and_not_the_probe_offset_
 
 
 def test_identify_probe_at_the_ideal_geometry_matches_the_numerical_rank():
-    R, t = sample_poses(ROBOT, 80, np.random.default_rng(6))
-    J, _, _ = _probe_jacobian(ROBOT, t)
-    assert gcal.identify("probe", ROBOT).rank == _rank(J)
+    assert gcal.identify("probe", ROBOT).rank == probe_rank()
 
 
 def test_uniform_scaling_about_the_bed_is_invisible_to_a_probe_and_seen_by_a_position_instrument():
