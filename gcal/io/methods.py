@@ -50,7 +50,8 @@ class MethodSpec:
         legs = leg_type(self.architecture)
         if legs.rods_per_actuator == 2 and self.method not in DELTA_METHODS:
             raise GcalInputError(f"method {self.method!r} does not apply to a delta ({legs.name!r} legs, two rods per "
-                                 f"carriage): its effector stays nearly level and its joints are on moving carriages; "
+                                 f"{legs.coordinate.split()[0]}): its effector stays nearly level and its joints move "
+                                 f"with its actuators; "
                                  f"use {', '.join(DELTA_METHODS)}")
         if self.method in ("locked", "encoders") and not legs.base_ujoint:
             raise GcalInputError(f"method {self.method!r} needs a U-joint at each rod's base end; {legs.name!r} legs "
