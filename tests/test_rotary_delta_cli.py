@@ -3,14 +3,18 @@ ranks, a simulate → calibrate round trip from a truth with each crank rigid (a
 back), the methods and the export that do not apply refused with one line."""
 import csv
 import json
+import re
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from gcal.cli import main
+from gcal.estimation.klipper_fit import disc_grid
 from gcal.io.methods import MethodSpec
-from gcal.io.rotary_delta_files import read_rotary_delta_robot
+from gcal.io.rotary_delta_files import read_rotary_delta_robot, rotary_delta_toml
+from gcal.model.klipper_rotary import KlipperRotaryDelta
 from gcal.model.delta import rigid_carriages
 from gcal.model.lie import wrap_angle
 from tests.test_rotary_delta_estimation import probe_rank, position_rank
@@ -81,7 +85,7 @@ def test_a_rotary_delta_is_written_back_from_its_own_seam():
 @pytest.mark.parametrize("argv, words", [
     (["identify", "--robot", str(ROBOT), "--method", "ballbar"], ["does not apply to a delta", "probe"]),
     (["montecarlo", "--robot", str(ROBOT), "--method", "inclinometers", "--trials", "2"], ["does not apply"]),
-    (["export", str(ROBOT), "--format", "klipper", "--out", "k.cfg"], ["rotary delta", "not"]),
+    (["export", str(ROBOT), "--format", "klipper", "--units", "m", "--out", "k.cfg"], ["--units"]),
     (["export", str(ROBOT), "--format", "linuxcnc", "--out", "k.hal"], ["--format klipper"]),
 ])
 def test_what_does_not_apply_to_a_rotary_delta_is_one_line(tmp_path, capsys, monkeypatch, argv, words):
@@ -99,3 +103,49 @@ def test_a_rotary_delta_campaign_names_a_reading_it_cannot_use(tmp_path, capsys)
     err = capsys.readouterr().err
     assert len(err.splitlines()) == 1 and "'q4'" in err and str(data) in err, err
     assert not (tmp_path / "r.toml").exists()
+
+
+def _block(path):
+    """Klipper's rotary model of an exported block, read back as Klipper would: section, key, value."""
+    values, section = {}, None
+    for line in path.read_text().splitlines():
+        if line.startswith("["):
+            section = line.strip("[]")
+        elif ":" in line and not line.startswith("#"):
+            key, value = line.split(":")
+            values[section, key.strip()] = float(value)
+    arm = [f"stepper_{t}" for t in "abc"]
+    return KlipperRotaryDelta(values["printer", "shoulder_radius"], values["printer", "shoulder_height"],
+                              *(tuple(values[s, key] for s in arm) for key in
+                                ("angle", "upper_arm_length", "lower_arm_length", "position_endstop")),
+                              tuple(DELTA.step_angles))
+
+
+def test_export_klipper_of_the_imported_rotary_delta_gives_back_its_klipper_values(tmp_path, capsys):
+    out = tmp_path / "k.cfg"
+    assert main(["export", str(ROBOT), "--format", "klipper", "--out", str(out)]) == 0
+    m = _block(out)
+    # robots/rotary_delta.toml is examples/klipper/rotary_printer.cfg imported: exact parallelograms
+    assert (m.shoulder_radius, m.shoulder_height) == (33.9, 412.9)
+    assert m.angles == (30.0, 150.0, 270.0) and m.upper_arms == (170.0,) * 3 and m.lower_arms == (320.0,) * 3
+    assert m.endstops == (252.0,) * 3
+    assert "bed-height error 0.00 µm max, 0.00 µm RMS" in capsys.readouterr().out
+
+
+def test_export_klipper_of_unequal_rods_states_the_height_error_the_pasted_block_leaves(tmp_path, capsys):
+    """One crank's rods 0.3 mm unequal (the effector tilts): the block's own numbers, rounded as pasted, leave
+    on the projection's points the bed-height error the command states (to its printed 0.01 µm)."""
+    rods = DELTA.rod_lengths.copy()
+    rods[0, 0] += 3e-4
+    robot = tmp_path / "r.toml"
+    robot.write_text(rotary_delta_toml(replace(DELTA, rod_lengths=rods)))
+    out = tmp_path / "k.cfg"
+    assert main(["export", str(robot), "--format", "klipper", "--out", str(out)]) == 0
+    said = re.search(r"bed-height error ([0-9.]+) µm max, ([0-9.]+) µm RMS", capsys.readouterr().out)
+    stated_max, stated_rms = float(said[1]), float(said[2])
+    truth = read_rotary_delta_robot(robot)
+    bed = np.column_stack([disc_grid(truth.print_radius), np.zeros(len(disc_grid(truth.print_radius)))])
+    q, _ = truth.readings_at(bed)                                      # the bed frame is the base frame here
+    height = (_block(out).position(-q / truth.step_angles)[:, 2] - 0.0) * 1e3     # µm
+    assert stated_max > 1.0                                            # the tilt is not Klipper's to express
+    assert abs(np.max(np.abs(height)) - stated_max) <= 0.02 and abs(np.sqrt(np.mean(height ** 2)) - stated_rms) <= 0.02

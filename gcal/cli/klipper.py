@@ -150,8 +150,7 @@ def cmd_export_klipper(args):
     if args.units != "mm":
         raise GcalInputError("--units: Klipper's settings are in mm; give --units mm or leave it out")
     if is_rotary_delta_file(args.robot):
-        raise GcalInputError(f"{args.robot}: --format klipper does not export a rotary delta yet (its projection "
-                             "onto Klipper's rotary_delta model is not built); it exports a linear delta robot file")
+        return _export_rotary(args)
     if not is_delta_file(args.robot):
         raise GcalInputError(f"{args.robot}: --format klipper exports a delta robot file "
                              "(architecture = \"delta\"); Klipper drives no other kind of robot gcal models")
@@ -174,6 +173,37 @@ def cmd_export_klipper(args):
     m = proj.fit.model
     print(f"wrote {args.out} (klipper, {robot.name}): delta_radius {m.radius:.6f} mm, arms "
           f"{', '.join(f'{a:.6f}' for a in m.arms)} mm, endstops {', '.join(f'{e:.6f}' for e in m.endstops)} mm")
+    print(f"what Klipper's model cannot express, over print_radius {robot.print_radius * 1e3:g} mm "
+          f"({proj.n_points} points on the bed): bed-height error {proj.height_error_max * um:.2f} µm max, "
+          f"{proj.height_error_rms * um:.2f} µm RMS; xy error {proj.xy_error_max * um:.2f} µm max")
+    return 0
+
+
+def _export_rotary(args):
+    """``gcal export R.toml --format klipper`` of a rotary delta robot file: Klipper's rotary_delta model."""
+    from gcal.estimation.klipper_rotary_fit import project_rotary_to_klipper
+    from gcal.io.klipper_export import rotary_klipper_block
+    from gcal.io.rotary_delta_files import read_rotary_delta_robot
+    from gcal.model.klipper_delta import Unreachable
+    robot = read_rotary_delta_robot(args.robot)
+    unit = OutputUnit(inputs={"ROBOT.toml (the robot file being exported)": args.robot})
+    unit.expect_file("--out", args.out)
+    try:
+        proj = project_rotary_to_klipper(robot)
+    except Unreachable as exc:
+        raise GcalInputError(f"{args.robot}: {exc}") from None
+    if not proj.converged:
+        print(f"gcal: error: Klipper's rotary model did not converge on {args.robot}; nothing was written",
+              file=sys.stderr)
+        return 3
+    um, m = 1e3, proj.model
+    unit.add_text("--out", rotary_klipper_block(m, robot.name, robot.print_radius * 1e3, proj.n_points,
+                                                proj.height_error_max * um, proj.height_error_rms * um,
+                                                proj.xy_error_max * um))
+    unit.commit()
+    print(f"wrote {args.out} (klipper rotary_delta, {robot.name}): shoulder_radius {m.shoulder_radius:.6f} mm, "
+          f"shoulder_height {m.shoulder_height:.6f} mm, upper arms {', '.join(f'{a:.6f}' for a in m.upper_arms)} mm, "
+          f"lower arms {', '.join(f'{a:.6f}' for a in m.lower_arms)} mm")
     print(f"what Klipper's model cannot express, over print_radius {robot.print_radius * 1e3:g} mm "
           f"({proj.n_points} points on the bed): bed-height error {proj.height_error_max * um:.2f} µm max, "
           f"{proj.height_error_rms * um:.2f} µm RMS; xy error {proj.xy_error_max * um:.2f} µm max")

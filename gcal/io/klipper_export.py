@@ -1,5 +1,6 @@
 """The block of Klipper settings that ``gcal export --format klipper`` writes for pasting into printer.cfg."""
 from gcal.model.klipper_delta import TOWERS, KlipperDelta
+from gcal.model.klipper_rotary import KlipperRotaryDelta
 
 
 def klipper_block(model: KlipperDelta, robot_name: str, print_radius_mm: float, n_points: int,
@@ -27,5 +28,30 @@ def klipper_block(model: KlipperDelta, robot_name: str, print_radius_mm: float, 
     ]
     for i, t in enumerate(TOWERS):
         lines += ["", f"[stepper_{t}]", f"angle: {model.angles[i]:.6f}", f"arm_length: {model.arms[i]:.6f}",
+                  f"position_endstop: {model.endstops[i]:.6f}"]
+    return "\n".join(lines) + "\n"
+
+
+def rotary_klipper_block(model: KlipperRotaryDelta, robot_name: str, print_radius_mm: float, n_points: int,
+                         height_error_max_um: float, height_error_rms_um: float, xy_error_max_um: float) -> str:
+    """The ``[printer]`` and ``[stepper_a|b|c]`` lines of a rotary delta's ``model``, headed as :func:`klipper_block`'s."""
+    name = " ".join(robot_name.split())[:200]
+    lines = [
+        f"# Klipper's rotary delta geometry for {name}, written by gcal export --format klipper.",
+        f"# Klipper's model has no effector tilt and one shoulder radius and height: fitted to the tool position",
+        f"# over the printable disc (print_radius {print_radius_mm:.6g} mm, {n_points} points on the bed), it leaves",
+        f"# a bed-height error of {height_error_max_um:.2f} um at most, {height_error_rms_um:.2f} um RMS (xy: "
+        f"{xy_error_max_um:.2f} um at most).",
+        "# A bed mesh must absorb that height error.",
+        "# Paste at the end of printer.cfg's main part, above the SAVE_CONFIG block: these values then",
+        "# override earlier ones and the block's.",
+        "",
+        "[printer]",
+        f"shoulder_radius: {model.shoulder_radius:.6f}",
+        f"shoulder_height: {model.shoulder_height:.6f}",
+    ]
+    for i, t in enumerate(TOWERS):
+        lines += ["", f"[stepper_{t}]", f"angle: {model.angles[i]:.6f}",
+                  f"upper_arm_length: {model.upper_arms[i]:.6f}", f"lower_arm_length: {model.lower_arms[i]:.6f}",
                   f"position_endstop: {model.endstops[i]:.6f}"]
     return "\n".join(lines) + "\n"
