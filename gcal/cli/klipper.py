@@ -173,9 +173,7 @@ def cmd_export_klipper(args):
     m = proj.fit.model
     print(f"wrote {args.out} (klipper, {robot.name}): delta_radius {m.radius:.6f} mm, arms "
           f"{', '.join(f'{a:.6f}' for a in m.arms)} mm, endstops {', '.join(f'{e:.6f}' for e in m.endstops)} mm")
-    print(f"what Klipper's model cannot express, over print_radius {robot.print_radius * 1e3:g} mm "
-          f"({proj.n_points} points on the bed): bed-height error {proj.height_error_max * um:.2f} µm max, "
-          f"{proj.height_error_rms * um:.2f} µm RMS; xy error {proj.xy_error_max * um:.2f} µm max")
+    _print_left(robot, proj)
     return 0
 
 
@@ -204,7 +202,13 @@ def _export_rotary(args):
     print(f"wrote {args.out} (klipper rotary_delta, {robot.name}): shoulder_radius {m.shoulder_radius:.6f} mm, "
           f"shoulder_height {m.shoulder_height:.6f} mm, upper arms {', '.join(f'{a:.6f}' for a in m.upper_arms)} mm, "
           f"lower arms {', '.join(f'{a:.6f}' for a in m.lower_arms)} mm")
+    _print_left(robot, proj)
+    return 0
+
+
+def _print_left(robot, proj):
+    """The line saying what Klipper's model cannot express of ``robot``: the projection ``proj``'s errors."""
+    um = 1e3
     print(f"what Klipper's model cannot express, over print_radius {robot.print_radius * 1e3:g} mm "
           f"({proj.n_points} points on the bed): bed-height error {proj.height_error_max * um:.2f} µm max, "
           f"{proj.height_error_rms * um:.2f} µm RMS; xy error {proj.xy_error_max * um:.2f} µm max")
-    return 0
