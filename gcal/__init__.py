@@ -16,12 +16,6 @@ numpy and GTSAM. The modules are laid out by layer (``gcal.model``, ``gcal.io``,
 ``gcal.report``, ``gcal.cli``), and no module shares a name with an API function.
 """
 import importlib
-from importlib.metadata import PackageNotFoundError, version as _version
-
-try:
-    __version__ = _version("gcal")          # from the installed package's metadata (pyproject.toml)
-except PackageNotFoundError:
-    __version__ = "unknown (not installed)"
 
 _API = {
     **dict.fromkeys(("TABLE_1", "Robot"), "gcal.model.robot"),
@@ -37,11 +31,27 @@ _API = {
 __all__ = list(_API) + ["__version__"]
 
 
+def _installed_version() -> str:
+    """gcal's version, from the installed package's metadata (pyproject.toml).
+
+    Read on first use: :mod:`importlib.metadata` and its scan of the installed
+    distributions cost a command that prints no version some 20 ms.
+    """
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version("gcal")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
+
+
 def __getattr__(name):
     if name in _API:
         return getattr(importlib.import_module(_API[name]), name)
+    if name == "__version__":
+        globals()["__version__"] = _installed_version()
+        return globals()["__version__"]
     raise AttributeError(f"module 'gcal' has no attribute {name!r}")
 
 
 def __dir__():
-    return sorted(set(globals()) | set(_API))
+    return sorted(set(globals()) | set(_API) | {"__version__"})

@@ -25,7 +25,6 @@ from gcal.arguments import as_noise, as_robot, load_campaign, method_spec, robot
 from gcal.estimation.calibration import CalibrationResult, Robust, Settings, calibrate as _calibrate
 from gcal.io.campaign import Campaign
 from gcal.errors import GcalInputError
-from gcal.io.controllers import export_text
 from gcal.factors import reflectors, registry
 from gcal.estimation.drift import check_drift
 from gcal.estimation.repeats import Repeats, repeated_configurations
@@ -358,6 +357,7 @@ def export(robot, format: str, units: str = "mm", source: dict | None = None) ->
     ``units``: ``"mm"`` or ``"m"``, the machine's linear unit. ``source``:
     provenance written into the file (:func:`gcal.io.controllers.source_of`).
     """
+    from gcal.io.controllers import export_text        # hashes and dates: only for an export
     return export_text(as_robot(robot), format, units, source)
 
 

@@ -14,7 +14,6 @@ from gcal.estimation.frame import pose_from_spec, transform_toml
 from gcal.model.lie import Frames, identity
 from gcal.io.methods import MethodSpec
 from gcal.analysis.paper import identify_method
-from gcal.planning.plan import commanded_poses, read_targets
 from gcal.model.delta import rigid_carriages
 from gcal.model.robot import Robot
 from gcal.simulation.simulator import measure, perturb_robot, simulate_campaign
@@ -135,6 +134,7 @@ def read_plan(path, method, robot=None):
     Returns ``(Candidates, q (K, n_legs), config ids or None)`` for :func:`simulate_plan`.
     """
     robot = as_robot(robot)
+    from gcal.planning.plan import read_targets        # the planner's modules: only for a plan
     return read_targets(path, robot, robot_method_spec(method, robot), need_q=True, what="plan file")
 
 
@@ -151,6 +151,7 @@ def simulate_plan(method, plan, robot=None, *, seed: int = 0, noise=None, length
     candidates, q, config = plan
     rng = np.random.default_rng(seed)
     true, perturbed = _truth(robot, spec, seed, False, rng, length_error, angle_error)
+    from gcal.planning.plan import commanded_poses
     R, t = commanded_poses(true, robot, candidates, q)
     locks = {"lock": candidates.lock, "lock_set": candidates.lock_set} if spec.method == "locked" else {}
     campaign = measure(true, spec, R, t, rng, noise, **locks)

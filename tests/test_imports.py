@@ -61,3 +61,31 @@ def test_simulating_from_a_plan_reads_it_without_drawing(tmp_path):
                      "--out", "plan.csv")[0] == 0
     code, loaded = loaded_by(tmp_path, "simulate", "--method", "position", "--plan", "plan.csv", "--out", "s.csv")
     assert (code, loaded) == (0, {"pyarrow"})
+
+
+# What `gcal calibrate` never calls: the other commands' modules, the tracker readers, the planner, the
+# version's metadata (read for --version and the exports), and tqdm when stderr is no terminal.
+NOT_FOR_CALIBRATE = ("gcal.cli.design", "gcal.cli.simulation", "gcal.cli.klipper_model",
+                     "gcal.io.tracker_exports", "gcal.io.tracker_import", "gcal.io.tracker_pairing",
+                     "gcal.planning.plan", "gcal.planning.scheduler", "gcal.planning.parallel",
+                     "gcal.planning.candidates", "gcal.planning.search", "gcal.simulation.workspace",
+                     "importlib.metadata", "tqdm")
+
+MODULES_CHILD = CHILD.replace("%r" % (HEAVY,), "%r" % (NOT_FOR_CALIBRATE,))
+
+
+def test_calibrate_loads_no_other_commands_modules(tmp_path):
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    out = subprocess.run([sys.executable, "-c", MODULES_CHILD, "calibrate", "--data", CAMPAIGN, "--out", "r.json"],
+                         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300, check=True)
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    assert (result["code"], result["loaded"]) == (0, [])
+
+
+def test_the_modules_left_out_are_real_modules(tmp_path):
+    """A misspelt name in the list above would pass the check vacuously: each must import."""
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    code = "import importlib, sys; [importlib.import_module(m) for m in %r]; print('ok')" % (NOT_FOR_CALIBRATE,)
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True,
+                         timeout=300, check=True)
+    assert out.stdout.strip() == "ok"

@@ -35,20 +35,28 @@ import warnings  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from gcal.cli.calibration import cmd_calibrate, cmd_export  # noqa: E402
 from gcal.cli.common import BYTES_PER_CONFIGURATION, MAX_TRIALS  # noqa: E402,F401 (limits named in docs/bad-input.md)
-from gcal.cli.design import cmd_identify, cmd_paper, cmd_plan  # noqa: E402
-from gcal.cli.importing import cmd_import  # noqa: E402
 from gcal.cli.parser import build_parser, parse_args  # noqa: E402
-from gcal.cli.simulation import cmd_montecarlo, cmd_simulate  # noqa: E402
 from gcal.cli.recovery import recover_before_reading  # noqa: E402
 from gcal.errors import GcalInputError  # noqa: E402
 from gcal.io.signals import (EXIT_STATUS, MESSAGE, Terminated, exit_by_signal, exit_process,  # noqa: E402
                               handling_termination)
 
-# The commands: ``gcal <name>`` runs ``cmd_<name>`` of this module (looked up when it runs, gcal.cli.parser).
+# The commands: ``gcal <name>`` runs ``cmd_<name>`` of this module (looked up when it runs, gcal.cli.parser),
+# imported from its own module on first use, so that a command loads no other command's modules.
+_COMMANDS = {**dict.fromkeys(("cmd_calibrate", "cmd_export"), "gcal.cli.calibration"),
+             **dict.fromkeys(("cmd_identify", "cmd_paper", "cmd_plan"), "gcal.cli.design"),
+             **dict.fromkeys(("cmd_montecarlo", "cmd_simulate"), "gcal.cli.simulation"),
+             "cmd_import": "gcal.cli.importing"}
 __all__ = ["main", "run", "build_parser", "parse_args", "cmd_identify", "cmd_simulate", "cmd_calibrate", "cmd_montecarlo",
            "cmd_plan", "cmd_paper", "cmd_export", "cmd_import"]
+
+
+def __getattr__(name):
+    if name in _COMMANDS:
+        import importlib
+        return getattr(importlib.import_module(_COMMANDS[name]), name)
+    raise AttributeError(f"module 'gcal.cli' has no attribute {name!r}")
 
 
 def _signal_behind(exc: BaseException | None):

@@ -5,10 +5,8 @@ from pathlib import Path
 
 from gcal.cli.common import check_memory, json_text, progress_bar, reading_units
 from gcal.cli.klipper import cmd_export_klipper
-from gcal.cli.klipper_model import cmd_calibrate_klipper
 from gcal.cli.printing import print_calibration, print_repeats
 from gcal.errors import GcalInputError
-from gcal.io.delta_files import is_delta_file
 from gcal.io.files import OutputUnit
 from gcal.io.noise import Noise
 from gcal.io.robot_file import load_robot, load_robot_file, robot_file_text, rods_per_reading
@@ -23,6 +21,7 @@ def cmd_calibrate(args):
     from gcal.api import load_campaign, setup_calibration
     from gcal.report.frames import parse_report_frame     # no matplotlib: the figures' module is loaded below
     if args.model != "full":
+        from gcal.cli.klipper_model import cmd_calibrate_klipper
         return cmd_calibrate_klipper(args)
     # 1. options and inputs (the layout and the held-out rows are decided by gcal.api)
     if args.report and not args.plots:
@@ -90,6 +89,7 @@ def cmd_export(args):
     from gcal.io.controllers import source_of
     if args.format == "klipper":
         return cmd_export_klipper(args)
+    from gcal.io.delta_files import is_delta_file
     if is_delta_file(args.robot):
         raise GcalInputError(f"{args.robot}: a delta robot file exports with --format klipper only")
     robot_path = Path(args.robot)

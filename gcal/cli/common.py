@@ -19,6 +19,13 @@ MAX_ROBOT_ERROR = 0.05  # m or rad: simulate --length-error / --angle-error (bey
 # the estimate exceeds half of the memory available (a MemoryError must never happen half-way).
 BYTES_PER_CONFIGURATION = {"identify": 20_000, "simulate": 4_000, "calibrate": 60_000, "montecarlo": 60_000}
 
+# --model: Klipper's calibrations on a delta (gcal.cli.klipper_model), beside the general model.
+MODEL_CHOICES = ("full", "klipper-basic", "klipper-extended")
+MODEL_HELP = ("full: the general model of the robot file; klipper-basic: Klipper's DELTA_CALIBRATE parameters "
+              "(delta_radius, angles a and b, three endstops) on the heights; klipper-extended: DELTA_ANALYZE's, "
+              "with the three arm lengths, on the heights and distances; the rest of a delta robot file's geometry "
+              "held at its values (default full)")
+
 
 def check_memory(n: int, command: str) -> None:
     """Refuse ``n`` configurations whose estimated memory is over half of what is available."""
@@ -35,10 +42,26 @@ def check_memory(n: int, command: str) -> None:
 
 
 
+class _NoBar:
+    """The bar when stderr is no terminal: it counts nothing and draws nothing (and tqdm, some 30 ms to
+    import, is not loaded)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def update(self, n=1):
+        return None
+
+
 def progress_bar(total=None, desc="", unit="it", delay=0.0):
     """A tqdm bar on a terminal; nothing at all when stderr is not one."""
+    if not sys.stderr.isatty():
+        return _NoBar()
     from tqdm import tqdm
-    return tqdm(total=total, desc=desc, unit=unit, delay=delay, disable=not sys.stderr.isatty(), leave=False)
+    return tqdm(total=total, desc=desc, unit=unit, delay=delay, leave=False)
 
 
 def spec_of(args, robot=None) -> MethodSpec:

@@ -10,13 +10,9 @@ import argparse
 
 from gcal.cli.klipper import add_klipper, import_klipper
 from gcal.cli.common import add_reading_units, reading_units
-from gcal.io.campaign import campaign_csv
 from gcal.errors import GcalInputError
-from gcal.factors.registry import infer_method
 from gcal.io.files import OutputUnit
-from gcal.io.tracker_exports import FORMATS, MAP_KEYS, parse_column_map, read_points
-from gcal.io.tracker_import import DEFAULT_COVERAGE, DEFAULT_TIME_TOLERANCE, import_tracker, read_readings
-from gcal.io.tracker_pairing import DEFAULT_ID_PATTERN, JOINS
+from gcal.io.tracker_options import DEFAULT_COVERAGE, DEFAULT_ID_PATTERN, DEFAULT_TIME_TOLERANCE, FORMATS, JOINS, MAP_KEYS
 
 TRACKER_EXAMPLE = ("example:\n  gcal import tracker --points leica.csv --readings readings.csv --coverage-factor 2 "
                    "--out campaign.csv")
@@ -98,6 +94,9 @@ def cmd_import(args):
 
 
 def _import_tracker(args):
+    from gcal.io.campaign import campaign_csv
+    from gcal.io.tracker_exports import parse_column_map, read_points
+    from gcal.io.tracker_import import import_tracker, read_readings
     column_map = parse_column_map(args.columns) if args.columns else None
     if column_map and args.format not in ("auto", "csv"):
         raise GcalInputError(f"--columns is for --format csv, not {args.format}")
@@ -118,6 +117,7 @@ def _import_tracker(args):
 
 
 def _print_import(args, campaign, summary):
+    from gcal.factors.registry import infer_method
     joined = {"id": f"by configuration id ({args.id_pattern})", "order": "by row order",
               "time": f"by time stamp (within {args.time_tolerance:g} s)"}[summary.join]
     deleted = f", {summary.n_deleted} marked deleted left out" if summary.n_deleted else ""

@@ -13,11 +13,6 @@ from gcal.cli.common import json_text
 from gcal.errors import GcalInputError
 from gcal.io.files import OutputUnit
 
-MODEL_CHOICES = ("full", "klipper-basic", "klipper-extended")
-MODEL_HELP = ("full: the general model of the robot file; klipper-basic: Klipper's DELTA_CALIBRATE parameters "
-              "(delta_radius, angles a and b, three endstops) on the heights; klipper-extended: DELTA_ANALYZE's, "
-              "with the three arm lengths, on the heights and distances; the rest of a delta robot file's geometry "
-              "held at its values (default full)")
 
 
 def _inputs(args, where_robot: str):

@@ -2,16 +2,15 @@
 import argparse
 import sys
 
-from gcal import __version__
 from gcal.io.campaign import MAX_CONFIGURATIONS
 from gcal.cli.importing import add_import
-from gcal.cli.klipper_model import MODEL_CHOICES, MODEL_HELP
-from gcal.cli.common import FRAME_CHOICES, MAX_ROBOT_ERROR, MAX_SEED, MAX_TRIALS, add_reading_units, spec_of
+from gcal.cli.common import (FRAME_CHOICES, MAX_ROBOT_ERROR, MAX_SEED, MAX_TRIALS, MODEL_CHOICES, MODEL_HELP,
+                             add_reading_units, spec_of)
 from gcal.errors import GcalInputError
 from gcal.io.reach import REACH_MARGIN
 from gcal.io.methods import METHODS
 from gcal.io.noise import Noise
-from gcal.planning.scheduler import DEFAULT_TIMEOUT as DEFAULT_SCHEDULER_TIMEOUT, MAX_TIMEOUT as MAX_SCHEDULER_TIMEOUT
+from gcal.planning.scheduler_timeout import DEFAULT_TIMEOUT as DEFAULT_SCHEDULER_TIMEOUT, MAX_TIMEOUT as MAX_SCHEDULER_TIMEOUT
 
 
 class _Parser(argparse.ArgumentParser):
@@ -19,6 +18,19 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message):
         raise GcalInputError(message)
+
+
+class _Version(argparse.Action):
+    """``--version``: the version, read from the package's metadata only when asked for (it costs the start-up
+    of every other command some 20 ms)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        import gcal
+        sys.stdout.write(f"gcal {gcal.__version__}\n")
+        parser.exit()
 
 
 def _integer(low, high, what="an integer"):
@@ -308,7 +320,7 @@ def _add_export(sub):
 def build_parser():
     """The parser of every command; its ``--help`` texts are checked against docs/cli.md."""
     p = _Parser(prog="gcal", description="Geometric calibration of parallel robots on GTSAM factor graphs.")
-    p.add_argument("--version", action="version", version=f"gcal {__version__}",
+    p.add_argument("--version", action=_Version,
                    help="print the version of gcal and exit")
     sub = p.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
     for add in (_add_identify, _add_simulate, _add_calibrate, _add_montecarlo, _add_plan, _add_paper, _add_export):

@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gcal import __version__
+import gcal
 from gcal.errors import GcalInputError
 from gcal.model.robot import Robot
 from gcal.text import one_line
@@ -167,7 +167,7 @@ def linuxcnc_hal(robot: Robot, units: str = "mm", source: dict | None = None) ->
     where = f"robot file {source['file']}" if source else None
     ini = _ini_lines(robot, units, where)   # a robot LinuxCNC cannot home is refused before anything is written
     lines = [
-        f"# LinuxCNC genhexkins geometry of {name}, exported by gcal {__version__} on "
+        f"# LinuxCNC genhexkins geometry of {name}, exported by gcal {gcal.__version__} on "
         f"{datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}",
         f"# from {from_file}; lengths in {units}.",
         "#",
@@ -220,7 +220,7 @@ def robot_json(robot: Robot, units: str = "mm", source: dict | None = None) -> d
     return {
         "format": JSON_FORMAT,
         "format_version": JSON_FORMAT_VERSION,
-        "generator": f"gcal {__version__}",
+        "generator": f"gcal {gcal.__version__}",
         "created": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "source": source,
         "robot": robot.name,

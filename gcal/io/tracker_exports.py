@@ -27,13 +27,12 @@ import numpy as np
 
 from gcal.errors import GcalInputError
 from gcal.io.files import read_input
+from gcal.io.tracker_options import FORMATS, MAP_KEYS  # noqa: F401 (read here, listed there)
 from gcal.io.tracker_units import (AMBIENT, MAX_COORDINATE, TILT, angle_factor, check_ambient_unit, length_factor,
                                 number, parse_time,
                                 split_header)
 
 MAX_EXPORT_BYTES = 2**28          # 256 MiB: a million points with every column
-FORMATS = ("leica", "sa", "csv")
-MAP_KEYS = ("x", "y", "z", "ux", "uy", "uz", "u", "qw", "qx", "qy", "qz", "name", "time") + tuple(AMBIENT)
 
 
 @dataclass(frozen=True)

@@ -27,9 +27,8 @@ from gcal.io.tracker_pairing import (DEFAULT_ID_PATTERN, Controller, Points, com
                                      readings_of_points)
 from gcal.factors.reflectors import MAX_REFLECTORS, check_count, reflector_columns
 from gcal.io.tracker_units import RECORDED, parse_time
+from gcal.io.tracker_options import DEFAULT_COVERAGE, DEFAULT_TIME_TOLERANCE
 
-DEFAULT_COVERAGE = 2.0      # k of U(95) = k·σ: Leica's convention for a normal distribution
-DEFAULT_TIME_TOLERANCE = 1.0   # s
 CARRIED = ("target", "tracker_time") + RECORDED   # the columns the import adds besides config
 
 

@@ -13,9 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from gcal.errors import GcalInputError
+from gcal.io.tracker_options import DEFAULT_ID_PATTERN, JOINS  # noqa: F401 (used here, listed there)
 
-JOINS = ("auto", "id", "order", "time")
-DEFAULT_ID_PATTERN = r"P(\d+)"
 
 
 @dataclass(frozen=True)

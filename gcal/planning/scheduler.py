@@ -21,8 +21,7 @@ from dataclasses import dataclass
 
 from gcal.errors import GcalInputError
 
-DEFAULT_TIMEOUT = 30.0        # seconds: --scheduler-timeout
-MAX_TIMEOUT = 86_400.0
+from gcal.planning.scheduler_timeout import DEFAULT_TIMEOUT, MAX_TIMEOUT  # noqa: F401 (used here, set there)
 _ADDRESS = re.compile(r"^tcp://([^\s/:]+):(\d{1,5})$")
 _MAX_HANDSHAKE_BYTES = 1 << 16     # a handshake is some 60 bytes
 
