@@ -9,6 +9,7 @@ from gcal.errors import GcalInputError
 from gcal.io.files import OutputUnit
 from gcal.io.noise import Noise
 from gcal.planning.parallel import check_scheduler, check_workers
+from gcal.io.delta_files import is_delta_file
 from gcal.io.robot_file import load_robot_file
 from gcal.simulation.workspace import parse_workspace
 from gcal.planning.scheduler import check_scheduler, probe
@@ -47,6 +48,11 @@ def cmd_plan(args):
     """``gcal plan``: choose the configurations to measure (optimal experiment design, docs/planning.md)."""
     from gcal.api import method_layout
     from gcal.planning.plan import CRITERIA, make_plan, plan_csv, read_targets
+    if args.robot is not None and is_delta_file(args.robot):
+        from gcal.cli.delta_plan import cmd_plan_delta
+        return cmd_plan_delta(args)
+    if args.model != "full":
+        raise GcalInputError(f"--model {args.model}: --robot must be a delta robot file (architecture = \"delta\")")
     robot = load_robot_file(args.robot)
     spec = spec_of(args, robot)
     frame = args.frame or ("estimate" if spec.method in ("position", "pose", "reflectors") else "base")   # as calibrate's

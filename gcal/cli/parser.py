@@ -277,6 +277,9 @@ def _add_plan(sub):
     q.add_argument("--out", required=True, help="plan CSV to write (required)")
     q.add_argument("--json", help="also write the prediction as JSON to this file (default: none)")
     q.add_argument("--plots", help="directory to write the figures into, PNG (default: none)")
+    q.add_argument("--model", choices=MODEL_CHOICES, default="full",
+                   help="a delta's probe points for: full, the full model; klipper-basic or klipper-extended, "
+                        "Klipper's 6 or 9 parameters (default full)")
     q.set_defaults(run=_command("plan"))
 
 

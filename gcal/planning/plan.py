@@ -244,7 +244,7 @@ class Plan:
 def make_plan(robot: Robot, spec: MethodSpec, n_configs: int, *, candidates: Candidates | None = None,
               pool_size: int = DEFAULT_POOL, criterion: str = "d", noise: Noise = Noise(), seed: int = 0,
               workspace: Workspace = Workspace(), workers: int | None = 1, scheduler: str | None = None,
-              compare: bool = True, frame: str = "base") -> Plan:
+              compare: bool = True, frame: str = "base", ident=None) -> Plan:
     """Plan ``n_configs`` configurations for method ``spec`` on the nominal ``robot``.
 
     ``frame``: ``"base"`` (the paper's convention) predicts the covariance of
@@ -257,7 +257,8 @@ def make_plan(robot: Robot, spec: MethodSpec, n_configs: int, *, candidates: Can
 
     ``candidates``: the pool (default: ``pool_size`` sampled with ``seed``).
     ``compare``: also find the equivalent random campaign size (20 random
-    orders of the same pool, seeded by ``seed``).
+    orders of the same pool, seeded by ``seed``). ``ident``: the Identifiability
+    the plan is for (default: identify's on the workspace; a delta's on the bed).
     """
     start = time.perf_counter()
     if frame not in ("base", "estimate"):
@@ -273,7 +274,8 @@ def make_plan(robot: Robot, spec: MethodSpec, n_configs: int, *, candidates: Can
         raise GcalInputError(f"--configs must be between 1 and the number of candidates {candidates.n}, "
                              f"got {n_configs}")
     estimated = frame == "estimate"
-    ident = identify_method(robot, spec, seed=seed, workspace=workspace, frame=estimated)
+    if ident is None:
+        ident = identify_method(robot, spec, seed=seed, workspace=workspace, frame=estimated)
     info = candidate_information(robot, spec, candidates, ident.identifiable, noise, workers=workers,
                                  scheduler=scheduler, workspace=workspace, frame=estimated)
     search = optimise(info, n_configs, criterion)
