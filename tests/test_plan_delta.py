@@ -141,3 +141,48 @@ def test_the_full_model_from_heights_alone_is_refused_with_exit_3_and_its_sigma(
     err = capsys.readouterr().err.strip()
     assert code == 3 and len(err.splitlines()) == 1 and "only in name" in err
     assert not (tmp_path / "p.csv").exists()
+
+
+def test_the_full_models_sigma_from_heights_alone_agrees_with_an_independent_numerical_jacobian():
+    """The exit-3 claim: from heights on the bed, the parameters identify calls identifiable have a largest σ far
+    above their prior (1 mm, 1 mrad). Here the heights' Jacobian is central differences of the seam's direct
+    kinematics at fixed readings (the closures solved for the pose), the height written from the probe values,
+    not the factor's; the planner's σ of every parameter must agree with it."""
+    from gcal.arguments import method_spec
+    from gcal.cli.delta_plan import FULL_PRIOR
+    from gcal.factors.registry import geometry_vector, nominal_values
+    from gcal.model import kinematics
+    from gcal.model.delta import paired_pose
+    from gcal.planning.delta_points import pool_identifiability
+    from gcal.planning.information import candidate_information
+    from gcal.io.noise import Noise
+    robot = DELTA.robot()
+    spec = method_spec("probe", 6, "pss")
+    c = disc_candidates(robot, DELTA, 200, np.random.default_rng(1))
+    ident = pool_identifiability(robot, spec, c)
+    info = candidate_information(robot, spec, c, ident.identifiable, Noise())
+    F = info.F.reshape(-1, info.b)
+    planned = np.sqrt(np.diag(np.linalg.pinv(F.T @ F)))
+
+    layout = spec.layout()
+    g0 = geometry_vector(robot, layout)
+    _, q, _ = paired_pose(robot, c.world_t_ee)
+
+    def heights(g):
+        r = robot.with_vector(layout, g)
+        R2, t2, converged = kinematics.direct_kinematics(q, r, c.world_R_ee, c.world_t_ee, tol=rounding(0.35))
+        assert converged.all()
+        v = nominal_values(r)
+        p = np.einsum("nij,j->ni", R2, [v["probe_ox"], v["probe_oy"], v["probe_oz"]]) + t2
+        return ((p[:, 2] - v["bed_z"] - v["bed_tx"] * p[:, 0] - v["bed_ty"] * p[:, 1])
+                / np.hypot(1.0, np.hypot(v["bed_tx"], v["bed_ty"])))
+
+    h = 1e-6
+    cols = [layout.names.index(n) for n in info.names]
+    J = np.column_stack([(heights(g0 + h * e) - heights(g0 - h * e)) / (2 * h) for e in np.eye(len(g0))[cols]])
+    J *= info.scale / Noise().probe
+    numerical = np.sqrt(np.diag(np.linalg.pinv(J.T @ J)))
+    assert planned.max() > 10 * FULL_PRIOR and numerical.max() > 10 * FULL_PRIOR
+    # the weakest direction's singular value is some 1e-7 of the largest; the differences' rounding
+    # (closure tolerance 0.35 m·eps·k over h = 1e-6) perturbs it by a few 1e-3 relative (0.9 % seen): 10 % bounds it
+    np.testing.assert_allclose(planned, numerical, rtol=0.1)
