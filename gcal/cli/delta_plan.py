@@ -2,7 +2,7 @@
 
 ``--model full`` plans for the full model, the probe's factor through the seam; ``klipper-basic`` and
 ``klipper-extended`` for Klipper's 6 or 9 parameters. The plan file holds each point's ``x y`` (m, from the bed
-point along the bed's axes) and the nominal delta's carriage readings ``q1 q2 q3`` there (docs/files.md).
+point along the base frame's x and y) and the nominal delta's carriage readings ``q1 q2 q3`` there (docs/planning.md).
 """
 import sys
 
