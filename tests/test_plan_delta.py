@@ -91,18 +91,14 @@ def test_the_equivalent_random_size_is_the_smallest_size_whose_median_reaches_th
     assert randoms.median(m) <= target < randoms.median(m - 1)
 
 
-def _rows(path):
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
-
-
 def test_plan_on_a_delta_writes_points_and_readings_that_put_the_tool_there(tmp_path, capsys):
     out = tmp_path / "plan.csv"
     assert main(["plan", "--robot", str(ROBOT), "--method", "probe", "--model", "klipper-basic", "--configs", "7",
                  "--pool", "300", "--out", str(out), "--json", str(tmp_path / "p.json")]) == 0
     text = capsys.readouterr().out
     assert "Klipper's 7 default points: largest σ" in text and "equivalent" in text
-    rows = _rows(out)
+    with open(out, newline="") as f:
+        rows = list(csv.DictReader(f))
     assert list(rows[0]) == ["config", "x", "y", "q1", "q2", "q3"] and len(rows) == 7
     xy = np.array([[float(r["x"]), float(r["y"])] for r in rows])
     q = np.array([[float(r[f"q{k}"]) for k in (1, 2, 3)] for r in rows])
@@ -186,3 +182,14 @@ def test_the_full_models_sigma_from_heights_alone_agrees_with_an_independent_num
     # the weakest direction's singular value is some 1e-7 of the largest; the differences' rounding
     # (closure tolerance 0.35 m·eps·k over h = 1e-6) perturbs it by a few 1e-3 relative (0.9 % seen): 10 % bounds it
     np.testing.assert_allclose(planned, numerical, rtol=0.1)
+
+
+@pytest.mark.parametrize("model", ["full", "klipper-basic"])
+def test_a_printable_disc_the_delta_cannot_reach_is_one_exit_2_line(tmp_path, capsys, model):
+    robot = tmp_path / "big.toml"
+    robot.write_text(ROBOT.read_text().replace("print_radius = 0.08", "print_radius = 0.4"))
+    code = main(["plan", "--robot", str(robot), "--method", "probe", "--model", model, "--configs", "7",
+                 "--pool", "50", "--out", str(tmp_path / "p.csv")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "print_radius" in err and str(robot) in err
+    assert not (tmp_path / "p.csv").exists()

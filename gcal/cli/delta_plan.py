@@ -16,6 +16,7 @@ from gcal.io.files import OutputUnit
 from gcal.io.noise import Noise
 from gcal.model.delta import paired_pose
 from gcal.model.parameters import is_angle
+from gcal.planning.parallel import check_workers
 
 DELTA_POOL = 2000       # probe points drawn in the printable disc, besides Klipper's 7
 FULL_PRIOR = 1.0        # prior units (1 mm, 1 mrad): a full-model σ above it from the whole pool is no calibration
@@ -43,11 +44,12 @@ def cmd_plan_delta(args):
     if pool < args.configs:
         raise GcalInputError(f"--pool must be at least --configs ({args.configs}), got {pool}")
     noise = Noise.parse(args.noise)
+    workers = check_workers(args.workers)
     unit = OutputUnit(inputs={"--robot": args.robot})
     unit.expect_file("--out", args.out)
     unit.expect_file("--json", args.json)
     if args.model == "full":
-        result = _plan_full(args, delta, robot, spec, noise, pool)
+        result = _plan_full(args, delta, robot, spec, noise, pool, workers)
         if result is None:
             return 3
         xy, lines, doc = result
@@ -72,14 +74,14 @@ def delta_plan_csv(delta, robot, xy) -> str:
     return csv_text(columns | {f"q{c + 1}": q[:, 2 * c] for c in range(3)})
 
 
-def _plan_full(args, delta, robot, spec, noise, pool):
+def _plan_full(args, delta, robot, spec, noise, pool, workers):
     """The full model's plan: (xy m, printed lines, JSON), or None (exit 3) when heights cannot determine it."""
     from gcal.planning.delta_points import disc_candidates, klipper_comparison, pool_identifiability
     from gcal.planning.information import candidate_information
     from gcal.planning.plan import make_plan
-    candidates = disc_candidates(robot, delta, pool, np.random.default_rng(args.seed))
+    candidates = disc_candidates(robot, delta, pool, np.random.default_rng(args.seed), f"robot file {args.robot}")
     ident = pool_identifiability(robot, spec, candidates)
-    info = candidate_information(robot, spec, candidates, ident.identifiable, noise, workers=args.workers)
+    info = candidate_information(robot, spec, candidates, ident.identifiable, noise, workers=workers)
     sv, vt = np.linalg.svd(info.F.reshape(-1, info.b), full_matrices=False)[1:]
     whole = float(np.sqrt(np.max(np.sum((vt.T / sv) ** 2, axis=1))))     # largest σ of all points, prior units
     if not whole <= FULL_PRIOR:
@@ -89,7 +91,7 @@ def _plan_full(args, delta, robot, spec, noise, pool):
               "measure positions or poses", file=sys.stderr)
         return None
     plan = make_plan(robot, spec, args.configs, candidates=candidates, criterion=args.criterion, noise=noise,
-                     seed=args.seed, workers=args.workers, ident=ident)
+                     seed=args.seed, workers=workers, ident=ident)
     name, sigma = plan.largest
     k = float(plan.curves["info"].scale[plan.names.index(name)])
     comparison = klipper_comparison(plan.curves["info"], args.configs, np.random.default_rng([args.seed, 3]))
@@ -103,11 +105,16 @@ def _plan_full(args, delta, robot, spec, noise, pool):
 def _plan_reduced(args, delta, noise, pool):
     """Klipper's model's plan: (xy m, printed lines, JSON)."""
     from gcal.estimation.klipper_gauge import MODELS, reduced_model
+    from gcal.model.klipper_delta import Unreachable
     from gcal.planning.klipper_plan import plan_reduced
     nominal = reduced_model(delta, args.robot)
     names = MODELS[args.model]
-    plan = plan_reduced(nominal, names, delta.print_radius * 1e3, args.configs, pool=pool,
-                        criterion=args.criterion, sigma_mm=noise.probe * 1e3, seed=args.seed)
+    try:
+        plan = plan_reduced(nominal, names, delta.print_radius * 1e3, args.configs, pool=pool,
+                            criterion=args.criterion, sigma_mm=noise.probe * 1e3, seed=args.seed)
+    except Unreachable:
+        raise GcalInputError(f"robot file {args.robot}: print_radius: Klipper's model of the delta cannot reach "
+                             f"every point of the printable disc of {delta.print_radius * 1e3:g} mm") from None
     name, sigma = plan.largest
     k = float(plan.scale[names.index(name)])
     lines = _summary(args, plan.names, plan.std, plan.indices, name, sigma, plan.random_std, plan.equivalent_random,

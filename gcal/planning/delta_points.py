@@ -40,7 +40,8 @@ def tool_points(delta: LinearDelta, xy: np.ndarray) -> np.ndarray:
     return delta.bed_point + np.column_stack([xy, np.zeros(len(xy))]) - delta.probe_offset
 
 
-def disc_candidates(robot: Robot, delta: LinearDelta, size: int, rng: np.random.Generator) -> Candidates:
+def disc_candidates(robot: Robot, delta: LinearDelta, size: int, rng: np.random.Generator,
+                    where: str = "the delta") -> Candidates:
     """Klipper's 7 default points (rows 0…6) and ``size`` points drawn uniformly in the printable disc.
 
     A point whose closure fails or whose carriages leave their strokes is refused: the disc must be reachable.
@@ -55,7 +56,7 @@ def disc_candidates(robot: Robot, delta: LinearDelta, size: int, rng: np.random.
         bad = np.flatnonzero(~np.all(reach <= 0, axis=1))
     if bad.size:
         x, y = 1e3 * xy[bad[0]]
-        raise GcalInputError(f"print_radius: the delta cannot put its probe on the bed at x {x:.1f} mm, "
+        raise GcalInputError(f"{where}: print_radius: the delta cannot put its probe on the bed at x {x:.1f} mm, "
                              f"y {y:.1f} mm of the printable disc of {1e3 * radius:g} mm")
     n = len(t)
     return Candidates(R, t, ("",) * n, np.full(n, -1),
