@@ -257,7 +257,8 @@ def _add_plan(sub):
     _method_options(q)
     q.add_argument("--robot", help="nominal robot TOML file (default: the paper's Table 1 robot)")
     q.add_argument("--configs", type=int, required=True, help="number of configurations to plan (required)")
-    q.add_argument("--pool", type=int, help="candidates sampled in the workspace (default 5000)")
+    q.add_argument("--pool", type=int, help="candidates sampled in the workspace (default 5000; on a delta, probe "
+                                            "points drawn in the printable disc, default 2000)")
     q.add_argument("--candidates", help="CSV of candidate poses, target_px … target_qz, q1… optional "
                                         "(default: sampled, see --pool)")
     q.add_argument("--criterion", default="d",
