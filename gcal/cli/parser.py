@@ -269,7 +269,8 @@ def _add_plan(sub):
     _method_options(q)
     q.add_argument("--robot", help="nominal robot TOML file (default: the paper's Table 1 robot)")
     q.add_argument("--configs", type=int, required=True, help="number of configurations to plan (required)")
-    q.add_argument("--pool", type=int, help="candidates sampled in the workspace (default 5000)")
+    q.add_argument("--pool", type=int, help="candidates sampled in the workspace (default 5000; on a delta, probe "
+                                            "points drawn in the printable disc, default 2000)")
     q.add_argument("--candidates", help="CSV of candidate poses, target_px … target_qz, q1… optional "
                                         "(default: sampled, see --pool)")
     q.add_argument("--criterion", default="d",
@@ -289,6 +290,9 @@ def _add_plan(sub):
     q.add_argument("--out", required=True, help="plan CSV to write (required)")
     q.add_argument("--json", help="also write the prediction as JSON to this file (default: none)")
     q.add_argument("--plots", help="directory to write the figures into, PNG (default: none)")
+    q.add_argument("--model", choices=MODEL_CHOICES, default="full",
+                   help="a delta's probe points for: full, the full model; klipper-basic or klipper-extended, "
+                        "Klipper's 6 or 9 parameters (default full)")
     q.set_defaults(run=_command("plan"))
 
 
