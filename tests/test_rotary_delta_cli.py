@@ -18,6 +18,7 @@ from gcal.model.klipper_rotary import KlipperRotaryDelta
 from gcal.model.delta import rigid_carriages
 from gcal.model.lie import wrap_angle
 from tests.test_rotary_delta_estimation import probe_rank, position_rank
+from tests.tolerances import rounding
 
 ROBOT = Path(__file__).resolve().parent.parent / "robots" / "rotary_delta.toml"
 DELTA = read_rotary_delta_robot(ROBOT)
@@ -79,7 +80,8 @@ def test_a_rotary_delta_is_written_back_from_its_own_seam():
     same = DELTA.with_seam(DELTA.robot())
     for f in ("shoulder_points", "axes", "offsets", "crank_radii", "crank_joints", "effector_joints",
               "rod_lengths", "bed_point", "bed_normal", "probe_offset"):
-        np.testing.assert_allclose(getattr(same, f), getattr(DELTA, f), rtol=0, atol=1e-15)
+        # metre-sized values through a mean of two equal rods and back: rounding of a unit quantity
+        np.testing.assert_allclose(getattr(same, f), getattr(DELTA, f), rtol=0, atol=rounding(1.0))
 
 
 @pytest.mark.parametrize("argv, words", [

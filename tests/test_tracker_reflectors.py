@@ -11,6 +11,7 @@ from gcal.io.campaign import read_campaign
 from gcal.model.robot import TABLE_1
 from gcal.tracker_samples import leica_reflector_export, readings_csv, simulate_reflector_campaign
 from tests.conftest import assert_one_line_error
+from tests.tolerances import rounding
 
 PATTERN = r"_R(\d+)$"
 
@@ -48,9 +49,9 @@ def test_a_four_reflector_leica_export_calibrates_to_the_estimate_of_the_campaig
     assert imported.extra["target"][:2] == ["P001_R1 P001_R2 P001_R3 P001_R4", "P002_R2 P002_R3 P002_R4"]
     a, b = campaign.measurements["reflectors"], imported.measurements["reflectors"]
     np.testing.assert_array_equal(np.isfinite(a), np.isfinite(b))
-    np.testing.assert_allclose(b, a, rtol=1e-14, atol=0)
+    np.testing.assert_allclose(b, a, rtol=rounding(1.0), atol=0)   # ×1000, shortest decimal, ÷1000
     for name, sigma in campaign.sigmas.items():
-        np.testing.assert_allclose(imported.sigmas[name], sigma, rtol=1e-14)
+        np.testing.assert_allclose(imported.sigmas[name], sigma, rtol=rounding(1.0))
     direct, via = calibrate(campaign), calibrate(imported)
     assert direct.result.status == via.result.status == "converged" and direct.result.rank == 36 + 12
     a, b = direct.result.estimate, via.result.estimate

@@ -114,8 +114,7 @@ def cmd_calibrate_klipper(args):
     unit.commit()
     print_gauge_fit(args.model, args.data, start, fit, test, w, data)
     if args.plots:
-        from gcal.report.klipper_plots import FILES
-        print(f"wrote {len(FILES)} files to {args.plots}")
+        print(f"wrote {len(FILES)} files to {args.plots}")     # FILES: imported above with --plots
     for flag, path in (("--out", args.out), ("--robot-out", args.robot_out)):
         if path and flag in unit.added:
             print(f"wrote {path}")
